@@ -575,7 +575,8 @@ def heightfield_roi(mesh: Mesh, view_dir=(0.0, 0.0, 1.0), cone_deg: float = 75.0
     it, so a regular grid of such rays samples the region of interest as a height field: valid
     samples (hit face within ``cone_deg``) are triangulated cell by cell, cracks narrower than
     ``max_gap`` samples are closed, and the result is a clean mesh whose vertices lie on the
-    surface. Returns a :class:`Mesh` (``face_origin`` = hit face of the loaded file, per face).
+    surface. Returns a :class:`Mesh` whose ``face_origin`` is, per face, the face of ``mesh``
+    under it.
     """
     from scipy import ndimage
 
@@ -612,6 +613,8 @@ def heightfield_roi(mesh: Mesh, view_dir=(0.0, 0.0, 1.0), cone_deg: float = 75.0
         height[fill] = height[ri[fill], ci[fill]]
         face[fill] = face[ri[fill], ci[fill]]
         ok = ok | fill
+    # Remove one-sample spurs and bridges: they make slivers on the boundary.
+    ok = ndimage.binary_opening(ok, structure=np.ones((3, 3), bool))
     # Triangulate cells; a triangle is kept if its three samples are valid and it is no steeper
     # than the cone (a jump between layers is a cliff, not surface).
     idx = np.arange(A.size).reshape(A.shape)
@@ -631,9 +634,9 @@ def heightfield_roi(mesh: Mesh, view_dir=(0.0, 0.0, 1.0), cone_deg: float = 75.0
                        "change object.roi.view_dir or widen object.roi.cone_deg")
     pts = np.stack([A.ravel(), B.ravel(), np.nan_to_num(height.ravel())], 1) @ frame
     tri_n = face_normals(pts, tris)
-    steep = (tri_n @ frame[2]) < np.cos(np.radians(min(cone_deg + 10.0, 89.0)))
+    steep = (tri_n @ frame[2]) < np.cos(np.radians(cone_deg))
     tris = tris[~steep]
-    origin = mesh.face_origin[face.ravel()[tris[:, 0]]]
+    origin = face.ravel()[tris[:, 0]]
     vertices, faces = _remove_unreferenced(pts, tris)
     faces, origin = _drop_bowties(faces, origin)
     vertices, faces = _remove_unreferenced(vertices, faces)
@@ -656,23 +659,6 @@ def _drop_bowties(faces: np.ndarray, origin: np.ndarray) -> tuple[np.ndarray, np
     return faces, origin
 
 
-def project_along(mesh_v: np.ndarray, mesh_f: np.ndarray, points: np.ndarray, view_dir
-                  ) -> np.ndarray:
-    """Move ``points`` (k, 3) along ``view_dir`` onto the first surface hit seen from above;
-    points whose ray misses stay where they are."""
-    frame = view_frame(view_dir)
-    tree = igl.AABB()
-    tree.init(mesh_v, mesh_f)
-    lift = float(np.ptp(mesh_v @ frame[2])) + 1.0
-    origins = points + lift * frame[2]
-    hit, t, _ = tree.intersect_ray_first(mesh_v, mesh_f, origins,
-                                         np.broadcast_to(-frame[2], points.shape).copy())
-    out = points.copy()
-    ok = hit >= 0
-    out[ok] = origins[ok] - t[ok, None] * frame[2]
-    return out
-
-
 def region_of_interest(mesh: Mesh, mode: str = "view", view_dir=(0.0, 0.0, 1.0),
                        cone_deg: float = 75.0, method: str = "auto",
                        max_edge_length: float | None = None, **select_kwargs
@@ -682,15 +668,15 @@ def region_of_interest(mesh: Mesh, mode: str = "view", view_dir=(0.0, 0.0, 1.0),
     ``method`` (view mode only): ``faces`` keeps the mesh's own faces; ``heightfield`` resamples
     the visible surface (:func:`heightfield_roi`); ``auto`` uses the faces when they form one
     disk holding at least half of the selected area and falls back to the height field otherwise
-    (fragmented, cracked or non-manifold meshes). Returns the (re-oriented) mesh the disk indexes,
-    the disk, and the method used.
+    (fragmented, cracked or non-manifold meshes). Returns the mesh oriented towards the viewer,
+    the disk (whose ``mesh_face`` indexes that mesh's faces) and the method used.
     """
     if method not in ("auto", "faces", "heightfield"):
         raise ROIError(f"unknown roi method '{method}'; use one of auto, faces, heightfield")
     if mode != "view" and method == "heightfield":
         raise ROIError("object.roi.method=heightfield needs object.roi.mode=view")
+    oriented, roi = select_roi(mesh, mode, view_dir, cone_deg, **select_kwargs)
     if method in ("auto", "faces") or mode != "view":
-        oriented, roi = select_roi(mesh, mode, view_dir, cone_deg, **select_kwargs)
         try:
             disk = extract_disk(oriented, roi)
             selected = oriented.face_areas[_selection(oriented, view_dir, cone_deg)].sum()
@@ -703,16 +689,15 @@ def region_of_interest(mesh: Mesh, mode: str = "view", view_dir=(0.0, 0.0, 1.0),
                 raise
             log.info("ROI faces are not a disk (%s): resampling as a height field", err)
     spacing = 0.5 * max_edge_length if max_edge_length else 0.004
-    hf = heightfield_roi(mesh, view_dir, cone_deg, spacing=spacing)
+    hf = heightfield_roi(oriented, view_dir, cone_deg, spacing=spacing)
     if max_edge_length:
+        # Split vertices stay on the chords: on 15 mm edges of a 10 cm bowl the sagitta is
+        # 0.3 mm, while projecting them back onto a cracked mesh can land on another layer.
         v, f, parent = refine_to_max_edge(hf.vertices, hf.faces, max_edge_length)
-        v = project_along(mesh.vertices, mesh.faces, v, view_dir)
-        # Projection can lift a split vertex onto another layer: drop what left the cone.
-        keep = face_normals(v, f) @ _unit(view_dir) >= np.cos(np.radians(cone_deg))
-        f, origin = _drop_bowties(f[keep], hf.face_origin[parent][keep])
-        hf = Mesh(*_remove_unreferenced(v, f), origin)
-    roi = largest_component(hf.faces, np.ones(len(hf.faces), bool), hf.face_areas)
-    return hf, extract_disk(hf, roi), "heightfield"
+        hf = Mesh(v, f, hf.face_origin[parent])
+    disk = extract_disk(hf, np.ones(len(hf.faces), bool))
+    disk.mesh_face = np.where(disk.mesh_face >= 0, hf.face_origin[disk.mesh_face], -1)
+    return oriented, disk, "heightfield"
 
 
 def _selection(mesh: Mesh, view_dir, cone_deg: float) -> np.ndarray:

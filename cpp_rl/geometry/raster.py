@@ -158,8 +158,12 @@ class UVRaster:
                    normal.reshape(shape + (3,)), frame.reshape(shape + (3, 3)), area, valid, hole,
                    uvmap.roi_area)
 
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The raster as named arrays (for ``np.savez``; :meth:`load` reads them back)."""
+        return {k: np.asarray(getattr(self, k)) for k in self.__dataclass_fields__}
+
     def save(self, path: str | Path) -> None:
-        np.savez(path, **{k: getattr(self, k) for k in self.__dataclass_fields__})
+        np.savez(path, **self.arrays())
 
     @classmethod
     def load(cls, path: str | Path) -> "UVRaster":

@@ -85,11 +85,22 @@ def turning_angles(points: np.ndarray) -> np.ndarray:
     return np.arccos(np.clip(cos, -1.0, 1.0))
 
 
-def start_vertex(points: np.ndarray, view_dir=(0.0, 0.0, 1.0)) -> int:
-    """Deterministic start of the boundary loop: the vertex seen from the loop's centroid in the
-    direction closest to the lower-left (-e1 - e2) of the view plane, so that UV (-1, -1) lands
-    there and u, v roughly follow the view plane's axes. Independent of the vertex order."""
-    return int(np.argmax(np.round(_lower_left_score(points, points, view_dir), 12)))
+def start_vertex(points: np.ndarray, view_dir=(0.0, 0.0, 1.0), shape: str = "square") -> int:
+    """Deterministic start of the boundary loop (t = 0): the vertex seen from the loop's centroid
+    in the view-plane direction of UV(t = 0), i.e. lower-left (-1, -1) for the square and +u
+    (1, 0) for the disk, so that u and v roughly follow the view plane's axes (x, y from above).
+    Independent of the vertex order."""
+    return int(np.argmax(np.round(_direction_score(points, points, view_dir, shape), 12)))
+
+
+def _direction_score(candidates: np.ndarray, points: np.ndarray, view_dir, shape: str
+                     ) -> np.ndarray:
+    """Cosine between (candidate - centroid of points) and the direction of UV(t = 0)."""
+    frame = view_frame(view_dir)
+    q = (candidates - points.mean(axis=0)) @ frame[:2].T
+    q /= np.linalg.norm(q, axis=1, keepdims=True) + 1e-300
+    target = disk_boundary([0.0])[0] if shape == "disk" else square_boundary([0.0])[0]
+    return q @ (target / np.linalg.norm(target))
 
 
 # --------------------------------------------------------------------------- harmonic solve
@@ -254,9 +265,10 @@ class UVMap:
         return self.face_jacobians[face]
 
     def scale(self, uv: np.ndarray) -> np.ndarray:
-        """Local linear scale sqrt(det(J^T J)): metres per UV unit at each point. (k,)."""
+        """Local linear scale det(J^T J)^(1/4): metres of surface per UV unit (the geometric mean
+        of the two stretches) at each point. (k,)."""
         j = self.jacobian(uv)
-        return np.sqrt(np.abs(np.linalg.det(np.swapaxes(j, 1, 2) @ j)))
+        return np.abs(np.linalg.det(np.swapaxes(j, 1, 2) @ j)) ** 0.25
 
     def inverse(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(u, v) of the surface point nearest to each 3D point.
@@ -276,11 +288,14 @@ class UVMap:
         return self.interpolate(self.uv, face, bary), face, np.sqrt(d2)
 
     # ---- persistence
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The map as named arrays (for ``np.savez``; :meth:`load` reads them back)."""
+        meta = [self.shape, self.weights, str(self.n_flipped), str(self.cotangent_flips)]
+        return dict(vertices=self.vertices, faces=self.faces, uv=self.uv, virtual=self.virtual,
+                    boundary=self.boundary, meta=np.array(meta))
+
     def save(self, path: str | Path) -> None:
-        np.savez(path, vertices=self.vertices, faces=self.faces, uv=self.uv,
-                 virtual=self.virtual, boundary=self.boundary,
-                 meta=np.array([self.shape, self.weights, str(self.n_flipped),
-                                str(self.cotangent_flips)]))
+        np.savez(path, **self.arrays())
 
     @classmethod
     def load(cls, path: str | Path) -> "UVMap":
@@ -345,9 +360,9 @@ def harmonic_map(disk: Disk, shape: str = "square", weights: str = "cotangent",
     pts = V[loop]
     if snap_corners and shape == "square":
         sharp = np.argsort(-turning_angles(pts), kind="stable")[:4]
-        start = int(sharp[np.argmax(_lower_left_score(pts[sharp], pts, view_dir))])
+        start = int(sharp[np.argmax(_direction_score(pts[sharp], pts, view_dir, shape))])
     else:
-        start = start_vertex(pts, view_dir)
+        start = start_vertex(pts, view_dir, shape)
     loop = np.roll(loop, -start)
 
     def solve(loop: np.ndarray, w: str) -> np.ndarray:
@@ -367,11 +382,3 @@ def harmonic_map(disk: Disk, shape: str = "square", weights: str = "cotangent",
     if flips:
         log.warning("the UV map still has %d flipped triangles", flips)
     return UVMap(V, F, uv, disk.virtual.copy(), loop, shape, used, flips, cot_flips)
-
-
-def _lower_left_score(candidates: np.ndarray, points: np.ndarray, view_dir) -> np.ndarray:
-    """Cosine between (candidate - centroid of points) and the view plane's lower-left."""
-    frame = view_frame(view_dir)
-    q = (candidates - points.mean(axis=0)) @ frame[:2].T
-    q /= np.linalg.norm(q, axis=1, keepdims=True) + 1e-300
-    return q @ (-np.ones(2) / np.sqrt(2))

@@ -1,0 +1,76 @@
+"""Geometry pipeline benchmark: per object, faces, ROI area, build times and UV distortion.
+
+    python benchmarks/geometry.py [--objects bowl1 car_door ...] [--boundary square disk]
+                                  [--resolution 128] [--json FILE] [--markdown FILE]
+
+Builds every object from scratch (no cache) and prints one table row per object and boundary.
+SPONGE objects need the data directory ($CPP_RL_DATA or --data-dir).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import time
+
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+from tqdm import tqdm
+
+from cpp_rl.config import CONF_DIR, Config, known_objects
+from cpp_rl.geometry.objects import build_geometry
+
+COLUMNS = [("object", "{}"), ("boundary", "{}"), ("n_faces", "{}"), ("roi_faces", "{}"),
+           ("roi_method", "{}"), ("roi_area_m2", "{:.4f}"), ("n_holes", "{}"),
+           ("clean_s", "{:.3f}"), ("roi_s", "{:.3f}"), ("map_s", "{:.3f}"), ("raster_s", "{:.3f}"),
+           ("weights", "{}"), ("n_flipped", "{}"), ("area_ratio_min", "{:.2f}"),
+           ("area_ratio_median", "{:.2f}"), ("area_ratio_max", "{:.2f}")]
+
+
+def compose_config(overrides: list[str]) -> Config:
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        return OmegaConf.to_object(compose(config_name="config", overrides=overrides))
+
+
+def markdown(rows: list[dict]) -> str:
+    head = "| " + " | ".join(c for c, _ in COLUMNS) + " |"
+    sep = "|" + "|".join("---" for _ in COLUMNS) + "|"
+    body = ["| " + " | ".join(f.format(r[c]) for c, f in COLUMNS) + " |" for r in rows]
+    return "\n".join([head, sep, *body])
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--objects", nargs="*", default=[o for o in known_objects() if o != "mesh"])
+    p.add_argument("--boundary", nargs="*", default=["square", "disk"])
+    p.add_argument("--resolution", type=int, default=128)
+    p.add_argument("--data-dir", default=None)
+    p.add_argument("--json", default=None, help="write the rows as JSON to this file")
+    p.add_argument("--markdown", default=None, help="write the table as Markdown to this file")
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING)
+    rows = []
+    jobs = [(o, b) for o in args.objects for b in args.boundary]
+    t0 = time.perf_counter()
+    for name, boundary in tqdm(jobs, desc="geometry", unit="map", file=sys.stderr):
+        cfg = compose_config([f"object={name}", f"uv={boundary}",
+                              f"uv.resolution={args.resolution}"])
+        g = build_geometry(cfg.object, cfg.uv, args.data_dir or cfg.data_dir, use_cache=False)
+        rows.append({k: g.info.get(k) for k, _ in COLUMNS} | {"build_seconds": g.info["build_seconds"]})
+    table = markdown(rows)
+    print(table)
+    print(f"\n{len(rows)} maps in {time.perf_counter() - t0:.1f} s, "
+          f"R = {args.resolution}, flips total {sum(r['n_flipped'] for r in rows)}")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(rows, fh, indent=2)
+    if args.markdown:
+        with open(args.markdown, "w") as fh:
+            fh.write(table + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

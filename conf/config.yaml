@@ -1,0 +1,22 @@
+# cpp_rl main config. Groups:
+#   object/  what to wipe: SPONGE objects bowl1..bowl10, procedural shapes, or object=mesh
+#   uv/      the harmonic UV map (square | disk) and its raster resolution
+# The schema is cpp_rl/config.py: unknown keys and bad values fail when the config is composed.
+defaults:
+  - base_config
+  - object: bowl_procedural
+  - uv: square
+  - _self_
+  - override hydra/job_logging: console
+
+data_dir: null   # SPONGE meshes; null: $CPP_RL_DATA, else ~/.cache/cpp_rl/data/sponge
+cache_dir: null  # maps and rasters; null: $CPP_RL_CACHE, else ~/.cache/cpp_rl
+use_cache: true
+out: outputs/inspect
+
+hydra:
+  output_subdir: null  # outputs go to `out`, written all-or-nothing
+  run:
+    dir: .
+  job:
+    chdir: false
