@@ -87,8 +87,7 @@ class UVRaster:
     frame : (R, R, 3, 3) float
         Rows: tangent along +u, tangent along +v (orthogonalised), normal.
     area : (R, R) float
-        3D area (m^2) of the real surface inside the pixel (super-sampled, area-conserving;
-        holes weigh 0).
+        3D area (m^2) of the real surface inside the pixel (super-sampled; holes weigh 0).
     valid : (R, R) bool
         The pixel overlaps the UV domain.
     hole : (R, R) bool
@@ -123,15 +122,16 @@ class UVRaster:
     def build(cls, uvmap: UVMap, resolution: int = 128, supersample: int = 4) -> "UVRaster":
         """Rasterise ``uvmap`` at ``resolution`` with ``supersample``^2 area samples a pixel."""
         R, s = int(resolution), int(supersample)
-        # Area: each face's 3D area is shared among the sub-samples that fall in it, so pixel
-        # areas add up to the ROI area exactly; a face too small to catch a sub-sample gives its
-        # area to the pixel under its UV centroid. Hole faces weigh nothing.
+        # Area: each sub-sample carries its UV cell's area times its face's 3D/UV area ratio
+        # (hole faces weigh nothing); a face too small to catch any sub-sample gives its area to
+        # the pixel under its UV centroid, so that no area is lost.
         sub_face, _ = rasterize_faces(uvmap.uv, uvmap.faces, R * s)
         inside = sub_face >= 0
         f_in = np.maximum(sub_face, 0)
         real_area = np.where(uvmap.virtual, 0.0, uvmap.area_3d)
+        ratio = real_area / np.abs(uvmap.area_uv)
         hits = np.bincount(sub_face[inside], minlength=len(uvmap.faces))
-        sub_area = np.where(inside, real_area[f_in] / np.maximum(hits[f_in], 1), 0.0)
+        sub_area = np.where(inside, ratio[f_in] * (2.0 / (R * s)) ** 2, 0.0)
         sub_hole = inside & uvmap.virtual[f_in]
         blocks = lambda x: x.reshape(R, s, R, s).sum(axis=(1, 3))  # noqa: E731
         area = blocks(sub_area)
