@@ -267,7 +267,7 @@ def edge_lengths(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 
 
 def refine_to_max_edge(vertices: np.ndarray, faces: np.ndarray, max_edge: float,
-                       max_faces: int = 400_000) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                       max_faces: int = 300_000) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Split every edge longer than ``max_edge`` (metres) until none is left.
 
     Returns ``(vertices, faces, parent)`` with ``parent`` the index of the original face.
@@ -279,7 +279,8 @@ def refine_to_max_edge(vertices: np.ndarray, faces: np.ndarray, max_edge: float,
             return vertices, faces, parent
         if len(faces) > max_faces:
             raise MeshError(f"refining to max_edge_length={max_edge} m would exceed {max_faces} "
-                            f"faces; raise object.max_edge_length")
+                            f"faces; raise object.max_edge_length, or check object.scale (the "
+                            f"mesh must be in metres)")
         vertices, faces, p = split_edges(vertices, faces, long_edges)
         parent = parent[p]
 
