@@ -18,31 +18,39 @@ from omegaconf import MISSING
 CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
 
 
-class Source(str, Enum):
+class _Choice(str, Enum):
+    """A config choice; ``str()`` and interpolations give its value (``square``, not
+    ``Boundary.square``)."""
+
+    def __str__(self) -> str:
+        return self.value
+
+
+class Source(_Choice):
     sponge = "sponge"  # a SPONGE dataset mesh (Objects 1-10), read from the data directory
     procedural = "procedural"  # generated in code (cpp_rl.geometry.procedural)
     mesh = "mesh"  # any user mesh file, object.path
 
 
-class ROIMode(str, Enum):
+class ROIMode(_Choice):
     view = "view"
     bbox = "bbox"
     mask = "mask"
     all = "all"
 
 
-class ROIMethod(str, Enum):
+class ROIMethod(_Choice):
     auto = "auto"
     faces = "faces"
     heightfield = "heightfield"
 
 
-class Boundary(str, Enum):
+class Boundary(_Choice):
     square = "square"
     disk = "disk"
 
 
-class Weights(str, Enum):
+class Weights(_Choice):
     cotangent = "cotangent"
     uniform = "uniform"
 
