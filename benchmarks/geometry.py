@@ -41,6 +41,26 @@ def markdown(rows: list[dict]) -> str:
     return "\n".join([head, sep, *body])
 
 
+def compact_markdown(rows: list[dict]) -> str:
+    """One row per object: ROI, then weights and area-ratio range for the square and the disk."""
+    by_obj: dict[str, dict[str, dict]] = {}
+    for r in rows:
+        by_obj.setdefault(r["object"], {})[r["boundary"]] = r
+    out = ["| object | ROI faces | ROI area (cm²) | holes | ROI from | square: weights, area ratio "
+           "min / median / max | disk: weights, area ratio min / median / max |",
+           "|---|---|---|---|---|---|---|"]
+    for name, b in by_obj.items():
+        any_row = next(iter(b.values()))
+        cells = []
+        for shape in ("square", "disk"):
+            r = b.get(shape)
+            cells.append("—" if r is None else f"{r['weights']}, {r['area_ratio_min']:.2f} / "
+                         f"{r['area_ratio_median']:.2f} / {r['area_ratio_max']:.1f}")
+        out.append(f"| {name} | {any_row['roi_faces']} | {any_row['roi_area_m2'] * 1e4:.0f} | "
+                   f"{any_row['n_holes']} | {any_row['roi_method']} | {cells[0]} | {cells[1]} |")
+    return "\n".join(out)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--objects", nargs="*", default=[o for o in known_objects() if o != "mesh"])
@@ -59,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
                               f"uv.resolution={args.resolution}"])
         g = build_geometry(cfg.object, cfg.uv, args.data_dir or cfg.data_dir, use_cache=False)
         rows.append({k: g.info.get(k) for k, _ in COLUMNS} | {"build_seconds": g.info["build_seconds"]})
-    table = markdown(rows)
+    table = markdown(rows) + "\n\n" + compact_markdown(rows)
     print(table)
     print(f"\n{len(rows)} maps in {time.perf_counter() - t0:.1f} s, "
           f"R = {args.resolution}, flips total {sum(r['n_flipped'] for r in rows)}")

@@ -117,8 +117,14 @@ register_configs()
 
 
 def known_objects() -> list[str]:
-    """Names of the objects in ``conf/object/``."""
-    return sorted(p.stem for p in (CONF_DIR / "object").glob("*.yaml"))
+    """Names of the objects in ``conf/object/``: bowl1 ... bowl10 in order, then the rest."""
+    import re
+
+    def key(name: str) -> tuple:
+        m = re.fullmatch(r"bowl(\d+)", name)
+        return (0, int(m.group(1)), "") if m else (1, 0, name)
+
+    return sorted((p.stem for p in (CONF_DIR / "object").glob("*.yaml")), key=key)
 
 
 def to_container(node: Any) -> Any:
