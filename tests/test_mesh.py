@@ -149,3 +149,20 @@ def test_sponge_mesh_cleaning():
     assert M.edge_lengths(fine.vertices, fine.faces).max() <= 0.008
     assert M.face_areas(fine.vertices, fine.faces).sum() == pytest.approx(
         M.face_areas(m.vertices, m.faces).sum(), rel=1e-9)
+
+
+def test_roi_by_bbox_and_by_face_mask(tmp_path):
+    V, F = grid(4)  # 4 x 4 cells on the unit square, 32 faces
+    mesh = M.clean_mesh(V, F)
+    _, roi = M.select_roi(mesh, mode="bbox", bbox_min=[0, 0, -1], bbox_max=[0.5, 1, 1])
+    assert roi.sum() == 16  # the left half
+    # a mask over the faces of the *file*: it follows the faces through refinement
+    fine = M.clean_mesh(V, F, max_edge_length=0.1)
+    file_mask = np.zeros(len(F), bool)
+    file_mask[:8] = True  # the first row of cells
+    _, roi = M.select_roi(fine, mode="mask", face_mask=file_mask)
+    assert M.face_areas(fine.vertices, fine.faces)[roi].sum() == pytest.approx(0.25)
+    _, roi_idx = M.select_roi(fine, mode="mask", face_mask=np.arange(8))
+    np.testing.assert_array_equal(roi, roi_idx)
+    with pytest.raises(ROIError, match="one boolean per face"):
+        M.select_roi(fine, mode="mask", face_mask=np.ones(3, bool))
