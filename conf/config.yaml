@@ -1,11 +1,15 @@
 # cpp_rl main config. Groups:
 #   object/  what to wipe: SPONGE objects bowl1..bowl10, procedural shapes, or object=mesh
 #   uv/      the harmonic UV map (square | disk) and its raster resolution
+#   sponge/  the deformable sponge (size, flex grid, elasticity, mass, friction)
+#   contact/ the contact backend: mujoco (the simulation of record)
 # The schema is cpp_rl/config.py: unknown keys and bad values fail when the config is composed.
 defaults:
   - base_config
   - object: bowl_procedural
   - uv: square
+  - sponge: default
+  - contact: mujoco
   - _self_
   - override hydra/job_logging: console
 

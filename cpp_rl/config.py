@@ -97,9 +97,99 @@ class UVConfig:
 
 
 @dataclass
+class SpongeConfig:
+    """Physical parameters of the spring-mass sponge (``conf/sponge/``).
+
+    Attributes
+    ----------
+    size : (3,) float, metres: long edge (x), short edge (y), height (z).
+    count : (3,) int: flex grid vertices along x, y, z (the collision points).
+    young, poisson, damping : elasticity (Pa, -, s).
+    mass : float, kg (whole sponge).
+    friction : float, sliding friction coefficient (also set on the target: MuJoCo takes the max).
+    radius : float, metres: collision radius of the flex vertices.
+    handle_mass, handle_inertia : the free body the top layer is pinned to (kg, kg m^2).
+    """
+
+    size: List[float] = field(default_factory=lambda: [0.105, 0.065, 0.020])
+    count: List[int] = field(default_factory=lambda: [7, 5, 3])
+    young: float = 2e4
+    poisson: float = 0.2
+    damping: float = 0.01
+    mass: float = 0.02
+    friction: float = 0.5
+    radius: float = 0.002
+    handle_mass: float = 0.5
+    handle_inertia: float = 2e-3
+    pinned_length: float = 0.6  # fraction of the long edge held by the handle (ends can bend)
+    dof: str = "quadratic"  # flexcomp dof: full (every vertex), quadratic or trilinear (interpolated)
+    name: str = "default"
+
+    def __post_init__(self) -> None:
+        from cpp_rl.errors import ConfigError
+
+        if len(self.size) != 3 or min(self.size) <= 0:
+            raise ConfigError(f"sponge.size must be three positive lengths in metres, got "
+                              f"{list(self.size)}")
+        if len(self.count) != 3 or min(self.count) < 2:
+            raise ConfigError(f"sponge.count must be three vertex counts >= 2, got "
+                              f"{list(self.count)}")
+        if self.dof not in ("full", "quadratic", "trilinear"):
+            raise ConfigError(f"sponge.dof must be full, quadratic or trilinear, got {self.dof}")
+        if not 0 <= self.poisson < 0.5 or self.young <= 0 or self.mass <= 0:
+            raise ConfigError("sponge needs young > 0, 0 <= poisson < 0.5 and mass > 0")
+
+    @property
+    def thickness(self) -> float:
+        """Distance from the pinned top to the bottom collision surface (height + radius)."""
+        return float(self.size[2] + self.radius)
+
+    @property
+    def bottom_area(self) -> float:
+        return float(self.size[0] * self.size[1])
+
+
+@dataclass
+class ContactConfig:
+    """The contact backend (``conf/contact/``): for ``mujoco`` the simulation of record's
+    parameters; lengths in metres, times in seconds."""
+
+    backend: str = "mujoco"
+
+    physics_step: float = 0.002
+    control_step: float = 0.02
+    press_depth: float = 0.003  # delta of Eq. 5
+    coacd_threshold: float = 0.05
+    solid_thickness: float = 0.015  # thickness given to single-layer surfaces for collision
+    approach_height: float = 0.02  # start this far above the surface, then press
+    settle_time: float = 0.3
+    contact_every: int = 10  # physics steps between contact reads
+    contact_band: float = 0.004  # pixels within this of the contact layer (tool z) count
+    max_penetration: float = 0.015
+    max_tracking_error: float = 0.02
+    max_tracking_angle_deg: float = 30.0
+    solver_iterations: int = 100
+
+    def __post_init__(self) -> None:
+        from cpp_rl.errors import ConfigError
+
+        # No upper bound on press_depth: an absurd press is the stability guard's to report.
+        n = self.control_step / self.physics_step
+        if self.physics_step <= 0 or abs(n - round(n)) > 1e-6 or round(n) < 1:
+            raise ConfigError(f"contact.control_step ({self.control_step}) must be a whole "
+                              f"multiple of contact.physics_step ({self.physics_step})")
+
+    @property
+    def substeps(self) -> int:
+        return int(round(self.control_step / self.physics_step))
+
+
+@dataclass
 class Config:
     object: ObjectConfig = MISSING
     uv: UVConfig = field(default_factory=UVConfig)
+    sponge: SpongeConfig = field(default_factory=SpongeConfig)
+    contact: ContactConfig = field(default_factory=ContactConfig)
     data_dir: Optional[str] = None  # SPONGE meshes; None: $CPP_RL_DATA or ~/.cache/cpp_rl/...
     cache_dir: Optional[str] = None  # None: $CPP_RL_CACHE or ~/.cache/cpp_rl/geometry
     use_cache: bool = True

@@ -1,0 +1,119 @@
+"""Simulation-of-record benchmark: per object, coacd hulls and the speed of the MuJoCo sponge.
+
+    python benchmarks/sim.py [--objects bowl1 ...] [--json FILE] [--markdown FILE]
+
+For each object: coacd hull count and decomposition time (from scratch unless --use-cache),
+the hulls' protrusion above the true surface at the raster's pixel centres (max and 95th
+percentile), then a zigzag-like sweep over the UV square (5 lanes, |u|, |v| <= 0.8) pressed
+with the default sponge: physics steps/s and control steps/s on one core (MuJoCo runs single-
+threaded), the coverage it reached, and whether the stability guard fired (sim_failure).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import sys
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+from hydra import compose, initialize_config_dir  # noqa: E402
+from omegaconf import OmegaConf  # noqa: E402
+from tqdm import tqdm  # noqa: E402
+
+from cpp_rl.config import CONF_DIR, known_objects  # noqa: E402
+from cpp_rl.geometry.objects import build_geometry  # noqa: E402
+from cpp_rl.sim.build import object_hulls  # noqa: E402
+from cpp_rl.sim.hulls import protrusion  # noqa: E402
+from cpp_rl.sim.paths import zigzag_sweep  # noqa: E402
+from cpp_rl.sim.wiping import WipingTask  # noqa: E402
+
+COLUMNS = [("object", "{}"), ("hulls", "{}"), ("coacd_s", "{:.1f}"),
+           ("protrusion_max_mm", "{:.1f}"), ("protrusion_p95_mm", "{:.1f}"),
+           ("physics_steps_per_s", "{:.0f}"), ("control_steps_per_s", "{:.1f}"),
+           ("steps", "{}"), ("coverage", "{:.3f}"), ("mean_contacts", "{:.0f}"),
+           ("mean_force_n", "{:.1f}"), ("sim_failure", "{}")]
+
+
+def run(name: str, use_cache: bool, data_dir: str | None) -> dict:
+    from dm_control import composer
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        cfg = OmegaConf.to_object(compose(config_name="config", overrides=[f"object={name}"]))
+    cfg.use_cache = use_cache
+    geometry = build_geometry(cfg.object, cfg.uv, data_dir or cfg.data_dir)
+    hulls = object_hulls(geometry, cfg)
+    r = geometry.raster
+    prot = protrusion(hulls.parts, r.position[r.valid], r.normal[r.valid])
+    path = zigzag_sweep()
+    task = WipingTask(geometry, hulls.parts, cfg.sponge, cfg.contact, start=path[0])
+    env = composer.Environment(task, random_state=np.random.RandomState(cfg.seed),
+                               strip_singleton_obs_buffer_dim=True,
+                               raise_exception_on_physics_error=False)
+    env.reset()
+    contacts, forces = [], []
+    t0 = time.perf_counter()
+    steps = 0
+    for pose in path:
+        ts = env.step(pose)
+        steps += 1
+        contacts.append(task.contact_count)
+        forces.append(task.normal_force)
+        if ts.last():
+            break
+    wall = time.perf_counter() - t0
+    # Physics alone, same state: raw mj_step rate.
+    physics = env.physics
+    t1 = time.perf_counter()
+    for _ in range(500):
+        physics.step()
+    phys_rate = 500 / (time.perf_counter() - t1)
+    return {"object": name, "hulls": len(hulls.parts), "coacd_s": hulls.seconds,
+            "hull_cached": hulls.cached,
+            "protrusion_max_mm": float(prot.max() * 1e3),
+            "protrusion_p95_mm": float(np.percentile(prot, 95) * 1e3),
+            "physics_steps_per_s": phys_rate, "control_steps_per_s": steps / wall,
+            "steps": steps, "path_poses": len(path), "coverage": r.coverage(task.coverage),
+            "mean_contacts": float(np.mean(contacts)), "mean_force_n": float(np.mean(forces)),
+            "sim_failure": task.failure or "none", "failure_detail": task.failure_detail}
+
+
+def markdown(rows: list[dict]) -> str:
+    head = "| " + " | ".join(c for c, _ in COLUMNS) + " |"
+    sep = "|" + "|".join("---" for _ in COLUMNS) + "|"
+    return "\n".join([head, sep] + ["| " + " | ".join(f.format(r[c]) for c, f in COLUMNS)
+                                    + " |" for r in rows])
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--objects", nargs="*", default=[o for o in known_objects() if o != "mesh"])
+    p.add_argument("--use-cache", action="store_true", help="reuse cached coacd hulls")
+    p.add_argument("--data-dir", default=None)
+    p.add_argument("--json", default=None)
+    p.add_argument("--markdown", default=None)
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING)
+    rows = []
+    for name in tqdm(args.objects, desc="sim", unit="object", file=sys.stderr):
+        rows.append(run(name, args.use_cache, args.data_dir))
+        tqdm.write(json.dumps(rows[-1]), file=sys.stderr)
+    table = markdown(rows)
+    print(table)
+    fails = [r["object"] for r in rows if r["sim_failure"] != "none"]
+    print(f"\n{len(rows)} objects, sim_failure on: {', '.join(fails) or 'none'}")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(rows, fh, indent=2)
+    if args.markdown:
+        with open(args.markdown, "w") as fh:
+            fh.write(table + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,16 @@
+# The simulation of record: dm-control composer task, flex sponge (sponge/ group) pressed onto
+# the object's coacd hulls. Every reported figure is measured with this backend.
+backend: mujoco
+physics_step: 0.002       # s; the discrete integrator is stable here with the default sponge
+control_step: 0.02        # s; a whole multiple of physics_step
+press_depth: 0.003        # delta of Eq. 5: the commanded press into the surface (m)
+coacd_threshold: 0.05     # concavity threshold of the convex decomposition (cached on disk)
+solid_thickness: 0.015    # single-layer surfaces are thickened this much for collision (m)
+approach_height: 0.02     # each episode starts this far above the surface, then presses (m)
+settle_time: 0.3          # s of pressing before the episode starts
+contact_every: 10         # physics steps between contact reads (10: once a control step)
+contact_band: 0.004       # raster pixels within this of the contact layer count as touched (m)
+max_penetration: 0.015    # guard: deeper contact or a vertex through the surface fails the episode (m)
+max_tracking_error: 0.02  # guard: handle farther from its target (m) ...
+max_tracking_angle_deg: 30.0  # ... or turned farther than this fails the episode
+solver_iterations: 100

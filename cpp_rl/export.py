@@ -1,0 +1,239 @@
+"""End-effector paths from UV paths (paper Sec. III-D, Eqs. 5-6) and their CSV export.
+
+Conventions (fixed project-wide)
+--------------------------------
+- Tool frame: ``z_tool = -normal`` (into the surface, the pressing direction); ``y_tool`` = the
+  direction of motion, the 3D image ``t = J (cos h, sin h)`` of the UV heading ``h`` projected onto
+  the tangent plane (``t - (t.n) n``) and normalised; ``x_tool = y_tool x z_tool`` (right-handed),
+  so the sponge's long edge (tool x) is perpendicular to the motion. ``T = [x_tool y_tool z_tool]``
+  (columns, world coordinates).
+- Euler angles: intrinsic X-Y-Z, ``T = Rx(alpha) Ry(beta) Rz(gamma)`` (scipy ``"XYZ"``): gamma
+  turns about the tool's own z axis; the tool z axis depends on alpha, beta only. alpha and gamma
+  are unwrapped along the path (``np.unwrap``), so consecutive values never jump by 2 pi.
+  Quaternions are scalar-first ``(w, x, y, z)``, signs chosen continuous along the path.
+- Control point: ``p = S(u, v) + T (0, 0, delta)``: the sponge contact point, ``delta`` metres into
+  the surface (the press offset).
+- UV heading: 0 = +u, pi/2 = +v. Units: metres, radians, seconds.
+
+On a flat plate seen from above (normal +z, uv ~ xy) ``gamma = -pi/2 - h`` (mod 2 pi): a
+counter-clockwise turn in UV is a rotation about world +z, i.e. about the tool's -z.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from cpp_rl.errors import CppRLError
+from cpp_rl.geometry.uv import UVMap
+
+CSV_COLUMNS = ("x", "y", "z", "alpha", "beta", "gamma", "u", "v", "qw", "qx", "qy", "qz")
+
+
+def _check_uv(uv: np.ndarray) -> np.ndarray:
+    uv = np.asarray(uv, np.float64)
+    if uv.ndim != 2 or uv.shape[1] != 2 or len(uv) == 0:
+        raise CppRLError(f"uv has shape {uv.shape}; pass a non-empty (N, 2) array of UV points")
+    if not np.isfinite(uv).all():
+        raise CppRLError("uv contains NaN or inf; remove the non-finite points from the path")
+    return uv
+
+
+def _check_heading(heading: np.ndarray, n: int) -> np.ndarray:
+    heading = np.asarray(heading, np.float64)
+    if heading.shape != (n,):
+        raise CppRLError(f"heading has shape {heading.shape} but uv has {n} points; "
+                         f"pass one heading (radians) per UV point")
+    if not np.isfinite(heading).all():
+        raise CppRLError("heading contains NaN or inf; pass finite headings in radians")
+    return heading
+
+
+def heading_from_path(uv: np.ndarray) -> np.ndarray:
+    """UV heading of each point, towards the next point.
+
+    Parameters
+    ----------
+    uv : (N, 2) float
+
+    Returns
+    -------
+    heading : (N,) float
+        Radians, ``atan2(dv, du)`` of ``uv[i+1] - uv[i]``; the last point repeats the previous
+        heading, a zero-length step keeps the heading before it (the first nonzero one at the
+        start), and a single point (or a path that never moves) gets 0.
+    """
+    uv = _check_uv(uv)
+    if len(uv) == 1:
+        return np.zeros(1)
+    d = np.diff(uv, axis=0)
+    moving = np.hypot(d[:, 0], d[:, 1]) > 0
+    if not moving.any():
+        return np.zeros(len(uv))
+    h = np.arctan2(d[:, 1], d[:, 0])
+    idx = np.where(moving, np.arange(len(d)), -1)
+    idx = np.maximum.accumulate(idx)                     # last moving step at or before i
+    idx[idx < 0] = np.flatnonzero(moving)[0]             # leading still steps: first move
+    h = h[idx]
+    return np.append(h, h[-1])
+
+
+def tool_frames(uvmap: UVMap, uv: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    """Tool rotation matrices ``T = [x_tool y_tool z_tool]`` (see the module conventions).
+
+    Parameters
+    ----------
+    uvmap : UVMap
+    uv : (N, 2) float
+    heading : (N,) float
+        UV heading, radians (0 = +u, pi/2 = +v).
+
+    Returns
+    -------
+    T : (N, 3, 3) float
+        Proper rotations; columns are the tool axes in world coordinates.
+    """
+    uv = _check_uv(uv)
+    heading = _check_heading(heading, len(uv))
+    n = uvmap.normal(uv)
+    t = np.einsum("kij,kj->ki", uvmap.jacobian(uv),
+                  np.stack([np.cos(heading), np.sin(heading)], axis=1))
+    t -= np.sum(t * n, axis=1, keepdims=True) * n
+    norm = np.linalg.norm(t, axis=1)
+    if (bad := norm < 1e-12).any():
+        raise CppRLError(f"the heading has no tangent direction at UV {uv[bad][0].tolist()}; "
+                         f"check the UV map (degenerate face) or the path")
+    y = t / norm[:, None]
+    z = -n
+    x = np.cross(y, z)
+    return np.stack([x, y, z], axis=2)
+
+
+def s_dgamma(gamma: np.ndarray) -> float:
+    """``S_|dgamma| = sum_i |gamma_{i+1} - gamma_i|``, each difference wrapped to (-pi, pi].
+    gamma (N,) radians; returns radians."""
+    d = np.diff(np.asarray(gamma, np.float64))
+    wrapped = np.pi - np.mod(np.pi - d, 2 * np.pi)       # (-pi, pi]
+    return float(np.abs(wrapped).sum())
+
+
+def path_length(points: np.ndarray) -> float:
+    """Sum of Euclidean distances between consecutive points (N, d); metres for 3D points."""
+    p = np.asarray(points, np.float64)
+    return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) if len(p) > 1 else 0.0
+
+
+@dataclass(frozen=True, eq=False)
+class EndEffectorPath:
+    """An end-effector path: one pose per UV point and velocities between them.
+
+    Attributes
+    ----------
+    uv : (N, 2) float
+    heading : (N,) float, radians in UV.
+    contact : (N, 3) float, S(u, v), metres.
+    position : (N, 3) float, control point ``S + T (0, 0, delta)``, metres.
+    rotation : (N, 3, 3) float, tool frames T.
+    euler : (N, 3) float, (alpha, beta, gamma) intrinsic XYZ, radians (alpha, gamma unwrapped).
+    quat : (N, 4) float, (w, x, y, z).
+    linear_velocity : (N-1, 3) float, Eq. 5, ``(p_{t+1} - p_t) / dt``, m/s.
+    angular_velocity : (N-1, 3) float, Eq. 6 in the world frame, rotation vector of
+        ``T_{t+1} T_t^T`` over dt, rad/s.
+    dt : float, seconds per step.
+    delta : float, press offset, metres.
+    """
+
+    uv: np.ndarray
+    heading: np.ndarray
+    contact: np.ndarray
+    position: np.ndarray
+    rotation: np.ndarray
+    euler: np.ndarray
+    quat: np.ndarray
+    linear_velocity: np.ndarray
+    angular_velocity: np.ndarray
+    dt: float
+    delta: float
+
+    @property
+    def path_length(self) -> float:
+        """Length of the contact path, metres."""
+        return path_length(self.contact)
+
+    @property
+    def s_dgamma(self) -> float:
+        """Total turning of the sponge about its own axis, radians."""
+        return s_dgamma(self.euler[:, 2])
+
+
+def end_effector_path(uvmap: UVMap, uv: np.ndarray, heading: np.ndarray | None = None,
+                      delta: float = 0.005, dt: float = 0.1) -> EndEffectorPath:
+    """Poses and velocities (Eqs. 5-6) of the end effector along a UV path.
+
+    Parameters
+    ----------
+    uvmap : UVMap
+    uv : (N, 2) float
+    heading : (N,) float or None
+        UV heading, radians; None: :func:`heading_from_path`.
+    delta : float
+        Press offset along the tool z axis (into the surface), metres.
+    dt : float
+        Time per step, seconds (> 0).
+    """
+    uv = _check_uv(uv)
+    heading = heading_from_path(uv) if heading is None else _check_heading(heading, len(uv))
+    if not (np.isfinite(dt) and dt > 0):
+        raise CppRLError(f"dt = {dt} is not a positive time step; pass dt > 0 seconds")
+    if not np.isfinite(delta):
+        raise CppRLError(f"delta = {delta} is not finite; pass the press offset in metres")
+    T = tool_frames(uvmap, uv, heading)
+    contact = uvmap.point(uv)
+    position = contact + delta * T[:, :, 2]
+    rot = Rotation.from_matrix(T)
+    euler = rot.as_euler("XYZ")
+    euler[:, [0, 2]] = np.unwrap(euler[:, [0, 2]], axis=0)
+    quat = rot.as_quat(scalar_first=True)
+    same = np.where(np.sum(quat[1:] * quat[:-1], axis=1) < 0, -1.0, 1.0)
+    quat *= np.concatenate([[1.0], np.cumprod(same)])[:, None]   # no sign jumps along the path
+    rel = Rotation.from_matrix(T[1:] @ np.swapaxes(T[:-1], 1, 2)) if len(T) > 1 else None
+    omega = rel.as_rotvec() / dt if rel is not None else np.zeros((0, 3))
+    return EndEffectorPath(uv=uv, heading=heading, contact=contact, position=position,
+                           rotation=T, euler=euler, quat=quat,
+                           linear_velocity=np.diff(position, axis=0) / dt,
+                           angular_velocity=omega, dt=float(dt), delta=float(delta))
+
+
+def write_path_csv(path: str | os.PathLike, ee: EndEffectorPath) -> None:
+    """Write ``x,y,z,alpha,beta,gamma,u,v,qw,qx,qy,qz`` (position = control point), one row per
+    point, atomically (a temporary file next to ``path``, then ``os.replace``)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    table = np.hstack([ee.position, ee.euler, ee.uv, ee.quat])
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            np.savetxt(f, table, fmt="%.17g", delimiter=",", header=",".join(CSV_COLUMNS),
+                       comments="")
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def read_path_csv(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """Read a file written by :func:`write_path_csv`: column name -> (N,) float array."""
+    path = Path(path)
+    if not path.is_file():
+        raise CppRLError(f"path CSV '{path}' not found; write it with write_path_csv first")
+    with open(path) as f:
+        header = f.readline().strip().split(",")
+        if tuple(header) != CSV_COLUMNS:
+            raise CppRLError(f"'{path}' has header {header}; expected {','.join(CSV_COLUMNS)}")
+        table = np.loadtxt(f, delimiter=",", ndmin=2).reshape(-1, len(CSV_COLUMNS))
+    return {name: table[:, i] for i, name in enumerate(CSV_COLUMNS)}

@@ -1,0 +1,91 @@
+"""Composer entities of the wiping scene: the deformable sponge and the target object.
+
+Tool frame (the convention of :mod:`cpp_rl.export`): z points into the surface (the pressing
+direction), x along the sponge's long edge, y along the motion. The sponge entity is built in
+that frame: its top face, pinned to the handle, lies at z = 0 and its bottom at z = +height.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from dm_control import composer, mjcf
+
+from cpp_rl.config import SpongeConfig
+
+
+class Sponge(composer.Entity):
+    """A ``flexcomp`` grid (dim 3) whose top layer is pinned to the entity's root body.
+
+    Attach it with ``arena.add_free_entity``: the attachment frame then is the free handle body,
+    which the task welds to a mocap body (a flex cannot be pinned to a mocap body directly).
+    """
+
+    def _build(self, spec: SpongeConfig) -> None:
+        self.spec = spec
+        self._mjcf_root = mjcf.RootElement(model="sponge")
+        nx, ny, nz = (int(c) for c in spec.count)
+        lx, ly, lz = (float(s) for s in spec.size)
+        handle = self._mjcf_root.worldbody.add("body", name="handle_mass")
+        # The handle's mass and a visual block above the sponge (no collisions).
+        handle.add("geom", name="handle", type="box", size=[lx / 4, ly / 4, 0.01],
+                   pos=[0, 0, -0.01], mass=spec.handle_mass, contype=0, conaffinity=0,
+                   rgba=[0.3, 0.3, 0.35, 1], group=1)
+        fc = self._mjcf_root.worldbody.add(
+            "flexcomp", name="sponge", type="grid", dim=3, count=[nx, ny, nz],
+            spacing=[lx / (nx - 1), ly / (ny - 1), lz / (nz - 1)], pos=[0, 0, lz / 2],
+            mass=spec.mass, radius=spec.radius, rgba=[0.95, 0.85, 0.3, 1], dof=spec.dof)
+        fc.elasticity.young = spec.young
+        fc.elasticity.poisson = spec.poisson
+        fc.elasticity.damping = spec.damping
+        fc.contact.friction = [spec.friction, 0.005, 0.0001]
+        fc.contact.selfcollide = "none"
+        fc.contact.condim = 3
+        # The handle holds the middle ``pinned_length`` of the top (z = 0, the handle side) so
+        # the ends can bend into a curved surface. Pins index the grid's vertices (dof full) or
+        # its interpolation nodes (3 x 3 x 3 for quadratic, 2 x 2 x 2 for trilinear); either
+        # way point (ix, iy, iz) has id (ix * ny + iy) * nz + iz.
+        gx, gy, gz = {"full": (nx, ny, nz), "quadratic": (3, 3, 3),
+                      "trilinear": (2, 2, 2)}[spec.dof]
+        x = np.linspace(-0.5, 0.5, gx)
+        held = np.flatnonzero(np.abs(x) <= spec.pinned_length / 2 + 1e-9)
+        fc.add("pin", id=[(int(ix) * gy + iy) * gz for ix in held for iy in range(gy)])
+        self._flexcomp = fc
+
+    @property
+    def mjcf_model(self) -> mjcf.RootElement:
+        return self._mjcf_root
+
+    @property
+    def flex_name(self) -> str:
+        return self._flexcomp.full_identifier
+
+
+class TargetObject(composer.Entity):
+    """The object to wipe: a visual mesh plus convex collision hulls (coacd).
+
+    Parameters
+    ----------
+    vertices, faces : the object's visual mesh (metres, world frame).
+    hulls : list of (V, F) convex pieces.
+    friction : sliding friction of the hulls.
+    """
+
+    def _build(self, vertices: np.ndarray, faces: np.ndarray,
+               hulls: list[tuple[np.ndarray, np.ndarray]], friction: float = 0.5) -> None:
+        self._mjcf_root = mjcf.RootElement(model="target")
+        asset, body = self._mjcf_root.asset, self._mjcf_root.worldbody
+        asset.add("mesh", name="visual", vertex=np.asarray(vertices).ravel(),
+                  face=np.asarray(faces).ravel())
+        body.add("geom", name="visual", type="mesh", mesh="visual", contype=0, conaffinity=0,
+                 group=1, rgba=[0.7, 0.72, 0.78, 1])
+        self.hull_geoms = []
+        for i, (v, f) in enumerate(hulls):
+            asset.add("mesh", name=f"hull{i}", vertex=np.asarray(v).ravel(),
+                      face=np.asarray(f).ravel())
+            self.hull_geoms.append(body.add(
+                "geom", name=f"hull{i}", type="mesh", mesh=f"hull{i}", group=3,
+                friction=[friction, 0.005, 0.0001], rgba=[0.2, 0.6, 0.9, 0.3]))
+
+    @property
+    def mjcf_model(self) -> mjcf.RootElement:
+        return self._mjcf_root
