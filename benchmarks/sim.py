@@ -32,7 +32,7 @@ from cpp_rl.sim.hulls import protrusion  # noqa: E402
 from cpp_rl.sim.paths import zigzag_sweep  # noqa: E402
 from cpp_rl.sim.wiping import WipingTask  # noqa: E402
 
-COLUMNS = [("object", "{}"), ("hulls", "{}"), ("coacd_s", "{:.1f}"),
+COLUMNS = [("object", "{}"), ("solid", "{}"), ("hulls", "{}"), ("coacd_s", "{:.1f}"),
            ("protrusion_max_mm", "{:.1f}"), ("protrusion_p95_mm", "{:.1f}"),
            ("physics_steps_per_s", "{:.0f}"), ("control_steps_per_s", "{:.1f}"),
            ("steps", "{}"), ("coverage", "{:.3f}"), ("mean_contacts", "{:.0f}"),
@@ -46,7 +46,7 @@ def run(name: str, use_cache: bool, data_dir: str | None) -> dict:
         cfg = OmegaConf.to_object(compose(config_name="config", overrides=[f"object={name}"]))
     cfg.use_cache = use_cache
     geometry = build_geometry(cfg.object, cfg.uv, data_dir or cfg.data_dir)
-    hulls = object_hulls(geometry, cfg)
+    hulls, _, how = object_hulls(cfg)
     r = geometry.raster
     prot = protrusion(hulls.parts, r.position[r.valid], r.normal[r.valid])
     path = zigzag_sweep()
@@ -72,7 +72,7 @@ def run(name: str, use_cache: bool, data_dir: str | None) -> dict:
     for _ in range(500):
         physics.step()
     phys_rate = 500 / (time.perf_counter() - t1)
-    return {"object": name, "hulls": len(hulls.parts), "coacd_s": hulls.seconds,
+    return {"object": name, "hulls": len(hulls.parts), "coacd_s": hulls.seconds, "solid": how,
             "hull_cached": hulls.cached,
             "protrusion_max_mm": float(prot.max() * 1e3),
             "protrusion_p95_mm": float(np.percentile(prot, 95) * 1e3),

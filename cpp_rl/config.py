@@ -122,6 +122,7 @@ class SpongeConfig:
     handle_mass: float = 0.5
     handle_inertia: float = 2e-3
     pinned_length: float = 0.6  # fraction of the long edge held by the handle (ends can bend)
+    touch_margin: float = 0.002  # contacts this close (m) count as touching, without force
     dof: str = "quadratic"  # flexcomp dof: full (every vertex), quadratic or trilinear (interpolated)
     name: str = "default"
 

@@ -7,6 +7,9 @@ from pathlib import Path
 
 import pytest
 
+if not os.environ.get("DISPLAY"):
+    os.environ.setdefault("MUJOCO_GL", "egl")  # headless: no GLFW window system
+
 REPO = Path(__file__).resolve().parents[1]
 SHARED_SPONGE = REPO.parent / "shared" / "datasets" / "sponge"
 

@@ -5,25 +5,46 @@ from __future__ import annotations
 import logging
 
 import numpy as np
+import trimesh
 from dm_control import composer
 
 from cpp_rl.config import Config
-from cpp_rl.geometry.objects import Geometry, build_geometry
+from cpp_rl.errors import MeshError
+from cpp_rl.geometry.mesh import Mesh, clean_mesh, orient_towards, visible_faces
+from cpp_rl.geometry.objects import Geometry, build_geometry, load_object_mesh
 from cpp_rl.sim.hulls import Hulls, decompose, solidify
 from cpp_rl.sim.wiping import WipingTask
 
 log = logging.getLogger(__name__)
 
 
-def object_hulls(geometry: Geometry, cfg: Config) -> Hulls:
-    """coacd hulls of the object (thickened first if it is a single-layer surface), cached."""
-    solid_v, solid_f = solidify(geometry.mesh.vertices, geometry.mesh.faces,
-                                cfg.contact.solid_thickness)
-    hulls = decompose(solid_v, solid_f, threshold=cfg.contact.coacd_threshold,
+def collision_mesh(cfg: Config) -> tuple[Mesh, str]:
+    """The object as a solid for collision: the cleaned (unrefined) mesh, wound towards the
+    viewer; closed meshes as they are, open surfaces thickened by ``contact.solid_thickness``
+    below the wiped side, and meshes that cannot be thickened (non-manifold, cracked) left to
+    coacd's own manifold remeshing. Returns the mesh and which of the three was done."""
+    V, F = load_object_mesh(cfg.object, cfg.data_dir)
+    mesh = clean_mesh(V, F, None)
+    view = list(cfg.object.roi.view_dir)
+    mesh = orient_towards(mesh, view, visible_faces(mesh, view))
+    if trimesh.Trimesh(mesh.vertices, mesh.faces, process=False).is_watertight:
+        return mesh, "closed"
+    try:
+        v, f = solidify(mesh.vertices, mesh.faces, cfg.contact.solid_thickness)
+        return Mesh(v, f, np.zeros(len(f), np.int64)), "thickened"
+    except MeshError as err:
+        log.info("%s: %s; leaving it to coacd's manifold remeshing", cfg.object.name, err)
+        return mesh, "remeshed by coacd"
+
+
+def object_hulls(cfg: Config) -> tuple[Hulls, Mesh, str]:
+    """coacd hulls of the object's collision solid (cached), the solid and how it was made."""
+    solid, how = collision_mesh(cfg)
+    hulls = decompose(solid.vertices, solid.faces, threshold=cfg.contact.coacd_threshold,
                       seed=cfg.seed, cache_dir=cfg.cache_dir, use_cache=cfg.use_cache)
-    log.info("%s: %d convex hulls (%s, %.1f s)", geometry.name, len(hulls.parts),
-             "cached" if hulls.cached else "coacd", hulls.seconds)
-    return hulls
+    log.info("%s: %d convex hulls of the %s mesh (%s, %.1f s)", cfg.object.name,
+             len(hulls.parts), how, "cached" if hulls.cached else "coacd", hulls.seconds)
+    return hulls, solid, how
 
 
 def make_task(cfg: Config, geometry: Geometry | None = None, start=(0.0, 0.0, 0.0)
@@ -31,7 +52,7 @@ def make_task(cfg: Config, geometry: Geometry | None = None, start=(0.0, 0.0, 0.
     """The composer wiping task of ``cfg.object`` with ``cfg.sponge`` and ``cfg.contact``."""
     if geometry is None:
         geometry = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
-    hulls = object_hulls(geometry, cfg)
+    hulls, _, _ = object_hulls(cfg)
     return WipingTask(geometry, hulls.parts, cfg.sponge, cfg.contact, start=start)
 
 

@@ -40,6 +40,10 @@ class Sponge(composer.Entity):
         fc.contact.friction = [spec.friction, 0.005, 0.0001]
         fc.contact.selfcollide = "none"
         fc.contact.condim = 3
+        # Contacts within ``touch_margin`` are reported but exert no force (gap = margin): a
+        # sponge face resting on the surface touches it even where it is not pressed.
+        fc.contact.margin = spec.touch_margin
+        fc.contact.gap = spec.touch_margin
         # The handle holds the middle ``pinned_length`` of the top (z = 0, the handle side) so
         # the ends can bend into a curved surface. Pins index the grid's vertices (dof full) or
         # its interpolation nodes (3 x 3 x 3 for quadratic, 2 x 2 x 2 for trilinear); either
@@ -74,8 +78,9 @@ class TargetObject(composer.Entity):
                hulls: list[tuple[np.ndarray, np.ndarray]], friction: float = 0.5) -> None:
         self._mjcf_root = mjcf.RootElement(model="target")
         asset, body = self._mjcf_root.asset, self._mjcf_root.worldbody
+        # inertia="shell": an open surface has no volume (the body is static anyway).
         asset.add("mesh", name="visual", vertex=np.asarray(vertices).ravel(),
-                  face=np.asarray(faces).ravel())
+                  face=np.asarray(faces).ravel(), inertia="shell")
         body.add("geom", name="visual", type="mesh", mesh="visual", contype=0, conaffinity=0,
                  group=1, rgba=[0.7, 0.72, 0.78, 1])
         self.hull_geoms = []

@@ -179,7 +179,7 @@ class WipingTask(composer.Task):
         """The next tool pose in UV: ``(u, v, heading)``, heading in radians (0 = +u)."""
         from dm_env import specs
 
-        return specs.BoundedArray((3,), np.float64, minimum=[-1.0, -1.0, -np.pi],
+        return specs.BoundedArray((3,), np.float32, minimum=[-1.0, -1.0, -np.pi],
                                   maximum=[1.0, 1.0, np.pi], name="uv_pose")
 
     def get_reward(self, physics: mjcf.Physics) -> float:
@@ -250,7 +250,7 @@ class WipingTask(composer.Task):
         f6 = np.zeros(6)
         for i in np.flatnonzero(ok & active):
             mujoco.mj_contactForce(m.ptr, d.ptr, int(i), f6)
-            forces[i] = f6[0]
+            forces[i] = abs(f6[0])  # the contact frame's normal may point either way
         return np.asarray(con.pos[:n])[ok], forces[ok], int((~ok).sum())
 
     def _hull_ids(self, physics: mjcf.Physics) -> np.ndarray:

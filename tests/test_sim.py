@@ -1,0 +1,132 @@
+"""The simulation of record: the MuJoCo flex sponge pressed on coacd hulls (meaning tests)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from cpp_rl.sim.paths import stroke, zigzag_sweep
+from tests.conftest import REPO, compose_cfg, needs_sponge
+
+SHALLOW_BOWL = ("object=bowl_procedural", "object.params.radius=0.15", "object.params.depth=0.05")
+SPONGE_AREA = 0.105 * 0.065
+
+_ENVS: dict = {}
+
+
+def env_for(*overrides: str, start=(0.0, 0.0, 0.0)):
+    """A fresh composer env (hulls are cached on disk after the first build)."""
+    from cpp_rl.sim.build import make_environment
+
+    return make_environment(compose_cfg(*overrides), start=start)
+
+
+def run(env, poses) -> None:
+    env.reset()
+    for pose in poses:
+        ts = env.step(np.asarray(pose, np.float32))
+        if ts.last():
+            break
+
+
+def test_still_press_on_a_bowl_touches_the_footprint():
+    env = env_for(*SHALLOW_BOWL)
+    run(env, [(0.0, 0.0, 0.0)])
+    task = env.task
+    r = task.raster
+    assert task.failure is None, task.failure_detail
+    area = r.area[task.touched].sum()
+    assert 0.7 * SPONGE_AREA < area < 1.3 * SPONGE_AREA, area
+    # located under the sponge: inside its rectangle in the tool frame, centred on S(0, 0)
+    pts = r.position[task.touched]
+    centre = task.uvmap.point(np.zeros((1, 2)))[0]
+    assert np.linalg.norm(pts.mean(axis=0) - centre) < 0.02
+    rot = task.tool_rotation(np.zeros(3))
+    local = (pts - centre) @ rot
+    assert np.abs(local[:, 0]).max() < 0.105 / 2 + 0.015  # long edge along tool x
+    assert np.abs(local[:, 1]).max() < 0.065 / 2 + 0.015
+    assert task.contact_count > 20 and task.normal_force > 0.5
+    assert task.other_contacts == 0
+
+
+def test_straight_stroke_on_a_plate_covers_a_strip():
+    env = env_for("object=plate", start=(-0.5, 0.0, 0.0))
+    run(env, stroke((-0.5, 0.0), (0.5, 0.0)))  # 10 cm along +x on the 20 cm plate
+    task = env.task
+    assert task.failure is None, task.failure_detail
+    cov = task.coverage & task.raster.valid
+    pts = task.raster.position[cov]
+    width = np.ptp(pts[:, 1])  # across the motion: the sponge's long edge
+    length = np.ptp(pts[:, 0])  # along: stroke + the short edge
+    assert width == pytest.approx(0.105, rel=0.2)
+    assert length == pytest.approx(0.10 + 0.065, rel=0.2)
+    assert task.raster.coverage(cov) * 0.04 == pytest.approx(width * length, rel=0.25)
+    assert task.other_contacts == 0
+
+
+def test_same_seed_same_coverage():
+    poses = stroke((-0.3, -0.2), (0.3, 0.2))
+    a, b = env_for("object=plate", start=poses[0]), env_for("object=plate", start=poses[0])
+    run(a, poses)
+    run(b, poses)
+    np.testing.assert_array_equal(a.task.coverage, b.task.coverage)
+    np.testing.assert_array_equal(a.physics.data.qpos, b.physics.data.qpos)
+
+
+def test_absurd_press_is_a_reported_sim_failure():
+    env = env_for("object=plate", "contact.press_depth=0.06")
+    env.reset()
+    ts = env.step(np.zeros(3, np.float32))
+    task = env.task
+    assert task.failure in ("penetration", "tracking", "inverted_element", "nan")
+    assert ts.last() and ts.discount == 0.0
+    assert ts.observation["sim_failure"][0] == 1
+
+
+def test_non_finite_action_is_a_reported_sim_failure():
+    env = env_for("object=plate")
+    env.reset()
+    ts = env.step(np.array([np.nan, 0.0, 0.0], np.float32))
+    assert env.task.failure == "nan" and ts.last()
+
+
+def test_torchrl_wrapper_passes_the_spec_check():
+    from torchrl.envs.utils import check_env_specs
+
+    from cpp_rl.envs.dmc import make_mujoco_env
+
+    env = make_mujoco_env(compose_cfg("object=plate"), time_limit=0.1)
+    check_env_specs(env, seed=0)
+    td = env.reset()
+    assert td["coverage"].shape == (128, 128)
+    assert env.action_spec.shape == (3,)
+
+
+def test_render_writes_an_image(tmp_path):
+    out = tmp_path / "press.png"
+    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    res = subprocess.run([sys.executable, "-m", "cpp_rl.render", "object=plate", f"out={out}"],
+                         cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    import matplotlib.image
+
+    img = matplotlib.image.imread(out)
+    assert img.shape[0] == 720 and img.shape[1] == 960
+    assert img[..., :3].std() > 0.05  # not a blank frame
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", [pytest.param(f"bowl{i}", marks=needs_sponge)
+                                  for i in range(1, 11)]
+                         + ["bowl_procedural", "plate", "saddle", "wavy", "car_door", "window",
+                            "torso_back"])
+def test_zigzag_sweep_without_sim_failure(name):
+    path = zigzag_sweep()
+    env = env_for(f"object={name}", start=path[0])
+    run(env, path)
+    assert env.task.failure is None, env.task.failure_detail
+    assert env.task.raster.coverage(env.task.coverage) > 0.5
