@@ -113,7 +113,7 @@ class SpongeConfig:
 
     size: List[float] = field(default_factory=lambda: [0.105, 0.065, 0.020])
     count: List[int] = field(default_factory=lambda: [7, 5, 3])
-    young: float = 2e4
+    young: float = 5e4
     poisson: float = 0.2
     damping: float = 0.01
     mass: float = 0.02

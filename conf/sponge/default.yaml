@@ -3,7 +3,7 @@
 name: default
 size: [0.105, 0.065, 0.020]  # long edge x, short edge y, height z (metres)
 count: [7, 5, 3]             # grid vertices per axis (collision points)
-young: 2.0e4                 # Pa
+young: 5.0e4                 # Pa (2e4 inverts elements on steep rims)
 poisson: 0.2
 damping: 0.01
 mass: 0.02                   # kg

@@ -22,7 +22,7 @@ import logging
 import numpy as np
 from dm_control import composer, mjcf
 from dm_control.composer.observation import observable
-from scipy.spatial import Delaunay, cKDTree
+from scipy.spatial import ConvexHull, Delaunay, cKDTree
 from scipy.spatial.transform import Rotation, Slerp
 
 from cpp_rl.export import tool_frames
@@ -87,6 +87,7 @@ class WipingTask(composer.Task):
                             xyaxes=[1, 0, 0, 0, 0.65, 0.76])
         self.set_timesteps(control_timestep=self.sim.control_step,
                            physics_timestep=self.sim.physics_step)
+        self._hull_planes = [ConvexHull(v).equations for v, _ in hulls]
         # Pixel lookup for the contact patches: a k-d tree over the valid pixels' 3D points.
         self._valid_idx = np.flatnonzero(self.raster.valid.ravel())
         self._pixel_tree = cKDTree(self.raster.position.reshape(-1, 3)[self._valid_idx])
@@ -313,18 +314,13 @@ class WipingTask(composer.Task):
             self._fail("inverted_element", f"{int(flipped.sum())} of {len(flipped)} tetrahedra "
                        f"inverted")
             return self.failure
-        # Penetration: MuJoCo's own contact depth into the hulls, and vertices that went
-        # through the surface (beneath an ROI point away from the border, where "beneath" is
-        # unambiguous; a vertex hanging past the rim is not beneath anything).
+        # Penetration: MuJoCo's own contact depth, and how deep a sponge vertex sits inside the
+        # collision geometry (the union of the convex hulls: inside a hull means behind all of
+        # its face planes).
         n = d.ncon
-        dist = np.asarray(d.contact.dist[:n])
-        deepest = float(-dist.min()) if n else 0.0
-        uv, face, gap = self.uvmap.inverse(verts)
-        inner = ~self.uvmap.virtual[face] & (self._border_distance(uv) > 0.1)
-        normal = self.uvmap.normal(uv)
-        below = np.einsum("ij,ij->i", verts - self.uvmap.point(uv), normal)
-        through = float(np.where(inner & (below < 0), gap, 0.0).max())
-        depth = max(deepest, through)
+        deepest = float(-np.asarray(d.contact.dist[:n]).min()) if n else 0.0
+        inside = self.hull_depth(verts)
+        depth = max(deepest, float(inside.max()) if len(inside) else 0.0)
         if depth > self.sim.max_penetration:
             self._fail("penetration", f"a sponge vertex is {depth * 1e3:.1f} mm into the "
                        f"target")
@@ -338,11 +334,12 @@ class WipingTask(composer.Task):
             self._fail("tracking", f"handle {err * 1e3:.1f} mm / {ang:.0f} deg from its target")
         return self.failure
 
-    def _border_distance(self, uv: np.ndarray) -> np.ndarray:
-        """UV distance to the border of the domain (square or disk). (k,)."""
-        if self.uvmap.shape == "disk":
-            return 1.0 - np.linalg.norm(uv, axis=1)
-        return 1.0 - np.abs(uv).max(axis=1)
+    def hull_depth(self, points: np.ndarray) -> np.ndarray:
+        """How deep each point (k, 3) lies inside the union of the hulls (0 outside). (k,)."""
+        # equations: (n_planes, 4) outward unit normal and offset per hull, n.p + d <= 0 inside
+        signed = np.stack([(points @ eq[:, :3].T + eq[:, 3]).max(axis=1)
+                           for eq in self._hull_planes], axis=1)  # (k, hulls) max plane dist
+        return np.maximum(-signed.min(axis=1), 0.0)
 
     def _tet_volumes(self, physics: mjcf.Physics) -> np.ndarray:
         """Signed volumes (m^3) of the sponge's tetrahedra. (n_elem,)."""
