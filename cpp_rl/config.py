@@ -122,6 +122,8 @@ class SpongeConfig:
     handle_mass: float = 0.5
     handle_inertia: float = 2e-3
     pinned_length: float = 0.6  # fraction of the long edge held by the handle (ends can bend)
+    pinned_width: float = 1.0  # fraction of the short edge held by the handle
+    contact_timeconst: float = 0.005  # s, MuJoCo solref time constant of the sponge's contacts
     touch_margin: float = 0.002  # contacts this close (m) count as touching, without force
     dof: str = "quadratic"  # flexcomp dof: full (every vertex), quadratic or trilinear (interpolated)
     name: str = "default"
@@ -166,7 +168,9 @@ class ContactConfig:
     settle_time: float = 0.3
     contact_every: int = 10  # physics steps between contact reads
     contact_band: float = 0.004  # pixels within this of the contact layer (tool z) count
-    max_penetration: float = 0.015
+    max_penetration: float = 0.01
+    max_inverted_fraction: float = 0.02  # guard: more inverted tetrahedra fail the episode
+    max_inversion: float = 0.5  # guard: a tetrahedron below -0.5 x its rest volume fails it
     max_tracking_error: float = 0.02
     max_tracking_angle_deg: float = 30.0
     solver_iterations: int = 100

@@ -10,7 +10,9 @@ approach_height: 0.02     # each episode starts this far above the surface, then
 settle_time: 0.3          # s of pressing before the episode starts
 contact_every: 10         # physics steps between contact reads (10: once a control step)
 contact_band: 0.004       # raster pixels within this of the contact layer count as touched (m)
-max_penetration: 0.015    # guard: deeper contact or a vertex through the surface fails the episode (m)
+max_penetration: 0.01     # guard: a sponge vertex deeper inside the hulls fails the episode (m)
+max_inverted_fraction: 0.02  # guard: more than 2% of the sponge's tetrahedra inverted fails ...
+max_inversion: 0.5        # ... and so does one turned past -0.5 x its rest volume (0, 0: strict)
 max_tracking_error: 0.02  # guard: handle farther from its target (m) ...
 max_tracking_angle_deg: 30.0  # ... or turned farther than this fails the episode
 solver_iterations: 100

@@ -14,3 +14,4 @@ handle_inertia: 2.0e-3
 pinned_length: 0.6           # middle fraction of the long edge held by the handle
 dof: quadratic               # 3x3x3 interpolation nodes: bends without inverting (full: 1 node a vertex)
 touch_margin: 0.002          # contacts this close count as touching, without force (m)
+contact_timeconst: 0.005     # s, solref time constant of its contacts (0.02 sinks 2 cm into hulls)

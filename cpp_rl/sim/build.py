@@ -21,14 +21,20 @@ log = logging.getLogger(__name__)
 def collision_mesh(cfg: Config) -> tuple[Mesh, str]:
     """The object as a solid for collision: the cleaned (unrefined) mesh, wound towards the
     viewer; closed meshes as they are, open surfaces thickened by ``contact.solid_thickness``
-    below the wiped side, and meshes that cannot be thickened (non-manifold, cracked) left to
-    coacd's own manifold remeshing. Returns the mesh and which of the three was done."""
+    below the wiped side, and meshes that cannot be thickened (non-manifold, cracked, several
+    layers) left to coacd's own manifold remeshing. Returns the mesh and which of the three was done."""
     V, F = load_object_mesh(cfg.object, cfg.data_dir)
     mesh = clean_mesh(V, F, None)
     view = list(cfg.object.roi.view_dir)
-    mesh = orient_towards(mesh, view, visible_faces(mesh, view))
+    visible = visible_faces(mesh, view)
+    mesh = orient_towards(mesh, view, visible)
     if trimesh.Trimesh(mesh.vertices, mesh.faces, process=False).is_watertight:
         return mesh, "closed"
+    areas = mesh.face_areas
+    if areas[visible].sum() < 0.7 * areas.sum():
+        # Not a single layer seen from above (an open double-walled shell): thickening each
+        # layer would fill the space between them. coacd closes thin shells itself.
+        return mesh, "remeshed by coacd"
     try:
         v, f = solidify(mesh.vertices, mesh.faces, cfg.contact.solid_thickness)
         return Mesh(v, f, np.zeros(len(f), np.int64)), "thickened"

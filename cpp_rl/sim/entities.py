@@ -44,15 +44,20 @@ class Sponge(composer.Entity):
         # sponge face resting on the surface touches it even where it is not pressed.
         fc.contact.margin = spec.touch_margin
         fc.contact.gap = spec.touch_margin
+        # Contact stiffness: the default (time constant 20 ms) lets the light flex vertices sink
+        # centimetres into the hulls under a press.
+        fc.contact.solref = [spec.contact_timeconst, 1.0]
+        fc.contact.solimp = [0.95, 0.99, 0.001, 0.5, 2]
         # The handle holds the middle ``pinned_length`` of the top (z = 0, the handle side) so
         # the ends can bend into a curved surface. Pins index the grid's vertices (dof full) or
         # its interpolation nodes (3 x 3 x 3 for quadratic, 2 x 2 x 2 for trilinear); either
         # way point (ix, iy, iz) has id (ix * ny + iy) * nz + iz.
         gx, gy, gz = {"full": (nx, ny, nz), "quadratic": (3, 3, 3),
                       "trilinear": (2, 2, 2)}[spec.dof]
-        x = np.linspace(-0.5, 0.5, gx)
-        held = np.flatnonzero(np.abs(x) <= spec.pinned_length / 2 + 1e-9)
-        fc.add("pin", id=[(int(ix) * gy + iy) * gz for ix in held for iy in range(gy)])
+        x, y = np.linspace(-0.5, 0.5, gx), np.linspace(-0.5, 0.5, gy)
+        held_x = np.flatnonzero(np.abs(x) <= spec.pinned_length / 2 + 1e-9)
+        held_y = np.flatnonzero(np.abs(y) <= spec.pinned_width / 2 + 1e-9)
+        fc.add("pin", id=[(int(ix) * gy + int(iy)) * gz for ix in held_x for iy in held_y])
         self._flexcomp = fc
 
     @property

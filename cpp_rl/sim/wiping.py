@@ -14,6 +14,9 @@ touched. The coverage raster is the union over the episode, holes pre-covered.
 
 A stability guard ends the episode with ``sim_failure`` set to the cause (``nan``,
 ``inverted_element``, ``penetration``, ``tracking``) instead of crashing or returning garbage.
+Inverted elements are counted every step (``inverted_elements``); up to
+``max_inverted_fraction`` of them, none turned beyond ``max_inversion`` of its rest volume, are
+tolerated (set both to 0 for the strict guard).
 """
 
 from __future__ import annotations
@@ -28,7 +31,9 @@ from scipy.spatial.transform import Rotation, Slerp
 from cpp_rl.export import tool_frames
 from cpp_rl.geometry.objects import Geometry
 from cpp_rl.config import ContactConfig, SpongeConfig
+from cpp_rl.geometry.raster import uv_to_pixel
 from cpp_rl.sim.entities import Sponge, TargetObject
+from cpp_rl.sim.hulls import protrusion
 
 log = logging.getLogger(__name__)
 
@@ -88,6 +93,12 @@ class WipingTask(composer.Task):
         self.set_timesteps(control_timestep=self.sim.control_step,
                            physics_timestep=self.sim.physics_step)
         self._hull_planes = [ConvexHull(v).equations for v, _ in hulls]
+        # coacd hulls stand 1-5 mm proud of the true surface; the press depth is measured from
+        # the hulls (what the sponge actually meets), so each pixel knows how far they stick out.
+        r = self.raster
+        lift = np.zeros(r.valid.shape)
+        lift[r.valid] = protrusion(hulls, r.position[r.valid], r.normal[r.valid])
+        self.hull_lift = np.clip(lift, 0.0, None)
         # Pixel lookup for the contact patches: a k-d tree over the valid pixels' 3D points.
         self._valid_idx = np.flatnonzero(self.raster.valid.ravel())
         self._pixel_tree = cKDTree(self.raster.position.reshape(-1, 3)[self._valid_idx])
@@ -115,6 +126,8 @@ class WipingTask(composer.Task):
                 lambda p: np.array([self.contact_count], np.int32)),
             "normal_force": observable.Generic(
                 lambda p: np.array([self.normal_force], np.float32)),
+            "inverted_elements": observable.Generic(
+                lambda p: np.array([self.inverted_elements], np.int32)),
             "sim_failure": observable.Generic(
                 lambda p: np.array([self.failure is not None], np.uint8)),
         }
@@ -131,6 +144,8 @@ class WipingTask(composer.Task):
         self.failure: str | None = None
         self.failure_detail = ""
         self.other_contacts = 0  # contacts not between the sponge and the hulls (should be 0)
+        self.inverted_elements = 0
+        self.max_inverted_elements = 0
         self._substep = 0
 
     def initialize_episode(self, physics: mjcf.Physics, random_state: np.random.RandomState
@@ -138,7 +153,7 @@ class WipingTask(composer.Task):
         self._reset_state()
         pos, quat = self.mocap_target(self.start, lift=self.sim.approach_height)
         self._set_handle(physics, pos, quat)
-        self._rest_sign = self._tet_volumes(physics) > 0  # MuJoCo may wind tets either way
+        self._rest_volume = self._tet_volumes(physics)  # signed: MuJoCo may wind tets either way
         self._from, self._to = (pos, quat), self.mocap_target(self.start)
         # Press: move down over settle_time, then hold, without counting coverage.
         n = max(1, int(round(self.sim.settle_time / self.sim.physics_step)))
@@ -201,11 +216,13 @@ class WipingTask(composer.Task):
 
     def mocap_target(self, pose: np.ndarray, lift: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Handle position (3,) and quaternion (4, wxyz) that press the sponge's bottom
-        ``press_depth`` into the surface at ``pose``; ``lift`` raises it along the normal."""
+        ``press_depth`` into the collision surface (the hulls) at ``pose``; ``lift`` raises it
+        along the normal."""
         pose = np.asarray(pose, np.float64)
         rot = self.tool_rotation(pose)
         contact = self.uvmap.point(pose[None, :2])[0]
-        depth = self.sim.press_depth - lift
+        i, j = uv_to_pixel(pose[None, :2], self.raster.resolution)[0]
+        depth = self.sim.press_depth - lift - self.hull_lift[i, j]
         pos = contact + rot[:, 2] * (depth - self.sponge_spec.thickness)
         q = Rotation.from_matrix(rot).as_quat()  # xyzw
         return pos, np.array([q[3], q[0], q[1], q[2]])
@@ -309,18 +326,22 @@ class WipingTask(composer.Task):
             self._fail("nan", "NaN or inf in the state")
             return self.failure
         verts = np.asarray(d.flexvert_xpos)
-        flipped = (self._tet_volumes(physics) > 0) != self._rest_sign
-        if flipped.any():
+        # Inverted elements: a tetrahedron whose signed volume changed sign. A few small folds
+        # (MuJoCo's quadratic sponge buckles a little beside the handle under strong compression)
+        # are tolerated and counted; many, or one turned far inside out, end the episode.
+        ratio = self._tet_volumes(physics) / self._rest_volume
+        flipped = ratio < 0
+        self.inverted_elements = int(flipped.sum())
+        self.max_inverted_elements = max(self.max_inverted_elements, self.inverted_elements)
+        if (flipped.mean() > self.sim.max_inverted_fraction
+                or ratio.min() < -self.sim.max_inversion):
             self._fail("inverted_element", f"{int(flipped.sum())} of {len(flipped)} tetrahedra "
-                       f"inverted")
+                       f"inverted (worst at {ratio.min():.2f} of its rest volume)")
             return self.failure
-        # Penetration: MuJoCo's own contact depth, and how deep a sponge vertex sits inside the
-        # collision geometry (the union of the convex hulls: inside a hull means behind all of
-        # its face planes).
-        n = d.ncon
-        deepest = float(-np.asarray(d.contact.dist[:n]).min()) if n else 0.0
-        inside = self.hull_depth(verts)
-        depth = max(deepest, float(inside.max()) if len(inside) else 0.0)
+        # Penetration: how deep a sponge vertex sits inside the collision geometry (the union of
+        # the convex hulls: inside a hull means behind all of its face planes). MuJoCo's contact
+        # distance of flex elements overstates it (it reports element-hull overlaps).
+        depth = float(self.hull_depth(verts).max())
         if depth > self.sim.max_penetration:
             self._fail("penetration", f"a sponge vertex is {depth * 1e3:.1f} mm into the "
                        f"target")

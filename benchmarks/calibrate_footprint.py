@@ -1,0 +1,331 @@
+"""Calibrate the footprint contact model against the MuJoCo still press (simulation of record).
+
+    python benchmarks/calibrate_footprint.py [--poses 200] [--objects bowl1 ... bowl10]
+        [--json FILE] [--seed 0] [--cache DIR]
+
+1. Random poses over the objects (uv uniform in [-0.7, 0.7]^2, heading uniform; the same poses
+   for the same seed), each pressed still in MuJoCo (reset at the pose, one control step);
+   presses with ``task.failure`` set are dropped (and counted) and replaced by the next pose.
+   The touched masks are cached in ``--cache`` (default: ``<json stem>_masks/`` next to the
+   JSON, else ``/tmp/cpp_rl_footprint``), so a re-run skips the simulation.
+2. The poses are split per object into a fit half (even) and a held-out half (odd).
+   :class:`~cpp_rl.contact.footprint.FootprintParams` (margins, bands, min_cos) are fitted on
+   the fit half by coordinate descent over grids, maximising the mean IoU with a penalty when
+   the mean area ratio leaves 1 +- 3 %.
+3. Reported on the fit half, the held-out half and all: mean / median IoU (area-weighted with
+   ``raster.area``), area ratio (footprint touched area / MuJoCo touched area) mean and std,
+   per-object mean IoU; and the model's speed (``contact_steps_per_s``: poses per second of
+   ``touched`` at N = 1, 16, 64, 256 on the procedural bowl, R = 128, one thread).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import os
+import sys
+import time
+import zlib
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from hydra import compose, initialize_config_dir  # noqa: E402
+from omegaconf import OmegaConf  # noqa: E402
+from tqdm import tqdm  # noqa: E402
+
+from cpp_rl.config import CONF_DIR, to_container  # noqa: E402
+from cpp_rl.contact.footprint import (FootprintContact, FootprintParams, footprint_mask,  # noqa: E402
+                                      half_extent)
+from cpp_rl.geometry.objects import build_geometry  # noqa: E402
+from cpp_rl.io import digest  # noqa: E402
+
+SPONGE_OBJECTS = [f"bowl{i}" for i in range(1, 11)]
+MAX_ATTEMPTS = 4  # poses drawn per kept pose at most
+# Coordinate-descent grids (metres, cosine).
+GRIDS = {
+    "margin_x": np.round(np.arange(-0.006, 0.0121, 0.001), 4),
+    "margin_y": np.round(np.arange(-0.006, 0.0121, 0.001), 4),
+    "band_above": np.array([0.005, 0.01, 0.015, 0.02, 0.025, 0.03, 0.04, 0.05, 0.06, 0.08]),
+    "band_below": np.round(np.arange(0.0, 0.0121, 0.001), 4),
+    "min_cos": np.array([-1.0, 0.0, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9]),
+    "sag": np.round(np.arange(0.0, 0.0201, 0.0025), 4),
+}
+# After the descent, each of these moves to its most conservative grid value that costs at most
+# PREFER_TOL of the objective: +1 prefers larger values, -1 smaller.
+PREFER = {"min_cos": +1, "band_above": -1, "band_below": -1, "sag": -1}
+PREFER_TOL = 1e-3
+RATIO_TOL = 0.03  # no penalty while |mean area ratio - 1| <= this
+RATIO_WEIGHT = 2.0
+
+
+def compose_cfg(*overrides: str):
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        return OmegaConf.to_object(compose(config_name="config", overrides=list(overrides)))
+
+
+def candidate_poses(name: str, seed: int, n: int) -> np.ndarray:
+    """The object's pose sequence (n, 3): uv in [-0.7, 0.7]^2, heading in [-pi, pi)."""
+    rng = np.random.default_rng([seed, zlib.crc32(name.encode())])
+    x = rng.uniform(size=(n, 3))
+    return np.c_[-0.7 + 1.4 * x[:, :2], -np.pi + 2 * np.pi * x[:, 2]]
+
+
+def collect(name: str, quota: int, seed: int, cache: Path, bar: tqdm) -> dict:
+    """MuJoCo still-press masks of ``quota`` sane poses of one object (cached).
+
+    Returns dict with ``geometry``, ``poses`` (n, 3), ``masks`` (n, R, R) bool (kept only),
+    ``dropped`` (list of (pose, failure)), ``sim_s`` (seconds simulated this run).
+    """
+    cfg = compose_cfg(f"object={name}")
+    geometry = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
+    key = digest(seed, to_container(cfg.object), to_container(cfg.uv), to_container(cfg.sponge),
+                 to_container(cfg.contact), cfg.seed)
+    file = cache / f"masks-{name}-{key}.npz"
+    cand = candidate_poses(name, seed, MAX_ATTEMPTS * quota)
+    R = geometry.raster.resolution
+    done: dict[int, tuple[str, np.ndarray]] = {}
+    if file.is_file():
+        z = np.load(file)
+        for i, f, m in zip(z["index"], z["failure"], z["masks"]):
+            done[int(i)] = (str(f), m)
+    env, sim_s, kept, i = None, 0.0, [], 0
+    while len(kept) < quota and i < len(cand):
+        if i not in done:
+            if env is None:
+                from cpp_rl.sim.build import make_environment
+
+                env = make_environment(cfg, geometry, start=cand[i])
+            t = time.perf_counter()
+            env.task.start = cand[i].copy()
+            env.reset()
+            env.step(cand[i].astype(np.float32))
+            sim_s += time.perf_counter() - t
+            task = env.task
+            done[i] = (task.failure or "", task.touched & geometry.raster.valid)
+            bar.update(1)
+        if not done[i][0]:
+            kept.append(i)
+        i += 1
+    if sim_s:
+        cache.mkdir(parents=True, exist_ok=True)
+        idx = sorted(done)
+        tmp = file.with_suffix(".tmp.npz")
+        np.savez_compressed(tmp, index=np.array(idx), failure=np.array([done[j][0] for j in idx]),
+                            masks=np.stack([done[j][1] for j in idx]).reshape(-1, R, R),
+                            poses=cand[idx])
+        os.replace(tmp, file)
+    dropped = [(cand[j].tolist(), done[j][0]) for j in range(i) if done[j][0]]
+    return dict(geometry=geometry, poses=cand[kept], masks=np.stack([done[j][1] for j in kept]),
+                dropped=dropped, sim_s=sim_s)
+
+
+# --------------------------------------------------------------------------- scoring
+
+
+def scores(pred: torch.Tensor, ref: torch.Tensor, area: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Area-weighted IoU and area ratio per pose. pred, ref (P, M) bool; area (P, M) m^2."""
+    inter = (area * (pred & ref)).sum(1)
+    union = (area * (pred | ref)).sum(1)
+    a_ref = (area * ref).sum(1)
+    return {"iou": inter / union.clamp_min(1e-12),
+            "ratio": (area * pred).sum(1) / a_ref.clamp_min(1e-12)}
+
+
+def objective(iou: torch.Tensor, ratio: torch.Tensor) -> float:
+    dev = abs(float(ratio.mean()) - 1.0)
+    return float(iou.mean()) - RATIO_WEIGHT * max(0.0, dev - RATIO_TOL)
+
+
+def fit(q: torch.Tensor, valid: torch.Tensor, down_x: torch.Tensor, ref: torch.Tensor,
+        area: torch.Tensor, size, start: FootprintParams, rounds: int = 5
+        ) -> tuple[FootprintParams, float]:
+    """Coordinate descent of the objective over :data:`GRIDS` (fit poses only), then the
+    :data:`PREFER` step."""
+    def evaluate(params: FootprintParams) -> float:
+        pred = footprint_mask(q, valid, half_extent(size, params), params, down_x)
+        s = scores(pred, ref, area)
+        return objective(s["iou"], s["ratio"])
+
+    best, best_val = start, evaluate(start)
+    for _ in range(rounds):
+        improved = False
+        for name, grid in GRIDS.items():
+            for value in grid:
+                try:
+                    cand = dataclasses.replace(best, **{name: float(value)})
+                except Exception:  # invalid combination (e.g. an empty band)
+                    continue
+                val = evaluate(cand)
+                if val > best_val + 1e-6:
+                    best, best_val, improved = cand, val, True
+        if not improved:
+            break
+    for name, sign in PREFER.items():
+        for value in sorted(GRIDS[name], key=lambda v: -sign * v):
+            try:
+                cand = dataclasses.replace(best, **{name: float(value)})
+            except Exception:
+                continue
+            val = evaluate(cand)
+            if val >= best_val - PREFER_TOL:
+                best, best_val = cand, val
+                break
+    return best, best_val
+
+
+def summary(iou: np.ndarray, ratio: np.ndarray) -> dict:
+    return {"n_poses": int(len(iou)), "mean_iou": float(iou.mean()),
+            "median_iou": float(np.median(iou)), "area_ratio_mean": float(ratio.mean()),
+            "area_ratio_std": float(ratio.std())}
+
+
+def speed(params: FootprintParams, sizes=(1, 16, 64, 256), seconds: float = 1.0) -> dict:
+    """Poses per second of ``touched`` on the procedural bowl, R = 128, one thread."""
+    cfg = compose_cfg("object=bowl_procedural")
+    g = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
+    backend = FootprintContact([g.raster], [g.uvmap], tuple(cfg.sponge.size), params, threads=1)
+    rng = np.random.default_rng(0)
+    out = {}
+    for n in sizes:
+        k = torch.zeros(n, dtype=torch.long)
+        p = torch.as_tensor(np.c_[rng.uniform(-0.7, 0.7, (n, 2)), rng.uniform(-np.pi, np.pi, n)],
+                            dtype=torch.float32)
+        backend.touched(k, p)
+        calls, t0 = 0, time.perf_counter()
+        while time.perf_counter() - t0 < seconds:
+            backend.touched(k, p)
+            calls += 1
+        out[str(n)] = calls * n / (time.perf_counter() - t0)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--poses", type=int, default=200, help="kept poses over all objects")
+    p.add_argument("--objects", nargs="*", default=SPONGE_OBJECTS)
+    p.add_argument("--json", default=None)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--cache", default=None, help="folder of the cached MuJoCo masks")
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.ERROR)
+    t_start = time.perf_counter()
+    if args.cache:
+        cache = Path(args.cache)
+    elif args.json:
+        cache = Path(args.json).with_name(Path(args.json).stem + "_masks")
+    else:
+        cache = Path("/tmp/cpp_rl_footprint")
+    K = len(args.objects)
+    quotas = [args.poses // K + (i < args.poses % K) for i in range(K)]
+
+    # 1. MuJoCo masks
+    data = []
+    with tqdm(total=sum(quotas), desc="mujoco presses", unit="press", file=sys.stderr) as bar:
+        for name, quota in zip(args.objects, quotas):
+            data.append(collect(name, quota, args.seed, cache, bar))
+    sim_s = sum(d["sim_s"] for d in data)
+    dropped = {n: d["dropped"] for n, d in zip(args.objects, data) if d["dropped"]}
+    n_dropped = sum(len(v) for v in dropped.values())
+    print(f"{sum(len(d['poses']) for d in data)} presses kept, {n_dropped} dropped "
+          f"(task.failure: {sorted({f for v in dropped.values() for _, f in v}) or 'none'}); "
+          f"{sim_s:.0f} s simulated this run (cache: {cache})")
+
+    # 2. features of every pose's pixels, fit / held-out split
+    cfg = compose_cfg()
+    size = tuple(cfg.sponge.size)
+    start = FootprintParams(margin_x=0.0, margin_y=0.0, band_above=0.03, band_below=0.002,
+                            min_cos=0.0, press_depth=float(cfg.contact.press_depth), sag=0.0)
+    backend = FootprintContact([d["geometry"].raster for d in data],
+                               [d["geometry"].uvmap for d in data], size, start)
+    obj = torch.cat([torch.full((len(d["poses"]),), i, dtype=torch.long)
+                     for i, d in enumerate(data)])
+    rank = torch.cat([torch.arange(len(d["poses"])) for d in data])
+    poses = torch.as_tensor(np.concatenate([d["poses"] for d in data]), dtype=torch.float32)
+    M = backend.resolution ** 2
+    q, valid, down_x = backend.tool_coordinates(obj, poses, dtype=torch.float32)
+    q, valid, down_x = q.view(len(obj), M, 4), valid.view(len(obj), M), down_x.view(-1, 1)
+    ref = torch.as_tensor(np.concatenate([d["masks"] for d in data])).view(len(obj), M)
+    areas = torch.stack([torch.as_tensor(d["geometry"].raster.area, dtype=torch.float32).ravel()
+                         for d in data])[obj]
+    fit_sel, held_sel = rank % 2 == 0, rank % 2 == 1
+
+    # 3. fit
+    t_fit = time.perf_counter()
+    params, _ = fit(q[fit_sel], valid[fit_sel], down_x[fit_sel], ref[fit_sel], areas[fit_sel],
+                    size, start)
+    fit_s = time.perf_counter() - t_fit
+    pred = footprint_mask(q, valid, half_extent(size, params), params, down_x)
+    s = {k: v.numpy().astype(np.float64) for k, v in scores(pred, ref, areas).items()}
+    no_sag = dataclasses.replace(params, sag=0.0)
+    s_no_sag = scores(footprint_mask(q, valid, half_extent(size, no_sag), no_sag, down_x), ref,
+                      areas)
+    default = footprint_mask(q, valid, half_extent(size, FootprintParams()), FootprintParams(),
+                             down_x)
+    s_def = {k: v.numpy().astype(np.float64) for k, v in scores(default, ref, areas).items()}
+    fit_np, held_np, obj_np = fit_sel.numpy(), held_sel.numpy(), obj.numpy()
+    result = {
+        **summary(s["iou"], s["ratio"]),
+        "fit": summary(s["iou"][fit_np], s["ratio"][fit_np]),
+        "held_out": summary(s["iou"][held_np], s["ratio"][held_np]),
+        "per_object": {name: {"n_poses": int((obj_np == i).sum()),
+                              "mean_iou": float(s["iou"][obj_np == i].mean()),
+                              "held_out_mean_iou": float(s["iou"][(obj_np == i) & held_np].mean())
+                              if ((obj_np == i) & held_np).any() else None,
+                              "area_ratio_mean": float(s["ratio"][obj_np == i].mean()),
+                              "dropped": len(dropped.get(name, []))}
+                       for i, name in enumerate(args.objects)},
+        "params": params.as_dict(),
+        "default_params": FootprintParams().as_dict(),
+        "default_params_mean_iou": float(s_def["iou"].mean()),
+        "no_sag_held_out_mean_iou": float(s_no_sag["iou"][held_sel].mean()),
+        "default_params_area_ratio_mean": float(s_def["ratio"].mean()),
+        "n_dropped": n_dropped,
+        "dropped": {n: [[round(x, 4) for x in pose] + [f] for pose, f in v]
+                    for n, v in dropped.items()},
+        "iou_weighting": "raster.area",
+        "seed": args.seed,
+        "objects": args.objects,
+    }
+    result["contact_steps_per_s"] = speed(params)
+    result["sim_seconds"] = sim_s
+    result["fit_seconds"] = fit_s
+    result["seconds"] = time.perf_counter() - t_start
+
+    # 4. report
+    print("\nfitted FootprintParams: " + ", ".join(f"{k}={v:g}" for k, v in
+                                                   result["params"].items()))
+    print(f"\n| object | poses | dropped | mean IoU | held-out IoU | area ratio |")
+    print("|---|---|---|---|---|---|")
+    for name, r in result["per_object"].items():
+        held = "-" if r["held_out_mean_iou"] is None else f"{r['held_out_mean_iou']:.3f}"
+        print(f"| {name} | {r['n_poses']} | {r['dropped']} | {r['mean_iou']:.3f} | {held} | "
+              f"{r['area_ratio_mean']:.3f} |")
+    print("\n| split | poses | mean IoU | median IoU | area ratio mean | area ratio std |")
+    print("|---|---|---|---|---|---|")
+    for label, r in (("fit", result["fit"]), ("held-out", result["held_out"]), ("all", result)):
+        print(f"| {label} | {r['n_poses']} | {r['mean_iou']:.3f} | {r['median_iou']:.3f} | "
+              f"{r['area_ratio_mean']:.3f} | {r['area_ratio_std']:.3f} |")
+    print(f"held-out mean IoU without the sag term: {result['no_sag_held_out_mean_iou']:.3f}")
+    print(f"current FootprintParams() defaults: mean IoU {result['default_params_mean_iou']:.3f}, "
+          f"area ratio {result['default_params_area_ratio_mean']:.3f}")
+    print("contact_steps_per_s (poses/s, bowl_procedural, R=128, 1 thread): "
+          + ", ".join(f"N={n}: {v:.0f}" for n, v in result["contact_steps_per_s"].items()))
+    ok_iou, ok_ratio = result["held_out"]["mean_iou"] >= 0.8, abs(result["area_ratio_mean"] - 1) <= 0.1
+    print(f"targets: held-out mean IoU >= 0.8: {'met' if ok_iou else 'MISSED'}; "
+          f"area ratio within 10 %: {'met' if ok_ratio else 'MISSED'}")
+    print(f"time: {result['seconds']:.0f} s (simulation {sim_s:.0f} s, fit {fit_s:.1f} s)")
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        with open(args.json, "w") as fh:
+            json.dump(result, fh, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

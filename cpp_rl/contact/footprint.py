@@ -1,0 +1,452 @@
+"""Batched geometric contact model: the pressed sponge's footprint on UV rasters (torch).
+
+A pixel of an object's UV raster is touched by the sponge pressed at a UV pose ``(u, v, h)`` if
+its surface point, in the tool frame of that pose (:func:`cpp_rl.export.tool_frames`: x along
+the long edge, y along the motion, z into the surface, origin at the contact point S(u, v)),
+
+- lies inside the sponge's rectangle: ``|x - sag * g_x| <= L/2 + margin_x`` and
+  ``|y| <= W/2 + margin_y``, where ``g_x`` is the component of gravity's direction (world -z)
+  along the tool's x (the MuJoCo sponge, pinned in the middle of its long edge, sags downhill);
+- lies near the pressed bottom: the bottom plane sits ``press_depth`` into the surface, and the
+  pixel's height above it, ``press_depth - z``, is in ``[-band_below, band_above]`` (a concave
+  surface rises into the compressed, bending sponge and is touched; a wall far above the sponge,
+  or a surface falling away below it, is not);
+- faces the sponge: ``n_pixel . n_tool >= min_cos``;
+- is valid (in the UV domain).
+
+The pose quantities are sampled on the raster itself: S and the normal bilinearly between pixel
+centres (the normal renormalised), the Jacobian dS/d(u, v) at the nearest pixel; the heading's
+3D direction is ``J (cos h, sin h)`` projected onto the tangent plane, as in ``tool_frames``.
+
+Each pose becomes a (4, 6) matrix ``A`` and offset ``b`` acting on the per-pixel features
+``f = [S_pixel, n_pixel]`` so that the four tests read ``max |A f - b| <= 1`` (invalid pixels
+carry a far-away position). Two exact evaluations, picked per call (``mode="auto"``):
+
+- ``dense``: one GEMM per object present and chunk of poses over the whole raster (fastest when
+  the sponge is large against the object, as on the SPONGE bowls);
+- ``window``: only a square UV window around each pose, gathered by index arithmetic, batched
+  with ``bmm``. The window's side is computed once per object (:func:`safe_window`) so that it
+  holds every pixel that can be touched; it pays off on objects much larger than the sponge.
+
+:meth:`FootprintContact.touched_reference` is the plain float64 full-raster evaluation.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import math
+from dataclasses import asdict, dataclass
+from typing import Iterator, Sequence
+
+import numpy as np
+import torch
+
+from cpp_rl.errors import CppRLError
+from cpp_rl.geometry.raster import UVRaster, pixel_centers
+from cpp_rl.geometry.uv import UVMap
+
+_FAR = 1e9  # position (m) given to invalid pixels in the fast features: never inside
+_COS_SLACK = 1e-3  # the normal cosine test is min_cos <= cos <= 1 + slack (float rounding)
+WINDOW_COST = 5.0  # a gathered window pixel costs about this many dense GEMM pixels
+
+
+@dataclass(frozen=True)
+class FootprintParams:
+    """Parameters of the footprint model (metres; defaults calibrated against the MuJoCo
+    still press by ``benchmarks/calibrate_footprint.py``).
+
+    Attributes
+    ----------
+    margin_x : float
+        Added to the half long edge (tool x).
+    margin_y : float
+        Added to the half short edge (tool y, the motion direction).
+    band_above : float
+        Largest height of a touched pixel above the pressed bottom plane (towards the tool).
+    band_below : float
+        Largest depth of a touched pixel below the pressed bottom plane.
+    min_cos : float
+        Smallest cosine between the pixel's normal and the surface normal at the contact point.
+    press_depth : float
+        How far the bottom plane sits into the surface (``contact.press_depth``).
+    sag : float
+        Shift of the rectangle's centre along the tool x per unit of the gravity direction's
+        component along the tool x (m): the pressed sponge's free ends sag downhill.
+    """
+
+    margin_x: float = 0.004
+    margin_y: float = 0.004
+    band_above: float = 0.03
+    band_below: float = 0.004
+    min_cos: float = 0.5
+    press_depth: float = 0.003
+    sag: float = 0.0
+
+    def __post_init__(self) -> None:
+        values = self.as_dict()
+        if not all(math.isfinite(v) for v in values.values()):
+            raise CppRLError(f"FootprintParams must be finite, got {values}")
+        if self.band_above + self.band_below <= 0:
+            raise CppRLError(f"FootprintParams: band_above + band_below must be > 0, got "
+                             f"{self.band_above} + {self.band_below}")
+        if not -1.0 <= self.min_cos <= 1.0:
+            raise CppRLError(f"FootprintParams: min_cos must be in [-1, 1], got {self.min_cos}")
+
+    def as_dict(self) -> dict[str, float]:
+        return {k: float(v) for k, v in asdict(self).items()}
+
+
+def half_extent(sponge_size: Sequence[float], params: FootprintParams) -> tuple[float, float]:
+    """Half sides (m) of the touched rectangle along the tool's x (long edge) and y."""
+    return (0.5 * float(sponge_size[0]) + params.margin_x,
+            0.5 * float(sponge_size[1]) + params.margin_y)
+
+
+def reach(sponge_size: Sequence[float], params: FootprintParams) -> float:
+    """Largest 3D distance (m) from the contact point to a pixel the model can mark touched."""
+    hx, hy = half_extent(sponge_size, params)
+    hx += abs(params.sag)
+    z_max = max(abs(params.press_depth - params.band_above),
+                abs(params.press_depth + params.band_below))
+    return math.sqrt(max(hx, 0.0) ** 2 + max(hy, 0.0) ** 2 + z_max ** 2)
+
+
+def footprint_mask(q: torch.Tensor, valid: torch.Tensor, half: tuple[float, float],
+                   params: FootprintParams, down_x: torch.Tensor | float = 0.0) -> torch.Tensor:
+    """Classify pixels from their tool-frame coordinates (the model's definition).
+
+    Parameters
+    ----------
+    q : (..., 4) float
+        Per pixel: tool-frame x, y, z (z into the surface; metres, origin at S) and the cosine
+        between the pixel's normal and the tool normal.
+    valid : (...) bool
+    half : (hx, hy)
+        Half sides of the rectangle (:func:`half_extent`), metres.
+    params : FootprintParams
+    down_x : float or tensor broadcastable to ``q[..., 0]``
+        Gravity's direction (world -z) dotted with the tool x of each pose.
+
+    Returns
+    -------
+    (...) bool
+    """
+    height = params.press_depth - q[..., 2]  # above the pressed bottom plane
+    return (((q[..., 0] - params.sag * down_x).abs() <= half[0]) & (q[..., 1].abs() <= half[1])
+            & (height <= params.band_above) & (height >= -params.band_below)
+            & (q[..., 3] >= params.min_cos) & (q[..., 3] <= 1.0 + _COS_SLACK) & valid)
+
+
+def _pixel_jacobians(raster: UVRaster, uvmap: UVMap) -> np.ndarray:
+    """dS/d(u, v) (R, R, 3, 2) of every pixel: the face under its centre, clamped into the
+    domain for invalid pixels."""
+    face = raster.face.copy()
+    bad = face < 0
+    if bad.any():
+        face[bad], _, _ = uvmap.locate(pixel_centers(raster.resolution)[bad])
+    return uvmap.face_jacobians[face]
+
+
+_WINDOWS: dict[tuple, int] = {}
+
+
+def safe_window(raster: UVRaster, radius: float, stride: int = 4) -> int:
+    """Side (pixels, odd, at most R) of a square UV window, centred on a pose's pixel, that
+    holds every valid pixel within 3D distance ``radius`` (m) of the pose's contact point.
+
+    Poses are sampled at every ``stride``-th pixel centre; each sample's radius grows by the
+    largest 3D step between adjacent pixels in its neighbourhood times ``stride``, so that the
+    poses between samples (and the bilinear contact point) are covered too. Results are
+    memoised on the raster's content.
+    """
+    R = raster.resolution
+    pos = np.asarray(raster.position, np.float64)
+    key = (hashlib.sha1(pos.tobytes() + np.asarray(raster.valid).tobytes()).hexdigest(),
+           float(radius), int(stride))
+    if key in _WINDOWS:
+        return _WINDOWS[key]
+    step = np.zeros((R, R))
+    dr = np.linalg.norm(np.diff(pos, axis=0), axis=-1)
+    dc = np.linalg.norm(np.diff(pos, axis=1), axis=-1)
+    step[1:], step[:-1] = np.maximum(step[1:], dr), np.maximum(step[:-1], dr)
+    step[:, 1:], step[:, :-1] = np.maximum(step[:, 1:], dc), np.maximum(step[:, :-1], dc)
+    idx = np.unique(np.r_[np.arange(0, R, stride), R - 1])
+    pad = np.pad(step, stride, mode="edge")
+    local = np.max([pad[stride + idx[:, None] + a, stride + idx[None, :] + b]
+                    for a in range(-stride, stride + 1) for b in range(-stride, stride + 1)],
+                   axis=0).ravel()
+    vi, vj = np.nonzero(raster.valid)
+    half = 0
+    if len(vi):
+        si, sj = np.repeat(idx, len(idx)), np.tile(idx, len(idx))
+        # the locally smallest pixels (largest UV windows) first: an early exit once W = R
+        order = np.argsort(step[si, sj])
+        si, sj, local = si[order], sj[order], local[order]
+        target = torch.as_tensor(pos[vi, vj], dtype=torch.float32)
+        ti, tj = torch.as_tensor(vi, dtype=torch.int32), torch.as_tensor(vj, dtype=torch.int32)
+        centres = torch.as_tensor(pos[si, sj], dtype=torch.float32)
+        r = torch.as_tensor(radius + stride * local + 1e-6, dtype=torch.float32)
+        si, sj = torch.as_tensor(si, dtype=torch.int32), torch.as_tensor(sj, dtype=torch.int32)
+        with _threads(1):
+            for s in range(0, len(centres), 256):
+                near = torch.cdist(centres[s:s + 256], target) <= r[s:s + 256, None]  # (c, m)
+                cheb = torch.maximum((ti[None] - si[s:s + 256, None]).abs(),
+                                     (tj[None] - sj[s:s + 256, None]).abs())
+                half = max(half, int(torch.where(near, cheb, 0).max()))
+                if 2 * half + 1 >= R:
+                    break
+    half += stride // 2 + 1  # poses between samples; the bilinear cell
+    _WINDOWS[key] = w = int(min(2 * half + 1, R))
+    return w
+
+
+@contextlib.contextmanager
+def _threads(n: int | None) -> Iterator[None]:
+    old = torch.get_num_threads()
+    if n is None or n == old:
+        yield
+        return
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
+
+
+class FootprintContact:
+    """The footprint model as a :class:`cpp_rl.contact.ContactBackend`.
+
+    Parameters
+    ----------
+    rasters : list of UVRaster
+        One per object, all with the same resolution R.
+    uvmaps : list of UVMap
+        The objects' UV maps (for the Jacobians of invalid pixels).
+    sponge_size : (3,) float
+        Long edge, short edge, height, metres.
+    params : FootprintParams
+    device : str or torch.device
+    threads : int or None
+        torch intra-op threads inside :meth:`touched` (restored after); None: leave as is.
+        One thread is the fastest on 2 shared cores.
+    mode : {"auto", "dense", "window"}
+        How :meth:`touched` evaluates (the same result): ``auto`` picks the cheaper one per call.
+    chunk : int
+        Poses per GEMM in the dense evaluation (keeps the intermediates in cache).
+
+    Attributes
+    ----------
+    resolution : int
+    num_objects : int
+    windows : (K,) long
+        Each object's safe window side (pixels).
+    """
+
+    def __init__(self, rasters: Sequence[UVRaster], uvmaps: Sequence[UVMap],
+                 sponge_size: Sequence[float] = (0.105, 0.065, 0.02),
+                 params: FootprintParams = FootprintParams(), device: str | torch.device = "cpu",
+                 threads: int | None = 1, mode: str = "auto", chunk: int = 8) -> None:
+        if len(rasters) == 0 or len(rasters) != len(uvmaps):
+            raise CppRLError(f"FootprintContact needs one UV map per raster, got {len(rasters)} "
+                             f"rasters and {len(uvmaps)} maps; pass matching non-empty lists")
+        res = {r.resolution for r in rasters}
+        if len(res) != 1:
+            raise CppRLError(f"all rasters must have the same resolution, got {sorted(res)}; "
+                             f"build every object with the same uv.resolution")
+        if len(sponge_size) != 3 or min(sponge_size) <= 0:
+            raise CppRLError(f"sponge_size must be three positive lengths (m), got "
+                             f"{list(sponge_size)}")
+        if mode not in ("auto", "dense", "window"):
+            raise CppRLError(f"unknown footprint mode '{mode}'; use auto, dense or window")
+        self.resolution = R = res.pop()
+        self.num_objects = len(rasters)
+        self.sponge_size = tuple(float(s) for s in sponge_size)
+        self.params = params
+        self.device = torch.device(device)
+        self.threads, self.mode, self.chunk = threads, mode, max(1, int(chunk))
+        self.half = half_extent(self.sponge_size, params)
+        pos = np.stack([r.position for r in rasters]).reshape(-1, 3)
+        nrm = np.stack([r.normal for r in rasters]).reshape(-1, 3)
+        valid = np.stack([r.valid for r in rasters]).ravel()
+        jac = np.stack([_pixel_jacobians(r, m) for r, m in zip(rasters, uvmaps)])
+        dev = self.device
+        f64 = dict(dtype=torch.float64, device=dev)
+        self._pos64 = torch.as_tensor(pos, **f64)  # (K*R*R, 3)
+        self._nrm64 = torch.as_tensor(nrm, **f64)
+        self._jac64 = torch.as_tensor(jac.reshape(-1, 3, 2), **f64)
+        self._valid = torch.as_tensor(valid, device=dev)
+        fast = np.hstack([np.where(valid[:, None], pos, _FAR), np.where(valid[:, None], nrm, 0)])
+        self._feat = torch.as_tensor(fast, dtype=torch.float32, device=dev)  # (K*R*R, 6)
+        self._featT = self._feat.view(self.num_objects, R * R, 6).transpose(1, 2).contiguous()
+        radius = reach(self.sponge_size, params)
+        self.windows = torch.tensor([safe_window(r, radius) for r in rasters], dtype=torch.long)
+
+    # ------------------------------------------------------------------ input
+    def _check(self, object_index, poses) -> tuple[torch.Tensor, torch.Tensor]:
+        k = torch.as_tensor(object_index, device=self.device)
+        p = torch.as_tensor(poses, device=self.device)
+        if k.ndim != 1 or p.shape != (len(k), 3):
+            raise CppRLError(f"object_index has shape {tuple(k.shape)} and poses "
+                             f"{tuple(p.shape)}; pass (N,) indices and (N, 3) poses (u, v, "
+                             f"heading)")
+        if k.dtype.is_floating_point or k.dtype.is_complex or k.dtype == torch.bool:
+            raise CppRLError(f"object_index has dtype {k.dtype}; pass integer (long) indices")
+        if not (p.dtype.is_floating_point or p.dtype.is_complex):
+            p = p.double()
+        if len(k) and (int(k.min()) < 0 or int(k.max()) >= self.num_objects):
+            raise CppRLError(f"object_index out of range: got {int(k.min())}..{int(k.max())} "
+                             f"for {self.num_objects} objects; pass indices in 0.."
+                             f"{self.num_objects - 1}")
+        if p.is_complex() or not bool(torch.isfinite(p).all()):
+            raise CppRLError("poses contain NaN or inf; pass finite real (u, v, heading) poses")
+        return k.long(), p.to(torch.float64)
+
+    # ------------------------------------------------------------------ pose frames
+    def _frames(self, k: torch.Tensor, p: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Contact points S (N, 3) and tool frames T (N, 3, 3) (columns x, y, z), float64,
+        sampled on the raster."""
+        R = self.resolution
+        base = k * (R * R)
+        uv = (p[:, :2].clamp(-1.0, 1.0) + 1.0) * (0.5 * R)  # pixel units, 0 at the edge
+        cont = uv - 0.5  # pixel-centre coordinates
+        lo = cont.floor().clamp(0, R - 2)
+        f = (cont - lo).clamp(0.0, 1.0)
+        c00 = base + lo[:, 1].long() * R + lo[:, 0].long()
+        corners = torch.stack([c00, c00 + 1, c00 + R, c00 + R + 1], dim=1)  # (N, 4)
+        fu, fv = f[:, 0:1], f[:, 1:2]
+        w = torch.cat([(1 - fu) * (1 - fv), fu * (1 - fv), (1 - fu) * fv, fu * fv], dim=1)
+        s = torch.einsum("nc,ncd->nd", w, self._pos64[corners])
+        n = torch.einsum("nc,ncd->nd", w, self._nrm64[corners])
+        n = n / n.norm(dim=1, keepdim=True)
+        near = uv.floor().clamp(0, R - 1).long()
+        J = self._jac64[base + near[:, 1] * R + near[:, 0]]  # (N, 3, 2)
+        h = p[:, 2]
+        t = torch.einsum("nij,nj->ni", J, torch.stack([h.cos(), h.sin()], dim=1))
+        t = t - (t * n).sum(dim=1, keepdim=True) * n
+        y = t / t.norm(dim=1, keepdim=True).clamp_min(1e-12)
+        z = -n
+        x = torch.linalg.cross(y, z, dim=1)
+        return s, torch.stack([x, y, z], dim=2)
+
+    def tool_frames(self, object_index: torch.Tensor, poses: torch.Tensor
+                    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The model's contact points S (N, 3) (m) and tool frames T (N, 3, 3) (columns
+        x, y, z in world coordinates), float64."""
+        return self._frames(*self._check(object_index, poses))
+
+    def _operators(self, s: torch.Tensor, T: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per pose ``A`` (N, 4, 6) and ``b`` (N, 4, 1), float32: a pixel with features
+        ``f = [S, n]`` is touched iff ``max |A f - b| <= 1``."""
+        p = self.params
+        z_mid = p.press_depth + 0.5 * (p.band_below - p.band_above)
+        z_half = 0.5 * (p.band_above + p.band_below)
+        c_mid, c_half = 0.5 * (1 + _COS_SLACK + p.min_cos), 0.5 * (1 + _COS_SLACK - p.min_cos)
+        scale = torch.tensor([1 / self.half[0], 1 / self.half[1], 1 / z_half],
+                             dtype=T.dtype, device=T.device)
+        N = len(s)
+        A = torch.zeros(N, 4, 6, dtype=T.dtype, device=T.device)
+        A[:, :3, :3] = T.transpose(1, 2) * scale[:, None]
+        A[:, 3, 3:] = -T[:, :, 2] / c_half  # the surface normal n = -z
+        b = torch.empty(N, 4, 1, dtype=T.dtype, device=T.device)
+        b[:, :3, 0] = torch.einsum("nd,ndc->nc", s, T) * scale
+        b[:, 0, 0] += p.sag * -T[:, 2, 0] / self.half[0]  # the sag along gravity (world -z)
+        b[:, 2, 0] += z_mid / z_half
+        b[:, 3, 0] = c_mid / c_half
+        return A.float(), b.float()
+
+    # ------------------------------------------------------------------ evaluation
+    def _dense(self, k: torch.Tensor, A: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        """Every pixel of each pose's object, one GEMM per object and chunk. (N, R*R) bool."""
+        N, M, c = len(k), self.resolution ** 2, self.chunk
+        out = torch.empty(N, M, dtype=torch.bool, device=self.device)
+        objects = [0] if self.num_objects == 1 else torch.unique(k).tolist()
+        for obj in objects:
+            sel = None if self.num_objects == 1 else torch.nonzero(k == obj).squeeze(1)
+            Ao, bo = (A, b) if sel is None else (A[sel], b[sel])
+            Ao, bo = Ao.reshape(-1, 6), bo.reshape(-1, 1)
+            n = len(Ao) // 4
+            res = out if sel is None else torch.empty(n, M, dtype=torch.bool, device=self.device)
+            for i in range(0, n, c):
+                q = torch.addmm(bo[4 * i:4 * (i + c)], Ao[4 * i:4 * (i + c)], self._featT[obj],
+                                beta=-1).abs_()
+                torch.le(q.view(-1, 4, M).amax(dim=1), 1.0, out=res[i:i + c])
+            if sel is not None:
+                out[sel] = res
+        return out
+
+    def _window(self, k: torch.Tensor, p: torch.Tensor, A: torch.Tensor, b: torch.Tensor,
+                W: int) -> torch.Tensor:
+        """Only a W x W pixel window around each pose. (N, R*R) bool."""
+        N, R, c = len(k), self.resolution, self.chunk
+        half = W // 2
+        centre = ((p[:, :2].clamp(-1.0, 1.0) + 1.0) * (0.5 * R)).floor().long().clamp(0, R - 1)
+        start = (centre - half).clamp(0, R - W)  # (N, 2): column, row
+        ar = torch.arange(W, device=self.device)
+        local = ((start[:, 1, None, None] + ar[None, :, None]) * R
+                 + start[:, 0, None, None] + ar[None, None, :]).view(N, W * W)
+        flat = local + (k * (R * R))[:, None]
+        hit = torch.empty(N, W * W, dtype=torch.bool, device=self.device)
+        for i in range(0, N, c):
+            f = self._feat[flat[i:i + c]]  # (c, W*W, 6)
+            q = torch.baddbmm(b[i:i + c], A[i:i + c], f.transpose(1, 2), beta=-1).abs_()
+            torch.le(q.amax(dim=1), 1.0, out=hit[i:i + c])
+        out = torch.zeros(N, R * R, dtype=torch.bool, device=self.device)
+        return out.scatter_(1, local, hit)
+
+    def touched(self, object_index: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:
+        """Pixels touched by the sponge pressed at each pose.
+
+        Parameters
+        ----------
+        object_index : (N,) long
+        poses : (N, 3) float
+            ``(u, v, heading)``, heading in radians (0 = +u); u, v are clamped to [-1, 1].
+
+        Returns
+        -------
+        (N, R, R) bool
+            Row = v, column = u; valid pixels only.
+        """
+        with _threads(self.threads), torch.no_grad():
+            k, p = self._check(object_index, poses)
+            N, R = len(k), self.resolution
+            if N == 0:
+                return torch.zeros(0, R, R, dtype=torch.bool, device=self.device)
+            A, b = self._operators(*self._frames(k, p))
+            W = int(self.windows.max() if self.num_objects == 1 else self.windows[k.cpu()].max())
+            use_window = (self.mode == "window"
+                          or (self.mode == "auto" and WINDOW_COST * W * W < R * R))
+            out = self._window(k, p, A, b, W) if use_window else self._dense(k, A, b)
+            return out.view(N, R, R)
+
+    # ------------------------------------------------------------------ reference, calibration
+    def tool_coordinates(self, object_index: torch.Tensor, poses: torch.Tensor,
+                         dtype: torch.dtype = torch.float64
+                         ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Every pixel in the tool frame of each pose (full raster; slow).
+
+        Returns
+        -------
+        q : (N, R, R, 4) float
+            Tool-frame x, y, z (m; z into the surface, origin at S) and the cosine between the
+            pixel's normal and the surface normal at S.
+        valid : (N, R, R) bool
+        down_x : (N, 1, 1) float
+            Gravity's direction (world -z) dotted with each pose's tool x.
+        """
+        k, p = self._check(object_index, poses)
+        R, K = self.resolution, self.num_objects
+        s, T = self._frames(k, p)
+        pos = self._pos64.view(K, R * R, 3)[k].to(dtype)
+        nrm = self._nrm64.view(K, R * R, 3)[k].to(dtype)
+        T, s = T.to(dtype), s.to(dtype)
+        xyz = torch.bmm(pos - s[:, None, :], T)
+        cos = torch.bmm(nrm, -T[:, :, 2:])
+        q = torch.cat([xyz, cos], dim=2)
+        return q.view(-1, R, R, 4), self._valid.view(K, R, R)[k], -T[:, 2, 0].view(-1, 1, 1)
+
+    def touched_reference(self, object_index: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:
+        """:meth:`touched` the plain way: float64, full raster, no window. (N, R, R) bool."""
+        q, valid, down_x = self.tool_coordinates(object_index, poses)
+        return footprint_mask(q, valid, self.half, self.params, down_x)

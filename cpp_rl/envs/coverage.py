@@ -1,0 +1,312 @@
+"""The batched coverage environment (TorchRL ``EnvBase``): UV kinematics, coverage, reward.
+
+N environments step together; each holds one of K objects (its UV raster) and its own state:
+UV position, heading, coverage raster, total variation, step count. Which pixels a pose touches
+comes from a contact backend (:class:`cpp_rl.contact.ContactBackend`): the calibrated footprint
+model for training, or the MuJoCo simulation of record.
+
+Action: the angular velocity omega (radians per step, in [-max_turn, max_turn], paper
+Sec. III-D: 45 degrees). The heading turns by omega, then the tool moves a fixed step along it:
+``speed`` UV units, or ``speed`` metres of 3D travel (``speed_unit: metres``: the UV step is
+speed / |J d|, with J the map's Jacobian at the tool and d the heading).
+
+Border (a collision): a step whose end leaves the valid domain is not taken: the tool stays
+where it is (the heading still turns, so the agent can turn away), the step's contact is
+pressed in place, and the ``collision`` penalty is added to the reward.
+
+Reward (paper Sec. III-E): r = lambda_c N_new - lambda_TV (V_C(t) - V_C(t-1)) + r_const
+(+ collision penalty), with N_new the newly covered pixels (or ROI area fraction, when
+``area_weighted``) and V the isotropic total variation of the coverage map. Every term is in the
+step's output (``reward_coverage``, ``reward_tv``, ``reward_const``, ``reward_collision``).
+
+Termination at ``target_coverage`` (area-weighted, holes excluded); truncation at ``max_steps``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Optional, Sequence
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from cpp_rl.errors import ConfigError
+from cpp_rl.geometry.raster import UVRaster
+
+
+@dataclass
+class RewardConfig:
+    """Reward weights (``conf/reward/``)."""
+
+    name: str = "paper"
+    coverage: float = 1.0  # lambda_c, per newly covered pixel (or per ROI fraction)
+    tv: float = 0.0  # lambda_TV, per unit of total variation
+    const: float = -0.1  # r_const, every step
+    collision: float = -1.0  # added when a step would leave the domain
+    area_weighted: bool = False  # N_new as ROI area fraction instead of a pixel count
+
+
+@dataclass
+class EnvConfig:
+    """Kinematics, episode and start settings (``conf/env/``)."""
+
+    num_envs: int = 16
+    speed: float = 0.02
+    speed_unit: str = "uv"  # uv | metres
+    max_turn_deg: float = 45.0
+    target_coverage: float = 0.95
+    max_steps: int = 1000
+    start: str = "random"  # random | fixed
+    start_uv: list = field(default_factory=lambda: [0.0, 0.0])
+    start_heading_deg: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.speed_unit not in ("uv", "metres"):
+            raise ConfigError(f"env.speed_unit must be uv or metres, got {self.speed_unit}")
+        if not 0.5 <= self.target_coverage <= 1.0:
+            raise ConfigError(f"env.target_coverage must lie in [0.5, 1], got "
+                              f"{self.target_coverage}")
+        if self.start not in ("random", "fixed"):
+            raise ConfigError(f"env.start must be random or fixed, got {self.start}")
+        if self.speed <= 0 or self.max_steps < 1 or self.num_envs < 1:
+            raise ConfigError("env.speed, env.max_steps and env.num_envs must be positive")
+
+
+def total_variation(x: torch.Tensor) -> torch.Tensor:
+    """Isotropic total variation of maps (..., R, R): sum over i, j < R-1 of
+    sqrt((x[i+1, j] - x[i, j])^2 + (x[i, j+1] - x[i, j])^2). Returns (...,) float32.
+
+    Boolean maps take a fast path: each term is 0, 1 or sqrt(2), so the sum is counted with
+    XOR/AND on bytes instead of square roots on floats (4x faster at N = 64, R = 128).
+    """
+    if x.dtype == torch.bool:
+        base = x[..., :-1, :-1]
+        dx, dy = x[..., 1:, :-1] ^ base, x[..., :-1, 1:] ^ base
+        either = (dx | dy).sum(dim=(-2, -1))
+        both = (dx & dy).sum(dim=(-2, -1))
+        return either.float() + (math.sqrt(2.0) - 1.0) * both.float()
+    dx = x[..., 1:, :-1] - x[..., :-1, :-1]
+    dy = x[..., :-1, 1:] - x[..., :-1, :-1]
+    return torch.sqrt(dx * dx + dy * dy).sum(dim=(-2, -1))
+
+
+class CoverageEnv(EnvBase):
+    """Batched coverage path planning in UV (see the module docstring).
+
+    Args:
+        rasters: one :class:`UVRaster` per object, all with the same resolution.
+        backend: contact backend: ``touched(object_index (N,), poses (N, 3)) -> (N, R, R)``,
+            optionally ``reset(env_ids (M,), object_index (M,), poses (M, 3))``.
+        env: :class:`EnvConfig`.
+        reward: :class:`RewardConfig`.
+        object_index: which object each env holds (length ``env.num_envs``); default round
+            robin over the objects.
+        jacobians: per object (R, R, 3, 2) dS/d(u, v) at the pixels (needed for
+            ``speed_unit: metres``).
+        seed: seed of the start poses.
+
+    >>> env = CoverageEnv([raster], FootprintContact([raster], [uvmap]), EnvConfig(num_envs=4))
+    ... # doctest: +SKIP
+    >>> td = env.rollout(10)                                                    # doctest: +SKIP
+    """
+
+    def __init__(self, rasters: Sequence[UVRaster], backend, env: EnvConfig | None = None,
+                 reward: RewardConfig | None = None, object_index: Optional[Sequence[int]] = None,
+                 jacobians: Optional[Sequence] = None, seed: int = 0, device="cpu") -> None:
+        self.cfg, self.rcfg = env or EnvConfig(), reward or RewardConfig()
+        n = self.cfg.num_envs
+        super().__init__(device=device, batch_size=torch.Size([n]))
+        res = {r.resolution for r in rasters}
+        if len(res) != 1:
+            raise ConfigError(f"all objects need the same raster resolution, got {sorted(res)}")
+        self.R = res.pop()
+        self.backend = backend
+        as_t = lambda a, dt: torch.as_tensor(a, dtype=dt, device=device)  # noqa: E731
+        self.valid_k = torch.stack([as_t(r.valid, torch.bool) for r in rasters])
+        self.hole_k = torch.stack([as_t(r.hole, torch.bool) for r in rasters])
+        self.area_k = torch.stack([as_t(r.area / r.roi_area, torch.float32) for r in rasters])
+        self.jac_k = None if jacobians is None else torch.stack(
+            [as_t(j, torch.float32) for j in jacobians])
+        if self.cfg.speed_unit == "metres" and self.jac_k is None:
+            raise ConfigError("env.speed_unit=metres needs the maps' Jacobians")
+        k = len(rasters)
+        idx = list(object_index) if object_index is not None else [i % k for i in range(n)]
+        if len(idx) != n or min(idx) < 0 or max(idx) >= k:
+            raise ConfigError(f"object_index must give one object in [0, {k}) per env ({n})")
+        self.object_index = torch.as_tensor(idx, dtype=torch.long, device=device)
+        self.max_turn = math.radians(self.cfg.max_turn_deg)
+        self._make_specs()
+        self.set_seed(seed)
+        self._state_init()
+
+    # ------------------------------------------------------------------ specs and state
+    def _make_specs(self) -> None:
+        n, R = self.batch_size[0], self.R
+        self.observation_spec = Composite(
+            coverage=Categorical(2, shape=(n, R, R), dtype=torch.bool),
+            valid=Categorical(2, shape=(n, R, R), dtype=torch.bool),
+            uv=Bounded(-1.0, 1.0, shape=(n, 2), dtype=torch.float32),
+            heading=Bounded(-math.pi, math.pi, shape=(n, 1), dtype=torch.float32),
+            coverage_ratio=Bounded(0.0, 1.0, shape=(n, 1), dtype=torch.float32),
+            step_count=Unbounded(shape=(n, 1), dtype=torch.int64),
+            collision=Categorical(2, shape=(n, 1), dtype=torch.bool),
+            sim_failure=Categorical(2, shape=(n, 1), dtype=torch.bool),
+            **{f"reward_{t}": Unbounded(shape=(n, 1), dtype=torch.float32)
+               for t in ("coverage", "tv", "const", "collision")},
+            shape=(n,))
+        self.action_spec = Bounded(-self.max_turn, self.max_turn, shape=(n, 1),
+                                   dtype=torch.float32)
+        self.reward_spec = Unbounded(shape=(n, 1), dtype=torch.float32)
+        flag = Categorical(2, shape=(n, 1), dtype=torch.bool)
+        self.done_spec = Composite(done=flag.clone(), terminated=flag.clone(),
+                                   truncated=flag.clone(), shape=(n,))
+
+    def _state_init(self) -> None:
+        n, R, dev = self.batch_size[0], self.R, self.device
+        self.uv = torch.zeros(n, 2, device=dev)
+        self.heading = torch.zeros(n, device=dev)
+        self.coverage = torch.zeros(n, R, R, dtype=torch.bool, device=dev)
+        self.tv = torch.zeros(n, device=dev)
+        self.steps = torch.zeros(n, dtype=torch.long, device=dev)
+        self.ratio = torch.zeros(n, device=dev)  # covered ROI fraction, updated incrementally
+
+    def _set_seed(self, seed: Optional[int]) -> None:
+        self.rng = torch.Generator(device="cpu").manual_seed(int(seed or 0))
+
+    # ------------------------------------------------------------------ helpers
+    def _pixel(self, uv: torch.Tensor) -> torch.Tensor:
+        """(N, 2) long (row, col) of UV points, clipped to the grid."""
+        ij = torch.floor((uv.flip(-1) + 1.0) * 0.5 * self.R).long()
+        return ij.clamp_(0, self.R - 1)
+
+    def _inside(self, obj: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
+        """(N,) bool: UV points inside the square and on a valid pixel of their object."""
+        ij = self._pixel(uv)
+        in_box = (uv.abs() <= 1.0).all(dim=-1)
+        return in_box & self.valid_k[obj, ij[:, 0], ij[:, 1]]
+
+    def _coverage_ratio(self, obj: torch.Tensor, coverage: torch.Tensor) -> torch.Tensor:
+        return (self.area_k[obj] * (coverage & self.valid_k[obj])).sum(dim=(-2, -1))
+
+    def _random_starts(self, m: int, obj: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Uniform valid UV points (rejection sampling) and uniform headings."""
+        uv = torch.empty(m, 2, device=self.device)
+        todo = torch.ones(m, dtype=torch.bool, device=self.device)
+        for _ in range(100):
+            k = int(todo.sum())
+            if k == 0:
+                break
+            cand = (torch.rand(k, 2, generator=self.rng) * 2 - 1).to(self.device)
+            ok = self._inside(obj[todo], cand)
+            rows = torch.nonzero(todo).squeeze(-1)
+            uv[rows[ok]] = cand[ok]
+            todo[rows[ok]] = False
+        uv[todo] = 0.0
+        heading = (torch.rand(m, generator=self.rng) * 2 - 1).to(self.device) * math.pi
+        return uv, heading
+
+    def _observation(self, extra: dict | None = None) -> TensorDict:
+        obj = self.object_index
+        out = {
+            "coverage": self.coverage.clone(),
+            "valid": self.valid_k[obj],
+            "uv": self.uv.clone(),
+            "heading": self.heading.unsqueeze(-1).clone(),
+            "coverage_ratio": self.ratio.unsqueeze(-1).clone(),
+            "step_count": self.steps.unsqueeze(-1).clone(),
+        }
+        out.update(extra or {})
+        return TensorDict(out, batch_size=self.batch_size, device=self.device)
+
+    # ------------------------------------------------------------------ reset / step
+    def _reset(self, tensordict: Optional[TensorDictBase] = None, **kwargs) -> TensorDictBase:
+        n = self.batch_size[0]
+        mask = torch.ones(n, dtype=torch.bool, device=self.device)
+        if tensordict is not None and "_reset" in tensordict.keys():
+            mask = tensordict.get("_reset").reshape(n).to(self.device)
+        ids = torch.nonzero(mask).squeeze(-1)
+        obj = self.object_index[ids]
+        if self.cfg.start == "fixed":
+            uv = torch.tensor(self.cfg.start_uv, dtype=torch.float32,
+                              device=self.device).expand(len(ids), 2).clone()
+            heading = torch.full((len(ids),), math.radians(self.cfg.start_heading_deg),
+                                 device=self.device)
+            if not bool(self._inside(obj, uv).all()):
+                raise ConfigError(f"env.start_uv={list(self.cfg.start_uv)} is outside the "
+                                  f"valid UV domain of an object; pick a point inside it")
+        else:
+            uv, heading = self._random_starts(len(ids), obj)
+        self.uv[ids], self.heading[ids] = uv, heading
+        self.steps[ids] = 0
+        poses = torch.cat([uv, heading.unsqueeze(-1)], dim=-1)
+        if hasattr(self.backend, "reset"):
+            self.backend.reset(ids, obj, poses)
+        touched = self.backend.touched(obj, poses) & self.valid_k[obj]
+        self.coverage[ids] = self.hole_k[obj] | touched
+        self.tv[ids] = total_variation(self.coverage[ids])
+        self.ratio[ids] = self._coverage_ratio(obj, self.coverage[ids])
+        zeros = torch.zeros(n, 1, device=self.device)
+        return self._observation({
+            "collision": torch.zeros(n, 1, dtype=torch.bool, device=self.device),
+            "sim_failure": torch.zeros(n, 1, dtype=torch.bool, device=self.device),
+            **{f"reward_{t}": zeros.clone() for t in ("coverage", "tv", "const", "collision")},
+            "done": torch.zeros(n, 1, dtype=torch.bool, device=self.device),
+            "terminated": torch.zeros(n, 1, dtype=torch.bool, device=self.device),
+            "truncated": torch.zeros(n, 1, dtype=torch.bool, device=self.device),
+        })
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        omega = tensordict.get("action").reshape(-1).to(self.device)
+        if not bool(torch.isfinite(omega).all()):
+            raise ConfigError("the action (angular velocity) holds NaN or inf; check the policy")
+        omega = omega.clamp(-self.max_turn, self.max_turn)
+        obj = self.object_index
+        heading = torch.remainder(self.heading + omega + math.pi, 2 * math.pi) - math.pi
+        d = torch.stack([torch.cos(heading), torch.sin(heading)], dim=-1)
+        step = torch.full_like(heading, self.cfg.speed)
+        if self.cfg.speed_unit == "metres":
+            ij = self._pixel(self.uv)
+            jac = self.jac_k[obj, ij[:, 0], ij[:, 1]]  # (N, 3, 2)
+            stretch = torch.linalg.vector_norm(jac @ d.unsqueeze(-1), dim=(-2, -1))
+            step = self.cfg.speed / stretch.clamp_min(1e-6)
+        target = self.uv + step.unsqueeze(-1) * d
+        ok = self._inside(obj, target)
+        self.uv = torch.where(ok.unsqueeze(-1), target, self.uv)
+        self.heading = heading
+        self.steps += 1
+        poses = torch.cat([self.uv, heading.unsqueeze(-1)], dim=-1)
+        touched = self.backend.touched(obj, poses) & self.valid_k[obj]
+        new = touched & ~self.coverage
+        self.coverage |= touched
+        tv = total_variation(self.coverage)
+        r = self.rcfg
+        new_area = (self.area_k[obj] * new).sum(dim=(-2, -1))
+        self.ratio = self.ratio + new_area
+        gain = new_area if r.area_weighted else new.sum(dim=(-2, -1)).float()
+        terms = {
+            "coverage": r.coverage * gain,
+            "tv": -r.tv * (tv - self.tv),
+            "const": torch.full_like(gain, r.const),
+            "collision": torch.where(ok, 0.0, r.collision).to(gain.dtype),
+        }
+        self.tv = tv
+        reward = sum(terms.values()).unsqueeze(-1)
+        ratio = self.ratio
+        failure = getattr(self.backend, "failures", None)
+        sim_failure = (failure(len(obj)) if callable(failure) else
+                       torch.zeros(len(obj), dtype=torch.bool, device=self.device))
+        terminated = (ratio >= self.cfg.target_coverage) | sim_failure
+        truncated = (self.steps >= self.cfg.max_steps) & ~terminated
+        out = self._observation({
+            "collision": (~ok).unsqueeze(-1),
+            "sim_failure": sim_failure.unsqueeze(-1),
+            **{f"reward_{k}": v.unsqueeze(-1).float() for k, v in terms.items()},
+            "reward": reward.float(),
+            "terminated": terminated.unsqueeze(-1),
+            "truncated": truncated.unsqueeze(-1),
+            "done": (terminated | truncated).unsqueeze(-1),
+        })
+        return out

@@ -1,0 +1,155 @@
+"""The batched geometric footprint contact model (cpp_rl.contact.footprint)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from cpp_rl.contact import ContactBackend
+from cpp_rl.contact.footprint import FootprintContact, FootprintParams, footprint_mask
+from cpp_rl.errors import CppRLError
+from cpp_rl.export import tool_frames
+from tests.conftest import compose_cfg, geometry
+
+SIZE = (0.105, 0.065, 0.02)
+BIG_PLATE = ("plate", "square", "object.params.size=0.6")  # small safe window
+
+
+def backend(*names, **kw) -> FootprintContact:
+    gs = [geometry(*n) if isinstance(n, tuple) else geometry(n) for n in names]
+    return FootprintContact([g.raster for g in gs], [g.uvmap for g in gs], SIZE, **kw)
+
+
+def random_poses(n: int, seed: int = 0, lim: float = 0.9) -> torch.Tensor:
+    rng = np.random.default_rng(seed)
+    return torch.as_tensor(np.c_[rng.uniform(-lim, lim, (n, 2)), rng.uniform(-np.pi, np.pi, n)],
+                           dtype=torch.float32)
+
+
+def test_still_sponge_on_the_plate_covers_the_rectangle():
+    fc = backend("plate")
+    assert isinstance(fc, ContactBackend) and fc.resolution == 128
+    r, p = geometry("plate").raster, FootprintParams()
+    x, y = r.position[..., 0], r.position[..., 1]
+    k = torch.zeros(2, dtype=torch.long)
+    got = fc.touched(k, torch.tensor([[0.0, 0.0, 0.0], [0.0, 0.0, np.pi / 2]])).numpy()
+    # heading 0 moves along +x: tool y = +x, the long edge (tool x) lies along world y
+    long_, short = SIZE[0] / 2 + p.margin_x, SIZE[1] / 2 + p.margin_y
+    np.testing.assert_array_equal(got[0], (np.abs(y) <= long_) & (np.abs(x) <= short))
+    np.testing.assert_array_equal(got[1], (np.abs(x) <= long_) & (np.abs(y) <= short))
+    np.testing.assert_array_equal(got[1], got[0].T)  # rotated by 90 degrees
+    area = r.area[got[0]].sum()
+    assert area == pytest.approx(4 * long_ * short, rel=0.05)
+
+
+def test_model_frames_match_export_tool_frames():
+    g = geometry("bowl_procedural")
+    fc = backend("bowl_procedural")
+    poses = random_poses(16, seed=3, lim=0.8)
+    s, T = fc.tool_frames(torch.zeros(16, dtype=torch.long), poses)
+    uv, h = poses[:, :2].double().numpy(), poses[:, 2].double().numpy()
+    np.testing.assert_allclose(s.numpy(), g.uvmap.point(uv), atol=2e-4)  # bilinear vs exact S
+    # the Jacobian is per face: the nearest pixel's face may turn the heading by a degree or two
+    np.testing.assert_allclose(T.numpy(), tool_frames(g.uvmap, uv, h), atol=5e-2)
+
+
+def test_batched_equals_one_by_one():
+    fc = backend("bowl_procedural")
+    poses = random_poses(12, seed=1)
+    k = torch.zeros(12, dtype=torch.long)
+    batch = fc.touched(k, poses)
+    assert batch.shape == (12, 128, 128) and batch.dtype == torch.bool
+    for i in range(12):
+        torch.testing.assert_close(batch[i], fc.touched(k[i:i + 1], poses[i:i + 1])[0])
+
+
+def test_two_objects_in_one_backend_equal_separate_backends():
+    both = backend("plate", "bowl_procedural")
+    alone = [backend("plate"), backend("bowl_procedural")]
+    k = torch.tensor([0, 1, 1, 0, 1, 0, 0, 1])
+    poses = random_poses(8, seed=2)
+    got = both.touched(k, poses)
+    for i in range(8):
+        torch.testing.assert_close(got[i], alone[int(k[i])].touched(k[i:i + 1] * 0,
+                                                                    poses[i:i + 1])[0])
+    assert got.any(dim=(1, 2)).all()
+
+
+@pytest.mark.parametrize("names", [(BIG_PLATE,), ("plate", ("bowl_procedural", "disk"))])
+def test_windowed_equals_full_raster(names):
+    win, dense = backend(*names, mode="window"), backend(*names, mode="dense")
+    if names == (BIG_PLATE,):
+        assert int(win.windows[0]) < 64  # the window really crops
+    n = 40
+    k = torch.arange(n) % len(names)
+    poses = random_poses(n, seed=4, lim=1.0)
+    a, b = win.touched(k, poses), dense.touched(k, poses)
+    torch.testing.assert_close(a, b)
+    # the plain float64 reference: the same up to pixels on the boundary (float32 rounding)
+    ref = win.touched_reference(k, poses)
+    q, valid, down_x = win.tool_coordinates(k, poses)
+    diff = a != ref
+    assert diff.sum() <= 3, int(diff.sum())
+    if diff.any():
+        p, e = win.params, 1e-6
+        grow = dict(margin_x=p.margin_x + e, margin_y=p.margin_y + e, band_above=p.band_above + e,
+                    band_below=p.band_below + e, min_cos=p.min_cos - e)
+        outer = replace(p, **grow)
+        inner = replace(p, **{k: 2 * getattr(p, k) - v for k, v in grow.items()})
+        near = [footprint_mask(q, valid, (SIZE[0] / 2 + o.margin_x, SIZE[1] / 2 + o.margin_y),
+                               o, down_x) for o in (inner, outer)]
+        assert not (diff & (near[0] | ~near[1])).any()  # only pixels within 1 um of the edge
+    assert not (a & ~valid).any()
+
+
+def test_centre_press_on_the_bowl_touches_the_sponge_area():
+    g = geometry("bowl_procedural")
+    fc = backend("bowl_procedural")
+    mask = fc.touched(torch.zeros(1, dtype=torch.long), torch.zeros(1, 3))[0].numpy()
+    area = g.raster.area[mask].sum()
+    assert 0.7 * SIZE[0] * SIZE[1] < area < 1.3 * SIZE[0] * SIZE[1], area
+
+
+def test_bad_input_is_a_one_line_error():
+    fc = backend("plate", "bowl_procedural")
+    ok = torch.zeros(2, 3)
+    with pytest.raises(CppRLError, match="NaN") as err:
+        fc.touched(torch.tensor([0, 1]), torch.tensor([[0.0, 0.0, 0.0], [float("nan"), 0, 0]]))
+    assert "\n" not in str(err.value)
+    for bad in (torch.tensor([0, 2]), torch.tensor([-1, 0])):
+        with pytest.raises(CppRLError, match="out of range"):
+            fc.touched(bad, ok)
+    with pytest.raises(CppRLError, match="shape"):
+        fc.touched(torch.tensor([0, 1]), torch.zeros(3, 3))
+    with pytest.raises(CppRLError, match="dtype"):
+        fc.touched(torch.tensor([0.0, 1.0]), ok)
+    with pytest.raises(CppRLError):
+        FootprintParams(band_above=-0.01, band_below=0.0)
+    with pytest.raises(CppRLError, match="resolution"):
+        g, h = geometry("plate"), geometry("plate", "square", "uv.resolution=64")
+        FootprintContact([g.raster, h.raster], [g.uvmap, h.uvmap])
+
+
+@pytest.mark.slow
+def test_mujoco_still_press_on_the_plate_matches():
+    from cpp_rl.sim.build import make_environment
+
+    cfg = compose_cfg("object=plate")
+    g = geometry("plate")
+    fc = backend("plate")
+    poses = np.array([[0.0, 0.0, 0.0], [0.3, -0.2, 0.7], [-0.4, 0.35, 2.0], [0.2, 0.4, -1.2],
+                      [-0.25, -0.3, -2.8]])
+    env = make_environment(cfg, g, start=poses[0])
+    got = fc.touched(torch.zeros(len(poses), dtype=torch.long),
+                     torch.as_tensor(poses, dtype=torch.float32)).numpy()
+    for pose, mask in zip(poses, got):
+        env.task.start = pose
+        env.reset()
+        env.step(pose.astype(np.float32))
+        assert env.task.failure is None, env.task.failure_detail
+        ref = env.task.touched & g.raster.valid
+        iou = (mask & ref).sum() / (mask | ref).sum()
+        assert iou >= 0.8, (pose, iou)
