@@ -7,15 +7,19 @@
    for the same seed), each pressed still in MuJoCo (reset at the pose, one control step);
    presses with ``task.failure`` set are dropped (and counted) and replaced by the next pose.
    The touched masks are cached in ``--cache`` (default: ``<json stem>_masks/`` next to the
-   JSON, else ``/tmp/cpp_rl_footprint``), so a re-run skips the simulation.
+   JSON, else ``/tmp/cpp_rl_footprint``) under a hash of the configs and of the ``cpp_rl/sim``
+   sources, so a re-run skips the simulation (and a changed simulation is re-run).
 2. The poses are split per object into a fit half (even) and a held-out half (odd).
-   :class:`~cpp_rl.contact.footprint.FootprintParams` (margins, bands, min_cos) are fitted on
-   the fit half by coordinate descent over grids, maximising the mean IoU with a penalty when
-   the mean area ratio leaves 1 +- 3 %.
+   :class:`~cpp_rl.contact.footprint.FootprintParams` (margins, bands, min_cos, sag) are fitted
+   on the fit half by coordinate descent over grids (from the start point and 3 random ones),
+   maximising the mean IoU with a penalty when the mean area ratio leaves 1 +- 3 %; then each
+   of min_cos, band_above, band_below, sag moves to its most conservative value that costs at
+   most 0.001 of the objective.
 3. Reported on the fit half, the held-out half and all: mean / median IoU (area-weighted with
-   ``raster.area``), area ratio (footprint touched area / MuJoCo touched area) mean and std,
-   per-object mean IoU; and the model's speed (``contact_steps_per_s``: poses per second of
-   ``touched`` at N = 1, 16, 64, 256 on the procedural bowl, R = 128, one thread).
+   ``raster.area``; the pixel-count IoU too), area ratio (footprint touched area / MuJoCo
+   touched area) mean and std, per-object mean IoU; and the model's speed
+   (``contact_steps_per_s``: poses per second of ``touched`` at N = 1, 16, 64, 256 on the
+   procedural bowl, R = 128, one thread).
 """
 
 from __future__ import annotations
@@ -54,7 +58,7 @@ GRIDS = {
     "band_above": np.array([0.005, 0.01, 0.015, 0.02, 0.025, 0.03, 0.04, 0.05, 0.06, 0.08]),
     "band_below": np.round(np.arange(0.0, 0.0121, 0.001), 4),
     "min_cos": np.array([-1.0, 0.0, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9]),
-    "sag": np.round(np.arange(0.0, 0.0201, 0.0025), 4),
+    "sag": np.round(np.arange(0.0, 0.0401, 0.0025), 4),
 }
 # After the descent, each of these moves to its most conservative grid value that costs at most
 # PREFER_TOL of the objective: +1 prefers larger values, -1 smaller.
@@ -67,6 +71,14 @@ RATIO_WEIGHT = 2.0
 def compose_cfg(*overrides: str):
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
         return OmegaConf.to_object(compose(config_name="config", overrides=list(overrides)))
+
+
+def sim_version() -> str:
+    """Hash of the simulation's source files (the cached masks depend on them)."""
+    import cpp_rl.sim
+
+    folder = Path(cpp_rl.sim.__file__).parent
+    return digest(*[p.read_bytes() for p in sorted(folder.glob("*.py"))])
 
 
 def candidate_poses(name: str, seed: int, n: int) -> np.ndarray:
@@ -85,7 +97,7 @@ def collect(name: str, quota: int, seed: int, cache: Path, bar: tqdm) -> dict:
     cfg = compose_cfg(f"object={name}")
     geometry = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
     key = digest(seed, to_container(cfg.object), to_container(cfg.uv), to_container(cfg.sponge),
-                 to_container(cfg.contact), cfg.seed)
+                 to_container(cfg.contact), cfg.seed, sim_version())
     file = cache / f"masks-{name}-{key}.npz"
     cand = candidate_poses(name, seed, MAX_ATTEMPTS * quota)
     R = geometry.raster.resolution
@@ -133,7 +145,8 @@ def scores(pred: torch.Tensor, ref: torch.Tensor, area: torch.Tensor) -> dict[st
     inter = (area * (pred & ref)).sum(1)
     union = (area * (pred | ref)).sum(1)
     a_ref = (area * ref).sum(1)
-    return {"iou": inter / union.clamp_min(1e-12),
+    px = (pred & ref).sum(1) / (pred | ref).sum(1).clamp_min(1)
+    return {"iou": inter / union.clamp_min(1e-12), "iou_pixels": px.double(),
             "ratio": (area * pred).sum(1) / a_ref.clamp_min(1e-12)}
 
 
@@ -143,46 +156,53 @@ def objective(iou: torch.Tensor, ratio: torch.Tensor) -> float:
 
 
 def fit(q: torch.Tensor, valid: torch.Tensor, down_x: torch.Tensor, ref: torch.Tensor,
-        area: torch.Tensor, size, start: FootprintParams, rounds: int = 5
-        ) -> tuple[FootprintParams, float]:
-    """Coordinate descent of the objective over :data:`GRIDS` (fit poses only), then the
-    :data:`PREFER` step."""
+        area: torch.Tensor, size, start: FootprintParams, restarts: int = 3, rounds: int = 6,
+        seed: int = 0) -> tuple[FootprintParams, float]:
+    """Coordinate descent of the objective over :data:`GRIDS` (fit poses only) from ``start``
+    and ``restarts`` random grid points, the best kept; then the :data:`PREFER` step."""
     def evaluate(params: FootprintParams) -> float:
         pred = footprint_mask(q, valid, half_extent(size, params), params, down_x)
         s = scores(pred, ref, area)
         return objective(s["iou"], s["ratio"])
 
-    best, best_val = start, evaluate(start)
-    for _ in range(rounds):
-        improved = False
-        for name, grid in GRIDS.items():
-            for value in grid:
-                try:
-                    cand = dataclasses.replace(best, **{name: float(value)})
-                except Exception:  # invalid combination (e.g. an empty band)
-                    continue
-                val = evaluate(cand)
-                if val > best_val + 1e-6:
-                    best, best_val, improved = cand, val, True
-        if not improved:
-            break
+    def replaced(params: FootprintParams, **kw) -> FootprintParams | None:
+        try:
+            return dataclasses.replace(params, **{k: float(v) for k, v in kw.items()})
+        except Exception:  # an invalid combination (e.g. an empty band)
+            return None
+
+    def descend(params: FootprintParams) -> tuple[FootprintParams, float]:
+        best, best_val = params, evaluate(params)
+        for _ in range(rounds):
+            improved = False
+            for name, grid in GRIDS.items():
+                for value in grid:
+                    cand = replaced(best, **{name: value})
+                    if cand is not None and (val := evaluate(cand)) > best_val + 1e-6:
+                        best, best_val, improved = cand, val, True
+            if not improved:
+                break
+        return best, best_val
+
+    rng = np.random.default_rng(seed)
+    starts = [start] + [s for s in (replaced(start, **{n: rng.choice(g) for n, g in GRIDS.items()})
+                                    for _ in range(restarts)) if s is not None]
+    best, best_val = max((descend(s) for s in starts), key=lambda r: r[1])
     for name, sign in PREFER.items():
         for value in sorted(GRIDS[name], key=lambda v: -sign * v):
-            try:
-                cand = dataclasses.replace(best, **{name: float(value)})
-            except Exception:
-                continue
-            val = evaluate(cand)
-            if val >= best_val - PREFER_TOL:
+            cand = replaced(best, **{name: value})
+            if cand is not None and (val := evaluate(cand)) >= best_val - PREFER_TOL:
                 best, best_val = cand, val
                 break
     return best, best_val
 
 
-def summary(iou: np.ndarray, ratio: np.ndarray) -> dict:
+def summary(s: dict[str, np.ndarray], sel: np.ndarray) -> dict:
+    iou, ratio = s["iou"][sel], s["ratio"][sel]
     return {"n_poses": int(len(iou)), "mean_iou": float(iou.mean()),
             "median_iou": float(np.median(iou)), "area_ratio_mean": float(ratio.mean()),
-            "area_ratio_std": float(ratio.std())}
+            "area_ratio_std": float(ratio.std()),
+            "mean_iou_pixels": float(s["iou_pixels"][sel].mean())}
 
 
 def speed(params: FootprintParams, sizes=(1, 16, 64, 256), seconds: float = 1.0) -> dict:
@@ -270,9 +290,9 @@ def main(argv: list[str] | None = None) -> int:
     s_def = {k: v.numpy().astype(np.float64) for k, v in scores(default, ref, areas).items()}
     fit_np, held_np, obj_np = fit_sel.numpy(), held_sel.numpy(), obj.numpy()
     result = {
-        **summary(s["iou"], s["ratio"]),
-        "fit": summary(s["iou"][fit_np], s["ratio"][fit_np]),
-        "held_out": summary(s["iou"][held_np], s["ratio"][held_np]),
+        **summary(s, np.ones(len(obj_np), bool)),
+        "fit": summary(s, fit_np),
+        "held_out": summary(s, held_np),
         "per_object": {name: {"n_poses": int((obj_np == i).sum()),
                               "mean_iou": float(s["iou"][obj_np == i].mean()),
                               "held_out_mean_iou": float(s["iou"][(obj_np == i) & held_np].mean())
@@ -290,6 +310,7 @@ def main(argv: list[str] | None = None) -> int:
                     for n, v in dropped.items()},
         "iou_weighting": "raster.area",
         "seed": args.seed,
+        "sim_version": sim_version(),
         "objects": args.objects,
     }
     result["contact_steps_per_s"] = speed(params)

@@ -2,7 +2,9 @@
 #   object/  what to wipe: SPONGE objects bowl1..bowl10, procedural shapes, or object=mesh
 #   uv/      the harmonic UV map (square | disk) and its raster resolution
 #   sponge/  the deformable sponge (size, flex grid, elasticity, mass, friction)
-#   contact/ the contact backend: mujoco (the simulation of record)
+#   contact/ the contact backend: mujoco (the simulation of record) | footprint (fast model)
+#   env/     the batched coverage environment: speed, turn bound, termination, start poses
+#   reward/  reward weights: paper | coverage_only | area
 # The schema is cpp_rl/config.py: unknown keys and bad values fail when the config is composed.
 defaults:
   - base_config
@@ -10,6 +12,8 @@ defaults:
   - uv: square
   - sponge: default
   - contact: mujoco
+  - env: default
+  - reward: paper
   - _self_
   - override hydra/job_logging: console
 

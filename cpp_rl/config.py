@@ -190,11 +190,53 @@ class ContactConfig:
 
 
 @dataclass
+class RewardConfig:
+    """Reward weights (``conf/reward/``)."""
+
+    name: str = "paper"
+    coverage: float = 1.0  # lambda_c, per newly covered pixel (or per ROI fraction)
+    tv: float = 0.5  # lambda_TV, per unit of total variation
+    const: float = -0.1  # r_const, every step
+    collision: float = -10.0  # added when a step would leave the domain
+    area_weighted: bool = False  # N_new as ROI area fraction instead of a pixel count
+
+
+@dataclass
+class EnvConfig:
+    """Kinematics, episode and start settings (``conf/env/``)."""
+
+    num_envs: int = 16
+    speed: float = 0.02
+    speed_unit: str = "uv"  # uv | metres
+    max_turn_deg: float = 45.0
+    target_coverage: float = 0.95
+    max_steps: int = 1000
+    start: str = "random"  # random | fixed
+    start_uv: List[float] = field(default_factory=lambda: [0.0, 0.0])
+    start_heading_deg: float = 0.0
+
+    def __post_init__(self) -> None:
+        from cpp_rl.errors import ConfigError
+
+        if self.speed_unit not in ("uv", "metres"):
+            raise ConfigError(f"env.speed_unit must be uv or metres, got {self.speed_unit}")
+        if not 0.5 <= self.target_coverage <= 1.0:
+            raise ConfigError(f"env.target_coverage must lie in [0.5, 1], got "
+                              f"{self.target_coverage}")
+        if self.start not in ("random", "fixed"):
+            raise ConfigError(f"env.start must be random or fixed, got {self.start}")
+        if self.speed <= 0 or self.max_steps < 1 or self.num_envs < 1:
+            raise ConfigError("env.speed, env.max_steps and env.num_envs must be positive")
+
+
+@dataclass
 class Config:
     object: ObjectConfig = MISSING
     uv: UVConfig = field(default_factory=UVConfig)
     sponge: SpongeConfig = field(default_factory=SpongeConfig)
     contact: ContactConfig = field(default_factory=ContactConfig)
+    env: EnvConfig = field(default_factory=EnvConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
     data_dir: Optional[str] = None  # SPONGE meshes; None: $CPP_RL_DATA or ~/.cache/cpp_rl/...
     cache_dir: Optional[str] = None  # None: $CPP_RL_CACHE or ~/.cache/cpp_rl/geometry
     use_cache: bool = True

@@ -25,7 +25,6 @@ Termination at ``target_coverage`` (area-weighted, holes excluded); truncation a
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 from typing import Optional, Sequence
 
 import torch
@@ -33,64 +32,10 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from cpp_rl.config import EnvConfig, RewardConfig
 from cpp_rl.errors import ConfigError
 from cpp_rl.geometry.raster import UVRaster
-
-
-@dataclass
-class RewardConfig:
-    """Reward weights (``conf/reward/``)."""
-
-    name: str = "paper"
-    coverage: float = 1.0  # lambda_c, per newly covered pixel (or per ROI fraction)
-    tv: float = 0.0  # lambda_TV, per unit of total variation
-    const: float = -0.1  # r_const, every step
-    collision: float = -1.0  # added when a step would leave the domain
-    area_weighted: bool = False  # N_new as ROI area fraction instead of a pixel count
-
-
-@dataclass
-class EnvConfig:
-    """Kinematics, episode and start settings (``conf/env/``)."""
-
-    num_envs: int = 16
-    speed: float = 0.02
-    speed_unit: str = "uv"  # uv | metres
-    max_turn_deg: float = 45.0
-    target_coverage: float = 0.95
-    max_steps: int = 1000
-    start: str = "random"  # random | fixed
-    start_uv: list = field(default_factory=lambda: [0.0, 0.0])
-    start_heading_deg: float = 0.0
-
-    def __post_init__(self) -> None:
-        if self.speed_unit not in ("uv", "metres"):
-            raise ConfigError(f"env.speed_unit must be uv or metres, got {self.speed_unit}")
-        if not 0.5 <= self.target_coverage <= 1.0:
-            raise ConfigError(f"env.target_coverage must lie in [0.5, 1], got "
-                              f"{self.target_coverage}")
-        if self.start not in ("random", "fixed"):
-            raise ConfigError(f"env.start must be random or fixed, got {self.start}")
-        if self.speed <= 0 or self.max_steps < 1 or self.num_envs < 1:
-            raise ConfigError("env.speed, env.max_steps and env.num_envs must be positive")
-
-
-def total_variation(x: torch.Tensor) -> torch.Tensor:
-    """Isotropic total variation of maps (..., R, R): sum over i, j < R-1 of
-    sqrt((x[i+1, j] - x[i, j])^2 + (x[i, j+1] - x[i, j])^2). Returns (...,) float32.
-
-    Boolean maps take a fast path: each term is 0, 1 or sqrt(2), so the sum is counted with
-    XOR/AND on bytes instead of square roots on floats (4x faster at N = 64, R = 128).
-    """
-    if x.dtype == torch.bool:
-        base = x[..., :-1, :-1]
-        dx, dy = x[..., 1:, :-1] ^ base, x[..., :-1, 1:] ^ base
-        either = (dx | dy).sum(dim=(-2, -1))
-        both = (dx & dy).sum(dim=(-2, -1))
-        return either.float() + (math.sqrt(2.0) - 1.0) * both.float()
-    dx = x[..., 1:, :-1] - x[..., :-1, :-1]
-    dy = x[..., :-1, 1:] - x[..., :-1, :-1]
-    return torch.sqrt(dx * dx + dy * dy).sum(dim=(-2, -1))
+from cpp_rl.transforms.maps import total_variation
 
 
 class CoverageEnv(EnvBase):
@@ -98,8 +43,9 @@ class CoverageEnv(EnvBase):
 
     Args:
         rasters: one :class:`UVRaster` per object, all with the same resolution.
-        backend: contact backend: ``touched(object_index (N,), poses (N, 3)) -> (N, R, R)``,
-            optionally ``reset(env_ids (M,), object_index (M,), poses (M, 3))``.
+        backend: contact backend: ``touched(object_index (N,), poses (N, 3)) -> (N, R, R)``
+            for all envs; a stateful one also has ``reset(env_ids (M,), object_index (M,),
+            poses (M, 3)) -> (M, R, R)`` and ``failures(n) -> (N,) bool``.
         env: :class:`EnvConfig`.
         reward: :class:`RewardConfig`.
         object_index: which object each env holds (length ``env.num_envs``); default round
@@ -242,9 +188,13 @@ class CoverageEnv(EnvBase):
         self.uv[ids], self.heading[ids] = uv, heading
         self.steps[ids] = 0
         poses = torch.cat([uv, heading.unsqueeze(-1)], dim=-1)
+        # A stateful backend (MuJoCo) presses each reset slot at its start pose; a stateless
+        # one (the footprint) just evaluates the poses.
         if hasattr(self.backend, "reset"):
-            self.backend.reset(ids, obj, poses)
-        touched = self.backend.touched(obj, poses) & self.valid_k[obj]
+            touched = self.backend.reset(ids, obj, poses)
+        else:
+            touched = self.backend.touched(obj, poses)
+        touched = touched.to(self.device) & self.valid_k[obj]
         self.coverage[ids] = self.hole_k[obj] | touched
         self.tv[ids] = total_variation(self.coverage[ids])
         self.ratio[ids] = self._coverage_ratio(obj, self.coverage[ids])
@@ -278,7 +228,7 @@ class CoverageEnv(EnvBase):
         self.heading = heading
         self.steps += 1
         poses = torch.cat([self.uv, heading.unsqueeze(-1)], dim=-1)
-        touched = self.backend.touched(obj, poses) & self.valid_k[obj]
+        touched = self.backend.touched(obj, poses).to(self.device) & self.valid_k[obj]
         new = touched & ~self.coverage
         self.coverage |= touched
         tv = total_variation(self.coverage)

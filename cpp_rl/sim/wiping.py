@@ -339,9 +339,15 @@ class WipingTask(composer.Task):
                        f"inverted (worst at {ratio.min():.2f} of its rest volume)")
             return self.failure
         # Penetration: how deep a sponge vertex sits inside the collision geometry (the union of
-        # the convex hulls: inside a hull means behind all of its face planes). MuJoCo's contact
-        # distance of flex elements overstates it (it reports element-hull overlaps).
-        depth = float(self.hull_depth(verts).max())
+        # the convex hulls: inside a hull means behind all of its face planes; MuJoCo's contact
+        # distance of flex elements overstates it), or the handle (the top of the sponge) gone
+        # through the surface: beneath the ROI point nearest to it, away from the border.
+        handle = np.asarray(physics.bind(self._handle).xpos)[None]
+        uv, face, gap = self.uvmap.inverse(handle)
+        side = float(np.dot(handle[0] - self.uvmap.point(uv)[0], self.uvmap.normal(uv)[0]))
+        inner = not self.uvmap.virtual[face[0]] and self._border_distance(uv)[0] > 0.1
+        through = float(gap[0]) if (inner and side < 0) else 0.0
+        depth = float(max(self.hull_depth(verts).max(), through))
         if depth > self.sim.max_penetration:
             self._fail("penetration", f"a sponge vertex is {depth * 1e3:.1f} mm into the "
                        f"target")
@@ -354,6 +360,12 @@ class WipingTask(composer.Task):
         if err > self.sim.max_tracking_error or ang > self.sim.max_tracking_angle_deg:
             self._fail("tracking", f"handle {err * 1e3:.1f} mm / {ang:.0f} deg from its target")
         return self.failure
+
+    def _border_distance(self, uv: np.ndarray) -> np.ndarray:
+        """UV distance to the border of the domain (square or disk). (k,)."""
+        if self.uvmap.shape == "disk":
+            return 1.0 - np.linalg.norm(uv, axis=1)
+        return 1.0 - np.abs(uv).max(axis=1)
 
     def hull_depth(self, points: np.ndarray) -> np.ndarray:
         """How deep each point (k, 3) lies inside the union of the hulls (0 outside). (k,)."""

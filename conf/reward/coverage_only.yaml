@@ -1,0 +1,7 @@
+# Ablation: no total-variation term.
+name: coverage_only
+coverage: 1.0
+tv: 0.0
+const: -0.1
+collision: -10.0
+area_weighted: false
