@@ -1,0 +1,126 @@
+"""The batched coverage environment: kinematics, reward terms, termination, specs, contract."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from torchrl.envs import ParallelEnv, SerialEnv, TransformedEnv
+from torchrl.envs.utils import check_env_specs
+
+from cpp_rl.config import EnvConfig, RewardConfig
+from cpp_rl.contact.footprint import FootprintContact
+from cpp_rl.envs.coverage import CoverageEnv
+from cpp_rl.transforms import EgocentricMaps, total_variation
+from tests.conftest import geometry
+
+
+def plate_env(num_envs: int = 1, reward: RewardConfig | None = None, **env_kwargs) -> CoverageEnv:
+    g = geometry("plate")
+    backend = FootprintContact([g.raster], [g.uvmap])
+    cfg = EnvConfig(num_envs=num_envs, **env_kwargs)
+    jac = g.uvmap.face_jacobians[g.raster.face.clip(0)]
+    return CoverageEnv([g.raster], backend, cfg, reward or RewardConfig(), jacobians=[jac])
+
+
+def make_plate_env() -> TransformedEnv:  # module level: picklable for ParallelEnv
+    return TransformedEnv(plate_env(1, start="random"), EgocentricMaps(n_scales=2, size=16))
+
+
+def test_reward_of_a_hand_made_step():
+    r = RewardConfig(coverage=2.0, tv=0.5, const=-0.1, collision=-10.0)
+    env = plate_env(1, r, start="fixed", start_uv=[0.0, 0.0], speed=0.1)
+    td = env.reset()
+    before = td["coverage"].clone()
+    out = env.step(td.set("action", torch.zeros(1, 1)))["next"]
+    # by hand: the footprint at the new pose (u = 0.1), minus what was covered
+    touched = env.backend.touched(torch.tensor([0]), torch.tensor([[0.1, 0.0, 0.0]]))
+    new = touched & ~before
+    expected_tv = total_variation(before | touched) - total_variation(before)
+    assert int(new.sum()) > 0
+    torch.testing.assert_close(out["reward_coverage"], 2.0 * new.sum().float().view(1, 1))
+    torch.testing.assert_close(out["reward_tv"], -0.5 * expected_tv.view(1, 1))
+    torch.testing.assert_close(out["reward_const"], torch.tensor([[-0.1]]))
+    torch.testing.assert_close(out["reward_collision"], torch.tensor([[0.0]]))
+    total = out["reward_coverage"] + out["reward_tv"] + out["reward_const"]
+    torch.testing.assert_close(out["reward"], total)
+    torch.testing.assert_close(out["uv"], torch.tensor([[0.1, 0.0]]))
+
+
+def test_turning_and_the_border_is_a_collision():
+    env = plate_env(1, start="fixed", start_uv=[0.95, 0.0], speed=0.1)
+    td = env.reset()
+    out = env.step(td.set("action", torch.zeros(1, 1)))["next"]  # heading +u: would leave
+    assert bool(out["collision"]) and float(out["reward_collision"]) == -10.0
+    torch.testing.assert_close(out["uv"], torch.tensor([[0.95, 0.0]]))
+    # turning by the maximum (45 degrees) twice points it along +v: the step is taken
+    td = out.set("action", torch.full((1, 1), math.radians(45)))
+    td = env.step(td)["next"]
+    out = env.step(td.set("action", torch.full((1, 1), math.radians(45))))["next"]
+    assert not bool(out["collision"])
+    assert float(out["heading"]) == pytest.approx(math.pi / 2, abs=1e-6)
+    # actions beyond the bound are clipped to it
+    out = env.step(out.set("action", torch.full((1, 1), 3.0)))["next"]
+    assert float(out["heading"]) == pytest.approx(math.pi / 2 + math.radians(45), abs=1e-6)
+
+
+def test_speed_in_metres():
+    env = plate_env(1, start="fixed", start_uv=[0.0, 0.0], speed=0.01, speed_unit="metres")
+    td = env.reset()
+    out = env.step(td.set("action", torch.zeros(1, 1)))["next"]
+    torch.testing.assert_close(out["uv"], torch.tensor([[0.1, 0.0]]))  # plate: 0.1 m per UV
+
+
+def test_termination_at_the_target_and_truncation():
+    env = plate_env(1, start="fixed", start_uv=[-0.6, 0.0], speed=0.1, target_coverage=0.5,
+                    max_steps=40)
+    td = env.reset()
+    ratios, terminated = [], []
+    for _ in range(12):
+        td = env.step(td.set("action", torch.zeros(1, 1)))["next"]
+        ratios.append(float(td["coverage_ratio"]))
+        terminated.append(bool(td["terminated"]))
+        if terminated[-1]:
+            break
+    first = next(i for i, r in enumerate(ratios) if r >= 0.5)
+    assert terminated[first] and not any(terminated[:first])
+    env = plate_env(1, start="fixed", start_uv=[0.0, 0.0], speed=0.001, max_steps=3)
+    td = env.reset()
+    for i in range(3):
+        td = env.step(td.set("action", torch.zeros(1, 1)))["next"]
+    assert bool(td["truncated"]) and not bool(td["terminated"]) and bool(td["done"])
+
+
+def test_same_seed_same_trajectory():
+    def rollout(seed: int):
+        env = plate_env(4)
+        env.set_seed(seed)
+        torch.manual_seed(seed)
+        return env.rollout(20, break_when_any_done=False)
+
+    a, b, c = rollout(3), rollout(3), rollout(4)
+    torch.testing.assert_close(a["next", "uv"], b["next", "uv"])
+    torch.testing.assert_close(a["next", "coverage"], b["next", "coverage"])
+    assert not torch.equal(a["next", "uv"], c["next", "uv"])
+
+
+def test_holes_are_precovered_and_specs_pass():
+    g = geometry("car_door")
+    env = CoverageEnv([g.raster], FootprintContact([g.raster], [g.uvmap]), EnvConfig(num_envs=2))
+    td = env.reset()
+    hole = torch.as_tensor(g.raster.hole)
+    assert bool(td["coverage"][:, hole].all())
+    check_env_specs(env)
+
+
+def test_transform_contract_on_the_real_env():
+    check_env_specs(make_plate_env())
+    check_env_specs(SerialEnv(2, make_plate_env))
+    penv = ParallelEnv(2, make_plate_env, mp_start_method="fork")
+    try:
+        check_env_specs(penv)
+    finally:
+        penv.close()
+    td = make_plate_env().rollout(3)
+    assert td["next", "maps"].shape == (1, 3, 6, 16, 16)  # (num_envs, time, 2 scales x 3, H, W)
