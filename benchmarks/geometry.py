@@ -10,16 +10,14 @@ SPONGE objects need the data directory ($CPP_RL_DATA or --data-dir).
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import sys
 import time
 
-from hydra import compose, initialize_config_dir
-from omegaconf import OmegaConf
+from _common import compose_config, markdown, write_outputs
 from tqdm import tqdm
 
-from cpp_rl.config import CONF_DIR, Config, known_objects
+from cpp_rl.config import known_objects
 from cpp_rl.geometry.objects import build_geometry
 
 COLUMNS = [("object", "{}"), ("boundary", "{}"), ("n_faces", "{}"), ("roi_faces", "{}"),
@@ -27,18 +25,6 @@ COLUMNS = [("object", "{}"), ("boundary", "{}"), ("n_faces", "{}"), ("roi_faces"
            ("clean_s", "{:.3f}"), ("roi_s", "{:.3f}"), ("map_s", "{:.3f}"), ("raster_s", "{:.3f}"),
            ("weights", "{}"), ("n_flipped", "{}"), ("area_ratio_min", "{:.2f}"),
            ("area_ratio_median", "{:.2f}"), ("area_ratio_max", "{:.2f}")]
-
-
-def compose_config(overrides: list[str]) -> Config:
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
-        return OmegaConf.to_object(compose(config_name="config", overrides=overrides))
-
-
-def markdown(rows: list[dict]) -> str:
-    head = "| " + " | ".join(c for c, _ in COLUMNS) + " |"
-    sep = "|" + "|".join("---" for _ in COLUMNS) + "|"
-    body = ["| " + " | ".join(f.format(r[c]) for c, f in COLUMNS) + " |" for r in rows]
-    return "\n".join([head, sep, *body])
 
 
 def compact_markdown(rows: list[dict]) -> str:
@@ -79,16 +65,11 @@ def main(argv: list[str] | None = None) -> int:
                               f"uv.resolution={args.resolution}"])
         g = build_geometry(cfg.object, cfg.uv, args.data_dir or cfg.data_dir, use_cache=False)
         rows.append({k: g.info.get(k) for k, _ in COLUMNS} | {"build_seconds": g.info["build_seconds"]})
-    table = markdown(rows) + "\n\n" + compact_markdown(rows)
+    table = markdown(rows, COLUMNS) + "\n\n" + compact_markdown(rows)
     print(table)
     print(f"\n{len(rows)} maps in {time.perf_counter() - t0:.1f} s, "
           f"R = {args.resolution}, flips total {sum(r['n_flipped'] for r in rows)}")
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(rows, fh, indent=2)
-    if args.markdown:
-        with open(args.markdown, "w") as fh:
-            fh.write(table + "\n")
+    write_outputs(rows, table, args.json, args.markdown)
     return 0
 
 

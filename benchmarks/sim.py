@@ -6,7 +6,9 @@ For each object: coacd hull count and decomposition time (from scratch unless --
 the hulls' protrusion above the true surface at the raster's pixel centres (max and 95th
 percentile), then a zigzag-like sweep over the UV square (5 lanes, |u|, |v| <= 0.8) pressed
 with the default sponge: physics steps/s and control steps/s on one core (MuJoCo runs single-
-threaded), the coverage it reached, and whether the stability guard fired (sim_failure).
+threaded), the coverage it reached, contacts and the summed normal contact force (median over
+the control steps: single steps spike to kN when a vertex crosses a seam between hulls), and
+whether the stability guard fired (sim_failure).
 """
 
 from __future__ import annotations
@@ -21,11 +23,10 @@ import time
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
-from hydra import compose, initialize_config_dir  # noqa: E402
-from omegaconf import OmegaConf  # noqa: E402
+from _common import compose_config, markdown, write_outputs  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from cpp_rl.config import CONF_DIR, known_objects  # noqa: E402
+from cpp_rl.config import known_objects  # noqa: E402
 from cpp_rl.geometry.objects import build_geometry  # noqa: E402
 from cpp_rl.sim.build import object_hulls  # noqa: E402
 from cpp_rl.sim.hulls import protrusion  # noqa: E402
@@ -36,14 +37,13 @@ COLUMNS = [("object", "{}"), ("solid", "{}"), ("hulls", "{}"), ("coacd_s", "{:.1
            ("protrusion_max_mm", "{:.1f}"), ("protrusion_p95_mm", "{:.1f}"),
            ("physics_steps_per_s", "{:.0f}"), ("control_steps_per_s", "{:.1f}"),
            ("steps", "{}"), ("coverage", "{:.3f}"), ("mean_contacts", "{:.0f}"),
-           ("mean_force_n", "{:.1f}"), ("sim_failure", "{}")]
+           ("median_force_n", "{:.1f}"), ("sim_failure", "{}")]
 
 
 def run(name: str, use_cache: bool, data_dir: str | None) -> dict:
     from dm_control import composer
 
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
-        cfg = OmegaConf.to_object(compose(config_name="config", overrides=[f"object={name}"]))
+    cfg = compose_config([f"object={name}"])
     cfg.use_cache = use_cache
     geometry = build_geometry(cfg.object, cfg.uv, data_dir or cfg.data_dir)
     hulls, _, how = object_hulls(cfg)
@@ -78,15 +78,10 @@ def run(name: str, use_cache: bool, data_dir: str | None) -> dict:
             "protrusion_p95_mm": float(np.percentile(prot, 95) * 1e3),
             "physics_steps_per_s": phys_rate, "control_steps_per_s": steps / wall,
             "steps": steps, "path_poses": len(path), "coverage": r.coverage(task.coverage),
-            "mean_contacts": float(np.mean(contacts)), "mean_force_n": float(np.mean(forces)),
+            "mean_contacts": float(np.mean(contacts)),
+            "median_force_n": float(np.median(forces)),
+            "p95_force_n": float(np.percentile(forces, 95)),
             "sim_failure": task.failure or "none", "failure_detail": task.failure_detail}
-
-
-def markdown(rows: list[dict]) -> str:
-    head = "| " + " | ".join(c for c, _ in COLUMNS) + " |"
-    sep = "|" + "|".join("---" for _ in COLUMNS) + "|"
-    return "\n".join([head, sep] + ["| " + " | ".join(f.format(r[c]) for c, f in COLUMNS)
-                                    + " |" for r in rows])
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -102,16 +97,11 @@ def main(argv: list[str] | None = None) -> int:
     for name in tqdm(args.objects, desc="sim", unit="object", file=sys.stderr):
         rows.append(run(name, args.use_cache, args.data_dir))
         tqdm.write(json.dumps(rows[-1]), file=sys.stderr)
-    table = markdown(rows)
+    table = markdown(rows, COLUMNS)
     print(table)
     fails = [r["object"] for r in rows if r["sim_failure"] != "none"]
     print(f"\n{len(rows)} objects, sim_failure on: {', '.join(fails) or 'none'}")
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(rows, fh, indent=2)
-    if args.markdown:
-        with open(args.markdown, "w") as fh:
-            fh.write(table + "\n")
+    write_outputs(rows, table, args.json, args.markdown)
     return 0
 
 
