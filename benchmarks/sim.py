@@ -40,7 +40,7 @@ COLUMNS = [("object", "{}"), ("solid", "{}"), ("hulls", "{}"), ("coacd_s", "{:.1
            ("median_force_n", "{:.1f}"), ("sim_failure", "{}")]
 
 
-def run(name: str, use_cache: bool, data_dir: str | None) -> dict:
+def run(name: str, use_cache: bool, data_dir: str | None, sweep: bool = True) -> dict:
     from dm_control import composer
 
     cfg = compose_config([f"object={name}"])
@@ -49,6 +49,11 @@ def run(name: str, use_cache: bool, data_dir: str | None) -> dict:
     hulls, _, how = object_hulls(cfg)
     r = geometry.raster
     prot = protrusion(hulls.parts, r.position[r.valid], r.normal[r.valid])
+    row = {"object": name, "hulls": len(hulls.parts), "coacd_s": hulls.seconds, "solid": how,
+           "hull_cached": hulls.cached, "protrusion_max_mm": float(prot.max() * 1e3),
+           "protrusion_p95_mm": float(np.percentile(prot, 95) * 1e3)}
+    if not sweep:
+        return row
     path = zigzag_sweep()
     task = WipingTask(geometry, hulls.parts, cfg.sponge, cfg.contact, start=path[0])
     env = composer.Environment(task, random_state=np.random.RandomState(cfg.seed),
@@ -72,16 +77,12 @@ def run(name: str, use_cache: bool, data_dir: str | None) -> dict:
     for _ in range(500):
         physics.step()
     phys_rate = 500 / (time.perf_counter() - t1)
-    return {"object": name, "hulls": len(hulls.parts), "coacd_s": hulls.seconds, "solid": how,
-            "hull_cached": hulls.cached,
-            "protrusion_max_mm": float(prot.max() * 1e3),
-            "protrusion_p95_mm": float(np.percentile(prot, 95) * 1e3),
-            "physics_steps_per_s": phys_rate, "control_steps_per_s": steps / wall,
-            "steps": steps, "path_poses": len(path), "coverage": r.coverage(task.coverage),
-            "mean_contacts": float(np.mean(contacts)),
-            "median_force_n": float(np.median(forces)),
-            "p95_force_n": float(np.percentile(forces, 95)),
-            "sim_failure": task.failure or "none", "failure_detail": task.failure_detail}
+    return row | {"physics_steps_per_s": phys_rate, "control_steps_per_s": steps / wall,
+                  "steps": steps, "path_poses": len(path), "coverage": r.coverage(task.coverage),
+                  "mean_contacts": float(np.mean(contacts)),
+                  "median_force_n": float(np.median(forces)),
+                  "p95_force_n": float(np.percentile(forces, 95)),
+                  "sim_failure": task.failure or "none", "failure_detail": task.failure_detail}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -89,17 +90,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--objects", nargs="*", default=[o for o in known_objects() if o != "mesh"])
     p.add_argument("--use-cache", action="store_true", help="reuse cached coacd hulls")
     p.add_argument("--data-dir", default=None)
+    p.add_argument("--hulls-only", action="store_true",
+                   help="only the decomposition figures (no sweep)")
     p.add_argument("--json", default=None)
     p.add_argument("--markdown", default=None)
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
     rows = []
     for name in tqdm(args.objects, desc="sim", unit="object", file=sys.stderr):
-        rows.append(run(name, args.use_cache, args.data_dir))
+        rows.append(run(name, args.use_cache, args.data_dir, sweep=not args.hulls_only))
         tqdm.write(json.dumps(rows[-1]), file=sys.stderr)
-    table = markdown(rows, COLUMNS)
+    table = markdown(rows, COLUMNS[:6] if args.hulls_only else COLUMNS)
     print(table)
-    fails = [r["object"] for r in rows if r["sim_failure"] != "none"]
+    fails = [r["object"] for r in rows if r.get("sim_failure", "none") != "none"]
     print(f"\n{len(rows)} objects, sim_failure on: {', '.join(fails) or 'none'}")
     write_outputs(rows, table, args.json, args.markdown)
     return 0
