@@ -1,7 +1,7 @@
 """Calibrate the footprint contact model against the MuJoCo still press (simulation of record).
 
     python benchmarks/calibrate_footprint.py [--poses 200] [--objects bowl1 ... bowl10]
-        [--json FILE] [--seed 0] [--cache DIR]
+        [--json FILE] [--seed 0] [--cache DIR] [--check-objects plate ...] [--check-poses 10]
 
 1. Random poses over the objects (uv uniform in [-0.7, 0.7]^2, heading uniform; the same poses
    for the same seed), each pressed still in MuJoCo (reset at the pose, one control step);
@@ -10,11 +10,13 @@
    JSON, else ``/tmp/cpp_rl_footprint``) under a hash of the configs and of the ``cpp_rl/sim``
    sources, so a re-run skips the simulation (and a changed simulation is re-run).
 2. The poses are split per object into a fit half (even) and a held-out half (odd).
-   :class:`~cpp_rl.contact.footprint.FootprintParams` (margins, bands, min_cos, sag) are fitted
-   on the fit half by coordinate descent over grids (from the start point and 3 random ones),
+   :class:`~cpp_rl.contact.footprint.FootprintParams` (margins, bands, min_cos, sag, curl) are
+   fitted on the fit half by coordinate descent over grids (from the start point and 3 random
+   ones),
    maximising the mean IoU with a penalty when the mean area ratio leaves 1 +- 3 %; then each
-   of min_cos, band_above, band_below, sag moves to its most conservative value that costs at
-   most 0.001 of the objective.
+   of min_cos, band_above, band_below, sag, curl moves to its most conservative value that costs
+   at most 0.001 of the objective.
+   Poses on ``--check-objects`` (default: the flat plate; not fitted) check the fit elsewhere.
 3. Reported on the fit half, the held-out half and all: mean / median IoU (area-weighted with
    ``raster.area``; the pixel-count IoU too), area ratio (footprint touched area / MuJoCo
    touched area) mean and std, per-object mean IoU; and the model's speed
@@ -44,8 +46,8 @@ from omegaconf import OmegaConf  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from cpp_rl.config import CONF_DIR, to_container  # noqa: E402
-from cpp_rl.contact.footprint import (FootprintContact, FootprintParams, footprint_mask,  # noqa: E402
-                                      half_extent)
+from cpp_rl.contact.footprint import (  # noqa: E402
+    FootprintContact, FootprintParams, footprint_mask, half_extent)
 from cpp_rl.geometry.objects import build_geometry  # noqa: E402
 from cpp_rl.io import digest  # noqa: E402
 
@@ -59,10 +61,11 @@ GRIDS = {
     "band_below": np.round(np.arange(0.0, 0.0121, 0.001), 4),
     "min_cos": np.array([-1.0, 0.0, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9]),
     "sag": np.round(np.arange(0.0, 0.0401, 0.0025), 4),
+    "curl": np.array([0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0]),
 }
 # After the descent, each of these moves to its most conservative grid value that costs at most
 # PREFER_TOL of the objective: +1 prefers larger values, -1 smaller.
-PREFER = {"min_cos": +1, "band_above": -1, "band_below": -1, "sag": -1}
+PREFER = {"min_cos": +1, "band_above": -1, "band_below": -1, "sag": -1, "curl": -1}
 PREFER_TOL = 1e-3
 RATIO_TOL = 0.03  # no penalty while |mean area ratio - 1| <= this
 RATIO_WEIGHT = 2.0
@@ -232,6 +235,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", default=None)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--cache", default=None, help="folder of the cached MuJoCo masks")
+    p.add_argument("--check-objects", nargs="*", default=["plate"],
+                   help="objects pressed to check the fit (not fitted)")
+    p.add_argument("--check-poses", type=int, default=10, help="poses per check object")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.ERROR)
     t_start = time.perf_counter()
@@ -249,7 +255,10 @@ def main(argv: list[str] | None = None) -> int:
     with tqdm(total=sum(quotas), desc="mujoco presses", unit="press", file=sys.stderr) as bar:
         for name, quota in zip(args.objects, quotas):
             data.append(collect(name, quota, args.seed, cache, bar))
-    sim_s = sum(d["sim_s"] for d in data)
+        bar.total += args.check_poses * len(args.check_objects)
+        checks = [collect(name, args.check_poses, args.seed, cache, bar)
+                  for name in args.check_objects]
+    sim_s = sum(d["sim_s"] for d in data + checks)
     dropped = {n: d["dropped"] for n, d in zip(args.objects, data) if d["dropped"]}
     n_dropped = sum(len(v) for v in dropped.values())
     print(f"{sum(len(d['poses']) for d in data)} presses kept, {n_dropped} dropped "
@@ -260,7 +269,8 @@ def main(argv: list[str] | None = None) -> int:
     cfg = compose_cfg()
     size = tuple(cfg.sponge.size)
     start = FootprintParams(margin_x=0.0, margin_y=0.0, band_above=0.03, band_below=0.002,
-                            min_cos=0.0, press_depth=float(cfg.contact.press_depth), sag=0.0)
+                            min_cos=0.0, press_depth=float(cfg.contact.press_depth), sag=0.0,
+                            curl=0.0)
     backend = FootprintContact([d["geometry"].raster for d in data],
                                [d["geometry"].uvmap for d in data], size, start)
     obj = torch.cat([torch.full((len(d["poses"]),), i, dtype=torch.long)
@@ -282,9 +292,12 @@ def main(argv: list[str] | None = None) -> int:
     fit_s = time.perf_counter() - t_fit
     pred = footprint_mask(q, valid, half_extent(size, params), params, down_x)
     s = {k: v.numpy().astype(np.float64) for k, v in scores(pred, ref, areas).items()}
-    no_sag = dataclasses.replace(params, sag=0.0)
-    s_no_sag = scores(footprint_mask(q, valid, half_extent(size, no_sag), no_sag, down_x), ref,
-                      areas)
+    ablation = {}  # held-out mean IoU with one term switched off (others as fitted)
+    for term in ("sag", "curl"):
+        off = dataclasses.replace(params, **{term: 0.0})
+        iou = scores(footprint_mask(q, valid, half_extent(size, off), off, down_x), ref,
+                     areas)["iou"]
+        ablation[f"no_{term}"] = float(iou[held_sel].mean())
     default = footprint_mask(q, valid, half_extent(size, FootprintParams()), FootprintParams(),
                              down_x)
     s_def = {k: v.numpy().astype(np.float64) for k, v in scores(default, ref, areas).items()}
@@ -303,7 +316,7 @@ def main(argv: list[str] | None = None) -> int:
         "params": params.as_dict(),
         "default_params": FootprintParams().as_dict(),
         "default_params_mean_iou": float(s_def["iou"].mean()),
-        "no_sag_held_out_mean_iou": float(s_no_sag["iou"][held_sel].mean()),
+        "held_out_mean_iou_ablation": ablation,
         "default_params_area_ratio_mean": float(s_def["ratio"].mean()),
         "n_dropped": n_dropped,
         "dropped": {n: [[round(x, 4) for x in pose] + [f] for pose, f in v]
@@ -313,6 +326,17 @@ def main(argv: list[str] | None = None) -> int:
         "sim_version": sim_version(),
         "objects": args.objects,
     }
+    result["check"] = {}
+    for name, d in zip(args.check_objects, checks):
+        g = d["geometry"]
+        chk = FootprintContact([g.raster], [g.uvmap], size, params)
+        k = torch.zeros(len(d["poses"]), dtype=torch.long)
+        got = chk.touched(k, torch.as_tensor(d["poses"], dtype=torch.float32)).view(len(k), -1)
+        a = torch.as_tensor(g.raster.area, dtype=torch.float32).ravel().expand(len(k), -1)
+        sc = {n: v.numpy().astype(np.float64) for n, v in
+              scores(got, torch.as_tensor(d["masks"]).view(len(k), -1), a).items()}
+        result["check"][name] = {**summary(sc, np.ones(len(k), bool)),
+                                 "dropped": len(d["dropped"])}
     result["contact_steps_per_s"] = speed(params)
     result["sim_seconds"] = sim_s
     result["fit_seconds"] = fit_s
@@ -332,12 +356,17 @@ def main(argv: list[str] | None = None) -> int:
     for label, r in (("fit", result["fit"]), ("held-out", result["held_out"]), ("all", result)):
         print(f"| {label} | {r['n_poses']} | {r['mean_iou']:.3f} | {r['median_iou']:.3f} | "
               f"{r['area_ratio_mean']:.3f} | {r['area_ratio_std']:.3f} |")
-    print(f"held-out mean IoU without the sag term: {result['no_sag_held_out_mean_iou']:.3f}")
+    for name, r in result["check"].items():
+        print(f"| check: {name} (not fitted) | {r['n_poses']} | {r['mean_iou']:.3f} | "
+              f"{r['median_iou']:.3f} | {r['area_ratio_mean']:.3f} | {r['area_ratio_std']:.3f} |")
+    print("held-out mean IoU with a term switched off: "
+          + ", ".join(f"{k} {v:.3f}" for k, v in ablation.items()))
     print(f"current FootprintParams() defaults: mean IoU {result['default_params_mean_iou']:.3f}, "
           f"area ratio {result['default_params_area_ratio_mean']:.3f}")
     print("contact_steps_per_s (poses/s, bowl_procedural, R=128, 1 thread): "
           + ", ".join(f"N={n}: {v:.0f}" for n, v in result["contact_steps_per_s"].items()))
-    ok_iou, ok_ratio = result["held_out"]["mean_iou"] >= 0.8, abs(result["area_ratio_mean"] - 1) <= 0.1
+    ok_iou = result["held_out"]["mean_iou"] >= 0.8
+    ok_ratio = abs(result["area_ratio_mean"] - 1) <= 0.1
     print(f"targets: held-out mean IoU >= 0.8: {'met' if ok_iou else 'MISSED'}; "
           f"area ratio within 10 %: {'met' if ok_ratio else 'MISSED'}")
     print(f"time: {result['seconds']:.0f} s (simulation {sim_s:.0f} s, fit {fit_s:.1f} s)")

@@ -220,8 +220,8 @@ class EnvConfig:
 
         if self.speed_unit not in ("uv", "metres"):
             raise ConfigError(f"env.speed_unit must be uv or metres, got {self.speed_unit}")
-        if not 0.5 <= self.target_coverage <= 1.0:
-            raise ConfigError(f"env.target_coverage must lie in [0.5, 1], got "
+        if not 0.0 < self.target_coverage <= 1.0:
+            raise ConfigError(f"env.target_coverage must lie in (0, 1], got "
                               f"{self.target_coverage}")
         if self.start not in ("random", "fixed"):
             raise ConfigError(f"env.start must be random or fixed, got {self.start}")

@@ -73,17 +73,17 @@ def test_speed_in_metres():
 
 
 def test_termination_at_the_target_and_truncation():
-    env = plate_env(1, start="fixed", start_uv=[-0.6, 0.0], speed=0.1, target_coverage=0.5,
-                    max_steps=40)
+    env = plate_env(1, start="fixed", start_uv=[-0.9, 0.0], speed=0.05, target_coverage=0.3,
+                    max_steps=200)
     td = env.reset()
     ratios, terminated = [], []
-    for _ in range(12):
+    for _ in range(200):  # a straight stroke along +u
         td = env.step(td.set("action", torch.zeros(1, 1)))["next"]
         ratios.append(float(td["coverage_ratio"]))
         terminated.append(bool(td["terminated"]))
         if terminated[-1]:
             break
-    first = next(i for i, r in enumerate(ratios) if r >= 0.5)
+    first = next(i for i, r in enumerate(ratios) if r >= 0.3)
     assert terminated[first] and not any(terminated[:first])
     env = plate_env(1, start="fixed", start_uv=[0.0, 0.0], speed=0.001, max_steps=3)
     td = env.reset()

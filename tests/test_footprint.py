@@ -29,15 +29,19 @@ def random_poses(n: int, seed: int = 0, lim: float = 0.9) -> torch.Tensor:
                            dtype=torch.float32)
 
 
-def test_still_sponge_on_the_plate_covers_the_rectangle():
-    fc = backend("plate")
+@pytest.mark.parametrize("params", [FootprintParams(), FootprintParams(curl=0.0, sag=0.0)])
+def test_still_sponge_on_the_plate_covers_the_rectangle(params):
+    fc = backend("plate", params=params)
     assert isinstance(fc, ContactBackend) and fc.resolution == 128
-    r, p = geometry("plate").raster, FootprintParams()
+    r, p = geometry("plate").raster, params
     x, y = r.position[..., 0], r.position[..., 1]
     k = torch.zeros(2, dtype=torch.long)
     got = fc.touched(k, torch.tensor([[0.0, 0.0, 0.0], [0.0, 0.0, np.pi / 2]])).numpy()
-    # heading 0 moves along +x: tool y = +x, the long edge (tool x) lies along world y
+    # heading 0 moves along +x: tool y = +x, the long edge (tool x) lies along world y; on the
+    # flat plate the bottom's curl lifts the ends off beyond sqrt((press + band_below) / curl)
     long_, short = SIZE[0] / 2 + p.margin_x, SIZE[1] / 2 + p.margin_y
+    if p.curl > 0:
+        long_ = min(long_, np.sqrt((p.press_depth + p.band_below) / p.curl))
     np.testing.assert_array_equal(got[0], (np.abs(y) <= long_) & (np.abs(x) <= short))
     np.testing.assert_array_equal(got[1], (np.abs(x) <= long_) & (np.abs(y) <= short))
     np.testing.assert_array_equal(got[1], got[0].T)  # rotated by 90 degrees

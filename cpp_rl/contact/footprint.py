@@ -4,13 +4,15 @@ A pixel of an object's UV raster is touched by the sponge pressed at a UV pose `
 its surface point, in the tool frame of that pose (:func:`cpp_rl.export.tool_frames`: x along
 the long edge, y along the motion, z into the surface, origin at the contact point S(u, v)),
 
-- lies inside the sponge's rectangle: ``|x - sag * g_x| <= L/2 + margin_x`` and
-  ``|y| <= W/2 + margin_y``, where ``g_x`` is the component of gravity's direction (world -z)
-  along the tool's x (the MuJoCo sponge, pinned in the middle of its long edge, sags downhill);
-- lies near the pressed bottom: the bottom plane sits ``press_depth`` into the surface, and the
-  pixel's height above it, ``press_depth - z``, is in ``[-band_below, band_above]`` (a concave
-  surface rises into the compressed, bending sponge and is touched; a wall far above the sponge,
-  or a surface falling away below it, is not);
+- lies inside the sponge's rectangle: ``|x'| <= L/2 + margin_x`` and ``|y| <= W/2 + margin_y``
+  with ``x' = x - sag * g_x``, where ``g_x`` is the component of gravity's direction (world -z)
+  along the tool's x (the MuJoCo sponge, held along the middle of its long edge, sags
+  downhill);
+- lies near the pressed bottom: the bottom sits ``press_depth`` into the surface at the centre
+  and curls up towards the free ends by ``curl * x'^2``; the pixel's height above it,
+  ``press_depth - z - curl * x'^2``, is in ``[-band_below, band_above]`` (a concave surface rises
+  into the compressed, bending sponge and is touched; on a flat one the curled ends are not; a
+  wall far above the sponge, or a surface falling away below it, is not);
 - faces the sponge: ``n_pixel . n_tool >= min_cos``;
 - is valid (in the UV domain).
 
@@ -19,8 +21,9 @@ centres (the normal renormalised), the Jacobian dS/d(u, v) at the nearest pixel;
 3D direction is ``J (cos h, sin h)`` projected onto the tangent plane, as in ``tool_frames``.
 
 Each pose becomes a (4, 6) matrix ``A`` and offset ``b`` acting on the per-pixel features
-``f = [S_pixel, n_pixel]`` so that the four tests read ``max |A f - b| <= 1`` (invalid pixels
-carry a far-away position). Two exact evaluations, picked per call (``mode="auto"``):
+``f = [S_pixel, n_pixel]`` so that, with ``q = A f - b`` and the curl added to the height row
+(``q_2 += k q_0^2``), the four tests read ``max |q| <= 1`` (invalid pixels carry a far-away
+position). Two exact evaluations, picked per call (``mode="auto"``):
 
 - ``dense``: one GEMM per object present and chunk of poses over the whole raster (fastest when
   the sponge is large against the object, as on the SPONGE bowls);
@@ -73,15 +76,19 @@ class FootprintParams:
     sag : float
         Shift of the rectangle's centre along the tool x per unit of the gravity direction's
         component along the tool x (m): the pressed sponge's free ends sag downhill.
+    curl : float
+        Upward bend of the pressed bottom along the long edge, 1/m: ``curl * x'^2`` metres at
+        ``x'`` from the centre (the sponge is held along its middle only; its ends lift).
     """
 
-    margin_x: float = 0.004
-    margin_y: float = 0.004
-    band_above: float = 0.03
-    band_below: float = 0.004
-    min_cos: float = 0.5
+    margin_x: float = 0.003
+    margin_y: float = 0.001
+    band_above: float = 0.04
+    band_below: float = 0.001
+    min_cos: float = 0.3
     press_depth: float = 0.003
-    sag: float = 0.0
+    sag: float = 0.0075
+    curl: float = 2.0
 
     def __post_init__(self) -> None:
         values = self.as_dict()
@@ -107,8 +114,9 @@ def reach(sponge_size: Sequence[float], params: FootprintParams) -> float:
     """Largest 3D distance (m) from the contact point to a pixel the model can mark touched."""
     hx, hy = half_extent(sponge_size, params)
     hx += abs(params.sag)
-    z_max = max(abs(params.press_depth - params.band_above),
-                abs(params.press_depth + params.band_below))
+    lift = params.curl * hx * hx  # the bottom's bend at the rectangle's ends
+    z_max = max(abs(params.press_depth - params.band_above + min(-lift, 0.0)),
+                abs(params.press_depth + params.band_below + max(-lift, 0.0)))
     return math.sqrt(max(hx, 0.0) ** 2 + max(hy, 0.0) ** 2 + z_max ** 2)
 
 
@@ -132,8 +140,9 @@ def footprint_mask(q: torch.Tensor, valid: torch.Tensor, half: tuple[float, floa
     -------
     (...) bool
     """
-    height = params.press_depth - q[..., 2]  # above the pressed bottom plane
-    return (((q[..., 0] - params.sag * down_x).abs() <= half[0]) & (q[..., 1].abs() <= half[1])
+    x = q[..., 0] - params.sag * down_x
+    height = params.press_depth - q[..., 2] - params.curl * x * x  # above the pressed bottom
+    return ((x.abs() <= half[0]) & (q[..., 1].abs() <= half[1])
             & (height <= params.band_above) & (height >= -params.band_below)
             & (q[..., 3] >= params.min_cos) & (q[..., 3] <= 1.0 + _COS_SLACK) & valid)
 
@@ -266,6 +275,11 @@ class FootprintContact:
         self.device = torch.device(device)
         self.threads, self.mode, self.chunk = threads, mode, max(1, int(chunk))
         self.half = half_extent(self.sponge_size, params)
+        if min(self.half) <= 0:
+            raise CppRLError(f"FootprintParams margins leave an empty rectangle (half sides "
+                             f"{self.half} m); use margins above minus half the sponge's sides")
+        self._curl_k = params.curl * self.half[0] ** 2 / (0.5 * (params.band_above
+                                                                 + params.band_below))
         pos = np.stack([r.position for r in rasters]).reshape(-1, 3)
         nrm = np.stack([r.normal for r in rasters]).reshape(-1, 3)
         valid = np.stack([r.valid for r in rasters]).ravel()
@@ -356,6 +370,13 @@ class FootprintContact:
         return A.float(), b.float()
 
     # ------------------------------------------------------------------ evaluation
+    def _curl(self, q: torch.Tensor) -> torch.Tensor:
+        """Add the bottom's curl to the normalised z row of ``q`` (n, 4, m), in place: with
+        ``q0 = x' / hx``, ``z' = z + curl x'^2`` becomes ``q2 += curl hx^2 / z_half * q0^2``."""
+        if self._curl_k:
+            q[:, 2].addcmul_(q[:, 0], q[:, 0], value=self._curl_k)
+        return q
+
     def _dense(self, k: torch.Tensor, A: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
         """Every pixel of each pose's object, one GEMM per object and chunk. (N, R*R) bool."""
         N, M, c = len(k), self.resolution ** 2, self.chunk
@@ -369,8 +390,8 @@ class FootprintContact:
             res = out if sel is None else torch.empty(n, M, dtype=torch.bool, device=self.device)
             for i in range(0, n, c):
                 q = torch.addmm(bo[4 * i:4 * (i + c)], Ao[4 * i:4 * (i + c)], self._featT[obj],
-                                beta=-1).abs_()
-                torch.le(q.view(-1, 4, M).amax(dim=1), 1.0, out=res[i:i + c])
+                                beta=-1).view(-1, 4, M)
+                torch.le(self._curl(q).abs_().amax(dim=1), 1.0, out=res[i:i + c])
             if sel is not None:
                 out[sel] = res
         return out
@@ -389,8 +410,8 @@ class FootprintContact:
         hit = torch.empty(N, W * W, dtype=torch.bool, device=self.device)
         for i in range(0, N, c):
             f = self._feat[flat[i:i + c]]  # (c, W*W, 6)
-            q = torch.baddbmm(b[i:i + c], A[i:i + c], f.transpose(1, 2), beta=-1).abs_()
-            torch.le(q.amax(dim=1), 1.0, out=hit[i:i + c])
+            q = torch.baddbmm(b[i:i + c], A[i:i + c], f.transpose(1, 2), beta=-1)
+            torch.le(self._curl(q).abs_().amax(dim=1), 1.0, out=hit[i:i + c])
         out = torch.zeros(N, R * R, dtype=torch.bool, device=self.device)
         return out.scatter_(1, local, hit)
 
