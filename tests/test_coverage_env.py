@@ -124,3 +124,28 @@ def test_transform_contract_on_the_real_env():
         penv.close()
     td = make_plate_env().rollout(3)
     assert td["next", "maps"].shape == (1, 3, 6, 16, 16)  # (num_envs, time, 2 scales x 3, H, W)
+
+
+def test_builder_picks_the_backend_from_the_config():
+    from cpp_rl.envs.coverage import make_coverage_env
+    from tests.conftest import compose_cfg
+
+    env = make_coverage_env(compose_cfg("object=plate", "contact=footprint", "env.num_envs=3"))
+    assert type(env.backend).__name__ == "FootprintContact" and env.batch_size == (3,)
+    td = env.rollout(2)
+    assert td["next", "coverage"].shape == (3, 2, 128, 128)
+
+
+def test_one_policy_runs_on_both_backends():
+    """Same observation keys and specs with the MuJoCo simulation of record behind the env."""
+    from cpp_rl.envs.coverage import make_coverage_env
+    from tests.conftest import compose_cfg
+
+    fast = make_coverage_env(compose_cfg("object=plate", "contact=footprint", "env.num_envs=1"))
+    slow = make_coverage_env(compose_cfg("object=plate", "contact=mujoco", "env.num_envs=1",
+                                         "env.start=fixed"))
+    assert fast.observation_spec == slow.observation_spec
+    assert fast.action_spec == slow.action_spec
+    check_env_specs(slow)
+    td = slow.rollout(3)
+    assert float(td["next", "coverage_ratio"][0, -1]) > float(td["coverage_ratio"][0, 0])

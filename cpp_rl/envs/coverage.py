@@ -260,3 +260,34 @@ class CoverageEnv(EnvBase):
             "done": (terminated | truncated).unsqueeze(-1),
         })
         return out
+
+
+def make_coverage_env(cfg, geometries=None, device="cpu") -> CoverageEnv:
+    """The coverage env of ``cfg`` (its ``object``, ``env``, ``reward``, ``contact``): the
+    footprint backend for ``contact.backend: footprint``, the MuJoCo simulation of record for
+    ``mujoco``. ``geometries`` (a list) puts several objects in one batch (round robin)."""
+    from cpp_rl.geometry.objects import build_geometry
+
+    if geometries is None:
+        geometries = [build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir,
+                                     cfg.use_cache)]
+    rasters = [g.raster for g in geometries]
+    jacobians = [g.uvmap.face_jacobians[g.raster.face.clip(0)] for g in geometries]
+    index = [i % len(geometries) for i in range(cfg.env.num_envs)]
+    if cfg.contact.backend == "footprint":
+        from cpp_rl.contact.footprint import FootprintContact, FootprintParams
+
+        params = FootprintParams(press_depth=cfg.contact.press_depth)
+        backend = FootprintContact(rasters, [g.uvmap for g in geometries], cfg.sponge.size,
+                                   params, device=device)
+    elif cfg.contact.backend == "mujoco":
+        from cpp_rl.contact.mujoco import MujocoContact
+
+        if len(geometries) > 1:
+            raise ConfigError("the MuJoCo backend takes one object per env; build one env per "
+                              "object or use contact=footprint")
+        backend = MujocoContact([cfg], geometries, index)
+    else:
+        raise ConfigError(f"unknown contact.backend '{cfg.contact.backend}'; use footprint or "
+                          f"mujoco")
+    return CoverageEnv(rasters, backend, cfg.env, cfg.reward, index, jacobians, cfg.seed, device)
