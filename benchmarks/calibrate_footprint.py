@@ -345,7 +345,7 @@ def main(argv: list[str] | None = None) -> int:
     # 4. report
     print("\nfitted FootprintParams: " + ", ".join(f"{k}={v:g}" for k, v in
                                                    result["params"].items()))
-    print(f"\n| object | poses | dropped | mean IoU | held-out IoU | area ratio |")
+    print("\n| object | poses | dropped | mean IoU | held-out IoU | area ratio |")
     print("|---|---|---|---|---|---|")
     for name, r in result["per_object"].items():
         held = "-" if r["held_out_mean_iou"] is None else f"{r['held_out_mean_iou']:.3f}"

@@ -16,7 +16,6 @@ import logging
 import sys
 import time
 
-import numpy as np
 import torch
 from _common import compose_config
 from torchrl.envs import TransformedEnv

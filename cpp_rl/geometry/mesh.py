@@ -540,7 +540,7 @@ def extract_disk(mesh: Mesh, roi: np.ndarray, hole_ring_spacing: float | None = 
     lengths = [np.linalg.norm(vertices[lp] - vertices[np.roll(lp, -1)], axis=1).sum()
                for lp in loops]
     order = np.argsort(lengths)[::-1]
-    outer, holes = loops[order[0]], [loops[i] for i in order[1:]]
+    holes = [loops[i] for i in order[1:]]  # the longest loop is the outer boundary
     mesh_face = roi_faces.copy()
     spacing = hole_ring_spacing or float(np.median(edge_lengths(vertices, faces)))
     for loop in holes:

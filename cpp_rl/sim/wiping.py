@@ -321,7 +321,7 @@ class WipingTask(composer.Task):
 
     def check_stability(self, physics: mjcf.Physics) -> str | None:
         """Check the state; on a problem set :attr:`failure` and return its cause."""
-        d, m = physics.data, physics.model
+        d = physics.data
         if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
             self._fail("nan", "NaN or inf in the state")
             return self.failure
