@@ -4,7 +4,8 @@
 
 For each object: coacd hull count and decomposition time (from scratch unless --use-cache),
 the hulls' protrusion above the true surface at the raster's pixel centres (max and 95th
-percentile), then a zigzag-like sweep over the UV square (5 lanes, |u|, |v| <= 0.8) pressed
+percentile), then a zigzag-like sweep over the UV square (5 lanes, |u|, |v| <= 0.8, ``--step``
+UV units a control step, default 0.02) pressed
 with the default sponge: physics steps/s and control steps/s on one core (MuJoCo runs single-
 threaded), the coverage it reached, contacts and the summed normal contact force (median over
 the control steps: single steps spike to kN when a vertex crosses a seam between hulls), and
@@ -40,7 +41,8 @@ COLUMNS = [("object", "{}"), ("solid", "{}"), ("hulls", "{}"), ("coacd_s", "{:.1
            ("median_force_n", "{:.1f}"), ("sim_failure", "{}")]
 
 
-def run(name: str, use_cache: bool, data_dir: str | None, sweep: bool = True) -> dict:
+def run(name: str, use_cache: bool, data_dir: str | None, sweep: bool = True,
+        step: float = 0.02) -> dict:
     from dm_control import composer
 
     cfg = compose_config([f"object={name}"])
@@ -54,7 +56,7 @@ def run(name: str, use_cache: bool, data_dir: str | None, sweep: bool = True) ->
            "protrusion_p95_mm": float(np.percentile(prot, 95) * 1e3)}
     if not sweep:
         return row
-    path = zigzag_sweep()
+    path = zigzag_sweep(step=step)
     task = WipingTask(geometry, hulls.parts, cfg.sponge, cfg.contact, start=path[0])
     env = composer.Environment(task, random_state=np.random.RandomState(cfg.seed),
                                strip_singleton_obs_buffer_dim=True,
@@ -90,6 +92,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--objects", nargs="*", default=[o for o in known_objects() if o != "mesh"])
     p.add_argument("--use-cache", action="store_true", help="reuse cached coacd hulls")
     p.add_argument("--data-dir", default=None)
+    p.add_argument("--step", type=float, default=0.02,
+                   help="sweep speed: UV units per 20 ms control step")
     p.add_argument("--hulls-only", action="store_true",
                    help="only the decomposition figures (no sweep)")
     p.add_argument("--json", default=None)
@@ -98,7 +102,8 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING)
     rows = []
     for name in tqdm(args.objects, desc="sim", unit="object", file=sys.stderr):
-        rows.append(run(name, args.use_cache, args.data_dir, sweep=not args.hulls_only))
+        rows.append(run(name, args.use_cache, args.data_dir, sweep=not args.hulls_only,
+                        step=args.step))
         tqdm.write(json.dumps(rows[-1]), file=sys.stderr)
     table = markdown(rows, COLUMNS[:6] if args.hulls_only else COLUMNS)
     print(table)
