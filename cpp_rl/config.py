@@ -162,6 +162,7 @@ class ContactConfig:
     physics_step: float = 0.002
     control_step: float = 0.02
     press_depth: float = 0.003  # delta of Eq. 5
+    normal_radius: float = 0.04  # tool z from the mean normal within this radius (0: point)
     coacd_threshold: float = 0.05
     solid_thickness: float = 0.015  # thickness given to single-layer surfaces for collision
     approach_height: float = 0.02  # start this far above the surface, then press

@@ -121,7 +121,7 @@ def test_render_writes_an_image(tmp_path):
 
 # Known open problem (issue 3): on these small, deep bowls the sponge still folds (inverted
 # elements) or a vertex sinks into the hulls during the sweep; see benchmarks/RESULTS.md.
-FOLDING = {1, 3, 4, 5, 6, 7, 9}
+FOLDING = {1, 4, 6}
 
 
 @pytest.mark.slow

@@ -210,9 +210,31 @@ class WipingTask(composer.Task):
 
     # ------------------------------------------------------------------ poses
     def tool_rotation(self, pose: np.ndarray) -> np.ndarray:
-        """(3, 3) tool frame (columns x, y, z) for a UV pose ``(u, v, heading)``."""
+        """(3, 3) tool frame (columns x, y, z) for a UV pose ``(u, v, heading)``.
+
+        With ``contact.normal_radius`` > 0 the tool z follows the area-weighted mean normal of
+        the surface within that radius of S(u, v) instead of the point normal (the paper's
+        pose): a compliant wrist that seats the sponge on the patch it covers. On the small,
+        deep SPONGE bowls this is what keeps the sponge from folding at the bottom.
+        """
         pose = np.asarray(pose, np.float64).reshape(-1, 3)
-        return tool_frames(self.uvmap, pose[:, :2], pose[:, 2])[0]
+        rot = tool_frames(self.uvmap, pose[:, :2], pose[:, 2])[0]
+        if self.sim.normal_radius <= 0:
+            return rot
+        centre = self.uvmap.point(pose[:, :2])[0]
+        idx = self._pixel_tree.query_ball_point(centre, self.sim.normal_radius)
+        if len(idx) < 3:
+            return rot
+        pix = self._valid_idx[np.asarray(idx)]
+        n = (self.raster.normal.reshape(-1, 3)[pix]
+             * self.raster.area.ravel()[pix, None]).sum(axis=0)
+        y = rot[:, 1] - (rot[:, 1] @ n) * n / max(float(n @ n), 1e-300)
+        if np.linalg.norm(n) < 1e-12 or np.linalg.norm(y) < 1e-9:
+            return rot  # only hole pixels around, or the heading along the normal
+        n /= np.linalg.norm(n)
+        y = rot[:, 1] - (rot[:, 1] @ n) * n  # the heading, in the seated plane
+        y /= np.linalg.norm(y)
+        return np.stack([np.cross(y, -n), y, -n], axis=1)
 
     def mocap_target(self, pose: np.ndarray, lift: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Handle position (3,) and quaternion (4, wxyz) that press the sponge's bottom
