@@ -147,6 +147,7 @@ class WipingTask(composer.Task):
         self.inverted_elements = 0
         self.max_inverted_elements = 0
         self._substep = 0
+        self._last_action = self.start
 
     def initialize_episode(self, physics: mjcf.Physics, random_state: np.random.RandomState
                            ) -> None:
@@ -170,7 +171,7 @@ class WipingTask(composer.Task):
         action = np.asarray(action, np.float64)
         if not np.isfinite(action).all():
             self._fail("nan", f"non-finite action {action}")
-            action = self._last_action if hasattr(self, "_last_action") else self.start
+            action = self._last_action
         self._last_action = action
         self._to = self.mocap_target(action)
         self._substep = 0
