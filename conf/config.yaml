@@ -5,6 +5,11 @@
 #   contact/ the contact backend: mujoco (the simulation of record) | footprint (fast model)
 #   env/     the batched coverage environment: speed, turn bound, termination, start poses
 #   reward/  reward weights: paper | coverage_only | area
+#   model/   SGCNN layout and its input maps: cpu32 | paper64
+#   algo/    SAC hyper-parameters and schedule: sac_cpu | sac_paper
+#   logger/  csv | wandb (offline by default) | none
+#   policy/  planners for cpp_rl.plan: zigzag | spiral | sponge | random | sac
+#   experiment/  whole-run presets, e.g. experiment=smoke
 # The schema is cpp_rl/config.py: unknown keys and bad values fail when the config is composed.
 defaults:
   - base_config
@@ -14,6 +19,11 @@ defaults:
   - contact: mujoco
   - env: default
   - reward: paper
+  - model: cpu32
+  - algo: sac_cpu
+  - logger: csv
+  - policy: zigzag
+  - experiment: null
   - _self_
   - override hydra/job_logging: console
 

@@ -230,6 +230,81 @@ class EnvConfig:
             raise ConfigError("env.speed, env.max_steps and env.num_envs must be positive")
 
 
+# ---------------------------------------------------------------- learning (issue 5: train.py)
+@dataclass
+class MapsConfig:
+    """Egocentric multi-scale maps (:class:`cpp_rl.transforms.EgocentricMaps`)."""
+
+    n_scales: int = 4
+    factor: float = 4.0
+    size: int = 32
+
+
+@dataclass
+class ModelConfig:
+    """The SGCNN feature extractor and SAC heads (``conf/model/``)."""
+
+    name: str = "cpu32"
+    maps: MapsConfig = field(default_factory=MapsConfig)
+    channels: List[int] = field(default_factory=lambda: [32, 64, 64, 64])
+    features: int = 256
+    heads: List[int] = field(default_factory=lambda: [256, 256])
+    channels_last: bool = True
+    compile: bool = False
+
+
+@dataclass
+class AlgoConfig:
+    """SAC hyper-parameters and the collection schedule (``conf/algo/``)."""
+
+    name: str = "sac_cpu"
+    lr: float = 3e-4
+    batch_size: int = 256
+    buffer_size: int = 1_000_000
+    gamma: float = 0.99
+    tau: float = 0.005
+    init_alpha: float = 1.0
+    total_frames: int = 2_000_000
+    init_random_frames: int = 5_000
+    frames_per_batch: int = 64
+    utd_ratio: float = 1.0
+
+
+@dataclass
+class LoggerConfig:
+    """Where metrics go (``conf/logger/``): csv | wandb | none. wandb is offline unless
+    ``logger.mode=online``."""
+
+    backend: str = "csv"
+    project: str = "cpp_rl"
+    mode: str = "offline"
+
+
+@dataclass
+class TrainConfig:
+    """Evaluation, checkpointing and resume of ``python -m cpp_rl.train``."""
+
+    eval_every_frames: int = 50_000
+    eval_episodes: int = 4
+    checkpoint_every_min: float = 10.0
+    resume: bool = True
+    threads: int = 0  # torch threads; 0: all cores
+    progress: bool = True
+
+
+# ---------------------------------------------------------------- planning (issue 6: plan.py)
+@dataclass
+class PolicyConfig:
+    """A registered policy and its options (``conf/policy/``; :mod:`cpp_rl.policies`)."""
+
+    name: str = "zigzag"
+    checkpoint: Optional[str] = None  # sac: the training checkpoint to load
+    deterministic: bool = True  # sac: the mean action instead of a sample
+    lane_spacing: Optional[float] = None  # zigzag / spiral: metres; None: from the sponge
+    overlap: float = 0.1  # zigzag / spiral: fraction of the swept width shared by two lanes
+    step: Optional[float] = None  # UV units between poses; None: env.speed
+
+
 @dataclass
 class Config:
     object: ObjectConfig = MISSING
@@ -238,6 +313,12 @@ class Config:
     contact: ContactConfig = field(default_factory=ContactConfig)
     env: EnvConfig = field(default_factory=EnvConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    algo: AlgoConfig = field(default_factory=AlgoConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    device: str = "auto"  # auto (CUDA when present) | cpu | cuda | cuda:N
     data_dir: Optional[str] = None  # SPONGE meshes; None: $CPP_RL_DATA or ~/.cache/cpp_rl/...
     cache_dir: Optional[str] = None  # None: $CPP_RL_CACHE or ~/.cache/cpp_rl/geometry
     use_cache: bool = True

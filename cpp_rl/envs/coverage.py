@@ -33,6 +33,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from cpp_rl.config import EnvConfig, RewardConfig
+from cpp_rl.envs.kinematics import advance, pixel_of, wrap_angle
 from cpp_rl.errors import ConfigError
 from cpp_rl.geometry.raster import UVRaster
 from cpp_rl.transforms.maps import total_variation
@@ -125,8 +126,7 @@ class CoverageEnv(EnvBase):
     # ------------------------------------------------------------------ helpers
     def _pixel(self, uv: torch.Tensor) -> torch.Tensor:
         """(N, 2) long (row, col) of UV points, clipped to the grid."""
-        ij = torch.floor((uv.flip(-1) + 1.0) * 0.5 * self.R).long()
-        return ij.clamp_(0, self.R - 1)
+        return pixel_of(uv, self.R)
 
     def _inside(self, obj: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
         """(N,) bool: UV points inside the square and on a valid pixel of their object."""
@@ -212,19 +212,18 @@ class CoverageEnv(EnvBase):
         omega = tensordict.get("action").reshape(-1).to(self.device)
         if not bool(torch.isfinite(omega).all()):
             raise ConfigError("the action (angular velocity) holds NaN or inf; check the policy")
-        omega = omega.clamp(-self.max_turn, self.max_turn)
         obj = self.object_index
-        heading = torch.remainder(self.heading + omega + math.pi, 2 * math.pi) - math.pi
-        d = torch.stack([torch.cos(heading), torch.sin(heading)], dim=-1)
-        step = torch.full_like(heading, self.cfg.speed)
+        step = torch.full_like(self.heading, self.cfg.speed)
         if self.cfg.speed_unit == "metres":
+            # The UV step of `speed` metres along the new heading: speed / |J d|.
+            heading = wrap_angle(self.heading + omega.clamp(-self.max_turn, self.max_turn))
+            d = torch.stack([torch.cos(heading), torch.sin(heading)], dim=-1)
             ij = self._pixel(self.uv)
             jac = self.jac_k[obj, ij[:, 0], ij[:, 1]]  # (N, 3, 2)
             stretch = torch.linalg.vector_norm(jac @ d.unsqueeze(-1), dim=(-2, -1))
             step = self.cfg.speed / stretch.clamp_min(1e-6)
-        target = self.uv + step.unsqueeze(-1) * d
-        ok = self._inside(obj, target)
-        self.uv = torch.where(ok.unsqueeze(-1), target, self.uv)
+        self.uv, heading, ok = advance(self.uv, self.heading, omega, step,
+                                       lambda p: self._inside(obj, p), self.max_turn)
         self.heading = heading
         self.steps += 1
         poses = torch.cat([self.uv, heading.unsqueeze(-1)], dim=-1)

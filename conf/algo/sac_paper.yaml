@@ -1,0 +1,11 @@
+# The paper's SAC: lr 3e-4, batch 256, buffer 1e6, gamma 0.99, automatic temperature, 2e6 steps.
+name: sac_paper
+lr: 3.0e-4
+batch_size: 256
+buffer_size: 1000000
+gamma: 0.99
+tau: 0.005
+total_frames: 2000000
+init_random_frames: 10000
+frames_per_batch: 16
+utd_ratio: 1.0

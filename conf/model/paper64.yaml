@@ -1,0 +1,10 @@
+# The paper's maps: 64x64, factor 2.
+name: paper64
+maps:
+  n_scales: 4
+  factor: 2.0
+  size: 64
+channels: [32, 64, 64, 64]
+features: 256
+heads: [256, 256]
+channels_last: true
