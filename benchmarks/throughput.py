@@ -4,8 +4,15 @@
 
 Measures, in one process: env steps/s (N environments x steps / wall time) of the footprint
 environment with full observations (egocentric maps, 4 scales of 32 x 32, factor 4, R = 128)
-at N = 1, 16, 64, 256; the footprint contact model alone (poses/s); and the MuJoCo backend's
-control steps/s on the same object (one env, a straight stroke). Prints the ratios.
+at N = 1, 16, 64, 256; the footprint contact model alone (poses/s); the per-phase time of one
+batched step (contact model, environment step without maps, egocentric maps); and the MuJoCo
+backend's control steps/s on the same object (one env, a straight stroke). Prints the ratios.
+``--compare`` (default N = 64) also times, in the same run, the plain full-raster
+implementations (dense footprint, full-raster coverage / TV updates, float-layer maps): the
+speed-up holds on a shared machine where absolute figures swing with the other load.
+
+Each figure is the median of ``--repeats`` timed blocks of ``--steps`` steps (the machine may be
+shared: the median of blocks resists bursts of other load better than one long block).
 """
 
 from __future__ import annotations
@@ -13,6 +20,8 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
+import statistics
 import sys
 import time
 
@@ -23,15 +32,67 @@ from torchrl.envs import TransformedEnv
 from cpp_rl.contact.footprint import FootprintContact
 from cpp_rl.envs.coverage import CoverageEnv
 from cpp_rl.geometry.objects import build_geometry
-from cpp_rl.transforms import EgocentricMaps
+from cpp_rl.transforms import EgocentricMaps, egocentric_maps
+from cpp_rl.transforms import maps as maps_module
 
 
-def timed(fn, repeats: int) -> float:
+def timed(fn, steps: int, repeats: int) -> float:
+    """Median seconds per call of ``fn`` over ``repeats`` blocks of ``steps`` calls."""
     fn()  # warm-up
-    t0 = time.perf_counter()
+    blocks = []
     for _ in range(repeats):
-        fn()
-    return (time.perf_counter() - t0) / repeats
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            fn()
+        blocks.append((time.perf_counter() - t0) / steps)
+    return statistics.median(blocks)
+
+
+def measure(cfg, g, backend: FootprintContact, maps: dict, steps: int, repeats: int,
+            plain: bool = False) -> tuple[float, float, dict[str, float]]:
+    """Env steps/s with maps, contact-model poses/s and the phases (ms) of one batched step
+    at ``cfg.env.num_envs`` envs. ``plain``: the full-raster implementations instead (dense
+    footprint, full-raster coverage and TV updates, float-layer maps), for comparison."""
+    n = cfg.env.num_envs
+    base = CoverageEnv([g.raster], backend, cfg.env, cfg.reward)
+    base._blocked = base._blocked and not plain
+    maps_module._FAST_PATH = not plain
+    env = TransformedEnv(base, EgocentricMaps(**maps))
+    td = env.reset()
+    action = torch.zeros(n, 1)
+
+    def step():
+        nonlocal td
+        td = env.step(td.set("action", action.uniform_(-0.3, 0.3)))["next"]
+        if bool(td["done"].any()):
+            td = env.reset()
+
+    env_rate = n / timed(step, steps, repeats)
+    # the phases of one batched step, each on the env's current state
+    poses = torch.cat([base.uv, base.heading.unsqueeze(-1)], 1)
+    obj = base.object_index
+    t_contact = timed(lambda: backend.touched(obj, poses), steps, repeats)
+    btd = base.reset()
+
+    def base_step():
+        nonlocal btd
+        btd = base.step(btd.set("action", action.uniform_(-0.3, 0.3)))["next"]
+        if bool(btd["done"].any()):
+            btd = base.reset()
+
+    t_env = timed(base_step, steps, repeats)
+    t_blocks = float("nan")
+    if base._blocked:  # the contact model as the env calls it: blocks, finished ones skipped
+        skip = (base._done == 64).view(n, -1)
+        bposes = torch.cat([base.uv, base.heading.unsqueeze(-1)], 1)
+        t_blocks = timed(lambda: backend.touched_blocks(obj, bposes, skip=skip), steps, repeats)
+    cov, val, uv, heading = (btd[k] for k in ("coverage", "valid", "uv", "heading"))
+    t_maps = timed(lambda: egocentric_maps(cov, val, uv, heading, **maps), steps, repeats)
+    phases = {"step_ms": 1e3 * n / env_rate, "env_step_without_maps_ms": 1e3 * t_env,
+              "maps_ms": 1e3 * t_maps, "contact_model_full_mask_ms": 1e3 * t_contact,
+              "contact_model_in_env_ms": 1e3 * t_blocks}
+    maps_module._FAST_PATH = True
+    return env_rate, n / t_contact, phases
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -39,36 +100,40 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--object", default="bowl_procedural")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--sizes", type=int, nargs="*", default=[1, 16, 64, 256])
-    p.add_argument("--steps", type=int, default=30)
+    p.add_argument("--steps", type=int, default=20, help="steps per timed block")
+    p.add_argument("--repeats", type=int, default=5, help="timed blocks per figure")
     p.add_argument("--mujoco-steps", type=int, default=40)
+    p.add_argument("--compare", type=int, nargs="*", default=[64],
+                   help="N at which to also time the plain full-raster implementations")
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
     torch.set_num_threads(args.threads)
     cfg = compose_config([f"object={args.object}"])
     g = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
-    backend = FootprintContact([g.raster], [g.uvmap], cfg.sponge.size)
-    maps = dict(n_scales=4, factor=4.0, size=32)
-    env_rate, contact_rate = {}, {}
+    backend = FootprintContact([g.raster], [g.uvmap], cfg.sponge.size, threads=args.threads)
+    maps = {"n_scales": 4, "factor": 4.0, "size": 32}
+    env_rate, contact_rate, phases = {}, {}, {}
     for n in args.sizes:
         cfg.env.num_envs = n
-        env = TransformedEnv(CoverageEnv([g.raster], backend, cfg.env, cfg.reward),
-                             EgocentricMaps(**maps))
-        td = env.reset()
-        action = torch.zeros(n, 1)
-
-        def step():
-            nonlocal td
-            td = env.step(td.set("action", action.uniform_(-0.3, 0.3)))["next"]
-            if bool(td["done"].any()):
-                td = env.reset()
-
-        env_rate[n] = n / timed(step, args.steps)
-        poses = torch.cat([torch.rand(n, 2) * 1.2 - 0.6, torch.rand(n, 1) * 6.28 - 3.14], 1)
-        obj = torch.zeros(n, dtype=torch.long)
-        contact_rate[n] = n / timed(lambda: backend.touched(obj, poses), args.steps)
+        env_rate[n], contact_rate[n], phases[n] = measure(cfg, g, backend, maps, args.steps,
+                                                          args.repeats)
         print(f"N = {n:4d}: env {env_rate[n]:9.0f} steps/s, contact model "
-              f"{contact_rate[n]:9.0f} poses/s", file=sys.stderr)
+              f"{contact_rate[n]:9.0f} poses/s; step {phases[n]['step_ms']:.2f} ms = env "
+              f"{phases[n]['env_step_without_maps_ms']:.2f} (of which contact model "
+              f"{phases[n]['contact_model_in_env_ms']:.2f}) + maps {phases[n]['maps_ms']:.2f} "
+              f"(+ transform overhead)", file=sys.stderr)
+    plain_rate, plain_phases = {}, {}
+    dense = FootprintContact([g.raster], [g.uvmap], cfg.sponge.size, threads=args.threads,
+                             mode="dense")
+    for n in args.compare:
+        cfg.env.num_envs = n
+        plain_rate[n], _, plain_phases[n] = measure(cfg, g, dense, maps, args.steps,
+                                                    args.repeats, plain=True)
+        print(f"N = {n:4d}, plain full-raster implementations: env {plain_rate[n]:9.0f} "
+              f"steps/s; step {plain_phases[n]['step_ms']:.2f} ms = env "
+              f"{plain_phases[n]['env_step_without_maps_ms']:.2f} + maps "
+              f"{plain_phases[n]['maps_ms']:.2f}", file=sys.stderr)
     from cpp_rl.sim.build import make_environment
     from cpp_rl.sim.paths import stroke
 
@@ -84,9 +149,12 @@ def main(argv: list[str] | None = None) -> int:
     result = {"object": args.object, "threads": args.threads, "resolution": g.raster.resolution,
               "maps": maps, "env_steps_per_s": env_rate, "contact_steps_per_s": contact_rate,
               "mujoco_control_steps_per_s": mujoco_rate,
-              "ratio_env64_to_mujoco": env_rate.get(64, float("nan")) / mujoco_rate}
+              "ratio_env64_to_mujoco": env_rate.get(64, float("nan")) / mujoco_rate,
+              "phases_ms": phases, "plain_env_steps_per_s": plain_rate,
+              "plain_phases_ms": plain_phases, "load_average": os.getloadavg()[0]}
     print(f"MuJoCo backend: {mujoco_rate:.1f} control steps/s; N = 64 env / MuJoCo = "
-          f"{result['ratio_env64_to_mujoco']:.0f}x")
+          f"{result['ratio_env64_to_mujoco']:.0f}x (1-minute load average "
+          f"{result['load_average']:.1f} on {os.cpu_count()} cores)")
     print(json.dumps(result, indent=2))
     if args.json:
         with open(args.json, "w") as fh:

@@ -163,6 +163,7 @@ class ContactConfig:
     control_step: float = 0.02
     press_depth: float = 0.003  # delta of Eq. 5
     normal_radius: float = 0.04  # tool z from the mean normal within this radius (0: point)
+    max_compression: float = 0.012  # press limit: deepest press of any sponge point (0: off)
     coacd_threshold: float = 0.05
     solid_thickness: float = 0.015  # thickness given to single-layer surfaces for collision
     approach_height: float = 0.02  # start this far above the surface, then press
@@ -180,6 +181,9 @@ class ContactConfig:
         from cpp_rl.errors import ConfigError
 
         # No upper bound on press_depth: an absurd press is the stability guard's to report.
+        if not self.max_compression >= 0:
+            raise ConfigError(f"contact.max_compression must be >= 0 metres (0 turns the press "
+                              f"limit off), got {self.max_compression}")
         n = self.control_step / self.physics_step
         if self.physics_step <= 0 or abs(n - round(n)) > 1e-6 or round(n) < 1:
             raise ConfigError(f"contact.control_step ({self.control_step}) must be a whole "
@@ -267,7 +271,11 @@ class AlgoConfig:
     total_frames: int = 2_000_000
     init_random_frames: int = 5_000
     frames_per_batch: int = 64
-    utd_ratio: float = 1.0
+    utd_ratio: float = 1.0  # gradient updates per collected frame
+    storage: str = "maps"  # replay storage: maps (uint8 egocentric maps) | packed (bit rasters)
+    loss_function: str = "l2"  # Q regression loss of SACLoss: l2 | smooth_l1 | l1
+    target_entropy: Optional[float] = None  # None: auto (-action dims)
+    grad_clip: float = 0.0  # max gradient norm per optimiser; 0: none
 
 
 @dataclass
@@ -278,17 +286,26 @@ class LoggerConfig:
     backend: str = "csv"
     project: str = "cpp_rl"
     mode: str = "offline"
+    log_every_frames: int = 2_000  # training scalars at most this often
 
 
 @dataclass
 class TrainConfig:
     """Evaluation, checkpointing and resume of ``python -m cpp_rl.train``."""
 
-    eval_every_frames: int = 50_000
-    eval_episodes: int = 4
+    eval_every_frames: int = 50_000  # 0: only at the end
+    eval_episodes: int = 4  # deterministic episodes, fixed seed (seed + 10_000)
+    eval_max_steps: int = 0  # step limit of an evaluation episode; 0: env.max_steps
     checkpoint_every_min: float = 10.0
-    resume: bool = True
-    threads: int = 0  # torch threads; 0: all cores
+    checkpoint_every_frames: int = 0  # also checkpoint every this many frames; 0: off
+    checkpoint_buffer: bool = True  # include the replay buffer (exact resume; large)
+    resume: bool = True  # continue from <run dir>/checkpoint.pt when it exists
+    max_minutes: float = 0.0  # stop (with a checkpoint) after this wall time; 0: no limit
+    stop_at_frames: int = 0  # stop (with a checkpoint) at this frame count; 0: total_frames
+    # torch intra-op threads; 0: all cores. 1 by default: on this project's shared 2-core
+    # machine 2 OpenMP threads made a SAC update 16x slower than 1 (41 vs 677 ms) as soon as
+    # other processes competed for the cores; set 0 (or N) on a dedicated machine.
+    threads: int = 1
     progress: bool = True
 
 
@@ -302,7 +319,46 @@ class PolicyConfig:
     deterministic: bool = True  # sac: the mean action instead of a sample
     lane_spacing: Optional[float] = None  # zigzag / spiral: metres; None: from the sponge
     overlap: float = 0.1  # zigzag / spiral: fraction of the swept width shared by two lanes
-    step: Optional[float] = None  # UV units between poses; None: env.speed
+    step: Optional[float] = None  # between poses, in env.speed_unit; None: env.speed
+    # zigzag / spiral: metres -> UV through this quantile of the map's local scale (metres per
+    # UV unit) across the lanes, over the valid pixels: 0.5 median, 1.0 max (densest lanes)
+    scale_quantile: float = 0.5
+    end_margin: Optional[float] = None  # zigzag: lane ends' inset from the border (m); None:
+    #   half the sponge's short edge x (1 - overlap)
+    turns: str = "sharp"  # zigzag: sharp (turn in place at the corners) | arc (half circles)
+    turn_step_deg: Optional[float] = None  # in-place turns (random: the omega bound), degrees a
+    #   step; None: env.max_turn_deg
+    # evaluation (cpp_rl.evaluate): stop at this coverage (1.0: baselines run their whole
+    # plan), or after max_steps (None: env.max_steps, or the whole plan if it is longer)
+    stop_coverage: float = 1.0
+    max_steps: Optional[int] = None
+    # sponge (SPONGE, Le et al. 2023; cpp_rl.policies.sponge), checked by SpongePolicy
+    model_path: Optional[str] = None  # the PointNet file; None: $CPP_RL_CACHE/sponge/pointnet.pt
+    sponge_points: int = 2048  # points of the ROI cloud to cover (pixels drawn uniformly)
+    sponge_min_uncovered: int = 10  # stop predicting patches when fewer points remain
+    sponge_yaws: int = 6  # yaws tried per press point, evenly over [-90, 90) degrees
+    sponge_candidates: int = 4  # uncovered points tried per press (the largest gain is kept)
+    sponge_max_presses: int = 200  # at most this many presses
+    sponge_tsp: str = "lkh"  # the tour: lkh (LKH-3 via elkai) | local (2-opt + or-opt)
+    sponge_turn_at_centres: bool = True  # turn in place to each press's planned yaw
+
+    def __post_init__(self) -> None:
+        from cpp_rl.errors import ConfigError
+
+        if not 0.0 <= self.overlap < 1.0:
+            raise ConfigError(f"policy.overlap must lie in [0, 1), got {self.overlap}")
+        if not 0.0 <= self.scale_quantile <= 1.0:
+            raise ConfigError(f"policy.scale_quantile must lie in [0, 1], got "
+                              f"{self.scale_quantile}")
+        if self.turns not in ("sharp", "arc"):
+            raise ConfigError(f"policy.turns must be sharp or arc, got {self.turns}")
+        if not 0.0 < self.stop_coverage <= 1.0:
+            raise ConfigError(f"policy.stop_coverage must lie in (0, 1], got "
+                              f"{self.stop_coverage}")
+        for key in ("lane_spacing", "step", "end_margin", "turn_step_deg", "max_steps"):
+            value = getattr(self, key)
+            if value is not None and not value > 0:
+                raise ConfigError(f"policy.{key} must be positive (or null), got {value}")
 
 
 @dataclass

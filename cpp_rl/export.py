@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from cpp_rl.errors import CppRLError
@@ -83,7 +84,43 @@ def heading_from_path(uv: np.ndarray) -> np.ndarray:
     return np.append(h, h[-1])
 
 
-def tool_frames(uvmap: UVMap, uv: np.ndarray, heading: np.ndarray) -> np.ndarray:
+def seated_normals(uvmap: UVMap, uv: np.ndarray, radius: float) -> np.ndarray:
+    """The surface normal a compliant wrist seats the sponge on: the area-weighted mean normal
+    of the ROI faces whose centroid lies within ``radius`` of S(u, v).
+
+    Parameters
+    ----------
+    uvmap : UVMap
+    uv : (N, 2) float
+    radius : float
+        Metres; 0 (or less) gives the point normal ``uvmap.normal(uv)`` (the paper's pose).
+
+    Returns
+    -------
+    normals : (N, 3) float
+        Unit normals towards the wiped side. Faces that fill holes (``uvmap.virtual``) are left
+        out; where fewer than 3 real faces are that close, the point normal.
+    """
+    uv = _check_uv(uv)
+    out = uvmap.normal(uv)
+    if not radius > 0:
+        return out
+    if "seat" not in uvmap._trees:  # the map's own cache of derived per-face data
+        tri = uvmap.vertices[uvmap.faces[~np.asarray(uvmap.virtual, bool)]]
+        # Face normal times area (winding towards the viewer, like uvmap.normal).
+        weighted = 0.5 * np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        uvmap._trees["seat"] = (cKDTree(tri.mean(axis=1)), weighted)
+    tree, weighted = uvmap._trees["seat"]
+    for k, idx in enumerate(tree.query_ball_point(uvmap.point(uv), float(radius))):
+        if len(idx) >= 3:
+            n = weighted[idx].sum(axis=0)
+            if (norm := np.linalg.norm(n)) > 1e-12:
+                out[k] = n / norm
+    return out
+
+
+def tool_frames(uvmap: UVMap, uv: np.ndarray, heading: np.ndarray,
+                normal_radius: float = 0.0) -> np.ndarray:
     """Tool rotation matrices ``T = [x_tool y_tool z_tool]`` (see the module conventions).
 
     Parameters
@@ -92,6 +129,11 @@ def tool_frames(uvmap: UVMap, uv: np.ndarray, heading: np.ndarray) -> np.ndarray
     uv : (N, 2) float
     heading : (N,) float
         UV heading, radians (0 = +u, pi/2 = +v).
+    normal_radius : float
+        Metres. 0: the tool z is minus the point normal at S(u, v) (the paper's pose). > 0: minus
+        the :func:`seated_normals` within that radius (the simulation's compliant wrist,
+        ``contact.normal_radius``), with y the point-normal heading direction projected onto
+        the seated plane (the point-normal frame where the heading is along the seated normal).
 
     Returns
     -------
@@ -109,6 +151,13 @@ def tool_frames(uvmap: UVMap, uv: np.ndarray, heading: np.ndarray) -> np.ndarray
         raise CppRLError(f"the heading has no tangent direction at UV {uv[bad][0].tolist()}; "
                          f"check the UV map (degenerate face) or the path")
     y = t / norm[:, None]
+    if normal_radius > 0:
+        m = seated_normals(uvmap, uv, normal_radius)
+        y_seat = y - np.sum(y * m, axis=1, keepdims=True) * m
+        ok = np.linalg.norm(y_seat, axis=1) > 1e-9
+        n = np.where(ok[:, None], m, n)
+        y = np.where(ok[:, None], y_seat / np.maximum(np.linalg.norm(y_seat, axis=1), 1e-300)[
+            :, None], y)
     z = -n
     x = np.cross(y, z)
     return np.stack([x, y, z], axis=2)
@@ -172,7 +221,8 @@ class EndEffectorPath:
 
 
 def end_effector_path(uvmap: UVMap, uv: np.ndarray, heading: np.ndarray | None = None,
-                      delta: float = 0.005, dt: float = 0.1) -> EndEffectorPath:
+                      delta: float = 0.005, dt: float = 0.1, normal_radius: float = 0.0
+                      ) -> EndEffectorPath:
     """Poses and velocities (Eqs. 5-6) of the end effector along a UV path.
 
     Parameters
@@ -185,6 +235,9 @@ def end_effector_path(uvmap: UVMap, uv: np.ndarray, heading: np.ndarray | None =
         Press offset along the tool z axis (into the surface), metres.
     dt : float
         Time per step, seconds (> 0).
+    normal_radius : float
+        Metres; the tool orientation of :func:`tool_frames` (0: the paper's point normal; pass
+        ``contact.normal_radius`` for the poses the simulation of record presses with).
     """
     uv = _check_uv(uv)
     heading = heading_from_path(uv) if heading is None else _check_heading(heading, len(uv))
@@ -192,7 +245,7 @@ def end_effector_path(uvmap: UVMap, uv: np.ndarray, heading: np.ndarray | None =
         raise CppRLError(f"dt = {dt} is not a positive time step; pass dt > 0 seconds")
     if not np.isfinite(delta):
         raise CppRLError(f"delta = {delta} is not finite; pass the press offset in metres")
-    T = tool_frames(uvmap, uv, heading)
+    T = tool_frames(uvmap, uv, heading, normal_radius)
     contact = uvmap.point(uv)
     position = contact + delta * T[:, :, 2]
     rot = Rotation.from_matrix(T)

@@ -149,3 +149,45 @@ def test_one_policy_runs_on_both_backends():
     check_env_specs(slow)
     td = slow.rollout(3)
     assert float(td["next", "coverage_ratio"][0, -1]) > float(td["coverage_ratio"][0, 0])
+
+
+class _FullMaskBackend:
+    """The footprint model behind the plain ``touched`` interface only (like MuJoCo's)."""
+
+    def __init__(self, fc: FootprintContact):
+        self.fc, self.resolution = fc, fc.resolution
+
+    def touched(self, object_index, poses):
+        return self.fc.touched(object_index, poses)
+
+
+def test_incremental_updates_equal_the_full_raster_ones():
+    """The block updates (coverage, new pixels and area, total variation) equal the plain
+    full-raster computation, through resets, on two objects (one with holes)."""
+    gs = [geometry("bowl_procedural"), geometry("car_door")]
+    fc = FootprintContact([g.raster for g in gs], [g.uvmap for g in gs])
+    cfg = EnvConfig(num_envs=4, speed=0.05, max_steps=10)
+    reward = RewardConfig()
+
+    def rollout(backend, blocked: bool):
+        env = CoverageEnv([g.raster for g in gs], backend, cfg, reward, seed=1)
+        env._blocked = blocked
+        gen = torch.Generator().manual_seed(5)
+        td, out = env.reset(), []
+        for _ in range(22):
+            td = env.step(td.set("action", (torch.rand(4, 1, generator=gen) * 2 - 1) * 0.8))
+            td = td["next"]
+            out.append(td.clone())
+            assert torch.equal(env.tv, total_variation(env.coverage))  # bit for bit
+            if td["done"].any():
+                td = env.reset(td.select().set("_reset", td["done"].clone()))
+        return torch.stack(out)
+
+    full = rollout(fc, False)
+    assert bool(full["truncated"].any())  # resets happened
+    for got in (rollout(fc, True), rollout(_FullMaskBackend(fc), True)):
+        for key in full.keys(True, True):
+            if key == "coverage_ratio":  # area sums in another order: float32 rounding
+                torch.testing.assert_close(got[key], full[key], rtol=1e-6, atol=1e-6)
+            else:
+                assert torch.equal(got[key], full[key]), key

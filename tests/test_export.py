@@ -14,7 +14,7 @@ from scipy.spatial.transform import Rotation
 
 from cpp_rl.errors import CppRLError
 from cpp_rl.export import (CSV_COLUMNS, end_effector_path, heading_from_path, path_length,
-                           read_path_csv, s_dgamma, tool_frames, write_path_csv)
+                           read_path_csv, s_dgamma, seated_normals, tool_frames, write_path_csv)
 from tests.conftest import geometry
 
 ATOL = 1e-12
@@ -138,6 +138,54 @@ def test_frames_euler_quat_consistent_on_bowl():
     for k in range(39):   # Eq. 6: exp(omega dt) T_t = T_{t+1}
         R = Rotation.from_rotvec(ee.angular_velocity[k] * ee.dt).as_matrix()
         np.testing.assert_allclose(R @ T[k], T[k + 1], atol=1e-9)
+
+
+def test_seated_frames_on_a_plate_are_the_point_frames(plate):
+    uv = np.array([[0.0, 0.0], [0.5, -0.3], [-0.95, 0.9]])
+    h = np.array([0.0, 1.0, -2.0])
+    np.testing.assert_allclose(seated_normals(plate, uv, 0.04), plate.normal(uv), atol=ATOL)
+    np.testing.assert_allclose(tool_frames(plate, uv, h, normal_radius=0.04),
+                               tool_frames(plate, uv, h), atol=ATOL)
+
+
+def test_seated_normal_on_the_spherical_bowl():
+    """The spherical cap (radius 9 cm, depth 6 cm: sphere radius R = 9.75 cm). Where the 4 cm
+    ball around S stays inside the cap, the mean normal of the sphere patch is the sphere's
+    normal at S (symmetry about the radius through S); near the rim the patch is cut on its
+    outer side, so the mean normal leans towards the bowl's axis (less tilted than at S)."""
+    uvmap = geometry("bowl_procedural").uvmap
+    rng = np.random.default_rng(1)
+    uv = rng.uniform(-0.9, 0.9, (200, 2))
+    S, point = uvmap.point(uv), uvmap.normal(uv)
+    seat = seated_normals(uvmap, uv, 0.04)
+    np.testing.assert_allclose(np.linalg.norm(seat, axis=1), 1.0, atol=1e-12)
+    rim = np.linalg.norm(S[:, None] - uvmap.vertices[uvmap.boundary][None], axis=2).min(axis=1)
+    inner, outer = rim > 0.045, rim < 0.02
+    assert inner.sum() > 20 and outer.sum() > 20
+    angle = np.degrees(np.arccos(np.clip(np.sum(seat * point, axis=1), -1, 1)))
+    assert angle[inner].max() < 1.0
+    assert np.median(angle[outer]) > 3.0
+    assert (seat[outer, 2] > point[outer, 2]).all()  # closer to the vertical axis
+
+
+def test_seated_tool_frames_follow_the_seated_normal():
+    uvmap = geometry("bowl_procedural").uvmap
+    rng = np.random.default_rng(2)
+    uv, h = rng.uniform(-0.9, 0.9, (50, 2)), rng.uniform(-np.pi, np.pi, 50)
+    T = tool_frames(uvmap, uv, h, normal_radius=0.04)
+    np.testing.assert_allclose(T @ np.swapaxes(T, 1, 2), np.broadcast_to(np.eye(3), T.shape),
+                               atol=1e-12)
+    np.testing.assert_allclose(np.linalg.det(T), 1, atol=1e-12)
+    np.testing.assert_allclose(T[:, :, 2], -seated_normals(uvmap, uv, 0.04), atol=1e-12)
+    # y: the point frame's heading direction, projected onto the seated plane
+    y0 = tool_frames(uvmap, uv, h)[:, :, 1]
+    z = T[:, :, 2]
+    y = y0 - np.sum(y0 * z, axis=1, keepdims=True) * z
+    np.testing.assert_allclose(T[:, :, 1], y / np.linalg.norm(y, axis=1, keepdims=True),
+                               atol=1e-12)
+    ee = end_effector_path(uvmap, uv, h, delta=0.003, normal_radius=0.04)
+    np.testing.assert_allclose(ee.rotation, T, atol=1e-12)
+    np.testing.assert_allclose(ee.position, ee.contact + 0.003 * T[:, :, 2], atol=1e-12)
 
 
 def test_csv_round_trip(plate, tmp_path):

@@ -99,8 +99,9 @@ def test_windowed_equals_full_raster(names):
     assert diff.sum() <= 3, int(diff.sum())
     if diff.any():
         p, e = win.params, 1e-6
-        grow = dict(margin_x=p.margin_x + e, margin_y=p.margin_y + e, band_above=p.band_above + e,
-                    band_below=p.band_below + e, min_cos=p.min_cos - e)
+        grow = {"margin_x": p.margin_x + e, "margin_y": p.margin_y + e,
+                "band_above": p.band_above + e, "band_below": p.band_below + e,
+                "min_cos": p.min_cos - e}
         outer = replace(p, **grow)
         inner = replace(p, **{k: 2 * getattr(p, k) - v for k, v in grow.items()})
         near = [footprint_mask(q, valid, (SIZE[0] / 2 + o.margin_x, SIZE[1] / 2 + o.margin_y),
@@ -157,3 +158,29 @@ def test_mujoco_still_press_on_the_plate_matches():
         ref = env.task.touched & g.raster.valid
         iou = (mask & ref).sum() / (mask | ref).sum()
         assert iou >= 0.8, (pose, iou)
+
+
+@pytest.mark.parametrize("names", [("bowl_procedural",), (BIG_PLATE,),
+                                   ("plate", ("bowl_procedural", "disk")), ("car_door",)])
+def test_block_evaluation_equals_dense(names):
+    blk, dense = backend(*names, mode="block"), backend(*names, mode="dense")
+    n = 96
+    k = torch.arange(n) % len(names)
+    poses = random_poses(n, seed=7, lim=1.0)
+    want = dense.touched(k, poses)
+    torch.testing.assert_close(blk.touched(k, poses), want)
+    env, block, hit = blk.touched_blocks(k, poses)
+    nb = blk.blocks_per_side
+    # the blocks, put back on the raster, are the touched mask; no touched block is missing
+    full = torch.zeros(n, nb, nb, 8, 8, dtype=torch.bool)
+    full[env, block // nb, block % nb] = hit.view(-1, 8, 8)
+    torch.testing.assert_close(full.permute(0, 1, 3, 2, 4).reshape(n, 128, 128), want)
+    assert torch.equal(env, env.sort().values)
+    # the culling is tight: few evaluated blocks hold no touched pixel
+    assert hit.any(dim=1).float().mean() > 0.6
+    # skipped blocks are left out, the others are unchanged
+    skip = torch.zeros(n, nb * nb, dtype=torch.bool)
+    skip[env[::2], block[::2]] = True
+    env2, block2, hit2 = blk.touched_blocks(k, poses, skip=skip)
+    assert not skip[env2, block2].any()
+    torch.testing.assert_close(hit2, hit[1::2])

@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from cpp_rl.sim.paths import stroke, zigzag_sweep
+from cpp_rl.sim.paths import random_walk, stroke, zigzag_sweep
 from tests.conftest import REPO, compose_cfg, needs_sponge
 
 SHALLOW_BOWL = ("object=bowl_procedural", "object.params.radius=0.15", "object.params.depth=0.05")
@@ -51,6 +51,32 @@ def test_still_press_on_a_bowl_touches_the_footprint():
     assert np.abs(local[:, 1]).max() < 0.065 / 2 + 0.015
     assert task.contact_count > 20 and task.normal_force > 0.5
     assert task.other_contacts == 0
+
+
+def test_press_limit_backs_off_by_the_sag_under_the_footprint():
+    """Hand-computed case: at the bottom of the shallow spherical cap (sphere radius
+    R = (0.15^2 + 0.05^2) / (2 * 0.05) = 0.25 m) the surface under the footprint's corner
+    (r^2 = 0.0525^2 + 0.0325^2) stands R - sqrt(R^2 - r^2) = 7.74 mm above S."""
+    from cpp_rl.sim.build import make_task
+
+    task = make_task(compose_cfg(*SHALLOW_BOWL, "contact.max_compression=0.005"))
+    r = task.raster
+    task._hull_surface = r.position[r.valid]  # the true surface: no hull protrusion
+    centre = task.uvmap.point(np.zeros((1, 2)))[0]
+    rot = task.tool_rotation(np.zeros(3))
+    sag = 0.25 - np.sqrt(0.25**2 - 0.0525**2 - 0.0325**2)
+    h = task.footprint_heights(centre, rot)
+    assert h.max() == pytest.approx(sag, abs=1e-3)
+    assert h.min() == pytest.approx(0.0, abs=5e-4)  # S is the lowest point
+    # deepest press: 7.74 mm + delta 3 mm; the limit allows 5 mm, so back off by 5.74 mm
+    assert task.press_retreat(centre, rot, 0.0) == pytest.approx(sag + 0.003 - 0.005, abs=1e-3)
+    task.sim.max_compression = 0.02
+    assert task.press_retreat(centre, rot, 0.0) == 0.0
+    # a limit below delta: back off until the highest point is pressed delta, no further
+    task.sim.max_compression = 0.001
+    assert task.press_retreat(centre, rot, 0.0) == pytest.approx(sag, abs=1e-3)
+    task.sim.max_compression = 0.0  # off: the paper's press
+    assert task.press_retreat(centre, rot, 0.0) == 0.0
 
 
 def test_straight_stroke_on_a_plate_covers_a_strip():
@@ -110,7 +136,8 @@ def test_render_writes_an_image(tmp_path):
     out = tmp_path / "press.png"
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
     res = subprocess.run([sys.executable, "-m", "cpp_rl.render", "object=plate", f"out={out}"],
-                         cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+                         cwd=REPO, env=env, capture_output=True, text=True, timeout=600,
+                         check=False)
     assert res.returncode == 0, res.stderr[-2000:]
     import matplotlib.image
 
@@ -119,17 +146,34 @@ def test_render_writes_an_image(tmp_path):
     assert img[..., :3].std() > 0.05  # not a blank frame
 
 
-# Known open problem (issue 3): on these small, deep bowls the sponge still folds (inverted
-# elements) or a vertex sinks into the hulls during the sweep; see benchmarks/RESULTS.md.
-FOLDING = {1, 4, 6}
+def test_random_walk_moves_like_the_agent():
+    w = random_walk(3, n=500, step=0.02, limit=0.9, max_turn=0.3)
+    assert w.shape == (500, 3) and np.abs(w[:, :2]).max() <= 0.9 + 1e-12
+    d = np.linalg.norm(np.diff(w[:, :2], axis=0), axis=1)
+    assert d.max() <= 0.02 + 1e-12 and np.median(d) == pytest.approx(0.02)
+    turn = np.abs(np.diff(np.unwrap(w[:, 2])))
+    assert turn.max() <= 2 * 0.3 + 1e-9  # one draw, plus one max_turn at the border
+    np.testing.assert_array_equal(w, random_walk(3, n=500, step=0.02, limit=0.9, max_turn=0.3))
+
+
+# Without the press limit (contact.max_compression=0) every one of these folded the sponge
+# (inverted_element within 46-227 poses); see benchmarks/RESULTS.md.
+@pytest.mark.slow
+@needs_sponge
+@pytest.mark.parametrize("name", ["bowl1", "bowl4", "bowl6"])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_random_walk_on_the_small_deep_bowls_without_sim_failure(name, seed):
+    path = random_walk(seed)
+    env = env_for(f"object={name}", start=path[0])
+    run(env, path)
+    assert env.task.failure is None, env.task.failure_detail
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", [pytest.param(f"bowl{i}", marks=[needs_sponge] + (
-    [pytest.mark.xfail(reason="issue 3: the sponge folds on this bowl", strict=False)]
-    if i in FOLDING else [])) for i in range(1, 11)]
+@pytest.mark.parametrize("name", [pytest.param(f"bowl{i}", marks=needs_sponge)
+                                  for i in range(1, 11)]
                          + ["bowl_procedural", "plate", "saddle", "wavy", "car_door", "window",
-                            "torso_back"])
+                            "torso_back", "disk_plate"])
 def test_zigzag_sweep_without_sim_failure(name):
     path = zigzag_sweep()
     env = env_for(f"object={name}", start=path[0])

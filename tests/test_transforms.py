@@ -13,6 +13,8 @@ from torchrl.envs.transforms import RenameTransform
 from torchrl.envs.utils import check_env_specs
 
 from cpp_rl.transforms import EgocentricMaps, egocentric_maps, frontier, total_variation
+from cpp_rl.transforms import maps as maps_module
+from cpp_rl.transforms.maps import tv_counts, tv_from_counts
 
 
 def pixel_centre(i: int, r: int) -> float:
@@ -69,6 +71,13 @@ def test_frontier_invariants():
 # ---------------------------------------------------------------- egocentric maps
 
 
+@pytest.fixture(params=["plain", "fast"])
+def path(request, monkeypatch):
+    """Run a test on the plain and on the fast implementation of the maps."""
+    monkeypatch.setattr(maps_module, "FAST_MIN_PIXELS", 0 if request.param == "fast" else 1 << 60)
+    return request.param
+
+
 def one_state(r: int, uv: tuple[float, float], heading: float, cov: torch.Tensor | None = None,
               valid: torch.Tensor | None = None):
     cov = torch.zeros(r, r, dtype=torch.bool) if cov is None else cov
@@ -76,7 +85,7 @@ def one_state(r: int, uv: tuple[float, float], heading: float, cov: torch.Tensor
     return cov, valid, torch.tensor(uv), torch.tensor([heading])
 
 
-def test_block_ahead_at_heading_zero():
+def test_block_ahead_at_heading_zero(path):
     r, size = 32, 16
     cov = torch.zeros(r, r, dtype=torch.bool)
     cov[14:19, 20:24] = True  # rows (v) around the agent, columns (u) 4..7 pixels on its +u side
@@ -93,7 +102,7 @@ def test_block_ahead_at_heading_zero():
     assert ((cols - centre) * m).sum() / m.sum() == pytest.approx(0.0, abs=1e-4)
 
 
-def test_heading_up_is_axis_aligned_crop():
+def test_heading_up_is_axis_aligned_crop(path):
     """At heading pi/2 the frame is the raster's: row = v, column = u."""
     r, size = 32, 16
     g = torch.Generator().manual_seed(1)
@@ -103,7 +112,7 @@ def test_heading_up_is_axis_aligned_crop():
 
 
 @pytest.mark.parametrize("h0", [0.0, 0.7])
-def test_turning_90_degrees_turns_the_maps(h0):
+def test_turning_90_degrees_turns_the_maps(h0, path):
     r = 64
     g = torch.Generator().manual_seed(2)
     cov = torch.rand(r, r, generator=g) < 0.3
@@ -119,7 +128,7 @@ def test_turning_90_degrees_turns_the_maps(h0):
     assert not torch.allclose(a, b, atol=1e-2)
 
 
-def test_border_near_the_edge():
+def test_border_near_the_edge(path):
     r, size = 128, 32
     # scale 1: window 2 UV units, output pixel 1/16 (the pooled level's pixel)
     m = egocentric_maps(*one_state(r, (0.9, 0.0), 0.0))[3 + 1]
@@ -131,7 +140,7 @@ def test_border_near_the_edge():
     assert egocentric_maps(*one_state(r, (0.9, 0.0), 0.0))[[0, 2]].max() == 0
 
 
-def test_coarsest_scale_holds_the_whole_domain():
+def test_coarsest_scale_holds_the_whole_domain(path):
     r, size = 128, 32
     c = torch.tensor([pixel_centre(i, r) for i in range(r)])
     disk = c.view(-1, 1) ** 2 + c.view(1, -1) ** 2 <= 1.0
@@ -232,14 +241,14 @@ def test_transformed_env():
     assert env.observation_spec["maps"].shape == (9, 16, 16)
     td = env.rollout(5)
     assert td["maps"].shape == td["next", "maps"].shape == (5, 9, 16, 16)
-    assert "coverage" in td.keys()
+    assert "coverage" in td
     env.close()
 
 
 def test_transformed_env_del_keys():
     env = TransformedEnv(make_env(), small_maps(del_keys=True))
     check_env_specs(env, seed=0)
-    assert "coverage" not in env.observation_spec.keys() and "maps" in env.reset().keys()
+    assert "coverage" not in env.observation_spec and "maps" in env.reset()
 
 
 def test_serial_env():
@@ -282,9 +291,52 @@ def test_replay_buffer():
     env.set_seed(0)
     rb = ReplayBuffer(storage=LazyTensorStorage(100), transform=small_maps(), batch_size=8)
     rb.extend(env.rollout(20))
-    assert "maps" not in rb.storage[:].keys()  # stored raw
+    assert "maps" not in rb.storage[:]  # stored raw
     sample = rb.sample()
     assert sample["maps"].shape == (8, 9, 16, 16)
     assert torch.equal(sample["maps"], egocentric_maps(
         sample["coverage"], sample["valid"], sample["uv"], sample["heading"],
         n_scales=3, factor=2.0, size=16))
+
+
+# ---------------------------------------------------------------- the fast path
+
+
+def test_tv_counts_and_from_counts():
+    g = torch.Generator().manual_seed(4)
+    x = torch.rand(3, 20, 20, generator=g) < 0.4
+    either, both = tv_counts(x)
+    assert either.dtype == both.dtype == torch.int64
+    assert torch.equal(tv_from_counts(either, both), total_variation(x))
+    torch.testing.assert_close(total_variation(x), total_variation(x.float()))
+
+
+@pytest.mark.parametrize(("r", "kwargs"), [(128, {}), (64, {"n_scales": 3, "size": 16}),
+                                           (256, {"size": 32}), (64, {"n_scales": 2})])
+def test_fast_maps_equal_the_reference(r, kwargs, monkeypatch):
+    """The fast path (crop, packed bits, sub-windows) gives the plain implementation's maps:
+    bit for bit on the pooled scales, to float32 rounding on the raster-resolution one."""
+    from cpp_rl.transforms.maps import _level_k, _maps_reference
+
+    monkeypatch.setattr(maps_module, "FAST_MIN_PIXELS", 0)
+    g = torch.Generator().manual_seed(r)
+    n = 12
+    cov = torch.rand(n, r, r, generator=g) < 0.1
+    cov |= torch.nn.functional.max_pool2d(
+        (torch.rand(n, 1, r, r, generator=g) < 0.01).float(), 9, 1, 4)[:, 0].bool()
+    valid = torch.rand(n, r, r, generator=g) < 0.97
+    valid[:, :, : r // 5] = False  # a border
+    uv = torch.rand(n, 2, generator=g) * 2.6 - 1.3  # some outside the domain
+    uv[0] = torch.tensor([pixel_centre(r // 2, r), pixel_centre(3, r)])
+    heading = (torch.rand(n, 1, generator=g) * 2 - 1) * math.pi
+    s, size, factor = kwargs.get("n_scales", 4), kwargs.get("size", 32), 4.0
+    got = egocentric_maps(cov, valid, uv, heading, **kwargs)
+    want = _maps_reference(cov, valid, uv, heading, torch.empty_like(got), s, factor, size,
+                           size * 2.0 / r).clamp_(0.0, 1.0)
+    for scale in range(s):
+        a, b = got[:, 3 * scale:3 * scale + 3], want[:, 3 * scale:3 * scale + 3]
+        if _level_k(size * 2.0 / r, factor, size, r, scale) == 1:
+            torch.testing.assert_close(a, b, rtol=0, atol=1e-5)
+        else:
+            assert torch.equal(a, b), scale
+    assert got[:, 2::3].amax() > 0  # frontier present

@@ -5,6 +5,8 @@ physics_step: 0.002       # s; the discrete integrator is stable here with the d
 control_step: 0.02        # s; a whole multiple of physics_step
 press_depth: 0.003        # delta of Eq. 5: the commanded press into the surface (m)
 normal_radius: 0.04       # tool z = mean surface normal within this radius (m); 0 = point normal
+max_compression: 0.012    # press limit: no point of the sponge's bottom pressed deeper (m; 0 = off,
+                          # the paper's press); backs off where the surface under the footprint rises
 coacd_threshold: 0.05     # concavity threshold of the convex decomposition (cached on disk)
 solid_thickness: 0.015    # single-layer surfaces are thickened this much for collision (m)
 approach_height: 0.02     # each episode starts this far above the surface, then presses (m)

@@ -1,1 +1,2 @@
+# No metrics logging (the progress bar and summary.json remain).
 backend: none

@@ -1,1 +1,7 @@
+# The trained SAC agent (cpp_rl/policies/sac.py): give the checkpoint.pt of a training run,
+#   python -m cpp_rl.plan policy=sac policy.checkpoint=outputs/train/bowl3/DATE/checkpoint.pt
+# It builds the training maps from the state and advances with the env's kinematics
+# (env.speed, env.speed_unit); use the env settings the agent was trained with.
 name: sac
+checkpoint: null
+deterministic: true   # the actor's mean action; false: a sample drawn from the episode seed

@@ -1,1 +1,17 @@
+# SPONGE baseline (Le et al., 2023; cpp_rl/policies/sponge.py): a PointNet predicts the contact
+# patch of a press on the ROI's point cloud; presses are picked until fewer than
+# sponge_min_uncovered points remain uncovered, then ordered by a TSP solver and joined by
+# straight UV moves. Train the PointNet first (MuJoCo data, a few minutes):
+#   python -m cpp_rl.sponge generate && python -m cpp_rl.sponge train
 name: sponge
+model_path: null          # the PointNet file; null: $CPP_RL_CACHE/sponge/pointnet.pt
+sponge_points: 2048       # ROI point cloud to cover (raster pixels drawn uniformly)
+sponge_min_uncovered: 10  # SPONGE: predict patches until fewer than 10 points remain
+sponge_yaws: 6            # yaws tried per press point, evenly over [-90, 90) degrees
+sponge_candidates: 4      # uncovered points tried per press (largest predicted gain kept)
+sponge_max_presses: 200   # at most this many presses
+sponge_tsp: lkh           # lkh (LKH-3 via elkai) | local (2-opt + or-opt)
+sponge_turn_at_centres: true  # turn in place to each press's planned yaw (SPONGE presses at it)
+turn_step_deg: 15         # in-place turning, degrees a step (MuJoCo: 45 trips the tracking guard); null: env.max_turn_deg
+step: null                # pose spacing in env.speed_unit; null: env.speed
+stop_coverage: 1.0        # evaluation: run the whole plan

@@ -23,8 +23,14 @@ centres (the normal renormalised), the Jacobian dS/d(u, v) at the nearest pixel;
 Each pose becomes a (4, 6) matrix ``A`` and offset ``b`` acting on the per-pixel features
 ``f = [S_pixel, n_pixel]`` so that, with ``q = A f - b`` and the curl added to the height row
 (``q_2 += k q_0^2``), the four tests read ``max |q| <= 1`` (invalid pixels carry a far-away
-position). Two exact evaluations, picked per call (``mode="auto"``):
+position). Three exact evaluations, picked per call (``mode="auto"``):
 
+- ``block``: the raster cut into 8 x 8 pixel blocks; a block is evaluated only if its bounding
+  sphere (around its valid pixels' mean position) can reach the pose's rectangle and height band
+  (a conservative test on the block centre's tool-frame coordinates, with a 1e-3 slack far above
+  float32 rounding), so the result equals the dense one while evaluating about the footprint's
+  own area. :meth:`FootprintContact.touched_blocks` returns the touched blocks themselves (the
+  coverage environment uses them for its incremental updates and can skip finished blocks);
 - ``dense``: one GEMM per object present and chunk of poses over the whole raster (fastest when
   the sponge is large against the object, as on the SPONGE bowls);
 - ``window``: only a square UV window around each pose, gathered by index arithmetic, batched
@@ -39,8 +45,8 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import math
+from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass
-from typing import Iterator, Sequence
 
 import numpy as np
 import torch
@@ -52,6 +58,9 @@ from cpp_rl.geometry.uv import UVMap
 _FAR = 1e9  # position (m) given to invalid pixels in the fast features: never inside
 _COS_SLACK = 1e-3  # the normal cosine test is min_cos <= cos <= 1 + slack (float rounding)
 WINDOW_COST = 5.0  # a gathered window pixel costs about this many dense GEMM pixels
+BLOCK = 8  # side (pixels) of the blocks of the block evaluation: one int64 word per block row
+BLOCK_COST = 2.0  # an evaluated block pixel costs about this many dense GEMM pixels (measured)
+_BLOCK_SLACK = 1e-3  # slack of the block culling test (normalised units; float32 error ~1e-6)
 
 
 @dataclass(frozen=True)
@@ -239,8 +248,9 @@ class FootprintContact:
     threads : int or None
         torch intra-op threads inside :meth:`touched` (restored after); None: leave as is.
         One thread is the fastest on 2 shared cores.
-    mode : {"auto", "dense", "window"}
-        How :meth:`touched` evaluates (the same result): ``auto`` picks the cheaper one per call.
+    mode : {"auto", "block", "dense", "window"}
+        How :meth:`touched` evaluates (the same result): ``auto`` picks the cheaper one per call
+        (``block`` needs R to be a multiple of 8).
     chunk : int
         Poses per GEMM in the dense evaluation (keeps the intermediates in cache).
 
@@ -266,8 +276,8 @@ class FootprintContact:
         if len(sponge_size) != 3 or min(sponge_size) <= 0:
             raise CppRLError(f"sponge_size must be three positive lengths (m), got "
                              f"{list(sponge_size)}")
-        if mode not in ("auto", "dense", "window"):
-            raise CppRLError(f"unknown footprint mode '{mode}'; use auto, dense or window")
+        if mode not in ("auto", "block", "dense", "window"):
+            raise CppRLError(f"unknown footprint mode '{mode}'; use auto, block, dense or window")
         self.resolution = R = res.pop()
         self.num_objects = len(rasters)
         self.sponge_size = tuple(float(s) for s in sponge_size)
@@ -285,7 +295,7 @@ class FootprintContact:
         valid = np.stack([r.valid for r in rasters]).ravel()
         jac = np.stack([_pixel_jacobians(r, m) for r, m in zip(rasters, uvmaps)])
         dev = self.device
-        f64 = dict(dtype=torch.float64, device=dev)
+        f64 = {"dtype": torch.float64, "device": dev}
         self._pos64 = torch.as_tensor(pos, **f64)  # (K*R*R, 3)
         self._nrm64 = torch.as_tensor(nrm, **f64)
         self._jac64 = torch.as_tensor(jac.reshape(-1, 3, 2), **f64)
@@ -295,6 +305,39 @@ class FootprintContact:
         self._featT = self._feat.view(self.num_objects, R * R, 6).transpose(1, 2).contiguous()
         radius = reach(self.sponge_size, params)
         self.windows = torch.tensor([safe_window(r, radius) for r in rasters], dtype=torch.long)
+        self.has_blocks = R % BLOCK == 0
+        if mode == "block" and not self.has_blocks:
+            raise CppRLError(f"footprint mode 'block' needs a resolution that is a multiple of "
+                             f"{BLOCK}, got {R}; use mode=auto or another uv.resolution")
+        if self.has_blocks:
+            self._init_blocks(pos, valid)
+
+    def _init_blocks(self, pos: np.ndarray, valid: np.ndarray) -> None:
+        """Per 8 x 8 block (index ``bi * (R / 8) + bj`` within an object): the features in block
+        order ``_featB`` (K*NB, 6, 64), the mean position of the valid pixels ``_bcentre``
+        (K, 3, NB), their largest distance to it ``_bradius`` (K, NB) (m) and ``_bvalid``
+        (K, NB): the block holds a valid pixel."""
+        K, R, B = self.num_objects, self.resolution, BLOCK
+        nb = R // B
+        self.blocks_per_side = nb
+
+        def blocked(a: np.ndarray) -> np.ndarray:  # (K*R*R, c) -> (K, NB, 64, c)
+            c = a.shape[-1]
+            return (a.reshape(K, nb, B, nb, B, c).transpose(0, 1, 3, 2, 4, 5)
+                    .reshape(K, nb * nb, B * B, c))
+
+        feat = blocked(self._feat.cpu().numpy())  # (K, NB, 64, 6)
+        self._featB = torch.as_tensor(np.ascontiguousarray(feat.transpose(0, 1, 3, 2)),
+                                      device=self.device).view(K * nb * nb, 6, B * B)
+        p = blocked(pos.astype(np.float64))
+        w = blocked(valid.reshape(-1, 1).astype(np.float64))  # (K, NB, 64, 1)
+        count = w.sum(axis=2)  # (K, NB, 1)
+        centre = (p * w).sum(axis=2) / np.maximum(count, 1)
+        dist = np.linalg.norm(p - centre[:, :, None], axis=-1) * w[..., 0]
+        self._bcentre = torch.as_tensor(centre.transpose(0, 2, 1).copy(), dtype=torch.float32,
+                                        device=self.device)
+        self._bradius = torch.as_tensor(dist.max(axis=2), dtype=torch.float32, device=self.device)
+        self._bvalid = torch.as_tensor(count[..., 0] > 0, device=self.device)
 
     # ------------------------------------------------------------------ input
     def _check(self, object_index, poses) -> tuple[torch.Tensor, torch.Tensor]:
@@ -415,6 +458,93 @@ class FootprintContact:
         out = torch.zeros(N, R * R, dtype=torch.bool, device=self.device)
         return out.scatter_(1, local, hit)
 
+    def _candidates(self, k: torch.Tensor, A: torch.Tensor, b: torch.Tensor,
+                    skip: torch.Tensor | None) -> torch.Tensor:
+        """(N, NB) bool: the blocks of each pose's object that may hold a touched pixel.
+
+        With ``c`` a block's centre and ``r`` its radius, every valid pixel p of the block has
+        ``|q_i(p) - q_i(c)| <= r * scale_i`` for the position rows (i = 0, 1, 2: the tool frame
+        is orthonormal), so a block whose interval misses ``[-1, 1]`` on row 0, 1 or on the
+        curled row 2 (``q_2 + k q_0^2``) holds no touched pixel."""
+        centre = self._bcentre.expand(len(k), -1, -1) if self.num_objects == 1 else \
+            self._bcentre[k]
+        radius = self._bradius[0] if self.num_objects == 1 else self._bradius[k]  # (NB,)|(N,NB)
+        q = torch.baddbmm(b[:, :3], A[:, :3, :3], centre, beta=-1)  # (N, 3, NB)
+        scale = A[:, :3, :3].norm(dim=2, keepdim=True)  # (N, 3, 1): 1 / hx, 1 / hy, 1 / z_half
+        d = radius.unsqueeze(-2) * scale  # (N, 3, NB)
+        lim = 1.0 + _BLOCK_SLACK
+        a0 = q[:, 0].abs()
+        ok = (a0 - d[:, 0] <= lim) & (q[:, 1].abs() - d[:, 1] <= lim)
+        if self._curl_k:
+            m0 = (a0 - d[:, 0]).clamp_min(0.0).square()  # smallest q_0^2 in the block
+            big = (a0 + d[:, 0]).square()  # largest q_0^2
+            lo_c, hi_c = (m0, big) if self._curl_k > 0 else (big, m0)
+            lo = q[:, 2] - d[:, 2] + self._curl_k * lo_c
+            hi = q[:, 2] + d[:, 2] + self._curl_k * hi_c
+        else:
+            lo, hi = q[:, 2] - d[:, 2], q[:, 2] + d[:, 2]
+        ok &= (lo <= lim) & (hi >= -lim)
+        ok &= self._bvalid[0] if self.num_objects == 1 else self._bvalid[k]
+        if skip is not None:
+            ok &= ~skip
+        return ok
+
+    def _eval_blocks(self, k: torch.Tensor, A: torch.Tensor, b: torch.Tensor,
+                     env: torch.Tensor, block: torch.Tensor) -> torch.Tensor:
+        """(P, 64) bool: the touched pixels of blocks ``block`` (P,) for poses ``env`` (P,),
+        pixel ``8 * r + c`` of a block being its row r, column c."""
+        P, B2, c = len(env), BLOCK * BLOCK, 512
+        hit = torch.empty(P, B2, dtype=torch.bool, device=self.device)
+        nb2 = self.blocks_per_side ** 2
+        flat = block if self.num_objects == 1 else block + k[env] * nb2
+        for i in range(0, P, c):  # chunks keep the (c, 4, 64) intermediates in cache
+            e = env[i:i + c]
+            f = self._featB.index_select(0, flat[i:i + c])  # (c, 6, 64)
+            q = torch.baddbmm(b.index_select(0, e), A.index_select(0, e), f, beta=-1)
+            torch.le(self._curl(q).abs_().amax(dim=1), 1.0, out=hit[i:i + c])
+        return hit
+
+    def touched_blocks(self, object_index: torch.Tensor, poses: torch.Tensor,
+                       skip: torch.Tensor | None = None
+                       ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The touched pixels as 8 x 8 blocks (the block evaluation of :meth:`touched`).
+
+        Parameters
+        ----------
+        object_index : (N,) long
+        poses : (N, 3) float
+        skip : (N, NB) bool, optional
+            Blocks not to evaluate (NB = (R / 8)^2, block ``bi * R / 8 + bj`` covers rows
+            ``8 bi ..``, columns ``8 bj ..``); their pixels are left out of the result.
+
+        Returns
+        -------
+        env : (P,) long
+            The pose of each evaluated block, in increasing order.
+        block : (P,) long
+            The block's index within the raster.
+        hit : (P, 64) bool
+            Its touched pixels, row-major within the block. Blocks not returned hold no
+            touched pixel (or were skipped).
+        """
+        if not self.has_blocks:
+            raise CppRLError(f"touched_blocks needs a resolution that is a multiple of {BLOCK}, "
+                             f"got {self.resolution}; use touched()")
+        with _threads(self.threads), torch.no_grad():
+            k, p = self._check(object_index, poses)
+            A, b = self._operators(*self._frames(k, p))
+            env, block = torch.nonzero(self._candidates(k, A, b, skip), as_tuple=True)
+            return env, block, self._eval_blocks(k, A, b, env, block)
+
+    def _scatter_blocks(self, n: int, env: torch.Tensor, block: torch.Tensor,
+                        hit: torch.Tensor) -> torch.Tensor:
+        """(n, R*R) bool full rasters holding the blocks' pixels (zero elsewhere)."""
+        R, nb = self.resolution, self.blocks_per_side
+        out = torch.zeros(n, R, R // BLOCK, BLOCK, dtype=torch.bool, device=self.device)
+        rows = (block // nb * BLOCK).unsqueeze(1) + torch.arange(BLOCK, device=self.device)
+        out[env.unsqueeze(1), rows, (block % nb).unsqueeze(1)] = hit.view(-1, BLOCK, BLOCK)
+        return out.view(n, R * R)
+
     def touched(self, object_index: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:
         """Pixels touched by the sponge pressed at each pose.
 
@@ -435,6 +565,11 @@ class FootprintContact:
             if N == 0:
                 return torch.zeros(0, R, R, dtype=torch.bool, device=self.device)
             A, b = self._operators(*self._frames(k, p))
+            if self.has_blocks and self.mode in ("auto", "block"):
+                env, block = torch.nonzero(self._candidates(k, A, b, None), as_tuple=True)
+                if self.mode == "block" or BLOCK_COST * len(env) * BLOCK ** 2 < N * R * R:
+                    hit = self._eval_blocks(k, A, b, env, block)
+                    return self._scatter_blocks(N, env, block, hit).view(N, R, R)
             W = int(self.windows.max() if self.num_objects == 1 else self.windows[k.cpu()].max())
             use_window = (self.mode == "window"
                           or (self.mode == "auto" and WINDOW_COST * W * W < R * R))

@@ -20,12 +20,23 @@ Reward (paper Sec. III-E): r = lambda_c N_new - lambda_TV (V_C(t) - V_C(t-1)) + 
 step's output (``reward_coverage``, ``reward_tv``, ``reward_const``, ``reward_collision``).
 
 Termination at ``target_coverage`` (area-weighted, holes excluded); truncation at ``max_steps``.
+
+Speed: a step touches a bounded part of the raster, so the state is updated incrementally on
+8 x 8 pixel blocks (when R is a multiple of 8): the backend's touched pixels come as blocks
+(:meth:`cpp_rl.contact.footprint.FootprintContact.touched_blocks`, which also skips blocks
+that are already fully covered or invalid; any other backend's full mask is cut into blocks),
+a block row is one int64 word of the bool raster, and the newly covered pixels, their area and
+the change of the total variation (kept as exact integer counts of its 1 and sqrt(2) terms, so
+the TV equals the full recomputation bit for bit) are computed on the changed blocks and their
+neighbours only. Small batches (N R^2 below ``BLOCKED_MIN_PIXELS``) use the plain full-raster
+update, as fast there; both give the same state (the covered area to float32 rounding).
 """
 
 from __future__ import annotations
 
 import math
-from typing import Optional, Sequence
+import sys
+from collections.abc import Sequence
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -36,7 +47,10 @@ from cpp_rl.config import EnvConfig, RewardConfig
 from cpp_rl.envs.kinematics import advance, pixel_of, wrap_angle
 from cpp_rl.errors import ConfigError
 from cpp_rl.geometry.raster import UVRaster
-from cpp_rl.transforms.maps import total_variation
+from cpp_rl.transforms.maps import tv_counts, tv_from_counts
+
+BLOCK = 8  # the incremental updates work on 8 x 8 pixel blocks: one int64 word per block row
+BLOCKED_MIN_PIXELS = 4 * 128 * 128  # below (N R^2), the plain full-raster update is as fast
 
 
 class CoverageEnv(EnvBase):
@@ -61,8 +75,8 @@ class CoverageEnv(EnvBase):
     """
 
     def __init__(self, rasters: Sequence[UVRaster], backend, env: EnvConfig | None = None,
-                 reward: RewardConfig | None = None, object_index: Optional[Sequence[int]] = None,
-                 jacobians: Optional[Sequence] = None, seed: int = 0, device="cpu") -> None:
+                 reward: RewardConfig | None = None, object_index: Sequence[int] | None = None,
+                 jacobians: Sequence | None = None, seed: int = 0, device="cpu") -> None:
         self.cfg, self.rcfg = env or EnvConfig(), reward or RewardConfig()
         n = self.cfg.num_envs
         super().__init__(device=device, batch_size=torch.Size([n]))
@@ -71,7 +85,7 @@ class CoverageEnv(EnvBase):
             raise ConfigError(f"all objects need the same raster resolution, got {sorted(res)}")
         self.R = res.pop()
         self.backend = backend
-        as_t = lambda a, dt: torch.as_tensor(a, dtype=dt, device=device)  # noqa: E731
+        as_t = lambda a, dt: torch.as_tensor(a, dtype=dt, device=device)
         self.valid_k = torch.stack([as_t(r.valid, torch.bool) for r in rasters])
         self.hole_k = torch.stack([as_t(r.hole, torch.bool) for r in rasters])
         self.area_k = torch.stack([as_t(r.area / r.roi_area, torch.float32) for r in rasters])
@@ -85,6 +99,17 @@ class CoverageEnv(EnvBase):
             raise ConfigError(f"object_index must give one object in [0, {k}) per env ({n})")
         self.object_index = torch.as_tensor(idx, dtype=torch.long, device=device)
         self.max_turn = math.radians(self.cfg.max_turn_deg)
+        # incremental block updates (see the module docstring); the full-raster path otherwise
+        self._blockable = self.R % BLOCK == 0 and sys.byteorder == "little"
+        self._blocked = self._blockable and n * self.R ** 2 >= BLOCKED_MIN_PIXELS
+        if self._blockable:
+            nb = self.R // BLOCK
+            self._nb = nb
+            area = self.area_k.view(k, nb, BLOCK, nb, BLOCK).permute(0, 1, 3, 2, 4)
+            self._area_b = area.reshape(k * nb * nb, BLOCK * BLOCK).contiguous()  # (K*NB, 64)
+            self._valid_w = self.valid_k.view(torch.int64).view(-1)  # (K*R*R/8,) row words
+            self._tables(device)
+        self._valid_obj, self._valid_n = None, None
         self._make_specs()
         self.set_seed(seed)
         self._state_init()
@@ -117,10 +142,16 @@ class CoverageEnv(EnvBase):
         self.heading = torch.zeros(n, device=dev)
         self.coverage = torch.zeros(n, R, R, dtype=torch.bool, device=dev)
         self.tv = torch.zeros(n, device=dev)
+        self._tv_e = torch.zeros(n, dtype=torch.long, device=dev)  # TV terms equal to 1 ...
+        self._tv_b = torch.zeros(n, dtype=torch.long, device=dev)  # ... and to sqrt(2)
+        if self._blockable:  # per block: pixels covered or invalid (64: nothing left to touch),
+            nb2 = self._nb ** 2  # and the TV terms (equal to 1, to sqrt(2)) at its pixels
+            self._done = torch.zeros(n * nb2, dtype=torch.long, device=dev)
+            self._tv_blk = torch.zeros(n * nb2, 2, dtype=torch.long, device=dev)
         self.steps = torch.zeros(n, dtype=torch.long, device=dev)
         self.ratio = torch.zeros(n, device=dev)  # covered ROI fraction, updated incrementally
 
-    def _set_seed(self, seed: Optional[int]) -> None:
+    def _set_seed(self, seed: int | None) -> None:
         self.rng = torch.Generator(device="cpu").manual_seed(int(seed or 0))
 
     # ------------------------------------------------------------------ helpers
@@ -133,6 +164,12 @@ class CoverageEnv(EnvBase):
         ij = self._pixel(uv)
         in_box = (uv.abs() <= 1.0).all(dim=-1)
         return in_box & self.valid_k[obj, ij[:, 0], ij[:, 1]]
+
+    def _valid_envs(self) -> torch.Tensor:
+        """(N, R, R) bool valid masks of the envs' objects (cached per ``object_index``)."""
+        if self._valid_obj is not self.object_index:
+            self._valid_obj, self._valid_n = self.object_index, self.valid_k[self.object_index]
+        return self._valid_n
 
     def _coverage_ratio(self, obj: torch.Tensor, coverage: torch.Tensor) -> torch.Tensor:
         return (self.area_k[obj] * (coverage & self.valid_k[obj])).sum(dim=(-2, -1))
@@ -155,10 +192,9 @@ class CoverageEnv(EnvBase):
         return uv, heading
 
     def _observation(self, extra: dict | None = None) -> TensorDict:
-        obj = self.object_index
         out = {
             "coverage": self.coverage.clone(),
-            "valid": self.valid_k[obj],
+            "valid": self._valid_envs().clone(),
             "uv": self.uv.clone(),
             "heading": self.heading.unsqueeze(-1).clone(),
             "coverage_ratio": self.ratio.unsqueeze(-1).clone(),
@@ -168,10 +204,10 @@ class CoverageEnv(EnvBase):
         return TensorDict(out, batch_size=self.batch_size, device=self.device)
 
     # ------------------------------------------------------------------ reset / step
-    def _reset(self, tensordict: Optional[TensorDictBase] = None, **kwargs) -> TensorDictBase:
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         n = self.batch_size[0]
         mask = torch.ones(n, dtype=torch.bool, device=self.device)
-        if tensordict is not None and "_reset" in tensordict.keys():
+        if tensordict is not None and "_reset" in tensordict:
             mask = tensordict.get("_reset").reshape(n).to(self.device)
         ids = torch.nonzero(mask).squeeze(-1)
         obj = self.object_index[ids]
@@ -195,9 +231,23 @@ class CoverageEnv(EnvBase):
         else:
             touched = self.backend.touched(obj, poses)
         touched = touched.to(self.device) & self.valid_k[obj]
-        self.coverage[ids] = self.hole_k[obj] | touched
-        self.tv[ids] = total_variation(self.coverage[ids])
-        self.ratio[ids] = self._coverage_ratio(obj, self.coverage[ids])
+        cov = self.hole_k[obj] | touched
+        self.coverage[ids] = cov
+        self._tv_e[ids], self._tv_b[ids] = tv_counts(cov)
+        self.tv = tv_from_counts(self._tv_e, self._tv_b)
+        self.ratio[ids] = self._coverage_ratio(obj, cov)
+        if self._blocked:  # (set before the first reset)
+            nb, m, R = self._nb, len(ids), self.R
+            done = (cov | ~self.valid_k[obj]).view(m, nb, BLOCK, nb, BLOCK)
+            rows = (ids.unsqueeze(1) * nb * nb + torch.arange(nb * nb, device=self.device)).view(-1)
+            self._done[rows] = done.sum(dim=(2, 4), dtype=torch.long).view(-1)
+            base = cov[:, :-1, :-1]  # the TV terms at each pixel, summed per block
+            di, dj = cov[:, 1:, :-1] ^ base, cov[:, :-1, 1:] ^ base
+            terms = torch.zeros(2, m, R, R, dtype=torch.uint8, device=self.device)
+            terms[0, :, :-1, :-1] = di | dj
+            terms[1, :, :-1, :-1] = di & dj
+            per_block = terms.view(2, m, nb, BLOCK, nb, BLOCK).sum(dim=(3, 5), dtype=torch.long)
+            self._tv_blk[rows] = per_block.view(2, -1).T
         zeros = torch.zeros(n, 1, device=self.device)
         return self._observation({
             "collision": torch.zeros(n, 1, dtype=torch.bool, device=self.device),
@@ -227,14 +277,19 @@ class CoverageEnv(EnvBase):
         self.heading = heading
         self.steps += 1
         poses = torch.cat([self.uv, heading.unsqueeze(-1)], dim=-1)
-        touched = self.backend.touched(obj, poses).to(self.device) & self.valid_k[obj]
-        new = touched & ~self.coverage
-        self.coverage |= touched
-        tv = total_variation(self.coverage)
+        if self._blocked:
+            new_area, new_count = self._update_blocks(obj, poses)
+        else:
+            touched = self.backend.touched(obj, poses).to(self.device) & self.valid_k[obj]
+            new = touched & ~self.coverage
+            self.coverage |= touched
+            self._tv_e, self._tv_b = tv_counts(self.coverage)
+            new_area = (self.area_k[obj] * new).sum(dim=(-2, -1))
+            new_count = new.sum(dim=(-2, -1)).float()
+        tv = tv_from_counts(self._tv_e, self._tv_b)
         r = self.rcfg
-        new_area = (self.area_k[obj] * new).sum(dim=(-2, -1))
         self.ratio = self.ratio + new_area
-        gain = new_area if r.area_weighted else new.sum(dim=(-2, -1)).float()
+        gain = new_area if r.area_weighted else new_count
         terms = {
             "coverage": r.coverage * gain,
             "tv": -r.tv * (tv - self.tv),
@@ -260,6 +315,106 @@ class CoverageEnv(EnvBase):
         })
         return out
 
+    # ------------------------------------------------------------------ incremental update
+    def _tables(self, device) -> None:
+        """Per block b (bi = b // nb, bj = b % nb) of the row words (R / 8 a raster row):
+        ``_blk_word`` (NB,) its first word within a raster, ``_blk_up`` / ``_blk_left`` (NB,)
+        the block above / left (itself on the border), and the masks (-1 / 0, int64) of the
+        words its TV terms read (``_tv_m0`` (NB, 9): rows 8 bi .. 8 bi + 8 inside the raster;
+        ``_tv_m1`` (NB, 8): a next word exists) and of the terms themselves (``_tv_mt`` (NB, 8):
+        the raster's last row and column have none)."""
+        R, nb = self.R, self._nb
+        b = torch.arange(nb * nb, device=device)
+        bi, bj = b // nb, b % nb
+        self._blk_word = bi * BLOCK * nb + bj
+        self._blk_up = torch.where(bi > 0, b - nb, b)
+        self._blk_left = torch.where(bj > 0, b - 1, b)
+        self._row8 = torch.arange(BLOCK, device=device) * nb  # word offsets of a block's rows
+        self._row9 = torch.arange(BLOCK + 1, device=device) * nb
+        rows = bi.unsqueeze(1) * BLOCK + torch.arange(BLOCK + 1, device=device)
+        ones = torch.full((), -1, dtype=torch.long, device=device)
+        self._tv_m0 = torch.where(rows < R, ones, 0)
+        self._tv_m1 = torch.where((bj < nb - 1).unsqueeze(1), ones, 0).expand(-1, BLOCK)
+        last_col = torch.where(bj == nb - 1, (1 << 56) - 1, ones).unsqueeze(1)  # no byte 7
+        self._tv_mt = torch.where(rows[:, :BLOCK] < R - 1, ones, 0) & last_col
+
+    def _touched_blocks(self, obj: torch.Tensor, poses: torch.Tensor
+                        ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The touched pixels as blocks: env (P,), block (P,) and its 8 row words (P, 8)
+        int64 (a byte per pixel, 0 or 1), from the backend's block evaluation when it has one
+        (skipping finished blocks), else cut out of its full (N, R, R) mask."""
+        be, n, nb = self.backend, len(obj), self._nb
+        if getattr(be, "has_blocks", False) and be.resolution == self.R:
+            skip = (self._done == BLOCK * BLOCK).view(n, nb * nb)
+            env, block, hit = be.touched_blocks(obj, poses, skip=skip)
+            return env.to(self.device), block.to(self.device), hit.to(self.device).view(
+                torch.int64)
+        touched = be.touched(obj, poses).to(self.device)
+        env, block = torch.nonzero(touched.view(n, nb, BLOCK, nb, BLOCK).any(4).any(2)
+                                   .view(n, nb * nb), as_tuple=True)
+        idx = (env * (self.R * nb) + self._blk_word[block]).unsqueeze(1) + self._row8
+        return env, block, torch.take(touched.view(torch.int64), idx)
+
+    def _tv_block_counts(self, flat: torch.Tensor, block: torch.Tensor) -> torch.Tensor:
+        """TV term counts (Q, 2) long (either, both: :func:`cpp_rl.transforms.maps.tv_counts`)
+        of the terms at the pixels of blocks ``block`` (Q,) whose first row word in the
+        coverage is ``flat`` (Q,).
+
+        A term at (i, j) reads pixels (i, j), (i + 1, j), (i, j + 1): a block's terms need its
+        8 row words, the row below and the first byte of the next word of each row (zero past
+        the raster; the last row and column of the raster have no term)."""
+        cov_w = self.coverage.view(torch.int64)
+        last = cov_w.numel() - 1
+        f = flat.unsqueeze(1)
+        w0 = torch.take(cov_w, (f + self._row9).clamp_(max=last)) & self._tv_m0[block]
+        w1 = torch.take(cov_w, (f + self._row8 + 1).clamp_(max=last)) & self._tv_m1[block]
+        x = w0[:, :BLOCK]
+        di = x ^ w0[:, 1:]  # byte c: pixel (i + 1, j) vs (i, j)
+        dj = x ^ ((x >> 8) | (w1 << 56))  # byte c: pixel (i, j + 1) vs (i, j)
+        mask = self._tv_mt[block]
+        terms = torch.stack([(di | dj) & mask, (di & dj) & mask], 1)  # (Q, 2, 8) words
+        return terms.view(torch.uint8).view(len(flat), 2, BLOCK * BLOCK).sum(dim=2)
+
+    def _update_blocks(self, obj: torch.Tensor, poses: torch.Tensor
+                       ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Press every env at ``poses``: update coverage, TV counts and finished-block counts
+        from the touched blocks only. Returns the new area (N,) and new pixel count (N,)
+        float32."""
+        n, nb, R, dev = len(obj), self._nb, self.R, self.device
+        nb2, env_words = nb * nb, R * nb
+        env, block, hit = self._touched_blocks(obj, poses)
+        word = self._blk_word[block]
+        idx = (env * env_words + word).unsqueeze(1) + self._row8  # (P, 8) coverage words
+        cov_w = self.coverage.view(torch.int64).view(-1)
+        old = cov_w[idx]
+        single = self.valid_k.shape[0] == 1
+        vidx = idx - (env * env_words).unsqueeze(1) if single else \
+            idx + ((obj[env] - env) * env_words).unsqueeze(1)
+        # bytes are 0/1: ~old is 0xFE/0xFF per byte, so the AND keeps exactly the new pixels
+        new = hit & torch.take(self._valid_w, vidx) & ~old
+        cov_w[idx] = old | new
+        new_b = new.view(torch.uint8).view(len(env), BLOCK * BLOCK)
+        count = new_b.sum(dim=1)  # (P,)
+        pair = env * nb2 + block
+        self._done.index_add_(0, pair, count)
+        # blocks whose TV terms can change: the changed ones and those above and left of them
+        changed = count > 0
+        env_c, block_c = env[changed], block[changed]
+        base = env_c * nb2
+        touch = torch.zeros(n * nb2, dtype=torch.bool, device=dev)
+        touch[torch.cat([base + block_c, base + self._blk_up[block_c],
+                         base + self._blk_left[block_c]])] = True
+        tpair = torch.nonzero(touch).squeeze(1)
+        te, tb = tpair // nb2, tpair % nb2
+        counts = self._tv_block_counts(te * env_words + self._blk_word[tb], tb)
+        delta = counts - self._tv_blk[tpair]
+        self._tv_blk[tpair] = counts
+        self._tv_e = self._tv_e.index_add(0, te, delta[:, 0])
+        self._tv_b = self._tv_b.index_add(0, te, delta[:, 1])
+        flat = block if single else block + obj[env] * nb2
+        area = (self._area_b[flat] * new_b).sum(dim=1)
+        zeros = torch.zeros(n, dtype=torch.float32, device=dev)
+        return zeros.index_add(0, env, area), zeros.index_add(0, env, count.float())
 
 def make_coverage_env(cfg, geometries=None, device="cpu") -> CoverageEnv:
     """The coverage env of ``cfg`` (its ``object``, ``env``, ``reward``, ``contact``): the

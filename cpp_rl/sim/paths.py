@@ -11,7 +11,7 @@ import numpy as np
 
 def _line(p0: np.ndarray, p1: np.ndarray, step: float) -> np.ndarray:
     seg = p1 - p0
-    n = max(1, int(round(np.linalg.norm(seg) / step)))
+    n = max(1, round(float(np.linalg.norm(seg)) / step))
     s = np.arange(1, n + 1)[:, None] / n
     h = np.arctan2(seg[1], seg[0])
     return np.column_stack([p0 + s * seg, np.full(n, h)])
@@ -51,3 +51,23 @@ def stroke(start, end, step: float = 0.02) -> np.ndarray:
     p0, p1 = np.asarray(start, np.float64), np.asarray(end, np.float64)
     line = _line(p0, p1, step)
     return np.vstack([[[*p0, line[0, 2]]], line])
+
+
+def random_walk(seed: int, n: int = 300, step: float = 0.02, limit: float = 0.95,
+                max_turn: float = 0.35) -> np.ndarray:
+    """A random walk like an untrained agent's: fixed speed ``step`` (UV units a pose), the
+    heading turned by a uniform draw in ``[-max_turn, max_turn]`` (radians) each pose, and by
+    ``max_turn`` more where the next point would leave ``[-limit, limit]^2`` (then clipped).
+    Starts at a uniform point of ``[-0.5, 0.5]^2`` with a uniform heading. (n, 3)."""
+    rng = np.random.default_rng(seed)
+    p, h = rng.uniform(-0.5, 0.5, 2), rng.uniform(-np.pi, np.pi)
+    out = np.empty((n, 3))
+    for k in range(n):
+        h += rng.uniform(-max_turn, max_turn)
+        q = p + step * np.array([np.cos(h), np.sin(h)])
+        if np.abs(q).max() > limit:
+            h += max_turn
+            q = p + step * np.array([np.cos(h), np.sin(h)])
+        p = np.clip(q, -limit, limit)
+        out[k] = (*p, (h + np.pi) % (2 * np.pi) - np.pi)
+    return out

@@ -3,8 +3,12 @@
 Each control step takes the next tool pose as an action ``(u, v, heading)`` in UV. The pose
 follows the paper (Sec. III-D, Eq. 5): contact point S(u, v), tool z along the inward surface
 normal, the sponge's long edge perpendicular to the heading, pressed ``press_depth`` (delta)
-into the surface. The mocap body moves smoothly (position lerp, orientation slerp) from the last
-pose to the new one over the control step; the handle follows through a weld.
+into the surface, with two compliant-wrist departures (both can be turned off for the paper's
+pose): the tool z follows the mean normal within ``contact.normal_radius`` of S, and the press
+backs off where the surface under the sponge's footprint rises (``contact.max_compression``,
+the position-controlled stand-in for a force-limited press). The mocap body moves smoothly
+(position lerp, orientation slerp) from the last pose to the new one over the control step; the
+handle follows through a weld.
 
 Every ``contact_every`` physics steps the contacts between the sponge and the target's hulls are
 read; their outline in the sponge's own frame is filled (contact points are sparse, ~50 a press,
@@ -22,15 +26,16 @@ tolerated (set both to 0 for the strict guard).
 from __future__ import annotations
 
 import logging
+
 import numpy as np
 from dm_control import composer, mjcf
 from dm_control.composer.observation import observable
-from scipy.spatial import ConvexHull, Delaunay, cKDTree
+from scipy.spatial import ConvexHull, Delaunay, QhullError, cKDTree
 from scipy.spatial.transform import Rotation, Slerp
 
+from cpp_rl.config import ContactConfig, SpongeConfig
 from cpp_rl.export import tool_frames
 from cpp_rl.geometry.objects import Geometry
-from cpp_rl.config import ContactConfig, SpongeConfig
 from cpp_rl.geometry.raster import uv_to_pixel
 from cpp_rl.sim.entities import Sponge, TargetObject
 from cpp_rl.sim.hulls import protrusion
@@ -99,6 +104,9 @@ class WipingTask(composer.Task):
         lift = np.zeros(r.valid.shape)
         lift[r.valid] = protrusion(hulls, r.position[r.valid], r.normal[r.valid])
         self.hull_lift = np.clip(lift, 0.0, None)
+        # The collision surface (hulls) at each valid pixel, for the press limit.
+        self._hull_surface = (r.position[r.valid]
+                              + r.normal[r.valid] * self.hull_lift[r.valid][:, None])
         # Pixel lookup for the contact patches: a k-d tree over the valid pixels' 3D points.
         self._valid_idx = np.flatnonzero(self.raster.valid.ravel())
         self._pixel_tree = cKDTree(self.raster.position.reshape(-1, 3)[self._valid_idx])
@@ -157,7 +165,7 @@ class WipingTask(composer.Task):
         self._rest_volume = self._tet_volumes(physics)  # signed: MuJoCo may wind tets either way
         self._from, self._to = (pos, quat), self.mocap_target(self.start)
         # Press: move down over settle_time, then hold, without counting coverage.
-        n = max(1, int(round(self.sim.settle_time / self.sim.physics_step)))
+        n = max(1, round(self.sim.settle_time / self.sim.physics_step))
         for i in range(n):
             self._interpolate(physics, min(1.0, 2.0 * (i + 1) / n))
             physics.step()
@@ -215,27 +223,11 @@ class WipingTask(composer.Task):
 
         With ``contact.normal_radius`` > 0 the tool z follows the area-weighted mean normal of
         the surface within that radius of S(u, v) instead of the point normal (the paper's
-        pose): a compliant wrist that seats the sponge on the patch it covers. On the small,
-        deep SPONGE bowls this is what keeps the sponge from folding at the bottom.
+        pose): a compliant wrist that seats the sponge on the patch it covers. The same
+        function (:func:`cpp_rl.export.tool_frames`) gives the exported end-effector poses.
         """
         pose = np.asarray(pose, np.float64).reshape(-1, 3)
-        rot = tool_frames(self.uvmap, pose[:, :2], pose[:, 2])[0]
-        if self.sim.normal_radius <= 0:
-            return rot
-        centre = self.uvmap.point(pose[:, :2])[0]
-        idx = self._pixel_tree.query_ball_point(centre, self.sim.normal_radius)
-        if len(idx) < 3:
-            return rot
-        pix = self._valid_idx[np.asarray(idx)]
-        n = (self.raster.normal.reshape(-1, 3)[pix]
-             * self.raster.area.ravel()[pix, None]).sum(axis=0)
-        y = rot[:, 1] - (rot[:, 1] @ n) * n / max(float(n @ n), 1e-300)
-        if np.linalg.norm(n) < 1e-12 or np.linalg.norm(y) < 1e-9:
-            return rot  # only hole pixels around, or the heading along the normal
-        n /= np.linalg.norm(n)
-        y = rot[:, 1] - (rot[:, 1] @ n) * n  # the heading, in the seated plane
-        y /= np.linalg.norm(y)
-        return np.stack([np.cross(y, -n), y, -n], axis=1)
+        return tool_frames(self.uvmap, pose[:, :2], pose[:, 2], self.sim.normal_radius)[0]
 
     def mocap_target(self, pose: np.ndarray, lift: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Handle position (3,) and quaternion (4, wxyz) that press the sponge's bottom
@@ -246,9 +238,45 @@ class WipingTask(composer.Task):
         contact = self.uvmap.point(pose[None, :2])[0]
         i, j = uv_to_pixel(pose[None, :2], self.raster.resolution)[0]
         depth = self.sim.press_depth - lift - self.hull_lift[i, j]
+        depth -= self.press_retreat(contact, rot, self.hull_lift[i, j])
         pos = contact + rot[:, 2] * (depth - self.sponge_spec.thickness)
         q = Rotation.from_matrix(rot).as_quat()  # xyzw
         return pos, np.array([q[3], q[0], q[1], q[2]])
+
+    def footprint_heights(self, contact: np.ndarray, rot: np.ndarray) -> np.ndarray:
+        """Heights (k,) of the collision surface (the hulls) under the sponge's bottom face,
+        towards the handle along the tool's -z, relative to ``contact`` (3,): the hull-surface
+        points of the valid pixels inside the sponge's rectangle in the tool frame ``rot``
+        (3, 3). Positive: the surface stands above the contact point (a concave region)."""
+        half = np.asarray(self.sponge_spec.size[:2], np.float64) / 2
+        idx = self._pixel_tree.query_ball_point(contact, float(np.linalg.norm(half)) + 1e-3)
+        if len(idx) == 0:
+            return np.zeros(0)
+        local = (self._hull_surface[np.asarray(idx)] - contact) @ rot
+        inside = (np.abs(local[:, 0]) <= half[0]) & (np.abs(local[:, 1]) <= half[1])
+        return -local[inside, 2]
+
+    def press_retreat(self, contact: np.ndarray, rot: np.ndarray, lift: float) -> float:
+        """How far (m) the press backs off along the tool z so that no point of the sponge's
+        bottom is pressed deeper than ``contact.max_compression`` into the hulls, but never so
+        far that the highest point under the footprint is pressed less than ``press_depth``
+        (the commanded press is kept somewhere: an absurd ``press_depth`` is not hidden). 0 if
+        the limit is off, or the surface under the footprint is flat or convex.
+
+        The paper's press (Eq. 5) puts the bottom ``press_depth`` below S; where the surface
+        under the 10.5 cm footprint rises by about the sponge's 2 cm thickness (the floor-to-wall
+        crease of the small, deep SPONGE bowls) that crushes the sponge's ends flat and MuJoCo's
+        StVK elements turn inside out. A real press is force-limited (SPONGE: 1-15 N) and stops
+        on the highest points; this limit is its position-controlled equivalent.
+        """
+        limit = self.sim.max_compression
+        if limit <= 0:
+            return 0.0
+        h = self.footprint_heights(contact, rot)
+        if len(h) == 0:
+            return 0.0
+        rise = max(0.0, float(h.max()) - lift)  # the highest point above the hulls at S
+        return float(np.clip(rise + self.sim.press_depth - limit, 0.0, rise))
 
     def _interpolate(self, physics: mjcf.Physics, s: float) -> None:
         (p0, q0), (p1, q1) = self._from, self._to
@@ -291,7 +319,10 @@ class WipingTask(composer.Task):
         f6 = np.zeros(6)
         for i in np.flatnonzero(ok & active):
             mujoco.mj_contactForce(m.ptr, d.ptr, int(i), f6)
-            forces[i] = abs(f6[0])  # the contact frame's normal may point either way
+            # The contact frame's normal may point either way. MuJoCo 4.0.1 leaves NaN in
+            # efc_force for some frictionless (mu = 0) flex contacts inside the margin while
+            # qacc stays finite: such a row exerts no force, so it counts as 0 N.
+            forces[i] = abs(f6[0]) if np.isfinite(f6[0]) else 0.0
         return np.asarray(con.pos[:n])[ok], forces[ok], int((~ok).sum())
 
     def _hull_ids(self, physics: mjcf.Physics) -> np.ndarray:
@@ -328,8 +359,8 @@ class WipingTask(composer.Task):
         if len(uniq) >= 3:
             try:
                 inside = Delaunay(uniq).find_simplex(p[:, :2]) >= 0
-            except Exception:  # collinear contact points (qhull): the nearest pixels below
-                pass
+            except QhullError:  # collinear contact points: only the nearest pixels below
+                log.debug("degenerate contact outline of %d points", len(uniq))
         # Always mark the pixels right under contact points (thin patches, edge contacts).
         gap, _ = cKDTree(uniq).query(p[:, :2])
         inside |= gap <= self._pitch

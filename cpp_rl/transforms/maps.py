@@ -18,6 +18,7 @@ frontier) of scale s, so a grouped convolution with ``groups=n_scales`` sees one
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Sequence
 
 import torch
@@ -30,6 +31,8 @@ from torchrl.envs.transforms import Transform
 __all__ = ["LAYERS", "EgocentricMaps", "dilate", "egocentric_maps", "frontier", "total_variation"]
 
 LAYERS = ("coverage", "border", "frontier")  # layer k of every scale: channel 3 * s + k
+_FAST_PATH = True  # False: always the plain implementation (benchmarks compare the two)
+FAST_MIN_PIXELS = 8 * 128 * 128  # below (n R^2 raster pixels), the plain implementation is faster
 
 
 def total_variation(x: torch.Tensor) -> torch.Tensor:
@@ -50,14 +53,33 @@ def total_variation(x: torch.Tensor) -> torch.Tensor:
         (...,) float32: the total variation of each map.
     """
     if x.dtype == torch.bool:
-        base = x[..., :-1, :-1]
-        di, dj = x[..., 1:, :-1] ^ base, x[..., :-1, 1:] ^ base
-        either = (di | dj).sum(dim=(-2, -1)).float()
-        return either + (math.sqrt(2.0) - 1.0) * (di & dj).sum(dim=(-2, -1)).float()
+        return tv_from_counts(*tv_counts(x))
     x = x.float() if not x.is_floating_point() else x
     di = x[..., 1:, :-1] - x[..., :-1, :-1]
     dj = x[..., :-1, 1:] - x[..., :-1, :-1]
     return torch.hypot(di, dj).sum(dim=(-2, -1))
+
+
+def tv_counts(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The integer counts behind the total variation of boolean maps.
+
+    Args:
+        x: (..., H, W) bool.
+
+    Returns:
+        ``(either, both)``, each (...,) int64: the number of pixels (i < H-1, j < W-1) whose
+        forward differences are not both zero, and the number where both are nonzero (terms 1
+        and sqrt(2) of the TV). :func:`tv_from_counts` turns them into the TV.
+    """
+    base = x[..., :-1, :-1]
+    di, dj = x[..., 1:, :-1] ^ base, x[..., :-1, 1:] ^ base
+    return (di | dj).sum(dim=(-2, -1)), (di & dj).sum(dim=(-2, -1))
+
+
+def tv_from_counts(either: torch.Tensor, both: torch.Tensor) -> torch.Tensor:
+    """(...,) float32 total variation ``either + (sqrt(2) - 1) both`` of :func:`tv_counts`
+    (the same float32 operations for a full and an incrementally updated count)."""
+    return either.float() + (math.sqrt(2.0) - 1.0) * both.float()
 
 
 def dilate(mask: torch.Tensor) -> torch.Tensor:
@@ -120,6 +142,12 @@ def egocentric_maps(coverage: torch.Tensor, valid: torch.Tensor, uv: torch.Tenso
     nearest to the output pixel (at least 1), so a value is the covered (valid, frontier)
     fraction of an area about one output pixel wide. Outside ``[-1, 1]^2`` every layer is 0.
 
+    Two implementations give these maps: the plain one (float layers over the whole raster,
+    average pooling, ``grid_sample``) and, for bool rasters with R a multiple of 64 and batches
+    of at least ``FAST_MIN_PIXELS`` raster pixels, a fast one (:func:`_maps_fast`) equal to it
+    bit for bit on the pooled scales and to float32 rounding of the sample coordinates (a few
+    1e-6) on the raster-resolution ones.
+
     Args:
         coverage: (..., R, R) bool (or float in [0, 1]): covered pixels (holes pre-covered).
         valid: (..., R, R) bool, broadcastable against ``coverage``: the UV domain.
@@ -151,24 +179,54 @@ def egocentric_maps(coverage: torch.Tensor, valid: torch.Tensor, uv: torch.Tenso
 
     cov = coverage.reshape(n, r, r)
     val = valid.reshape(n, r, r).bool()
-    layers = torch.empty(n, 3, r, r, dtype=torch.float32, device=coverage.device)
+    uv, heading = uv.reshape(n, 2).float(), heading.reshape(n, 1).float()
+    ks = [_level_k(base_extent, factor, size, r, s) for s in range(n_scales)]
+    fast = (_FAST_PATH and cov.dtype == torch.bool and r % 64 == 0 and _PACKING_OK
+            and n * r * r >= FAST_MIN_PIXELS
+            and all(k == 1 or (k % 4 == 0 and r % k == 0) for k in ks))
+    if fast:
+        out = _maps_fast(cov, val, uv, heading, out, n_scales, factor, size, base_extent)
+    else:
+        out = _maps_reference(cov, val, uv, heading, out, n_scales, factor, size,
+                              base_extent).clamp_(0.0, 1.0)
+    return out.reshape(*batch, *out.shape[1:])
+
+
+def _level_k(base_extent: float, factor: float, size: int, r: int, s: int) -> int:
+    """Raster pixels per pooled-level pixel of scale s (its output pixel, rounded, >= 1)."""
+    return max(1, round(base_extent * factor**s / size * r / 2.0))
+
+
+def _sample_offsets(heading: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor
+                    ) -> tuple[torch.Tensor, torch.Tensor]:
+    """UV offsets (per output pixel unit) ``du, dv`` (n, h, w) of output pixels with forward
+    offsets ``rows`` (n|1, h) and right offsets ``cols`` (n|1, w) (pixel centres)."""
+    h = heading.view(-1, 1, 1)
+    cos, sin = torch.cos(h), torch.sin(h)
+    fwd, right = rows.unsqueeze(-1), cols.unsqueeze(-2)  # row = forward, column = right
+    return fwd * cos + right * sin, fwd * sin - right * cos
+
+
+def _maps_reference(cov: torch.Tensor, val: torch.Tensor, uv: torch.Tensor,
+                    heading: torch.Tensor, out: torch.Tensor, n_scales: int, factor: float,
+                    size: int, base_extent: float) -> torch.Tensor:
+    """:func:`egocentric_maps` the plain way: float layers over the whole raster, average
+    pooling, ``grid_sample`` per scale. cov, val (n, R, R); uv (n, 2); heading (n, 1)."""
+    n, r = cov.shape[0], cov.shape[-1]
+    layers = torch.empty(n, 3, r, r, dtype=torch.float32, device=cov.device)
     layers[:, 0] = cov
     layers[:, 1] = val
     layers[:, 2] = frontier(cov, val)
 
-    h = heading.reshape(n, 1, 1).float()
-    cos, sin = torch.cos(h), torch.sin(h)
-    t = torch.arange(size, dtype=torch.float32, device=coverage.device) + 0.5 - size / 2.0
-    fwd, right = t.view(1, size, 1), t.view(1, 1, size)            # row = forward, column = right
-    du = fwd * cos + right * sin                                   # (n, size, size), per pixel unit
-    dv = fwd * sin - right * cos
-    u0, v0 = uv.reshape(n, 2).float().unbind(-1)
+    t = torch.arange(size, dtype=torch.float32, device=cov.device) + 0.5 - size / 2.0
+    du, dv = _sample_offsets(heading, t.view(1, size), t.view(1, size))
+    u0, v0 = uv.unbind(-1)
     u0, v0 = u0.view(n, 1, 1), v0.view(n, 1, 1)
 
     level, k_level, centre, half = layers, 1, 0.0, 1.0
     for s in range(n_scales):
         px = base_extent * factor**s / size                        # output pixel, UV units
-        k = max(1, round(px * r / 2.0))                            # in raster pixels
+        k = _level_k(base_extent, factor, size, r, s)              # in raster pixels
         if k != k_level:                                           # pool the finest exact source
             exact = k % k_level == 0 and centre == 0.0 and half == 1.0
             level, centre, half = _pool(level, k // k_level) if exact else _pool(layers, k)
@@ -176,7 +234,231 @@ def egocentric_maps(coverage: torch.Tensor, valid: torch.Tensor, uv: torch.Tenso
         grid = torch.stack([(u0 + px * du - centre) / half, (v0 + px * dv - centre) / half], -1)
         out[:, 3 * s:3 * s + 3] = F.grid_sample(level, grid, mode="bilinear",
                                                 padding_mode="zeros", align_corners=False)
-    return out.clamp_(0.0, 1.0).reshape(*batch, *out.shape[1:])
+    return out
+
+
+# ---------------------------------------------------------------- the fast path
+# Bit tricks (hand-written: no library packs bits or counts them per block in torch). A bool
+# raster row of R pixels is R / 8 int64 words of one byte per pixel (little-endian: pixel 8m + j
+# is byte j of word m), or, packed, R / 64 words of one bit per pixel (pixel 64m + p is bit p).
+_PACK = 0x0102040810204080  # (bytes 0/1) * _PACK >> 56: byte j's bit lands on bit j (no carry)
+_M55, _M33, _M0F = 0x5555555555555555, 0x3333333333333333, 0x0F0F0F0F0F0F0F0F
+
+
+def _pack_bits(x: torch.Tensor) -> torch.Tensor:
+    """(n, R, R) bool -> (n, R, R / 64) int64, bit p of word m = pixel 64 m + p of the row."""
+    w = x.contiguous().view(torch.int64)  # (n, R, R / 8), a byte per pixel
+    return w.mul(_PACK).bitwise_right_shift_(56).to(torch.uint8).view(torch.int64)
+
+
+def _check_packing() -> bool:
+    """The packing relies on little-endian bytes and wrapping int64 products: check once."""
+    if sys.byteorder != "little":
+        return False
+    g = torch.Generator().manual_seed(0)
+    x = torch.rand(2, 64, 64, generator=g) < 0.5
+    bits = _pack_bits(x)
+    unpacked = (bits.unsqueeze(-1) >> torch.arange(64)) & 1
+    return bool(torch.equal(unpacked.view(2, 64, 64).bool(), x))
+
+
+_PACKING_OK = _check_packing()
+
+
+def _frontier_words(c: torch.Tensor, v: torch.Tensor, bits: int) -> torch.Tensor:
+    """:func:`frontier` on rows of int64 words, a pixel every ``bits`` bits (1: packed bits,
+    8: bool bytes): c, v (n, R, W) int64 -> (n, R, W) int64 (outside the array is False)."""
+    d = c.clone()  # 3 x 3 dilation: rows, then pixels within and across the row's words
+    d[:, 1:] |= c[:, :-1]
+    d[:, :-1] |= c[:, 1:]
+    top = 64 - bits
+    h = d | (d << bits) | ((d >> bits) & ((1 << top) - 1))  # logical shift right
+    h[..., 1:] |= (d[..., :-1] >> top) & ((1 << bits) - 1)
+    h[..., :-1] |= d[..., 1:] << top
+    return h & v & ~c
+
+
+def _count4(x: torch.Tensor) -> torch.Tensor:
+    """Set bits per 4 x 4 pixel block of packed rows: (..., R, W) int64 -> (..., R/4, 16 W)
+    uint8 (0..16).
+
+    SWAR popcount: 2-bit, then 4-bit (nibble = 4 pixels of a row) counts; even and odd nibbles
+    go to separate bytes so that the sum over 4 rows (<= 16) fits a byte."""
+    *lead, r, w = x.shape
+    y = x - ((x >> 1) & _M55)
+    y = (y & _M33) + ((y >> 2) & _M33)
+    rows4 = torch.stack([y & _M0F, (y >> 4) & _M0F], -1).view(*lead, r // 4, 4, w, 2)
+    b = rows4.sum(dim=-3).view(torch.uint8).view(*lead, r // 4, w, 2, 8)  # byte j: nibble 2j(+1)
+    return b.transpose(-1, -2).reshape(*lead, r // 4, 16 * w)
+
+
+_SPREAD = -0x7FBFDFEFF7FBFDFF  # 0x8040201008040201 as int64: bit j of byte j
+
+
+def _crop_layers(bits: torch.Tensor, ij: torch.Tensor, reach: int
+                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Float layers (n, 3, H, W) of a crop around pixel ``ij`` (n, 2) long (row, col) that
+    holds every pixel within ``reach`` of it, cut out of packed rows ``bits`` (3, n, R, R/64)
+    int64 (coverage, valid, frontier); H is a power of two and W a multiple of 64; pixels
+    outside the raster are 0. Returns (layers, r0 (n,), c0 (n,)): the crop's first row and
+    column."""
+    _, n, r, nw = bits.shape
+    dev = bits.device
+    need = 2 * reach + 2  # ij - reach .. ij + reach, centred: ij - H / 2 .. ij + H / 2 - 1
+    hc = 1 << (need - 1).bit_length()
+    ww = -(-need // 64)  # window words per row
+    wc = 64 * ww
+    r0, c0 = ij[:, 0] - hc // 2, ij[:, 1] - wc // 2
+    rows = r0.unsqueeze(1) + _arange(hc, dev)  # (n, hc)
+    rows_c = rows.clamp(0, r - 1)
+    # window word j is bits c0 + 64 j .. + 63 of the row (zero outside): the top of word q >>
+    # s and the bottom of word q + 1 << (64 - s), q = floor((c0 + 64 j) / 64), s = c0 mod 64
+    q0 = torch.div(c0, 64, rounding_mode="floor")
+    sh = (c0 - 64 * q0).view(n, 1, 1, 1)
+    words = q0.unsqueeze(1) + _arange(ww + 1, dev)  # (n, ww + 1)
+    words_c = words.clamp(0, nw - 1)
+    inside = (rows == rows_c).unsqueeze(2) & (words == words_c).unsqueeze(1)
+    flat = ((_arange(n, dev).view(n, 1, 1) * r + rows_c.unsqueeze(2)) * nw
+            + words_c.unsqueeze(1))  # (n, hc, ww + 1)
+    layer = (_arange(3, dev) * (n * r * nw)).view(1, 3, 1, 1)
+    w = torch.where(inside.unsqueeze(1), torch.take(bits, flat.unsqueeze(1) + layer), 0)
+    lo, hi = w[..., :ww], w[..., 1:]  # (n, 3, hc, ww)
+    keep = ~((-1 << 1) << (63 - sh))  # the low 64 - s bits: a logical right shift
+    window = ((lo >> sh) & keep) | ((hi << 1) << (63 - sh))  # (n, 3, hc, ww)
+    # unpack each byte to 8 pixel bytes: copy it to all 8 bytes, keep bit j in byte j, then
+    # turn nonzero bytes into 1 (adding 0x7F sets a byte's top bit iff it is nonzero)
+    x = window.view(torch.uint8).long().mul_(0x0101010101010101).bitwise_and_(_SPREAD)
+    x = x.add_(0x7F7F7F7F7F7F7F7F).bitwise_right_shift_(7).bitwise_and_(0x0101010101010101)
+    layers = x.view(torch.uint8).view(n, 3, hc, wc).float()
+    return layers, r0, c0
+
+
+def _valid_counts(val: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Packed valid rows (n, R, R/64) and their 4 x 4 counts (n, R/4, R/4), memoised on the
+    last mask's content (an environment sends the same valid masks every step)."""
+    hit = _VALID_CACHE.get("key")
+    if (hit is not None and hit.shape == val.shape and hit.device == val.device
+            and torch.equal(hit.view(torch.int64), val.view(torch.int64))):
+        return _VALID_CACHE["bits"], _VALID_CACHE["count"]
+    bits = _pack_bits(val)
+    count = _count4(bits)
+    _VALID_CACHE.update(key=val.clone(), bits=bits, count=count)
+    return bits, count
+
+
+_VALID_CACHE: dict[str, torch.Tensor] = {}
+
+
+_CONSTANTS: dict[tuple, torch.Tensor] = {}
+
+
+def _pool_matrix(n: int, m: int, device: torch.device) -> torch.Tensor:
+    """(n, n / m) float32 0/1: column j sums entries j m .. j m + m - 1 (cached)."""
+    key = ("pool", n, m, str(device))
+    if key not in _CONSTANTS:
+        rows = torch.arange(n, device=device) // m
+        _CONSTANTS[key] = (rows.unsqueeze(1) == torch.arange(n // m, device=device)).float()
+    return _CONSTANTS[key]
+
+
+def _arange(n: int, device: torch.device, offset: float | None = None) -> torch.Tensor:
+    """``torch.arange(n)`` (long), or ``arange(n) + offset`` (float32), cached."""
+    key = ("arange", n, offset, str(device))
+    if key not in _CONSTANTS:
+        a = torch.arange(n, device=device)
+        _CONSTANTS[key] = a if offset is None else a.float() + offset
+    return _CONSTANTS[key]
+
+
+def _maps_fast(cov: torch.Tensor, val: torch.Tensor, uv: torch.Tensor, heading: torch.Tensor,
+               out: torch.Tensor, n_scales: int, factor: float, size: int,
+               base_extent: float) -> torch.Tensor:
+    """:func:`egocentric_maps` without full-raster float layers (the same maps as
+    :func:`_maps_reference`: bit for bit on the pooled scales, to float32 rounding of the
+    sample coordinates on the raster-resolution ones).
+
+    - scales of raster resolution (k = 1) sample a crop around the agent that holds all their
+      samples, cut out of the packed rows;
+    - the frontier is computed on packed bits (64 pixels a word); pooled scales (k a multiple
+      of 4) sample levels of 4 x 4 counts by SWAR popcount, coarser levels summing counts
+      (the same exact values as average pooling);
+    - a scale whose output pixel is so large that the domain covers only part of the map
+      samples only the square of output pixels that can see the domain; the rest is 0, as
+      zero padding gives.
+    """
+    n, r, dev = cov.shape[0], cov.shape[-1], cov.device
+    ks = [_level_k(base_extent, factor, size, r, s) for s in range(n_scales)]
+    half_r = r / 2.0
+    h = heading.view(n, 1, 1, 1)
+    cos, sin = torch.cos(h), torch.sin(h)
+    dir_f = torch.cat([cos, sin], -1)  # (n, 1, 1, 2): UV of one pixel forward ...
+    dir_r = torch.cat([sin, -cos], -1)  # ... and to the right
+    t_all = _arange(size, dev, 0.5 - size / 2.0)  # pixel centres' offsets from the agent
+    base = uv.view(n, 1, 1, 2)
+    levels: dict[int, torch.Tensor] = {}
+    c = _pack_bits(cov)
+    v, v4 = _valid_counts(val)
+    f = _frontier_words(c, v, 1)
+    if any(k > 1 for k in ks):
+        cf = _count4(torch.stack([c, f], 1))  # (n, 2, R/4, R/4)
+        level4 = torch.stack([cf[:, 0], v4, cf[:, 1]], dim=1).float().div_(16.0)
+        for k in sorted({k for k in ks if k > 1}):  # (n, 3, R/k, R/k): block means
+            # block sums as two small GEMMs (exact: sums of multiples of 1/16 below 2^20)
+            pool = _pool_matrix(r // 4, k // 4, dev)
+            levels[k] = level4 if k == 4 else (pool.T @ level4 @ pool).div_(float(k * k // 16))
+    crop = None
+    if any(k == 1 for k in ks):
+        cpx = max(base_extent * factor**s / size * half_r for s in range(n_scales) if ks[s] == 1)
+        reach = math.ceil(cpx * (size / 2.0 - 0.5) * math.sqrt(2.0)) + 2  # the taps
+        # the agent in pixel coordinates (column, row), as grid_sample unnormalises
+        ij = ((uv + 1.0) * half_r - 0.5).clamp(-1e6, 1e6).floor().long().flip(-1)
+        layers, r0, c0 = _crop_layers(torch.stack([c, v, f]), ij, reach)
+        hc, wc = layers.shape[-2:]
+        shift = torch.stack([c0, r0], -1).float().view(n, 1, 1, 2)
+        norm = torch.tensor([2.0 / wc, 2.0 / hc], device=dev)
+        crop = layers, shift, norm
+    centre = None
+
+    for s in range(n_scales):
+        px = base_extent * factor**s / size  # output pixel, UV units
+        k = ks[s]
+        rows = cols = t_all.view(1, size, 1, 1)
+        sub = None
+        if k > 1:  # output pixels that can see the domain: a square of side m around its centre
+            pxl = k * 2.0 / r
+            rho = math.sqrt(2.0) * (1.0 + pxl) / px
+            m = math.ceil(2.0 * rho) + 2
+            if m < size:
+                if centre is None:  # the domain centre's (forward, right) offsets, UV units
+                    centre = -torch.stack([(base * dir_f).sum(-1), (base * dir_r).sum(-1)],
+                                          -1).view(n, 2)
+                first = (centre / px + (size / 2.0 - 0.5 - rho)).floor_().long().clamp_(
+                    0, size - m)  # (n, 2): first row and column of the square
+                o = first.unsqueeze(-1) + _arange(m, dev)  # (n, 2, m)
+                rows, cols = t_all[o[:, 0]].view(n, m, 1, 1), t_all[o[:, 1]]
+                sub = o
+        cols = cols.view(cols.shape[0], 1, -1, 1)
+        grid = (rows * dir_f + cols * dir_r).mul_(px).add_(base)  # (n, h, w, 2) sample UVs
+        if k == 1:
+            layers, shift, norm = crop
+            # (g + 1) R / 2 - 0.5 is grid_sample's pixel coordinate: shifted by the crop's
+            # integer start and renormalised by a power of two, exact at pixel centres
+            grid = grid.add_(1.0).mul_(half_r).sub_(shift).mul_(norm).sub_(1.0)
+            source = layers
+        else:
+            source = levels[k]
+        sampled = F.grid_sample(source, grid, mode="bilinear", padding_mode="zeros",
+                                align_corners=False)
+        dst = out[:, 3 * s:3 * s + 3]
+        if sub is None:
+            torch.clamp(sampled, 0.0, 1.0, out=dst)
+        else:
+            m = sub.shape[-1]
+            idx = (sub[:, 0].unsqueeze(2) * size + sub[:, 1].unsqueeze(1)).view(n, 1, m * m)
+            idx = idx.expand(n, 3, -1)
+            dst.zero_()
+            dst.view(n, 3, size * size).scatter_(2, idx, sampled.clamp_(0.0, 1.0).view(n, 3, -1))
+    return out
 
 
 class EgocentricMaps(Transform):

@@ -1,0 +1,21 @@
+# Primary config of `python -m cpp_rl.train` (cpp_rl/train.py): conf/config.yaml plus
+#   - the footprint contact backend (fast, calibrated against MuJoCo); contact=mujoco selects
+#     the simulation of record;
+#   - a real run directory: checkpoint.pt, logs/, .hydra/ (composed config), summary.json.
+#     A run directory that holds a checkpoint is resumed (train.resume=false starts afresh).
+# Presets: model=cpu32|paper64, algo=sac_cpu|sac_paper, logger=csv|wandb|none,
+# experiment=smoke (end to end in under 2 minutes on 2 cores).
+defaults:
+  - config
+  - override contact: footprint
+  - _self_
+
+hydra:
+  output_subdir: .hydra
+  run:
+    dir: outputs/train/${object.name}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: outputs/train/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}_${object.name}_${reward.name}
+  job:
+    chdir: false

@@ -1,0 +1,138 @@
+"""The learned agent as a planner: a trained SAC checkpoint behind the :class:`Policy` interface.
+
+``SACPolicy(cfg)`` loads ``cfg.policy.checkpoint`` (a ``checkpoint.pt`` written by
+:mod:`cpp_rl.train`), rebuilds the agent with the model config stored in it, and each step:
+
+1. builds the egocentric maps of the state exactly as in training
+   (:func:`cpp_rl.transforms.maps.egocentric_maps` with the checkpoint's map layout);
+2. takes the actor's mean action (TanhNormal, deterministic) or, with
+   ``policy.deterministic=false``, a sample drawn from the episode seed;
+3. advances with :func:`cpp_rl.envs.kinematics.advance` using the speed rules of
+   :class:`cpp_rl.envs.coverage.CoverageEnv`: ``env.speed`` UV units a step, or with
+   ``env.speed_unit: metres`` ``env.speed / |J d|`` (J the map's Jacobian at the tool's pixel, d
+   the new heading); a move that would leave the valid domain is refused (the heading turns).
+
+It stops (returns ``None``) only when the actor's action is not finite.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from cpp_rl.envs.kinematics import advance, inside_valid, pixel_of, wrap_angle
+from cpp_rl.errors import ConfigError
+from cpp_rl.policies.base import PolicyContext, PolicyState
+
+
+def load_agent(checkpoint: str | Path, device: str | torch.device = "cpu"):
+    """The agent (:class:`cpp_rl.models.actor_critic.Agent`) of a training checkpoint and the
+    training config (a plain dict) stored in it."""
+    from cpp_rl.config import MapsConfig, ModelConfig
+    from cpp_rl.models.actor_critic import make_agent
+
+    path = Path(checkpoint)
+    if not path.is_file():
+        raise ConfigError(f"policy.checkpoint '{path}' does not exist; give the checkpoint.pt "
+                          f"of a run of `python -m cpp_rl.train`")
+    state = torch.load(path, map_location=device, weights_only=False)
+    if not isinstance(state, dict) or "modules" not in state or "config" not in state:
+        raise ConfigError(f"'{path}' is not a cpp_rl.train checkpoint; give the checkpoint.pt "
+                          f"of a training run")
+    tcfg = state["config"]
+    model = dict(tcfg["model"])
+    model["maps"] = MapsConfig(**model["maps"])
+    model["compile"] = False
+    agent = make_agent(ModelConfig(**model), math.radians(tcfg["env"]["max_turn_deg"]), device)
+    agent.trunk.load_state_dict(state["modules"]["trunk"])
+    agent.actor.load_state_dict(state["modules"]["actor"])
+    agent.policy.eval()
+    return agent, tcfg
+
+
+class SACPolicy:
+    """A trained SAC agent (see the module docstring)."""
+
+    name = "sac"
+
+    def __init__(self, cfg) -> None:
+        self.cfg = cfg
+        if not cfg.policy.checkpoint:
+            raise ConfigError("policy=sac needs policy.checkpoint=PATH (the checkpoint.pt of a "
+                              "`python -m cpp_rl.train` run)")
+        self.agent, self.train_cfg = load_agent(cfg.policy.checkpoint)
+        self.max_turn = math.radians(cfg.env.max_turn_deg)
+        self.deterministic = bool(cfg.policy.deterministic)
+        self.rng = np.random.default_rng(0)
+        self._gen = torch.Generator().manual_seed(0)
+        self._valid: torch.Tensor | None = None
+        self._jac: torch.Tensor | None = None
+
+    def _inside(self, uv: torch.Tensor) -> torch.Tensor:
+        return inside_valid(self._valid, uv)
+
+    def reset(self, ctx: PolicyContext) -> np.ndarray:
+        env = self.cfg.env
+        self.rng = np.random.default_rng(ctx.seed)
+        self._gen = torch.Generator().manual_seed(int(ctx.seed))
+        g = ctx.geometry
+        self._valid = torch.as_tensor(np.asarray(g.raster.valid, bool))
+        self._jac = None
+        if env.speed_unit == "metres":
+            self._jac = torch.as_tensor(g.uvmap.face_jacobians[g.raster.face.clip(0)],
+                                        dtype=torch.float32)
+        if env.start == "fixed":
+            uv = np.asarray(env.start_uv, np.float64)
+            if not bool(self._inside(torch.as_tensor(uv[None], dtype=torch.float32))[0]):
+                raise ConfigError(f"env.start_uv={list(env.start_uv)} is outside the valid UV "
+                                  f"domain of '{g.name}'; pick a point inside it")
+            return np.array([uv[0], uv[1], math.radians(env.start_heading_deg)])
+        for _ in range(1000):
+            uv = self.rng.uniform(-1.0, 1.0, 2)
+            if bool(self._inside(torch.as_tensor(uv[None], dtype=torch.float32))[0]):
+                return np.array([uv[0], uv[1], self.rng.uniform(-math.pi, math.pi)])
+        raise ConfigError(f"no valid start point found on '{g.name}'; check its UV raster")
+
+    @torch.no_grad()
+    def action(self, state: PolicyState) -> float:
+        """The angular velocity (radians a step) the actor picks in ``state``."""
+        from tensordict import TensorDict
+
+        td = TensorDict(
+            coverage=torch.as_tensor(np.asarray(state.coverage, bool))[None],
+            valid=torch.as_tensor(np.asarray(state.valid, bool))[None],
+            uv=torch.as_tensor(np.asarray(state.uv, np.float32)).reshape(1, 2),
+            heading=torch.tensor([[float(state.heading)]], dtype=torch.float32),
+            batch_size=[1])
+        td = self.agent.maps(td)
+        td = self.agent.trunk(td)
+        dist = self.agent.actor.get_dist(td)
+        if self.deterministic:
+            omega = dist.deterministic_sample
+        else:
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(int(torch.randint(2**62, (1,), generator=self._gen)))
+                omega = dist.sample()
+        return float(omega.reshape(-1)[0])
+
+    def next_pose(self, state: PolicyState) -> np.ndarray | None:
+        omega = self.action(state)
+        if not math.isfinite(omega):
+            return None
+        env = self.cfg.env
+        uv = torch.as_tensor(np.asarray(state.uv, np.float32)).reshape(1, 2)
+        heading = torch.tensor([float(state.heading)], dtype=torch.float32)
+        om = torch.tensor([omega], dtype=torch.float32)
+        step = torch.tensor([float(env.speed)])
+        if env.speed_unit == "metres":  # as CoverageEnv: speed / |J d| along the new heading
+            h = wrap_angle(heading + om.clamp(-self.max_turn, self.max_turn))
+            d = torch.stack([torch.cos(h), torch.sin(h)], dim=-1)
+            ij = pixel_of(uv, self._jac.shape[0])
+            jac = self._jac[ij[:, 0], ij[:, 1]]
+            stretch = torch.linalg.vector_norm(jac @ d.unsqueeze(-1), dim=(-2, -1))
+            step = env.speed / stretch.clamp_min(1e-6)
+        uv, heading, _ = advance(uv, heading, om, step, self._inside, self.max_turn)
+        return np.array([float(uv[0, 0]), float(uv[0, 1]), float(heading[0])])

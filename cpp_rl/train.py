@@ -1,0 +1,558 @@
+"""SAC training of the SGCNN agent on the batched coverage environment (Hydra main).
+
+    python -m cpp_rl.train object=bowl7                     # default preset (CPU layout)
+    python -m cpp_rl.train experiment=smoke hydra.run.dir=DIR
+    python -m cpp_rl.train model=paper64 algo=sac_paper device=cuda
+    python -m cpp_rl.train -m object=bowl1,bowl2 reward=paper,area
+
+The primary config is ``conf/train.yaml``: ``conf/config.yaml`` with the footprint contact
+backend (``contact=mujoco`` selects the simulation of record) and a run directory
+``outputs/train/<object>/<date_time>`` (``hydra.run.dir=DIR`` picks another). Everything a run
+writes goes there: ``checkpoint.pt`` (every ``train.checkpoint_every_min`` minutes and at the
+end), ``logs/`` (CSV scalars, or the offline wandb run), ``.hydra/`` (the composed config) and
+``summary.json`` (the last evaluation). A run directory that already holds a checkpoint is
+resumed: networks, optimisers, temperature, replay buffer (``train.checkpoint_buffer``), step
+counters, RNG states and the envs' state (footprint backend), so an interrupted run continues
+exactly where its last checkpoint was written (the MuJoCo backend's physics state is not
+serialisable: its episodes restart on resume).
+
+One iteration: a TorchRL :class:`~torchrl.collectors.Collector` (the synchronous collector) steps the N batched envs
+``frames_per_batch / N`` times with the policy (maps -> SGCNN -> TanhNormal; uniform random
+actions for the first ``init_random_frames``); the frames go into :class:`cpp_rl.replay.
+CompactReplay`; then ``utd_ratio * frames_per_batch`` SAC updates run, each: sample, build the
+maps of observation and next observation, one trunk forward for each (the target trunk for the
+next observation), :class:`~torchrl.objectives.SACLoss`'s Q, actor and temperature losses, one
+Adam step per group, :class:`~torchrl.objectives.SoftUpdate` of the target Q nets and the
+target trunk (see :mod:`cpp_rl.models.actor_critic` for the weight sharing).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import random
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+
+from cpp_rl.config import Config, to_container
+from cpp_rl.errors import ConfigError
+
+log = logging.getLogger(__name__)
+
+CHECKPOINT = "checkpoint.pt"
+
+
+# ---------------------------------------------------------------------------- small helpers
+def resolve_device(name: str) -> torch.device:
+    """``auto`` -> CUDA when present, else CPU; otherwise ``torch.device(name)``."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    dev = torch.device(name)
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"device={name} but CUDA is not available; use device=auto or cpu")
+    return dev
+
+
+def set_threads(threads: int) -> int:
+    """Torch intra-op threads (0: all cores); returns the number set."""
+    n = threads if threads > 0 else (os.cpu_count() or 1)
+    torch.set_num_threads(n)
+    return n
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+
+
+def rng_state() -> dict:
+    out = {"python": random.getstate(), "numpy": np.random.get_state(),
+           "torch": torch.get_rng_state()}
+    if torch.cuda.is_available():
+        out["cuda"] = torch.cuda.get_rng_state_all()
+    return out
+
+
+def set_rng_state(state: dict) -> None:
+    random.setstate(state["python"])
+    np.random.set_state(state["numpy"])
+    torch.set_rng_state(state["torch"])
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def env_snapshot(env) -> dict | None:
+    """The batched env's state: its tensors and start-pose RNG (``None`` for a stateful
+    contact backend such as MuJoCo, whose physics cannot be saved)."""
+    if hasattr(getattr(env, "backend", None), "reset") or not hasattr(env, "rng"):
+        return None
+    tensors = {k: v.detach().clone() for k, v in vars(env).items()
+               if isinstance(v, torch.Tensor)}
+    return {"tensors": tensors, "rng": env.rng.get_state()}
+
+
+def env_restore(env, snap: dict, collector) -> None:
+    """Put ``snap`` back into ``env`` and make ``collector`` continue from that state.
+
+    The collector holds the last observation; :meth:`Collector.reset` refreshes it by
+    resetting the env, so for that one call the env's ``_reset`` resets no env (an all-False
+    ``_reset`` mask) and just reports the restored state."""
+    for k, v in snap["tensors"].items():
+        setattr(env, k, v.clone())
+    env.rng.set_state(snap["rng"])
+    original = env._reset
+    n = env.batch_size[0]
+
+    def report(tensordict=None, **kwargs):
+        mask = torch.zeros(n, 1, dtype=torch.bool, device=env.device)
+        return original(TensorDict(_reset=mask, batch_size=env.batch_size))
+
+    env._reset = report
+    try:
+        collector.reset()
+    finally:
+        del env._reset
+
+
+def path_length_3d(positions: torch.Tensor, valid_steps: torch.Tensor) -> torch.Tensor:
+    """Sum of ``|S(uv_t+1) - S(uv_t)|`` over the taken steps.
+
+    Args:
+        positions: (T + 1, N, 3) 3D points of the tool along the episodes (metres).
+        valid_steps: (T, N) bool, the steps that belong to the episode.
+
+    Returns:
+        (N,) float, metres.
+    """
+    seg = torch.linalg.vector_norm(positions[1:] - positions[:-1], dim=-1)
+    return (seg * valid_steps).sum(0)
+
+
+# ---------------------------------------------------------------------------- state
+@dataclass
+class Counters:
+    frames: int = 0
+    updates: int = 0
+    episodes: int = 0
+    elapsed_s: float = 0.0  # wall time over all sessions of the run
+    update_debt: float = 0.0  # fractional updates owed (utd_ratio * frames - updates)
+    last_eval_frames: int = 0
+    last_log_frames: int = 0
+    last_ckpt_frames: int = 0
+
+
+class Trainer:
+    """SAC on the coverage env (see the module docstring). ``Trainer(cfg, run_dir).run()``."""
+
+    def __init__(self, cfg: Config, run_dir: str | Path) -> None:
+        from torchrl.objectives import SACLoss, SoftUpdate
+
+        from cpp_rl.envs.coverage import make_coverage_env
+        from cpp_rl.geometry.objects import build_geometry
+        from cpp_rl.models.actor_critic import make_agent
+        from cpp_rl.replay import CompactReplay
+
+        self.cfg, self.run_dir = cfg, Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        a, m = cfg.algo, cfg.model
+        if a.frames_per_batch % cfg.env.num_envs:
+            raise ConfigError(f"algo.frames_per_batch ({a.frames_per_batch}) must be a multiple "
+                              f"of env.num_envs ({cfg.env.num_envs})")
+        self.device = resolve_device(cfg.device)
+        self.threads = set_threads(cfg.train.threads)
+        seed_everything(cfg.seed)
+        self.geometry = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir,
+                                       cfg.use_cache)
+        self.env = make_coverage_env(cfg, [self.geometry], device=self.device)
+        self.max_turn = math.radians(cfg.env.max_turn_deg)
+        self.agent = make_agent(m, self.max_turn, self.device)
+        self.loss = SACLoss(self.agent.actor, self.agent.qvalue, num_qvalue_nets=2,
+                            loss_function=a.loss_function, alpha_init=a.init_alpha,
+                            action_spec=self.env.action_spec[0],
+                            target_entropy=("auto" if a.target_entropy is None
+                                            else a.target_entropy))
+        self.loss.make_value_estimator(gamma=a.gamma)
+        self.target_updater = SoftUpdate(self.loss, tau=a.tau)
+        critic = list(self.loss.qvalue_network_params.values(True, True))
+        critic += list(self.agent.trunk.parameters())
+        self.critic_params = critic
+        self.actor_params = list(self.loss.actor_network_params.values(True, True))
+        # fused Adam: one kernel over all tensors (CPU and CUDA), several times faster than
+        # the per-tensor loop for the ~2 M parameters here
+        adam = {"lr": a.lr, "fused": True}
+        self.optim = {
+            "critic": torch.optim.Adam(critic, **adam),
+            "actor": torch.optim.Adam(self.actor_params, **adam),
+            "alpha": torch.optim.Adam([self.loss.log_alpha], **adam),
+        }
+        # one object per run: env i holds object 0 (make_coverage_env's round robin over one)
+        self.object_index = torch.zeros(cfg.env.num_envs, dtype=torch.long)
+        valid = torch.as_tensor(self.geometry.raster.valid, dtype=torch.bool)[None]
+        self.replay = CompactReplay(a.buffer_size, a.storage, valid,
+                                    (m.maps.n_scales, m.maps.factor, m.maps.size),
+                                    self.device, a.batch_size)
+        self.counters = Counters()
+        self.logger = None
+        self.last_eval: dict[str, float] = {}
+        self.resumed = False
+        self._env_snap: dict | None = None
+        ckpt = self.run_dir / CHECKPOINT
+        if cfg.train.resume and ckpt.is_file():
+            self._load(ckpt)
+            self.resumed = True
+        self.timing = {"collect": 0.0, "sample": 0.0, "update": 0.0, "eval": 0.0}
+
+    # ------------------------------------------------------------------ checkpoints
+    def _modules_state(self) -> dict:
+        # "actor" duplicates the actor's entries of "loss" (the loss shares the actor's
+        # parameters) so that a planner can load the policy without building the loss
+        return {"trunk": self.agent.trunk.state_dict(),
+                "target_trunk": self.agent.target_trunk.state_dict(),
+                "actor": self.agent.actor.state_dict(),
+                "loss": self.loss.state_dict()}
+
+    def save(self, path: Path | None = None) -> Path:
+        """Write the checkpoint atomically (``<run dir>/checkpoint.pt``)."""
+        path = path or self.run_dir / CHECKPOINT
+        state = {
+            "version": 1,
+            "config": to_container(self.cfg),
+            "modules": self._modules_state(),
+            "optim": {k: o.state_dict() for k, o in self.optim.items()},
+            "counters": asdict(self.counters),
+            "rng": rng_state(),
+            "env": env_snapshot(self.env),
+            "replay": self.replay.state_dict() if self.cfg.train.checkpoint_buffer else None,
+            "last_eval": self.last_eval,
+            "logger": self.logger.state_dict() if self.logger is not None else None,
+        }
+        tmp = path.with_suffix(".tmp")
+        torch.save(state, tmp)
+        os.replace(tmp, path)
+        self.counters.last_ckpt_frames = self.counters.frames
+        return path
+
+    def _load(self, path: Path) -> None:
+        state = torch.load(path, map_location=self.device, weights_only=False)
+        mods = state["modules"]
+        self.agent.trunk.load_state_dict(mods["trunk"])
+        self.agent.target_trunk.load_state_dict(mods["target_trunk"])
+        self.loss.load_state_dict(mods["loss"])
+        for k, o in self.optim.items():
+            o.load_state_dict(state["optim"][k])
+        self.counters = Counters(**state["counters"])
+        if state.get("replay") is not None:
+            self.replay.load_state_dict(state["replay"])
+        self.last_eval = state.get("last_eval") or {}
+        self._rng = state["rng"]
+        self._env_snap = state.get("env")
+        self._logger_state = state.get("logger")
+        log.info("resumed %s at %d frames, %d updates", path, self.counters.frames,
+                 self.counters.updates)
+
+    # ------------------------------------------------------------------ logging
+    def _make_logger(self):
+        from torchrl.record.loggers import CSVLogger, WandbLogger
+
+        lc = self.cfg.logger
+        if lc.backend == "none":
+            return None
+        if lc.backend == "csv":
+            return CSVLogger(exp_name="logs", log_dir=str(self.run_dir))
+        if lc.backend == "wandb":
+            if lc.mode not in ("offline", "online", "disabled"):
+                raise ConfigError(f"logger.mode must be offline, online or disabled, got "
+                                  f"{lc.mode}")
+            os.environ.setdefault("WANDB_MODE", lc.mode)
+            return WandbLogger(exp_name=self.run_dir.name, offline=lc.mode != "online",
+                               save_dir=str(self.run_dir / "logs"), project=lc.project,
+                               config=to_container(self.cfg))
+        raise ConfigError(f"unknown logger.backend '{lc.backend}'; use csv, wandb or none")
+
+    def _log(self, values: dict[str, float]) -> None:
+        if self.logger is None:
+            return
+        for k, v in values.items():
+            self.logger.log_scalar(k, float(v), step=self.counters.frames)
+
+    # ------------------------------------------------------------------ the update
+    def losses(self, batch: TensorDict) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor,
+                                                  dict]:
+        """SAC's Q, actor and temperature losses on a sampled batch (``maps``, ``action``,
+        ``next``: ``maps``, ``reward``, ``done``, ``terminated``): one trunk forward on the
+        observations (trained through the Q loss only), one target-trunk forward on the next
+        observations."""
+        agent, loss = self.agent, self.loss
+        features = agent.trunk.module(batch.get("maps"))
+        with torch.no_grad():
+            next_features = agent.target_trunk.module(batch.get(("next", "maps")))
+        nxt = batch.get("next")
+        td = TensorDict(
+            features=features, action=batch.get("action"),
+            next=TensorDict(features=next_features, reward=nxt.get("reward"),
+                            done=nxt.get("done"), terminated=nxt.get("terminated"),
+                            batch_size=batch.batch_size),
+            batch_size=batch.batch_size)
+        loss_q, _ = loss.qvalue_v2_loss(td)               # trains the Q heads and the trunk
+        td_actor = td.clone(False)
+        td_actor.set("features", features.detach())       # the actor reads detached features
+        loss_actor, meta = loss.actor_loss(td_actor)
+        loss_alpha = loss.alpha_loss(meta["log_prob"]).mean()
+        return loss_q, loss_actor, loss_alpha, meta
+
+    def update(self, batch: TensorDict) -> dict[str, torch.Tensor]:
+        """One SAC update: the three losses, one Adam step each, Polyak targets."""
+        agent, loss = self.agent, self.loss
+        loss_q, loss_actor, loss_alpha, meta = self.losses(batch)
+        for o in self.optim.values():
+            o.zero_grad(set_to_none=True)
+        (loss_q + loss_actor + loss_alpha).backward()
+        clip = self.cfg.algo.grad_clip
+        if clip > 0:
+            torch.nn.utils.clip_grad_norm_(self.critic_params, clip)
+            torch.nn.utils.clip_grad_norm_(self.actor_params, clip)
+        for o in self.optim.values():
+            o.step()
+        self.target_updater.step()
+        agent.update_target_trunk(self.cfg.algo.tau)
+        self.counters.updates += 1
+        return {"loss_qvalue": loss_q.detach(), "loss_actor": loss_actor.detach(),
+                "loss_alpha": loss_alpha.detach(), "alpha": loss._alpha.detach(),
+                "entropy": -meta["log_prob"].mean()}
+
+    # ------------------------------------------------------------------ evaluation
+    @torch.no_grad()
+    def evaluate(self) -> dict[str, float]:
+        """Deterministic episodes on a separate env (``train.eval_episodes`` envs, fixed
+        seed): mean coverage, steps and 3D path length (metres). Leaves the training RNG
+        untouched."""
+        from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
+
+        from cpp_rl.envs.coverage import make_coverage_env
+        from cpp_rl.envs.kinematics import pixel_of
+
+        cfg = self.cfg
+        n = cfg.train.eval_episodes
+        max_steps = cfg.train.eval_max_steps or cfg.env.max_steps
+        ecfg = _replace_env(cfg, num_envs=n, max_steps=max_steps, seed=cfg.seed + 10_000)
+        t0 = time.perf_counter()
+        with torch.random.fork_rng(devices=[]):
+            if getattr(self, "_eval_env", None) is None:
+                self._eval_env = make_coverage_env(ecfg, [self.geometry], device=self.device)
+            env = self._eval_env
+            env.set_seed(ecfg.seed)  # the same start poses at every evaluation
+            position = torch.as_tensor(self.geometry.raster.position, dtype=torch.float32,
+                                       device=self.device)
+            td = env.reset()
+            R = self.geometry.raster.resolution
+
+            def where(uv):
+                ij = pixel_of(uv, R)
+                return position[ij[:, 0], ij[:, 1]]
+
+            points = [where(td["uv"])]
+            alive_steps, coverage = [], td["coverage_ratio"].reshape(n).clone()
+            alive = torch.ones(n, dtype=torch.bool, device=self.device)
+            steps = torch.zeros(n, dtype=torch.long, device=self.device)
+            with set_exploration_type(ExplorationType.DETERMINISTIC):
+                for _ in range(max_steps):
+                    td = self.agent.policy(td)
+                    td = env.step(td)
+                    nxt = td["next"]
+                    points.append(where(nxt["uv"]))
+                    alive_steps.append(alive.clone())
+                    steps += alive.long()
+                    coverage = torch.where(alive, nxt["coverage_ratio"].reshape(n), coverage)
+                    alive &= ~nxt["done"].reshape(n)
+                    if not bool(alive.any()):
+                        break
+                    td = step_mdp(td)
+            length = path_length_3d(torch.stack(points), torch.stack(alive_steps))
+        self.timing["eval"] += time.perf_counter() - t0
+        return {"eval/coverage": float(coverage.mean()), "eval/steps": float(steps.float().mean()),
+                "eval/path_length_m": float(length.mean()),
+                "eval/coverage_min": float(coverage.min())}
+
+    # ------------------------------------------------------------------ the loop
+    def run(self) -> dict[str, Any]:
+        """Train until ``algo.total_frames`` (or ``train.stop_at_frames`` / ``max_minutes``);
+        returns the summary (also written to ``summary.json``)."""
+        from torchrl.collectors import Collector
+
+        cfg, a, c = self.cfg, self.cfg.algo, self.counters
+        fpb = a.frames_per_batch
+        total = a.total_frames - a.total_frames % fpb
+        stop = min(total, cfg.train.stop_at_frames or total)
+        if self.logger is None:
+            self.logger = self._make_logger()
+            # CSV: continue the same files (appended); a resumed wandb run starts a new run
+            if (getattr(self, "_logger_state", None) and self.logger is not None
+                    and self.cfg.logger.backend == "csv"):
+                try:
+                    self.logger.load_state_dict(self._logger_state)
+                except (KeyError, ValueError, TypeError) as err:  # another kind: start afresh
+                    log.warning("logger state not restored: %s", err)
+        remaining = stop - c.frames
+        summary_path = self.run_dir / "summary.json"
+        print(f"[cpp_rl.train] run dir {self.run_dir.resolve()}: checkpoint "
+              f"{CHECKPOINT}, logs {self._log_location()}; device {self.device}, "
+              f"{self.threads} threads" + (f"; resumed at {c.frames} frames" if self.resumed
+                                           else ""), flush=True)
+        if remaining <= 0:
+            if not self.last_eval:
+                self.last_eval = self.evaluate()
+            return self._summary(summary_path)
+        init_left = max(0, a.init_random_frames - c.frames)
+        init_left = -(-init_left // fpb) * fpb
+        collector = Collector(self.env, self.agent.policy, frames_per_batch=fpb,
+                              total_frames=remaining, init_random_frames=init_left or None,
+                              device=self.device, reset_at_each_iter=False,
+                              auto_register_policy_transforms=False)
+        if self.resumed:
+            set_rng_state(self._rng)
+            if self._env_snap is not None:
+                env_restore(self.env, self._env_snap, collector)
+            else:
+                collector.reset()
+        bar = self._progress(stop)
+        session_t0 = time.perf_counter()
+        elapsed0 = c.elapsed_s
+        last_ckpt_t = time.perf_counter()
+        episode_cov: list[float] = []
+        episode_steps: list[float] = []
+        stats: dict[str, torch.Tensor] = {}
+        t_collect = time.perf_counter()
+        try:
+            for batch in collector:
+                self.timing["collect"] += time.perf_counter() - t_collect
+                c.frames += batch.numel()
+                self.replay.extend(batch, self.object_index)
+                done = batch.get(("next", "done")).reshape(-1)
+                if bool(done.any()):
+                    ratio = batch.get(("next", "coverage_ratio")).reshape(-1)[done]
+                    steps = batch.get(("next", "step_count")).reshape(-1)[done]
+                    episode_cov += ratio.tolist()
+                    episode_steps += steps.float().tolist()
+                    c.episodes += int(done.sum())
+                # (a resume without the buffer, train.checkpoint_buffer=false, refills first)
+                if c.frames >= a.init_random_frames and len(self.replay) >= a.batch_size:
+                    c.update_debt += a.utd_ratio * batch.numel()
+                    while c.update_debt >= 1.0:
+                        t0 = time.perf_counter()
+                        sample = self.replay.sample()
+                        t1 = time.perf_counter()
+                        stats = self.update(sample)
+                        self.timing["sample"] += t1 - t0
+                        self.timing["update"] += time.perf_counter() - t1
+                        c.update_debt -= 1.0
+                c.elapsed_s = elapsed0 + time.perf_counter() - session_t0
+                if c.frames - c.last_log_frames >= cfg.logger.log_every_frames:
+                    values = {k: float(v) for k, v in stats.items()}
+                    if episode_cov:
+                        values["train/episode_coverage"] = float(np.mean(episode_cov))
+                        values["train/episode_steps"] = float(np.mean(episode_steps))
+                        episode_cov, episode_steps = [], []
+                    values["train/fps"] = c.frames / max(c.elapsed_s, 1e-9)
+                    values["train/updates"] = c.updates
+                    self._log(values)
+                    c.last_log_frames = c.frames
+                every = cfg.train.eval_every_frames
+                if every and c.frames - c.last_eval_frames >= every and c.frames < stop:
+                    self.last_eval = self.evaluate()
+                    self._log(self.last_eval)
+                    c.last_eval_frames = c.frames
+                if bar is not None:
+                    bar.update(batch.numel())
+                    bar.set_postfix(fps=f"{c.frames / max(c.elapsed_s, 1e-9):.0f}",
+                                    cov=f"{batch.get(('next', 'coverage_ratio')).mean():.2f}",
+                                    eval=f"{self.last_eval.get('eval/coverage', float('nan')):.2f}")
+                out_of_time = (cfg.train.max_minutes > 0 and
+                               time.perf_counter() - session_t0 >= 60 * cfg.train.max_minutes)
+                due = (time.perf_counter() - last_ckpt_t >= 60 * cfg.train.checkpoint_every_min
+                       or (cfg.train.checkpoint_every_frames and
+                           c.frames - c.last_ckpt_frames >= cfg.train.checkpoint_every_frames))
+                if due and c.frames < stop and not out_of_time:
+                    self.save()
+                    last_ckpt_t = time.perf_counter()
+                if out_of_time:
+                    log.info("train.max_minutes reached at %d frames", c.frames)
+                    break
+                t_collect = time.perf_counter()
+        finally:
+            collector.shutdown()
+            if bar is not None:
+                bar.close()
+        self.last_eval = self.evaluate()
+        self._log(self.last_eval)
+        c.last_eval_frames = c.frames
+        self.save()
+        return self._summary(summary_path)
+
+    def _summary(self, path: Path) -> dict[str, Any]:
+        c = self.counters
+        summary = {"frames": c.frames, "updates": c.updates, "episodes": c.episodes,
+                   "elapsed_s": round(c.elapsed_s, 2), **self.last_eval,
+                   "timing_s": {k: round(v, 3) for k, v in self.timing.items()},
+                   "checkpoint": str((self.run_dir / CHECKPOINT).resolve())}
+        path.write_text(json.dumps(summary, indent=2) + "\n")
+        print(f"[cpp_rl.train] {c.frames} frames, {c.updates} updates; eval coverage "
+              f"{self.last_eval.get('eval/coverage', float('nan')):.3f}, steps "
+              f"{self.last_eval.get('eval/steps', float('nan')):.0f}, 3D path "
+              f"{self.last_eval.get('eval/path_length_m', float('nan')):.2f} m; "
+              f"checkpoint {summary['checkpoint']}", flush=True)
+        return summary
+
+    def _log_location(self) -> str:
+        b = self.cfg.logger.backend
+        if b == "csv":
+            return str(self.run_dir / "logs" / "scalars")
+        if b == "wandb":
+            return f"{self.run_dir / 'logs'} (wandb {self.cfg.logger.mode})"
+        return "none"
+
+    def _progress(self, total: int):
+        if not self.cfg.train.progress:
+            return None
+        from tqdm import tqdm
+
+        return tqdm(total=total, initial=self.counters.frames, unit="frame",
+                    dynamic_ncols=True, mininterval=1.0)
+
+
+def _replace_env(cfg: Config, seed: int, **env: Any) -> Config:
+    """A shallow copy of ``cfg`` with some ``env`` fields and the seed replaced."""
+    import dataclasses
+
+    return dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, **env), seed=seed)
+
+
+def train(cfg: Config, run_dir: str | Path) -> dict[str, Any]:
+    """Train with ``cfg`` in ``run_dir`` (resuming a checkpoint there); the summary."""
+    return Trainer(cfg, run_dir).run()
+
+
+def _main(cfg) -> dict[str, Any]:
+    from hydra.core.hydra_config import HydraConfig
+    from omegaconf import OmegaConf
+
+    typed = OmegaConf.to_object(cfg)
+    return train(typed, HydraConfig.get().runtime.output_dir)
+
+
+def main() -> None:
+    from cpp_rl.cli import hydra_entry
+
+    hydra_entry("train")(_main)()
+
+
+if __name__ == "__main__":
+    main()

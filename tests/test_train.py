@@ -1,0 +1,291 @@
+"""SAC training: presets, checkpoints and exact resume, determinism, sweeps, the SAC planner,
+and (slow) proof that it learns."""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from cpp_rl.errors import ConfigError
+
+REPO = Path(__file__).resolve().parents[1]
+
+# A tiny agent and schedule: the pipeline end to end in a few seconds.
+TINY = ["object=plate", "model.channels=[4,8,8,8]", "model.features=16", "model.heads=[16]",
+        "model.maps.size=16", "model.maps.n_scales=2", "env.num_envs=4", "env.max_steps=12",
+        "algo.batch_size=16", "algo.buffer_size=2000", "algo.frames_per_batch=16",
+        "algo.total_frames=96", "algo.init_random_frames=32", "algo.utd_ratio=0.25",
+        "train.eval_every_frames=48", "train.eval_episodes=2", "train.eval_max_steps=8",
+        "train.progress=false", "train.threads=1"]
+
+
+def train_cfg(*overrides: str):
+    """The typed config of ``conf/train.yaml`` with ``overrides``."""
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from cpp_rl.config import CONF_DIR
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        return OmegaConf.to_object(compose(config_name="train", overrides=list(overrides)))
+
+
+def run(tmp: Path, *overrides: str) -> dict:
+    from cpp_rl.train import train
+
+    return train(train_cfg(*TINY, *overrides), tmp)
+
+
+def load(path: Path) -> dict:
+    return torch.load(path / "checkpoint.pt", weights_only=False)
+
+
+def assert_same_state(a: dict, b: dict) -> None:
+    for group in ("trunk", "target_trunk", "actor", "loss"):
+        sa, sb = a["modules"][group], b["modules"][group]
+        assert sa.keys() == sb.keys()
+        for k in sa:
+            assert torch.equal(sa[k], sb[k]), f"{group}.{k} differs"
+    for k in ("critic", "actor", "alpha"):
+        ea, eb = a["optim"][k]["state"], b["optim"][k]["state"]
+        for i in ea:
+            for name in ea[i]:
+                assert torch.equal(ea[i][name], eb[i][name]), f"optim {k}.{i}.{name} differs"
+
+
+def test_train_defaults_to_footprint_and_mujoco_stays_selectable():
+    assert train_cfg("object=plate").contact.backend == "footprint"
+    assert train_cfg("object=plate", "contact=mujoco").contact.backend == "mujoco"
+    smoke = train_cfg("experiment=smoke")
+    assert smoke.algo.total_frames == 2048 and smoke.model.name == "cpu32"
+
+
+def test_device_auto():
+    from cpp_rl.train import resolve_device
+
+    assert resolve_device("auto").type == ("cuda" if torch.cuda.is_available() else "cpu")
+    if not torch.cuda.is_available():
+        with pytest.raises(ConfigError, match="CUDA"):
+            resolve_device("cuda")
+
+
+@pytest.mark.parametrize("algo,model", [("sac_cpu", "cpu32"), ("sac_paper", "paper64")])
+def test_preset_smoke(tmp_path, algo, model):
+    """Every algo / model preset with its real network, a few dozen frames and updates."""
+    over = [f"algo={algo}", f"model={model}", "object=plate", "env.num_envs=4",
+            "env.max_steps=12", "algo.batch_size=16", "algo.buffer_size=1000",
+            "algo.frames_per_batch=16", "algo.total_frames=48", "algo.init_random_frames=32",
+            "algo.utd_ratio=0.0625", "train.eval_every_frames=0", "train.eval_episodes=1",
+            "train.eval_max_steps=6", "train.progress=false"]
+    from cpp_rl.train import train
+
+    cfg = train_cfg(*over)
+    out = train(cfg, tmp_path)
+    assert out["frames"] == 48 and out["updates"] == 2  # 1 update after batches 2 and 3
+    assert 0.0 < out["eval/coverage"] <= 1.0 and out["eval/steps"] == 6
+    assert out["eval/path_length_m"] > 0.0
+    ck = load(tmp_path)
+    assert ck["counters"]["frames"] == 48 and ck["config"]["algo"]["name"] == algo
+    stored = ck["replay"]["data"]
+    assert stored.shape == (48,)  # only the filled part of the buffer
+    key = "coverage" if cfg.algo.storage == "packed" else "maps"
+    assert key in stored
+    with open(tmp_path / "logs" / "scalars" / "eval" / "coverage.csv") as fh:
+        rows = list(csv.reader(fh))
+    assert len(rows) == 1
+
+
+def test_weight_sharing_gradients(tmp_path):
+    """The Q loss trains the trunk and the Q heads; the actor loss reaches the actor only."""
+    from tensordict import TensorDict
+
+    from cpp_rl.train import Trainer
+
+    tr = Trainer(train_cfg(*TINY, "logger=none"), tmp_path)
+    n = 8
+    g = torch.Generator().manual_seed(0)
+    maps = torch.rand(n, 6, 16, 16, generator=g)
+    batch = TensorDict(maps=maps, action=torch.rand(n, 1, generator=g) - 0.5,
+                       next=TensorDict(maps=maps.flip(0), reward=torch.rand(n, 1, generator=g),
+                                       done=torch.zeros(n, 1, dtype=torch.bool),
+                                       terminated=torch.zeros(n, 1, dtype=torch.bool),
+                                       batch_size=[n]), batch_size=[n])
+    trunk = list(tr.agent.trunk.parameters())
+    q_params = list(tr.loss.qvalue_network_params.values(True, True))
+
+    def grads(params):
+        return [p.grad for p in params]
+
+    loss_q, loss_actor, _, _ = tr.losses(batch)
+    loss_actor.backward(retain_graph=True)
+    assert all(gr is None or not gr.any() for gr in grads(trunk))
+    assert all(gr is None or not gr.any() for gr in grads(q_params))
+    assert any(gr is not None and gr.any() for gr in grads(tr.actor_params))
+    for p in tr.actor_params:
+        p.grad = None
+    loss_q.backward()
+    assert all(gr is not None and gr.any() for gr in grads(trunk[:2]))
+    assert any(gr is not None and gr.any() for gr in grads(q_params))
+    assert all(gr is None or not gr.any() for gr in grads(tr.actor_params))
+
+
+def test_resume_matches_uninterrupted_and_is_deterministic(tmp_path):
+    """Same seed twice: identical networks and optimisers. Interrupted at 48 frames (a
+    checkpoint, then a new process state) and resumed: identical to the uninterrupted run."""
+    full = run(tmp_path / "a")
+    again = run(tmp_path / "b")
+    assert_same_state(load(tmp_path / "a"), load(tmp_path / "b"))
+    assert full["eval/coverage"] == again["eval/coverage"]
+
+    half = run(tmp_path / "c", "train.stop_at_frames=48")
+    assert half["frames"] == 48 and load(tmp_path / "c")["counters"]["frames"] == 48
+    resumed = run(tmp_path / "c")
+    assert resumed["frames"] == 96 and resumed["updates"] == full["updates"]
+    assert_same_state(load(tmp_path / "a"), load(tmp_path / "c"))
+    assert resumed["eval/coverage"] == full["eval/coverage"]
+    assert resumed["eval/path_length_m"] == full["eval/path_length_m"]
+    # a finished run resumed again does nothing more
+    assert run(tmp_path / "c")["frames"] == 96
+    # a ring buffer that wrapped before the interruption (40 < 48 transitions)
+    run(tmp_path / "d", "algo.buffer_size=40")
+    run(tmp_path / "e", "algo.buffer_size=40", "train.stop_at_frames=48")
+    run(tmp_path / "e", "algo.buffer_size=40")
+    assert_same_state(load(tmp_path / "d"), load(tmp_path / "e"))
+
+
+def test_other_seed_differs(tmp_path):
+    run(tmp_path / "a", "algo.total_frames=48")
+    run(tmp_path / "b", "algo.total_frames=48", "seed=1")
+    a, b = load(tmp_path / "a"), load(tmp_path / "b")
+    key = next(iter(a["modules"]["trunk"]))
+    assert not torch.equal(a["modules"]["trunk"][key], b["modules"]["trunk"][key])
+
+
+@pytest.mark.parametrize("unit", ["uv", "metres"])
+def test_sac_policy_acts_like_the_training_agent(tmp_path, unit):
+    """SACPolicy builds the training maps (its mean action on an env state equals the training
+    policy's deterministic action there) and moves like the env (same next pose)."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from cpp_rl.envs.coverage import make_coverage_env
+    from cpp_rl.geometry.objects import build_geometry
+    from cpp_rl.policies import PolicyContext, PolicyState, make_policy
+    from cpp_rl.policies.sac import load_agent
+
+    run(tmp_path, "algo.total_frames=48", "logger=none")
+    speed = "env.speed=0.02" if unit == "uv" else "env.speed=0.004"
+    cfg = train_cfg(*TINY, "policy=sac", f"policy.checkpoint={tmp_path / 'checkpoint.pt'}",
+                    f"env.speed_unit={unit}", speed)
+    policy = make_policy(cfg)
+    geo = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
+    start = policy.reset(PolicyContext(geo, cfg, seed=3))
+    assert start.shape == (3,)
+    env = make_coverage_env(cfg, [geo])
+    td = env.reset()
+    agent, _ = load_agent(tmp_path / "checkpoint.pt")
+    with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+        ref = agent.policy(td.clone())["action"]
+    nxt = env.step(td.clone().set("action", ref))["next"]
+    for i in range(env.batch_size[0]):
+        state = PolicyState(coverage=td["coverage"][i].numpy(), valid=td["valid"][i].numpy(),
+                            uv=td["uv"][i].numpy(), heading=float(td["heading"][i]),
+                            step=0, coverage_ratio=float(td["coverage_ratio"][i]))
+        assert math.isclose(policy.action(state), float(ref[i, 0]), abs_tol=1e-5)
+        pose = policy.next_pose(state)
+        assert np.allclose(pose[:2], nxt["uv"][i].numpy(), atol=1e-5)
+        assert math.isclose(pose[2], float(nxt["heading"][i]), abs_tol=1e-5)
+    with pytest.raises(ConfigError, match="checkpoint"):
+        make_policy(train_cfg(*TINY, "policy=sac", "policy.checkpoint=/nonexistent.pt"))
+
+
+def _cli(args: list[str], timeout: float = 240) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    return subprocess.run([sys.executable, "-m", "cpp_rl.train", *args], cwd=REPO, env=env,
+                          capture_output=True, text=True, timeout=timeout, check=False)
+
+
+def test_cli_multirun_basic_launcher(tmp_path):
+    """``-m object=plate,disk_plate``: two jobs, each with its own run dir and checkpoint;
+    the run says where its checkpoint and logs go."""
+    tiny = [a for a in TINY if not a.startswith("object=")]
+    res = _cli(["-m", "object=plate,disk_plate", *tiny, "algo.total_frames=32",
+                "algo.init_random_frames=16", "train.eval_every_frames=0",
+                f"hydra.sweep.dir={tmp_path}"])
+    assert res.returncode == 0, res.stderr[-2000:]
+    jobs = sorted(p.parent for p in tmp_path.glob("*/checkpoint.pt"))
+    assert len(jobs) == 2 and all((j / ".hydra" / "config.yaml").is_file() for j in jobs)
+    assert "checkpoint" in res.stdout and "logs" in res.stdout
+
+
+@pytest.mark.slow
+def test_cli_bad_override_one_line(tmp_path):
+    res = _cli(["algo=nope", f"hydra.run.dir={tmp_path}"], timeout=60)
+    assert res.returncode == 2 and res.stderr.strip().startswith("error: unknown algo 'nope'")
+
+
+# ---------------------------------------------------------------------------- slow
+@pytest.mark.slow
+def test_smoke_experiment_cli(tmp_path):
+    """``experiment=smoke`` end to end through the CLI: a checkpoint in hydra.run.dir."""
+    import time
+
+    t0 = time.perf_counter()
+    res = _cli(["experiment=smoke", "train.progress=false", f"hydra.run.dir={tmp_path}"],
+               timeout=900)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert (tmp_path / "checkpoint.pt").is_file() and (tmp_path / "summary.json").is_file()
+    print(f"smoke: {time.perf_counter() - t0:.0f} s")
+
+
+LEARN = ["object=plate", "env.num_envs=8", "env.max_steps=60", "env.speed=0.06",
+         "model.channels=[16,32,32,32]", "model.features=128", "model.heads=[128,128]",
+         "model.maps.size=16", "model.maps.factor=4", "algo.batch_size=128",
+         "algo.buffer_size=50000", "algo.frames_per_batch=64", "algo.total_frames=20480",
+         "algo.init_random_frames=2048", "algo.utd_ratio=0.5", "algo.gamma=0.95",
+         "reward=area", "reward.tv=0.0", "train.eval_every_frames=4096",
+         "train.eval_episodes=8", "train.max_minutes=9", "train.progress=false",
+         "train.threads=1"]
+
+
+def random_policy_coverage(cfg, episodes: int, seed: int) -> float:
+    """Mean coverage of uniformly random omega over ``episodes`` envs, full step budget."""
+    import dataclasses
+
+    from cpp_rl.envs.coverage import make_coverage_env
+
+    ecfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, num_envs=episodes),
+                               seed=seed)
+    env = make_coverage_env(ecfg)
+    td = env.reset()
+    g = torch.Generator().manual_seed(seed)
+    alive = torch.ones(episodes, dtype=torch.bool)
+    cov = td["coverage_ratio"].reshape(-1).clone()
+    for _ in range(cfg.env.max_steps):
+        td["action"] = (torch.rand(episodes, 1, generator=g) * 2 - 1) * env.max_turn
+        nxt = env.step(td)["next"]
+        cov = torch.where(alive, nxt["coverage_ratio"].reshape(-1), cov)
+        alive &= ~nxt["done"].reshape(-1)
+        td = nxt.exclude("reward", "done", "terminated", "truncated")
+    return float(cov.mean())
+
+
+@pytest.mark.slow
+def test_sac_learns_on_a_flat_plate(tmp_path):
+    """At most 10 minutes on 2 cores: the trained agent's deterministic coverage at a fixed
+    step budget (60 steps) is clearly above the random policy's on the same plate."""
+    from cpp_rl.train import train
+
+    cfg = train_cfg(*LEARN)
+    out = train(cfg, tmp_path)
+    rand = random_policy_coverage(cfg, 8, seed=cfg.seed + 10_000)
+    print(f"SAC {out['eval/coverage']:.3f} vs random {rand:.3f} after {out['frames']} frames, "
+          f"{out['updates']} updates, {out['elapsed_s']:.0f} s")
+    assert out["eval/coverage"] > rand + 0.1
