@@ -215,6 +215,11 @@ def _totals(objects, method, cells, key, reduce):
     return reduce(vals)
 
 
+def _dagger(objects, method, cells) -> str:
+    """'†' when a cell of the column had a sim failure (its total includes a cut episode)."""
+    return "†" if any((cells.get((o, method)) or {}).get("sim_failure") for o in objects) else ""
+
+
 def build_tables(objects, methods, cells, contact, random_turn_deg: float = 0.0
                  ) -> dict[str, str]:
     """Markdown of Table I, Table II and the extra metrics."""
@@ -238,9 +243,10 @@ def build_tables(objects, methods, cells, contact, random_turn_deg: float = 0.0
     for m in methods:
         L = _totals(objects, m, cells, "path_length_m", sum)
         A = _totals(objects, m, cells, "coverage", lambda v: 100 * sum(v) / len(v))
-        total.append(_with_paper(_fmt(L, "{:.2f}"), _paper("total", m, "length_m")
+        flag = _dagger(objects, m, cells) if L is not None else ""
+        total.append(_with_paper(_fmt(L, "{:.2f}") + flag, _paper("total", m, "length_m")
                                  if full else None, "{:.2f}"))
-        total.append(_with_paper(_fmt(A, "{:.1f}"), _paper("total", m, "coverage_pct")
+        total.append(_with_paper(_fmt(A, "{:.1f}") + flag, _paper("total", m, "coverage_pct")
                                  if full else None, "{:.1f}"))
     rows.append(total)
     t1 = _md(head, rows)
@@ -251,9 +257,12 @@ def build_tables(objects, methods, cells, contact, random_turn_deg: float = 0.0
         rows2.append([obj] + [_with_paper(_cell(cells.get((obj, m)), "s_dgamma_rad", "{:.2f}"),
                                           _paper(obj, m, "s_dgamma_rad"), "{:.2f}")
                               for m in methods])
+    def total2(m):
+        v = _totals(objects, m, cells, "s_dgamma_rad", sum)
+        return _fmt(v, "{:.2f}") + (_dagger(objects, m, cells) if v is not None else "")
+
     rows2.append(["**total**"] + [
-        _with_paper(_fmt(_totals(objects, m, cells, "s_dgamma_rad", sum), "{:.2f}"),
-                    _paper("total", m, "s_dgamma_rad") if full else None, "{:.2f}")
+        _with_paper(total2(m), _paper("total", m, "s_dgamma_rad") if full else None, "{:.2f}")
         for m in methods])
     t2 = _md(head2, rows2)
     # Extra metrics
@@ -282,7 +291,8 @@ def build_tables(objects, methods, cells, contact, random_turn_deg: float = 0.0
                       + ", ".join(f"{o}/{m}: {c['failure_cause']}" for (o, m), c in
                                   sorted(cells.items(), key=lambda kv: order.get(kv[0], 0))
                                   if c.get("sim_failure"))
-                      + "): the figures are those up to the failure.")
+                      + "): the figures are those up to the failure; a total with † "
+                      "includes such a cut episode.")
     if "random" in methods:
         notes.append(f"Random: uniform omega in +-{random_turn_deg or 45:g} degrees a step, "
                      f"env.speed a step, for env.max_steps steps.")
@@ -403,7 +413,9 @@ def main(argv=None) -> int:
               "objects": args.objects, "methods": args.methods,
               "checkpoint": args.checkpoint, "overrides": args.set,
               "random_turn_deg": args.random_turn_deg,
-              "wall_time_s": time.time() - t0, "paper": PAPER,
+              "run_time_s": time.time() - t0,
+              "episodes_time_s": sum(c.get("wall_time_s", 0.0) for c in cells.values()),
+              "paper": PAPER,
               "cells": [c for c in cells.values()]}
     for path in [out / "results.json"] + ([Path(args.json)] if args.json else []):
         path.write_text(json.dumps(result, indent=2) + "\n")

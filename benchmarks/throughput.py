@@ -81,7 +81,7 @@ def measure(cfg, g, backend: FootprintContact, maps: dict, steps: int, repeats: 
             btd = base.reset()
 
     t_env = timed(base_step, steps, repeats)
-    t_blocks = float("nan")
+    t_blocks = None
     if base._blocked:  # the contact model as the env calls it: blocks, finished ones skipped
         skip = (base._done == 64).view(n, -1)
         bposes = torch.cat([base.uv, base.heading.unsqueeze(-1)], 1)
@@ -90,7 +90,7 @@ def measure(cfg, g, backend: FootprintContact, maps: dict, steps: int, repeats: 
     t_maps = timed(lambda: egocentric_maps(cov, val, uv, heading, **maps), steps, repeats)
     phases = {"step_ms": 1e3 * n / env_rate, "env_step_without_maps_ms": 1e3 * t_env,
               "maps_ms": 1e3 * t_maps, "contact_model_full_mask_ms": 1e3 * t_contact,
-              "contact_model_in_env_ms": 1e3 * t_blocks}
+              "contact_model_in_env_ms": None if t_blocks is None else 1e3 * t_blocks}
     maps_module._FAST_PATH = True
     return env_rate, n / t_contact, phases
 
@@ -121,8 +121,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"N = {n:4d}: env {env_rate[n]:9.0f} steps/s, contact model "
               f"{contact_rate[n]:9.0f} poses/s; step {phases[n]['step_ms']:.2f} ms = env "
               f"{phases[n]['env_step_without_maps_ms']:.2f} (of which contact model "
-              f"{phases[n]['contact_model_in_env_ms']:.2f}) + maps {phases[n]['maps_ms']:.2f} "
-              f"(+ transform overhead)", file=sys.stderr)
+              f"{phases[n]['contact_model_in_env_ms'] or float('nan'):.2f}) + maps "
+              f"{phases[n]['maps_ms']:.2f} (+ transform overhead)", file=sys.stderr)
     plain_rate, plain_phases = {}, {}
     dense = FootprintContact([g.raster], [g.uvmap], cfg.sponge.size, threads=args.threads,
                              mode="dense")

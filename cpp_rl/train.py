@@ -14,7 +14,12 @@ end), ``logs/`` (CSV scalars, or the offline wandb run), ``.hydra/`` (the compos
 resumed: networks, optimisers, temperature, replay buffer (``train.checkpoint_buffer``), step
 counters, RNG states and the envs' state (footprint backend), so an interrupted run continues
 exactly where its last checkpoint was written (the MuJoCo backend's physics state is not
-serialisable: its episodes restart on resume).
+serialisable: its episodes restart on resume). ``train.checkpoint_buffer=false`` leaves the
+buffer out (small checkpoints; a resumed run refills it before updating again).
+
+Threads: ``train.threads`` defaults to 1. On a shared 2-core machine two OpenMP threads made
+an update many times slower as soon as other processes competed for the cores
+(benchmarks/train_speed.py, ``cpu32_2threads``); ``train.threads=0`` uses every core.
 
 One iteration: a TorchRL :class:`~torchrl.collectors.Collector` (the synchronous collector) steps the N batched envs
 ``frames_per_batch / N`` times with the policy (maps -> SGCNN -> TanhNormal; uniform random

@@ -206,3 +206,11 @@ def test_mujoco_generation_resumes(tmp_path):
     again = generate_presses(cfg, geo, 3, seed=0, cache_dir=tmp_path)  # 2 cached + 1 new
     assert np.array_equal(again.touched[:2], first.touched)
     assert again.seconds > first.seconds
+
+
+def test_training_needs_generated_presses(tmp_path, bowl):
+    from cpp_rl.sponge.dataset import generate_presses
+
+    cfg, geo = bowl
+    with pytest.raises(CppRLError, match="python -m cpp_rl.sponge generate"):
+        generate_presses(cfg, geo, 5, seed=0, cache_dir=tmp_path, simulate=False)

@@ -167,8 +167,10 @@ class CoverageEnv(EnvBase):
 
     def _valid_envs(self) -> torch.Tensor:
         """(N, R, R) bool valid masks of the envs' objects (cached per ``object_index``)."""
-        if self._valid_obj is not self.object_index:
-            self._valid_obj, self._valid_n = self.object_index, self.valid_k[self.object_index]
+        key = (self.object_index, self.object_index._version)
+        if self._valid_obj is None or key[0] is not self._valid_obj[0] or key[1] != \
+                self._valid_obj[1]:
+            self._valid_obj, self._valid_n = key, self.valid_k[self.object_index]
         return self._valid_n
 
     def _coverage_ratio(self, obj: torch.Tensor, coverage: torch.Tensor) -> torch.Tensor:

@@ -17,10 +17,13 @@ search from a nearest-neighbour start (numpy; SPONGE's own choice, and the fallb
 from __future__ import annotations
 
 import itertools
+import logging
 
 import numpy as np
 
 from cpp_rl.errors import ConfigError
+
+log = logging.getLogger(__name__)
 
 _LKH_SCALE = 1_000_000  # the largest distance after scaling to LKH's integers
 
@@ -171,7 +174,12 @@ def solve_tsp(dist: np.ndarray, closed: bool = False, start: int | None = None,
     if n <= 3 or (n <= 7 and method == "lkh"):
         return brute_force_tsp(d, closed, start)[0]  # exact and instant; LKH needs n >= 3
     if method == "lkh":
-        return _lkh(d, closed, start, runs)
+        try:
+            return _lkh(d, closed, start, runs)
+        except ImportError:
+            log.warning("elkai (LKH-3) is not installed; ordering %d cities by 2-opt + or-opt "
+                        "instead (pip install elkai)", n)
+            method = "local"
     if method != "local":
         raise ConfigError(f"unknown TSP method '{method}'; use lkh or local")
     firsts = [start] if start is not None else ([0] if closed else range(n))

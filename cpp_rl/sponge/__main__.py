@@ -1,6 +1,6 @@
 """``python -m cpp_rl.sponge``: generate contact-patch data, train and score the predictor.
 
-    python -m cpp_rl.sponge generate [--objects bowl2 bowl3 ...] [--presses 60] [--seed 0]
+    python -m cpp_rl.sponge generate [--objects bowl2 bowl3 ...] [--presses 120] [--seed 0]
     python -m cpp_rl.sponge train [--objects ...] [--held-out bowl8] [--epochs 30] [--out PATH]
     python -m cpp_rl.sponge evaluate [--model PATH] [--held-out bowl8]
 
@@ -99,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
         s = sub.add_parser(name)
         s.add_argument("--objects", nargs="*", default=list(TRAIN_OBJECTS))
         s.add_argument("--held-out", nargs="*", default=list(HELD_OUT_OBJECTS))
-        s.add_argument("--presses", type=int, default=60, help="presses per object")
+        s.add_argument("--presses", type=int, default=120, help="presses per object")
         s.add_argument("--seed", type=int, default=0)
         s.add_argument("--cache", default=None, help="cache folder (default $CPP_RL_CACHE)")
         s.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. uv.resolution=128")

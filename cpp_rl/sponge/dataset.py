@@ -15,15 +15,17 @@ tool frame and SPONGE's sin / cos of the yaw). The crop makes the problem local 
 touches nothing farther than ~7 cm from S); :func:`crop_coverage` reports how much of each
 patch lies inside it.
 
-Files: ``<cache>/sponge/presses-<object>-<key>.npz``, ``key`` hashing the object, UV, sponge and
-contact configs and the seed; written atomically every ``save_every`` presses, so an interrupted
-run resumes where it stopped. The hash of the simulation's sources (:func:`sim_version`) is
-stored in the file, not in the key (the simulation is still being tuned and a re-run costs
-minutes): a file from other sources is used with a warning; ``generate --fresh`` re-simulates.
+Files: ``<cache>/sponge/presses-<object>-<key>.npz``, ``key`` hashing the object and UV configs
+and the seed; written atomically every ``save_every`` presses, so an interrupted run resumes
+where it stopped. The sponge and contact configs and the hash of the simulation's sources
+(:func:`sim_version`) are stored in the file, not in the key: the simulation is still being
+tuned (press limit, flex cells) and a re-run costs minutes, so a file made with other settings
+or sources is used with a warning naming the differences; ``generate --fresh`` re-simulates.
 """
 
 from __future__ import annotations
 
+import json
 import logging
 import time
 import zlib
@@ -64,13 +66,15 @@ def sim_version() -> str:
     return digest(*[p.read_bytes() for p in sorted(folder.glob("*.py"))])
 
 
-def press_poses(geometry: Geometry, n: int, seed: int) -> np.ndarray:
+def press_poses(geometry: Geometry, n: int, seed: int, block: int = 0) -> np.ndarray:
     """``n`` random press poses (n, 3) ``(u, v, yaw)``: a uniform valid, non-hole pixel, a
-    uniform point inside it, a yaw uniform in [-pi/2, pi/2). Deterministic in ``seed`` and the
-    object's name."""
+    uniform point inside it, a yaw uniform in [-pi/2, pi/2). Deterministic in ``seed``, the
+    object's name and ``block`` (the index of the first pose when a cached set is extended:
+    an independent stream, so that extending never changes the poses already pressed)."""
     r = geometry.raster
     R = r.resolution
-    rng = np.random.default_rng([seed, zlib.crc32(geometry.name.encode())])
+    key = [seed, zlib.crc32(geometry.name.encode())] + ([block] if block else [])
+    rng = np.random.default_rng(key)
     ok = np.flatnonzero((r.valid & ~r.hole).ravel())
     if len(ok) == 0:
         raise CppRLError(f"object '{geometry.name}' has no valid pixel to press; check its ROI")
@@ -104,6 +108,8 @@ class PressSet:
     failure: np.ndarray
     seconds: float = 0.0
     sim: str = ""
+    config: str = "{}"  # JSON: the sponge and contact configs the presses were made with
+    planned: np.ndarray | None = None  # (P, 3) every pose planned so far (P >= M); None: poses
 
     @property
     def ok(self) -> np.ndarray:
@@ -115,7 +121,9 @@ class PressSet:
         save_npz_atomic(path, name=np.array(self.name), poses=self.poses,
                         touched=np.packbits(self.touched.reshape(M, -1), axis=1),
                         resolution=np.array(R), failure=self.failure.astype(str),
-                        seconds=np.array(self.seconds), sim=np.array(self.sim))
+                        seconds=np.array(self.seconds), sim=np.array(self.sim),
+                        config=np.array(self.config),
+                        planned=self.poses if self.planned is None else self.planned)
 
     @classmethod
     def load(cls, path: Path) -> PressSet:
@@ -123,15 +131,25 @@ class PressSet:
         M, R = len(z["poses"]), int(z["resolution"])
         touched = np.unpackbits(z["touched"], axis=1, count=R * R).astype(bool).reshape(M, R, R)
         return cls(str(z["name"]), z["poses"], touched, z["failure"].astype(str),
-                   float(z["seconds"]), str(z["sim"]) if "sim" in z else "")
+                   float(z["seconds"]), str(z["sim"]) if "sim" in z else "",
+                   str(z["config"]) if "config" in z else "{}",
+                   z.get("planned", None))
+
+
+def physics_settings(cfg) -> str:
+    """JSON of the flattened sponge and contact configs (``sponge.young``, ...)."""
+    from cpp_rl.config import to_container
+
+    flat = {f"sponge.{k}": v for k, v in to_container(cfg.sponge).items()}
+    flat.update({f"contact.{k}": v for k, v in to_container(cfg.contact).items()})
+    return json.dumps(flat, sort_keys=True)
 
 
 def press_file(cfg, seed: int, cache_dir: str | Path | None = None) -> Path:
     """Where the presses of ``cfg.object`` with ``seed`` are cached."""
     from cpp_rl.config import to_container
 
-    key = digest(seed, to_container(cfg.object), to_container(cfg.uv), to_container(cfg.sponge),
-                 to_container(cfg.contact), cfg.seed)
+    key = digest(seed, to_container(cfg.object), to_container(cfg.uv), cfg.seed)
     return sponge_cache(cache_dir) / f"presses-{cfg.object.name}-{key}.npz"
 
 
@@ -157,17 +175,29 @@ def generate_presses(cfg, geometry: Geometry, n: int, seed: int = 0,
         False: only load; missing presses raise :class:`CppRLError` naming the command.
     """
     path = press_file(cfg, seed, cache_dir)
-    poses = press_poses(geometry, n, seed)
     R = geometry.raster.resolution
-    version = sim_version()
+    version, settings = sim_version(), physics_settings(cfg)
     done = PressSet.load(path) if path.is_file() and not fresh else None
     if done is not None and done.sim != version:
         log.warning("%s was simulated with other cpp_rl/sim sources (%s, now %s); using it "
                     "anyway (generate --fresh re-simulates)", path, done.sim or "?", version)
         version = done.sim
+    if done is not None and done.config != settings:
+        old, new = json.loads(done.config), json.loads(settings)
+        diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+        log.warning("%s was simulated with other settings (%s); using it anyway (generate "
+                    "--fresh re-simulates)", path, ", ".join(
+                        f"{k}: {old.get(k)} -> {new.get(k)}" for k in diff))
+        settings = done.config
+    # The poses: those planned by the run that made the file (an interrupted run resumes on its
+    # own list), extended by a new block if more are asked for.
+    planned = press_poses(geometry, n, seed) if done is None else (
+        done.poses if done.planned is None else done.planned)
+    if len(planned) < n:
+        planned = np.vstack([planned, press_poses(geometry, n - len(planned), seed,
+                                                  block=len(planned))])
+    poses = planned[:n]
     have = 0 if done is None else min(len(done.poses), n)
-    if done is not None and not np.allclose(done.poses[:have], poses[:have]):
-        raise CppRLError(f"{path} holds other poses than seed {seed} gives; delete it")
     if have < n and not simulate:
         raise CppRLError(f"{cfg.object.name}: {have} of {n} presses are cached in {path} for "
                          f"this config; simulate them first: python -m cpp_rl.sponge generate "
@@ -195,8 +225,10 @@ def generate_presses(cfg, geometry: Geometry, n: int, seed: int = 0,
             progress(1)
         if (i + 1) % save_every == 0 or i + 1 == n:
             PressSet(cfg.object.name, poses[:i + 1], touched[:i + 1],
-                     failure[:i + 1].astype(str), seconds, version).save(path)
-    return PressSet(cfg.object.name, poses, touched, failure.astype(str), seconds, version)
+                     failure[:i + 1].astype(str), seconds, version, settings,
+                     planned).save(path)
+    return PressSet(cfg.object.name, poses, touched, failure.astype(str), seconds, version,
+                    settings)
 
 
 # --------------------------------------------------------------------------- point clouds

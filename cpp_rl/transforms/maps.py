@@ -287,8 +287,9 @@ def _count4(x: torch.Tensor) -> torch.Tensor:
     *lead, r, w = x.shape
     y = x - ((x >> 1) & _M55)
     y = (y & _M33) + ((y >> 2) & _M33)
-    rows4 = torch.stack([y & _M0F, (y >> 4) & _M0F], -1).view(*lead, r // 4, 4, w, 2)
-    b = rows4.sum(dim=-3).view(torch.uint8).view(*lead, r // 4, w, 2, 8)  # byte j: nibble 2j(+1)
+    rows = torch.stack([y & _M0F, (y >> 4) & _M0F], -1).view(*lead, r // 4, 4, w, 2)
+    rows4 = rows.select(-3, 0) + rows.select(-3, 1) + rows.select(-3, 2) + rows.select(-3, 3)
+    b = rows4.view(torch.uint8).view(*lead, r // 4, w, 2, 8)  # byte j: nibble 2j (+1)
     return b.transpose(-1, -2).reshape(*lead, r // 4, 16 * w)
 
 
