@@ -1,12 +1,12 @@
 # The two commands of the README:
-#   make run    create .venv, install everything, run the main job (inspect a built-in bowl)
+#   make run    create .venv, install everything, run the main job (plan a path on a built-in bowl)
 #   make test   run the test suite (creates .venv first if needed)
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 # torch first, pinned: a bare `torch` requirement would pull a multi-GB CUDA build here.
 TORCH_SPEC ?= torch==2.13.0
-OUT ?= outputs/inspect
+OUT ?= outputs/plan
 export MPLBACKEND ?= Agg
 
 .PHONY: setup run test test-all bench clean
@@ -21,7 +21,7 @@ $(VENV)/.installed: pyproject.toml
 	touch $@
 
 run: setup
-	$(PY) -m cpp_rl.inspect out=$(OUT)
+	$(PY) -m cpp_rl.plan out=$(OUT)
 
 test: setup
 	$(PY) -m pytest -n 2

@@ -5,3 +5,4 @@
 name: sac
 checkpoint: null
 deterministic: true   # the actor's mean action; false: a sample drawn from the episode seed
+stop_coverage: ${env.target_coverage}   # the agent stops where its training episodes ended

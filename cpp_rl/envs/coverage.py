@@ -88,7 +88,10 @@ class CoverageEnv(EnvBase):
         as_t = lambda a, dt: torch.as_tensor(a, dtype=dt, device=device)
         self.valid_k = torch.stack([as_t(r.valid, torch.bool) for r in rasters])
         self.hole_k = torch.stack([as_t(r.hole, torch.bool) for r in rasters])
-        self.area_k = torch.stack([as_t(r.area / r.roi_area, torch.float32) for r in rasters])
+        # Pixel weights: 3D area over the summed area of the valid pixels (the ROI area up to
+        # the raster's quadrature error), so full coverage is exactly 1 (cpp_rl.metrics).
+        self.area_k = torch.stack([as_t(r.area * r.valid / (r.area * r.valid).sum(),
+                                        torch.float32) for r in rasters])
         self.jac_k = None if jacobians is None else torch.stack(
             [as_t(j, torch.float32) for j in jacobians])
         if self.cfg.speed_unit == "metres" and self.jac_k is None:
