@@ -47,7 +47,12 @@ from tqdm import tqdm  # noqa: E402
 
 from cpp_rl.config import CONF_DIR, to_container  # noqa: E402
 from cpp_rl.contact.footprint import (  # noqa: E402
-    FootprintContact, FootprintParams, footprint_mask, half_extent)
+    FootprintContact,
+    FootprintParams,
+    footprint_mask,
+    half_extent,
+    press_retreat,
+)
 from cpp_rl.geometry.objects import build_geometry  # noqa: E402
 from cpp_rl.io import digest  # noqa: E402
 
@@ -113,16 +118,13 @@ def collect(name: str, quota: int, seed: int, cache: Path, bar: tqdm) -> dict:
     while len(kept) < quota and i < len(cand):
         if i not in done:
             if env is None:
-                from cpp_rl.sim.build import make_environment
+                from cpp_rl.sim.build import make_environment, still_press
 
                 env = make_environment(cfg, geometry, start=cand[i])
             t = time.perf_counter()
-            env.task.start = cand[i].copy()
-            env.reset()
-            env.step(cand[i].astype(np.float32))
+            touched, failure = still_press(env, cand[i])
             sim_s += time.perf_counter() - t
-            task = env.task
-            done[i] = (task.failure or "", task.touched & geometry.raster.valid)
+            done[i] = (failure, touched)
             bar.update(1)
         if not done[i][0]:
             kept.append(i)
@@ -160,11 +162,11 @@ def objective(iou: torch.Tensor, ratio: torch.Tensor) -> float:
 
 def fit(q: torch.Tensor, valid: torch.Tensor, down_x: torch.Tensor, ref: torch.Tensor,
         area: torch.Tensor, size, start: FootprintParams, restarts: int = 3, rounds: int = 6,
-        seed: int = 0) -> tuple[FootprintParams, float]:
+        seed: int = 0, retreat: torch.Tensor | float = 0.0) -> tuple[FootprintParams, float]:
     """Coordinate descent of the objective over :data:`GRIDS` (fit poses only) from ``start``
     and ``restarts`` random grid points, the best kept; then the :data:`PREFER` step."""
     def evaluate(params: FootprintParams) -> float:
-        pred = footprint_mask(q, valid, half_extent(size, params), params, down_x)
+        pred = footprint_mask(q, valid, half_extent(size, params), params, down_x, retreat)
         s = scores(pred, ref, area)
         return objective(s["iou"], s["ratio"])
 
@@ -230,6 +232,9 @@ def speed(params: FootprintParams, sizes=(1, 16, 64, 256), seconds: float = 1.0)
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--max-compression", type=float, default=0.0,
+                   help="model the simulation's press limit in the footprint (m; 0: off, the "
+                        "shipped model; it costs ~15x contact speed)")
     p.add_argument("--poses", type=int, default=200, help="kept poses over all objects")
     p.add_argument("--objects", nargs="*", default=SPONGE_OBJECTS)
     p.add_argument("--json", default=None)
@@ -270,7 +275,7 @@ def main(argv: list[str] | None = None) -> int:
     size = tuple(cfg.sponge.size)
     start = FootprintParams(margin_x=0.0, margin_y=0.0, band_above=0.03, band_below=0.002,
                             min_cos=0.0, press_depth=float(cfg.contact.press_depth), sag=0.0,
-                            curl=0.0)
+                            curl=0.0, max_compression=args.max_compression)
     backend = FootprintContact([d["geometry"].raster for d in data],
                                [d["geometry"].uvmap for d in data], size, start)
     obj = torch.cat([torch.full((len(d["poses"]),), i, dtype=torch.long)
@@ -280,6 +285,8 @@ def main(argv: list[str] | None = None) -> int:
     M = backend.resolution ** 2
     q, valid, down_x = backend.tool_coordinates(obj, poses, dtype=torch.float32)
     q, valid, down_x = q.view(len(obj), M, 4), valid.view(len(obj), M), down_x.view(-1, 1)
+    # The press limit's back-off depends on press_depth and max_compression only (not fitted).
+    retreat = press_retreat(q, valid, size, start).view(-1, 1)
     ref = torch.as_tensor(np.concatenate([d["masks"] for d in data])).view(len(obj), M)
     areas = torch.stack([torch.as_tensor(d["geometry"].raster.area, dtype=torch.float32).ravel()
                          for d in data])[obj]
@@ -288,18 +295,19 @@ def main(argv: list[str] | None = None) -> int:
     # 3. fit
     t_fit = time.perf_counter()
     params, _ = fit(q[fit_sel], valid[fit_sel], down_x[fit_sel], ref[fit_sel], areas[fit_sel],
-                    size, start)
+                    size, start, retreat=retreat[fit_sel])
     fit_s = time.perf_counter() - t_fit
-    pred = footprint_mask(q, valid, half_extent(size, params), params, down_x)
+    pred = footprint_mask(q, valid, half_extent(size, params), params, down_x, retreat)
     s = {k: v.numpy().astype(np.float64) for k, v in scores(pred, ref, areas).items()}
     ablation = {}  # held-out mean IoU with one term switched off (others as fitted)
     for term in ("sag", "curl"):
         off = dataclasses.replace(params, **{term: 0.0})
-        iou = scores(footprint_mask(q, valid, half_extent(size, off), off, down_x), ref,
+        iou = scores(footprint_mask(q, valid, half_extent(size, off), off, down_x, retreat), ref,
                      areas)["iou"]
         ablation[f"no_{term}"] = float(iou[held_sel].mean())
-    default = footprint_mask(q, valid, half_extent(size, FootprintParams()), FootprintParams(),
-                             down_x)
+    shipped = dataclasses.replace(FootprintParams(), press_depth=start.press_depth,
+                                  max_compression=start.max_compression)
+    default = footprint_mask(q, valid, half_extent(size, shipped), shipped, down_x, retreat)
     s_def = {k: v.numpy().astype(np.float64) for k, v in scores(default, ref, areas).items()}
     fit_np, held_np, obj_np = fit_sel.numpy(), held_sel.numpy(), obj.numpy()
     result = {

@@ -94,13 +94,16 @@ def coverage_efficiency(covered_area: float, length: float, swept_width: float
     return float(covered_area / (length * swept_width))
 
 
-def yaw(uvmap: UVMap, poses: np.ndarray) -> np.ndarray:
+def yaw(uvmap: UVMap, poses: np.ndarray, normal_radius: float = 0.0) -> np.ndarray:
     """The tool's yaw gamma (intrinsic XYZ Euler, about its own z; unwrapped) at each pose.
 
-    poses : (N, 3) float, ``(u, v, heading)``. Returns (N,) float, radians.
+    poses : (N, 3) float, ``(u, v, heading)``; normal_radius : the tool z is the mean surface
+    normal within this radius (``contact.normal_radius``, as the simulation seats the tool; 0:
+    the point normal). Returns (N,) float, radians.
     """
     poses = np.asarray(poses, np.float64)
-    return end_effector_path(uvmap, poses[:, :2], poses[:, 2]).euler[:, 2]
+    return end_effector_path(uvmap, poses[:, :2], poses[:, 2],
+                             normal_radius=normal_radius).euler[:, 2]
 
 
 def path_metrics(points: np.ndarray, gamma: np.ndarray, ratio: np.ndarray, roi_area: float,

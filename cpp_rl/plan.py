@@ -64,7 +64,8 @@ def write_outputs(out_dir, geometry, episode, metrics: dict, c: Config,
     from cpp_rl.viz import plot_coverage, plot_path
 
     ee = end_effector_path(geometry.uvmap, episode.poses[:, :2], episode.poses[:, 2],
-                           delta=c.contact.press_depth, dt=c.contact.control_step)
+                           delta=c.contact.press_depth, dt=c.contact.control_step,
+                           normal_radius=c.contact.normal_radius)
     write_path_csv(out_dir / "path.csv", ee)
     write_json(out_dir / "metrics.json", {**metrics, "config": to_container(c)})
     flag = f", sim_failure: {episode.failure_cause}" if episode.sim_failure else ""

@@ -18,6 +18,19 @@ from cpp_rl.geometry.objects import Geometry  # noqa: E402
 MAX_DRAWN_FACES = 30_000
 
 
+
+def _frame_mesh(ax, mesh, elev: float) -> None:
+    """Equal-aspect 3D axes around ``mesh``, seen from ``elev`` degrees, labelled in metres."""
+    lo, hi = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
+    centre, half = (lo + hi) / 2, (hi - lo).max() / 2
+    for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
+        setter(c - half, c + half)
+    ax.set_box_aspect((1, 1, 1))
+    ax.view_init(elev=elev, azim=-60)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+
 def _thin(idx: np.ndarray, limit: int) -> np.ndarray:
     """Every k-th index so that at most ``limit`` remain (drawing 90k polygons takes minutes)."""
     return idx[:: max(1, int(np.ceil(len(idx) / limit)))]
@@ -45,15 +58,7 @@ def plot_uv(geometry: Geometry, path: str | Path) -> None:
     if len(hole_faces):
         ax3.add_collection3d(Poly3DCollection(uvmap.vertices[hole_faces], facecolors="k",
                                               alpha=0.6, linewidths=0))
-    lo, hi = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
-    centre, half = (lo + hi) / 2, (hi - lo).max() / 2
-    for setter, c in zip((ax3.set_xlim, ax3.set_ylim, ax3.set_zlim), centre):
-        setter(c - half, c + half)
-    ax3.set_box_aspect((1, 1, 1))
-    ax3.view_init(elev=55, azim=-60)
-    ax3.set_xlabel("x [m]")
-    ax3.set_ylabel("y [m]")
-    ax3.set_zlabel("z [m]")
+    _frame_mesh(ax3, mesh, 55)
     ax3.set_title(f"{geometry.name}: ROI (orange) {info['roi_area_m2'] * 1e4:.0f} cm$^2$, "
                   f"{info['n_holes']} hole(s)")
 
@@ -98,15 +103,7 @@ def _draw_object(ax, geometry: Geometry, roi: bool = True) -> None:
         shade = np.clip(0.45 + 0.55 * np.abs(normals @ light_dir), 0, 1)[:, None] * grey
         ax.add_collection3d(Poly3DCollection(tris, facecolors=np.hstack(
             [np.repeat(shade, 3, axis=1), np.full((len(tris), 1), alpha)]), linewidths=0))
-    lo, hi = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
-    centre, half = (lo + hi) / 2, (hi - lo).max() / 2
-    for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
-        setter(c - half, c + half)
-    ax.set_box_aspect((1, 1, 1))
-    ax.view_init(elev=60, azim=-60)
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_zlabel("z [m]")
+    _frame_mesh(ax, mesh, 60)
 
 
 def draw_path_3d(ax, geometry: Geometry, points: np.ndarray, normal_lift: float = 0.002,

@@ -184,3 +184,32 @@ def test_block_evaluation_equals_dense(names):
     env2, block2, hit2 = blk.touched_blocks(k, poses, skip=skip)
     assert not skip[env2, block2].any()
     torch.testing.assert_close(hit2, hit[1::2])
+
+
+def test_press_limit_backs_off_like_the_reference():
+    """The press limit (contact.max_compression): no effect on a flat plate; on the concave
+    bowl the bottom backs off by rise + press_depth - limit (hand-checkable from the tool-frame
+    heights), the patch shrinks, and the fast paths equal the float64 reference."""
+    limited = FootprintParams(max_compression=0.006)
+    n, k = 24, torch.zeros(24, dtype=torch.long)
+    poses = random_poses(n, seed=7, lim=0.8)
+    flat_a = backend("plate", params=limited).touched(k, poses)
+    flat_b = backend("plate").touched(k, poses)
+    torch.testing.assert_close(flat_a, flat_b)
+    g = geometry("bowl_procedural")
+    fc, free = backend("bowl_procedural", params=limited), backend("bowl_procedural")
+    q, valid, _ = fc.tool_coordinates(k, poses)
+    inside = (q[..., 0].abs() <= SIZE[0] / 2) & (q[..., 1].abs() <= SIZE[1] / 2) & valid
+    rise = torch.where(inside, -q[..., 2], 0.0).reshape(n, -1).amax(1).clamp_min(0)
+    expect = torch.minimum((rise + limited.press_depth - 0.006).clamp_min(0), rise)
+    got = fc._retreat(*fc._check(k, poses), *fc._frames(*fc._check(k, poses)))
+    torch.testing.assert_close(got, expect, atol=1e-9, rtol=0)
+    assert float(expect.max()) > 0.003  # the bowl really makes it back off
+    for mode in ("dense", "window", "block"):
+        a = backend("bowl_procedural", params=limited, mode=mode).touched(k, poses)
+        assert int((a != fc.touched_reference(k, poses)).sum()) <= 3
+    area = torch.as_tensor(g.raster.area, dtype=torch.float64)
+    lim_area = (fc.touched(k, poses) * area).sum(dim=(1, 2))
+    free_area = (free.touched(k, poses) * area).sum(dim=(1, 2))
+    backed = expect > 1e-4
+    assert bool((lim_area[backed] < free_area[backed]).all())

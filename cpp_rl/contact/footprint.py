@@ -88,6 +88,13 @@ class FootprintParams:
     curl : float
         Upward bend of the pressed bottom along the long edge, 1/m: ``curl * x'^2`` metres at
         ``x'`` from the centre (the sponge is held along its middle only; its ends lift).
+    max_compression : float
+        The simulation's press limit (``contact.max_compression``; 0: off, the default): the
+        bottom plane backs off (:func:`press_retreat`) so that no surface point under the
+        sponge's nominal rectangle stands more than this above it, as the MuJoCo task presses.
+        Opt-in: it raised the calibration IoU against the limited MuJoCo press only from 0.22
+        to 0.28 and costs ~15x contact speed (benchmarks/calibrate_footprint.py
+        --max-compression).
     """
 
     margin_x: float = 0.003
@@ -98,6 +105,7 @@ class FootprintParams:
     press_depth: float = 0.003
     sag: float = 0.0075
     curl: float = 2.0
+    max_compression: float = 0.0
 
     def __post_init__(self) -> None:
         values = self.as_dict()
@@ -124,13 +132,49 @@ def reach(sponge_size: Sequence[float], params: FootprintParams) -> float:
     hx, hy = half_extent(sponge_size, params)
     hx += abs(params.sag)
     lift = params.curl * hx * hx  # the bottom's bend at the rectangle's ends
-    z_max = max(abs(params.press_depth - params.band_above + min(-lift, 0.0)),
+    # The press limit raises the bottom by at most the rise under the sponge (bounded here by
+    # its long edge: steeper rises fold any sponge).
+    back = float(sponge_size[0]) if params.max_compression > 0 else 0.0
+    z_max = max(abs(params.press_depth - back - params.band_above + min(-lift, 0.0)),
                 abs(params.press_depth + params.band_below + max(-lift, 0.0)))
     return math.sqrt(max(hx, 0.0) ** 2 + max(hy, 0.0) ** 2 + z_max ** 2)
 
 
+def press_retreat(q: torch.Tensor, valid: torch.Tensor, sponge_size: Sequence[float],
+                  params: FootprintParams) -> torch.Tensor:
+    """How far the pressed bottom plane backs off along the tool z at each pose (m), as the
+    MuJoCo task's press limit does (:meth:`cpp_rl.sim.wiping.WipingTask.press_retreat`): the
+    highest surface point under the sponge's nominal rectangle (``rise`` above the contact
+    point) is pressed at most ``max_compression``, and the press never backs off by more than
+    ``rise`` (the highest point keeps the commanded ``press_depth``).
+
+    Parameters
+    ----------
+    q : (N, M, 4) float
+        Tool-frame coordinates of M pixels per pose (:func:`footprint_mask`).
+    valid : (N, M) bool
+    sponge_size : (3,) float
+    params : FootprintParams
+
+    Returns
+    -------
+    (N,) float, 0 where the limit is off or the surface under the sponge is flat or convex.
+    """
+    n = q.shape[0]
+    if params.max_compression <= 0:
+        return torch.zeros(n, dtype=q.dtype, device=q.device)
+    hx, hy = 0.5 * float(sponge_size[0]), 0.5 * float(sponge_size[1])
+    inside = (q[..., 0].abs() <= hx) & (q[..., 1].abs() <= hy) & valid
+    height = torch.where(inside, -q[..., 2], torch.zeros((), dtype=q.dtype, device=q.device))
+    rise = height.reshape(n, -1).amax(dim=1).clamp_min(0.0) if height.numel() else \
+        torch.zeros(n, dtype=q.dtype, device=q.device)
+    return torch.minimum((rise + params.press_depth - params.max_compression).clamp_min(0.0),
+                         rise)
+
+
 def footprint_mask(q: torch.Tensor, valid: torch.Tensor, half: tuple[float, float],
-                   params: FootprintParams, down_x: torch.Tensor | float = 0.0) -> torch.Tensor:
+                   params: FootprintParams, down_x: torch.Tensor | float = 0.0,
+                   retreat: torch.Tensor | float = 0.0) -> torch.Tensor:
     """Classify pixels from their tool-frame coordinates (the model's definition).
 
     Parameters
@@ -144,13 +188,16 @@ def footprint_mask(q: torch.Tensor, valid: torch.Tensor, half: tuple[float, floa
     params : FootprintParams
     down_x : float or tensor broadcastable to ``q[..., 0]``
         Gravity's direction (world -z) dotted with the tool x of each pose.
+    retreat : float or tensor broadcastable to ``q[..., 0]``
+        The press limit's back-off (:func:`press_retreat`), metres.
 
     Returns
     -------
     (...) bool
     """
     x = q[..., 0] - params.sag * down_x
-    height = params.press_depth - q[..., 2] - params.curl * x * x  # above the pressed bottom
+    height = (params.press_depth - retreat - q[..., 2]
+              - params.curl * x * x)  # above the pressed bottom
     return ((x.abs() <= half[0]) & (q[..., 1].abs() <= half[1])
             & (height <= params.band_above) & (height >= -params.band_below)
             & (q[..., 3] >= params.min_cos) & (q[..., 3] <= 1.0 + _COS_SLACK) & valid)
@@ -305,6 +352,9 @@ class FootprintContact:
         self._featT = self._feat.view(self.num_objects, R * R, 6).transpose(1, 2).contiguous()
         radius = reach(self.sponge_size, params)
         self.windows = torch.tensor([safe_window(r, radius) for r in rasters], dtype=torch.long)
+        self._retreat_windows = (torch.tensor(
+            [safe_window(r, float(np.hypot(*self.sponge_size[:2])) / 2) for r in rasters],
+            dtype=torch.long) if params.max_compression > 0 else None)
         self.has_blocks = R % BLOCK == 0
         if mode == "block" and not self.has_blocks:
             raise CppRLError(f"footprint mode 'block' needs a resolution that is a multiple of "
@@ -392,9 +442,28 @@ class FootprintContact:
         x, y, z in world coordinates), float64."""
         return self._frames(*self._check(object_index, poses))
 
-    def _operators(self, s: torch.Tensor, T: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def _retreat(self, k: torch.Tensor, p: torch.Tensor, s: torch.Tensor, T: torch.Tensor
+                 ) -> torch.Tensor:
+        """The press limit's back-off (N,) at each pose (:func:`press_retreat`), from the
+        pixels of a window around the pose that holds the sponge's rectangle."""
+        N, R = len(k), self.resolution
+        if self._retreat_windows is None or N == 0:
+            return torch.zeros(N, dtype=s.dtype, device=s.device)
+        W = int(self._retreat_windows[k.cpu()].max())
+        centre = ((p[:, :2].clamp(-1.0, 1.0) + 1.0) * (0.5 * R)).floor().long().clamp(0, R - 1)
+        start = (centre - W // 2).clamp(0, R - W)  # (N, 2): column, row
+        ar = torch.arange(W, device=self.device)
+        flat = ((start[:, 1, None, None] + ar[None, :, None]) * R + start[:, 0, None, None]
+                + ar[None, None, :]).view(N, W * W) + (k * (R * R))[:, None]
+        xyz = torch.bmm(self._pos64[flat] - s[:, None, :], T)  # (N, W*W, 3)
+        q = torch.cat([xyz, torch.ones_like(xyz[..., :1])], dim=-1)
+        return press_retreat(q, self._valid[flat], self.sponge_size, self.params)
+
+    def _operators(self, s: torch.Tensor, T: torch.Tensor, retreat: torch.Tensor | None = None
+                   ) -> tuple[torch.Tensor, torch.Tensor]:
         """Per pose ``A`` (N, 4, 6) and ``b`` (N, 4, 1), float32: a pixel with features
-        ``f = [S, n]`` is touched iff ``max |A f - b| <= 1``."""
+        ``f = [S, n]`` is touched iff ``max |A f - b| <= 1``; ``retreat`` (N,) raises each
+        pose's bottom plane (the press limit)."""
         p = self.params
         z_mid = p.press_depth + 0.5 * (p.band_below - p.band_above)
         z_half = 0.5 * (p.band_above + p.band_below)
@@ -409,6 +478,8 @@ class FootprintContact:
         b[:, :3, 0] = torch.einsum("nd,ndc->nc", s, T) * scale
         b[:, 0, 0] += p.sag * -T[:, 2, 0] / self.half[0]  # the sag along gravity (world -z)
         b[:, 2, 0] += z_mid / z_half
+        if retreat is not None:
+            b[:, 2, 0] -= retreat / z_half
         b[:, 3, 0] = c_mid / c_half
         return A.float(), b.float()
 
@@ -532,7 +603,8 @@ class FootprintContact:
                              f"got {self.resolution}; use touched()")
         with _threads(self.threads), torch.no_grad():
             k, p = self._check(object_index, poses)
-            A, b = self._operators(*self._frames(k, p))
+            s, T = self._frames(k, p)
+            A, b = self._operators(s, T, self._retreat(k, p, s, T))
             env, block = torch.nonzero(self._candidates(k, A, b, skip), as_tuple=True)
             return env, block, self._eval_blocks(k, A, b, env, block)
 
@@ -564,7 +636,8 @@ class FootprintContact:
             N, R = len(k), self.resolution
             if N == 0:
                 return torch.zeros(0, R, R, dtype=torch.bool, device=self.device)
-            A, b = self._operators(*self._frames(k, p))
+            s, T = self._frames(k, p)
+            A, b = self._operators(s, T, self._retreat(k, p, s, T))
             if self.has_blocks and self.mode in ("auto", "block"):
                 env, block = torch.nonzero(self._candidates(k, A, b, None), as_tuple=True)
                 if self.mode == "block" or BLOCK_COST * len(env) * BLOCK ** 2 < N * R * R:
@@ -605,4 +678,7 @@ class FootprintContact:
     def touched_reference(self, object_index: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:
         """:meth:`touched` the plain way: float64, full raster, no window. (N, R, R) bool."""
         q, valid, down_x = self.tool_coordinates(object_index, poses)
-        return footprint_mask(q, valid, self.half, self.params, down_x)
+        n = q.shape[0]
+        retreat = press_retreat(q.view(n, -1, 4), valid.reshape(n, -1), self.sponge_size,
+                                self.params).view(-1, 1, 1)
+        return footprint_mask(q, valid, self.half, self.params, down_x, retreat)

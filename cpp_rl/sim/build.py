@@ -71,3 +71,14 @@ def make_environment(cfg: Config, geometry: Geometry | None = None, start=(0.0, 
                                 random_state=np.random.RandomState(cfg.seed),
                                 strip_singleton_obs_buffer_dim=True,
                                 raise_exception_on_physics_error=False)
+
+
+def still_press(env, pose: np.ndarray) -> tuple[np.ndarray, str]:
+    """Press the sponge of ``env`` (from :func:`make_environment`) still at the UV ``pose``
+    (3,): reset there, settle, one control step in place. Returns the touched pixels (R, R)
+    bool (valid pixels only) and the stability guard's cause (``""`` if none)."""
+    pose = np.asarray(pose, np.float64)
+    env.task.start = pose.copy()
+    env.reset()
+    env.step(pose.astype(np.float32))
+    return env.task.touched & env.task.raster.valid, env.task.failure or ""

@@ -211,16 +211,13 @@ def generate_presses(cfg, geometry: Geometry, n: int, seed: int = 0,
     env = None
     for i in range(have, n):
         if env is None:
-            from cpp_rl.sim.build import make_environment
+            from cpp_rl.sim.build import make_environment, still_press
 
             env = make_environment(cfg, geometry, start=poses[i])
+
         t0 = time.perf_counter()
-        env.task.start = poses[i].copy()
-        env.reset()
-        env.step(poses[i].astype(np.float32))
+        touched[i], failure[i] = still_press(env, poses[i])
         seconds += time.perf_counter() - t0
-        touched[i] = env.task.touched & geometry.raster.valid
-        failure[i] = env.task.failure or ""
         if progress is not None:
             progress(1)
         if (i + 1) % save_every == 0 or i + 1 == n:
