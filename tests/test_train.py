@@ -289,3 +289,26 @@ def test_sac_learns_on_a_flat_plate(tmp_path):
     print(f"SAC {out['eval/coverage']:.3f} vs random {rand:.3f} after {out['frames']} frames, "
           f"{out['updates']} updates, {out['elapsed_s']:.0f} s")
     assert out["eval/coverage"] > rand + 0.1
+
+
+def test_sac_policy_runs_through_the_evaluation_loop(tmp_path):
+    """A trained (tiny) agent is planned like every baseline: the one evaluation loop, the
+    footprint backend, its episode and metrics."""
+    import numpy as np
+
+    from cpp_rl.evaluate import evaluate
+    from cpp_rl.geometry.objects import build_geometry
+    from cpp_rl.policies import make_policy
+
+    run(tmp_path, "algo.total_frames=48", "logger=none")
+    cfg = train_cfg(*TINY, "policy=sac", f"policy.checkpoint={tmp_path / 'checkpoint.pt'}")
+    geo = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
+    ep = evaluate(make_policy(cfg), geo, cfg, max_steps=20)
+    assert ep.n_steps == len(ep.poses) - 1 <= 20 and not ep.sim_failure
+    assert np.all(np.diff(ep.coverage_ratio) >= -1e-12) and ep.coverage_ratio[-1] > 0
+    steps = np.linalg.norm(np.diff(ep.poses[:, :2], axis=0), axis=1)
+    assert np.all((np.isclose(steps, cfg.env.speed, atol=1e-5)) | (steps < 1e-9))  # env speed
+    turns = np.abs((np.diff(ep.poses[:, 2]) + np.pi) % (2 * np.pi) - np.pi)
+    assert np.all(turns <= np.radians(cfg.env.max_turn_deg) + 1e-5)
+    m = ep.metrics(geo, cfg)
+    assert m["policy"] == "sac" and m["n_steps"] == ep.n_steps
