@@ -30,6 +30,7 @@ to the next within one control step.
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from typing import Optional, Sequence
 
 import numpy as np
@@ -167,7 +168,7 @@ def assemble(segments: Sequence[np.ndarray], step: float, turn_step: float, uvma
     return np.asarray(poses, np.float64)
 
 
-class PlannedPolicy:
+class PlannedPolicy(ABC):
     """Base of the open-loop planners: :meth:`plan` gives the whole pose sequence at reset.
 
     Attributes
@@ -204,8 +205,9 @@ class PlannedPolicy:
         return assemble(segments, step, self.turn_step(), uvmap)
 
     # ---- Policy protocol
+    @abstractmethod
     def plan(self, ctx: PolicyContext) -> np.ndarray:
-        raise NotImplementedError
+        """The whole pose sequence (T, 3) of an episode, the start pose first."""
 
     @property
     def n_planned(self) -> int:
