@@ -175,6 +175,7 @@ class ContactConfig:
     max_inversion: float = 0.5  # guard: a tetrahedron below -0.5 x its rest volume fails it
     max_tracking_error: float = 0.02
     max_tracking_angle_deg: float = 30.0
+    max_turn_per_control_deg: float = 15.0  # larger turns between poses: several control steps
     solver_iterations: int = 100
 
     def __post_init__(self) -> None:

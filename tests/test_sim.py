@@ -180,3 +180,54 @@ def test_zigzag_sweep_without_sim_failure(name):
     run(env, path)
     assert env.task.failure is None, env.task.failure_detail
     assert env.task.raster.coverage(env.task.coverage) > 0.5
+
+
+def test_large_turns_are_split_over_control_steps():
+    """MujocoContact turns the tool at most contact.max_turn_per_control_deg a control step: a
+    45-degree turn between two poses becomes 3 interpolated targets 15 degrees apart, ending
+    exactly at the pose (hand-checked), across the +-pi seam too."""
+    from cpp_rl.contact.mujoco import MujocoContact
+
+    b = MujocoContact.__new__(MujocoContact)  # the interpolation only: no simulation needed
+    b.max_turn, b.last = [np.radians(15.0)], [np.array([0.0, 0.0, 0.0])]
+    subs = np.array(b._substeps(0, np.array([0.03, 0.0, np.radians(45.0)])))
+    np.testing.assert_allclose(subs, [[0.01, 0, np.radians(15)], [0.02, 0, np.radians(30)],
+                                      [0.03, 0, np.radians(45)]], atol=1e-12)
+    assert len(b._substeps(0, np.array([0.05, 0.0, np.radians(55.0)]))) == 1  # 10 degrees
+    b.last = [np.array([0.0, 0.0, np.radians(170.0)])]
+    subs = np.array(b._substeps(0, np.array([0.0, 0.0, np.radians(-170.0)])))  # +20 degrees
+    np.testing.assert_allclose(subs[:, 2], [np.radians(180.0) - 2 * np.pi, np.radians(-170)],
+                               atol=1e-12)
+    b.max_turn = [0.0]  # off: one control step whatever the turn
+    assert len(b._substeps(0, np.array([0.0, 0.0, 2.0]))) == 1
+
+
+@needs_sponge
+@pytest.mark.slow
+def test_random_45_degree_turns_run_on_bowl3():
+    """The agent's action space (+-45 degrees a step) in the simulation of record: on bowl3 a
+    random walk trips the 30-degree tracking guard within a few steps when each turn takes one
+    control step, and runs through when turns are split (the default)."""
+    import torch
+
+    from cpp_rl.contact.mujoco import MujocoContact
+    from cpp_rl.envs.kinematics import advance, inside_valid
+    from tests.conftest import geometry
+
+    g = geometry("bowl3")
+    valid = torch.as_tensor(g.raster.valid)
+    result = {}
+    for limit in (0.0, 15.0):
+        cfg = compose_cfg("object=bowl3", f"contact.max_turn_per_control_deg={limit}")
+        b, k = MujocoContact([cfg], [g], [0]), torch.zeros(1, dtype=torch.long)
+        rng = np.random.default_rng(0)
+        uv, h = torch.zeros(1, 2), torch.zeros(1)
+        b.reset(k, k, torch.cat([uv, h[:, None]], 1))
+        for _ in range(60):
+            omega = torch.tensor([rng.uniform(-1, 1) * np.pi / 4], dtype=torch.float32)
+            uv, h, _ = advance(uv, h, omega, 0.02, lambda p: inside_valid(valid, p), np.pi / 4)
+            b.touched(k, torch.cat([uv, h[:, None]], 1))
+            if b.envs[0].task.failure:
+                break
+        result[limit] = b.envs[0].task.failure
+    assert result[0.0] == "tracking" and result[15.0] is None

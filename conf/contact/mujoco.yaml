@@ -18,4 +18,6 @@ max_inverted_fraction: 0.02  # guard: more than 2% of the sponge's tetrahedra in
 max_inversion: 0.5        # ... and so does one turned past -0.5 x its rest volume (0, 0: strict)
 max_tracking_error: 0.02  # guard: handle farther from its target (m) ...
 max_tracking_angle_deg: 30.0  # ... or turned farther than this fails the episode
+max_turn_per_control_deg: 15.0  # the MuJoCo backend splits a larger turn between two poses over
+                                # several control steps (the tool turns in place; same path)
 solver_iterations: 100

@@ -2,7 +2,11 @@
 
 One composer environment per environment slot (a MuJoCo state cannot be shared): ``reset``
 presses each slot's sponge at its start pose, ``touched`` steps every slot to its next pose and
-returns the pixels its contact patch covered during that control step.
+returns the pixels its contact patch covered on the way. A heading change larger than
+``contact.max_turn_per_control_deg`` between two poses (the agent may turn 45 degrees a step) is
+split over several control steps, the pose interpolated: turning a held sponge 45 degrees in one
+20 ms control step is beyond what the weld tracks (the 30-degree tracking guard fires) and beyond
+a real wrist. The path, and every metric of it, is unchanged; only simulated time grows.
 """
 
 from __future__ import annotations
@@ -32,6 +36,9 @@ class MujocoContact:
         self.resolution = geometries[0].raster.resolution
         self.object_index = list(object_index)
         self.envs = [make_environment(cfgs[k], geometries[k]) for k in self.object_index]
+        self.max_turn = [np.radians(cfgs[k].contact.max_turn_per_control_deg)
+                         for k in self.object_index]
+        self.last = [None] * len(self.envs)  # each slot's last pose
 
     def _mask(self, i: int) -> np.ndarray:
         return self.envs[i].task.touched.copy()
@@ -45,6 +52,7 @@ class MujocoContact:
             env.task.start = pose.astype(np.float64)
             env.reset()
             env.step(pose.astype(np.float32))  # the still press at the start pose
+            self.last[i] = pose.astype(np.float64)
             out.append(self._mask(i))
         return torch.as_tensor(np.stack(out)) if out else torch.zeros(
             0, self.resolution, self.resolution, dtype=torch.bool)
@@ -55,11 +63,32 @@ class MujocoContact:
         for i, pose in enumerate(poses.detach().cpu().numpy()):
             task = self.envs[i].task
             if task.failure is None:
-                self.envs[i].step(pose.astype(np.float32))
-                out.append(self._mask(i))
+                mask = np.zeros((self.resolution, self.resolution), bool)
+                for sub in self._substeps(i, pose.astype(np.float64)):
+                    self.envs[i].step(sub.astype(np.float32))
+                    mask |= self._mask(i)
+                    if task.failure is not None:
+                        break
+                out.append(mask)
             else:
                 out.append(np.zeros((self.resolution, self.resolution), bool))
         return torch.as_tensor(np.stack(out))
+
+    def _substeps(self, i: int, pose: np.ndarray) -> list[np.ndarray]:
+        """The control-step targets from slot ``i``'s last pose to ``pose`` (3,): ``pose``
+        itself, or interpolated poses when the heading turns by more than the bound."""
+        last, self.last[i] = self.last[i], pose
+        if last is None or self.max_turn[i] <= 0:
+            return [pose]
+        turn = (pose[2] - last[2] + np.pi) % (2 * np.pi) - np.pi
+        n = int(np.ceil(abs(turn) / self.max_turn[i] - 1e-9))
+        if n <= 1:
+            return [pose]
+        s = np.arange(1, n + 1)[:, None] / n
+        heading = (last[2] + s * turn + np.pi) % (2 * np.pi) - np.pi
+        subs = np.hstack([last[:2] + s * (pose[:2] - last[:2]), heading])
+        subs[-1] = pose
+        return list(subs)
 
     def failures(self, n: int) -> torch.Tensor:
         """(N,) bool: slots whose stability guard fired."""
