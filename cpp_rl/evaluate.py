@@ -32,7 +32,7 @@ from typing import Any, Optional
 import numpy as np
 import torch
 
-from cpp_rl.errors import ConfigError, CppRLError
+from cpp_rl.errors import CppRLError
 from cpp_rl.metrics import coverage_ratio, path_metrics, yaw
 from cpp_rl.policies.base import PolicyContext, PolicyState
 
@@ -103,19 +103,11 @@ class Episode:
 
 
 def make_backend(cfg, geometry, device: str = "cpu"):
-    """The contact backend ``cfg.contact.backend`` (``footprint`` | ``mujoco``) for one object
-    (built like :func:`cpp_rl.envs.coverage.make_coverage_env` does)."""
-    if cfg.contact.backend == "footprint":
-        from cpp_rl.contact.footprint import FootprintContact, FootprintParams
+    """The contact backend ``cfg.contact.backend`` (``footprint`` | ``mujoco``) for one object,
+    as the training env builds it (:func:`cpp_rl.envs.coverage.make_backend`)."""
+    from cpp_rl.envs.coverage import make_backend as env_backend
 
-        params = FootprintParams(press_depth=cfg.contact.press_depth)
-        return FootprintContact([geometry.raster], [geometry.uvmap], cfg.sponge.size, params,
-                                device=device)
-    if cfg.contact.backend == "mujoco":
-        from cpp_rl.contact.mujoco import MujocoContact
-
-        return MujocoContact([cfg], [geometry], [0])
-    raise ConfigError(f"unknown contact.backend '{cfg.contact.backend}'; use footprint or mujoco")
+    return env_backend(cfg, [geometry], [0], device)
 
 
 def _check_pose(pose, name: str, step: int) -> np.ndarray:

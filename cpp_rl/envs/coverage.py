@@ -85,7 +85,7 @@ class CoverageEnv(EnvBase):
             raise ConfigError(f"all objects need the same raster resolution, got {sorted(res)}")
         self.R = res.pop()
         self.backend = backend
-        as_t = lambda a, dt: torch.as_tensor(a, dtype=dt, device=device)
+        as_t = lambda a, dt: torch.as_tensor(a, dtype=dt, device=device)  # noqa: E731
         self.valid_k = torch.stack([as_t(r.valid, torch.bool) for r in rasters])
         self.hole_k = torch.stack([as_t(r.hole, torch.bool) for r in rasters])
         # Pixel weights: 3D area over the summed area of the valid pixels (the ROI area up to
@@ -433,20 +433,27 @@ def make_coverage_env(cfg, geometries=None, device="cpu") -> CoverageEnv:
     rasters = [g.raster for g in geometries]
     jacobians = [g.uvmap.face_jacobians[g.raster.face.clip(0)] for g in geometries]
     index = [i % len(geometries) for i in range(cfg.env.num_envs)]
+    backend = make_backend(cfg, geometries, index, device)
+    return CoverageEnv(rasters, backend, cfg.env, cfg.reward, index, jacobians, cfg.seed, device)
+
+
+def make_backend(cfg, geometries, object_index=None, device="cpu"):
+    """The contact backend ``cfg.contact.backend`` for ``geometries`` (a list; one object per
+    env slot ``object_index``, default one slot on the first): the footprint model
+    (``footprint``) or the MuJoCo simulation of record (``mujoco``, one object)."""
+    index = [0] if object_index is None else list(object_index)
     if cfg.contact.backend == "footprint":
         from cpp_rl.contact.footprint import FootprintContact, FootprintParams
 
         params = FootprintParams(press_depth=cfg.contact.press_depth)
-        backend = FootprintContact(rasters, [g.uvmap for g in geometries], cfg.sponge.size,
-                                   params, device=device)
-    elif cfg.contact.backend == "mujoco":
+        return FootprintContact([g.raster for g in geometries], [g.uvmap for g in geometries],
+                                cfg.sponge.size, params, device=device)
+    if cfg.contact.backend == "mujoco":
         from cpp_rl.contact.mujoco import MujocoContact
 
         if len(geometries) > 1:
             raise ConfigError("the MuJoCo backend takes one object per env; build one env per "
                               "object or use contact=footprint")
-        backend = MujocoContact([cfg], geometries, index)
-    else:
-        raise ConfigError(f"unknown contact.backend '{cfg.contact.backend}'; use footprint or "
-                          f"mujoco")
-    return CoverageEnv(rasters, backend, cfg.env, cfg.reward, index, jacobians, cfg.seed, device)
+        return MujocoContact([cfg], geometries, index)
+    raise ConfigError(f"unknown contact.backend '{cfg.contact.backend}'; use footprint or "
+                      f"mujoco")
