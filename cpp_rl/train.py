@@ -21,15 +21,15 @@ Threads: ``train.threads`` defaults to 1. On a shared 2-core machine two OpenMP 
 an update many times slower as soon as other processes competed for the cores
 (benchmarks/train_speed.py, ``cpu32_2threads``); ``train.threads=0`` uses every core.
 
-One iteration: a TorchRL :class:`~torchrl.collectors.Collector` (the synchronous collector) steps the N batched envs
-``frames_per_batch / N`` times with the policy (maps -> SGCNN -> TanhNormal; uniform random
-actions for the first ``init_random_frames``); the frames go into :class:`cpp_rl.replay.
-CompactReplay`; then ``utd_ratio * frames_per_batch`` SAC updates run, each: sample, build the
-maps of observation and next observation, one trunk forward for each (the target trunk for the
-next observation), :class:`~torchrl.objectives.SACLoss`'s Q, actor and temperature losses, one
-Adam step per group, :class:`~torchrl.objectives.SoftUpdate` of the target Q nets and the
-target trunk (see :mod:`cpp_rl.models.actor_critic` for the weight sharing).
-"""
+One iteration: a TorchRL :class:`~torchrl.collectors.Collector` (the synchronous collector)
+steps the N batched envs ``frames_per_batch / N`` times with the policy (maps -> SGCNN ->
+TanhNormal; uniform random actions for the first ``init_random_frames``); the frames go into
+:class:`cpp_rl.replay.CompactReplay`; then ``utd_ratio * frames_per_batch`` SAC updates run,
+each: sample, build the maps of observation and next observation, one trunk forward for each
+(the target trunk for the next observation), :class:`~torchrl.objectives.SACLoss`'s Q, actor and
+temperature losses, one Adam step per group, :class:`~torchrl.objectives.SoftUpdate` of the
+target Q nets and the target trunk (see :mod:`cpp_rl.models.actor_critic` for the weight
+sharing). """
 
 from __future__ import annotations
 
@@ -41,7 +41,7 @@ import random
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import torch
@@ -156,9 +156,12 @@ class Counters:
 
 
 class Trainer:
-    """SAC on the coverage env (see the module docstring). ``Trainer(cfg, run_dir).run()``."""
+    """SAC on the coverage env (see the module docstring). ``Trainer(cfg, run_dir).run()``;
+    ``announce`` receives the lines a user must see (where the run writes, the final figures):
+    ``log.info`` by default, stdout from the CLI."""
 
-    def __init__(self, cfg: Config, run_dir: str | Path) -> None:
+    def __init__(self, cfg: Config, run_dir: str | Path,
+                 announce: Callable[[str], None] | None = None) -> None:
         from torchrl.objectives import SACLoss, SoftUpdate
 
         from cpp_rl.envs.coverage import make_coverage_env
@@ -167,6 +170,7 @@ class Trainer:
         from cpp_rl.replay import CompactReplay
 
         self.cfg, self.run_dir = cfg, Path(run_dir)
+        self.announce = announce or log.info
         self.run_dir.mkdir(parents=True, exist_ok=True)
         a, m = cfg.algo, cfg.model
         if a.frames_per_batch % cfg.env.num_envs:
@@ -408,10 +412,9 @@ class Trainer:
                     log.warning("logger state not restored: %s", err)
         remaining = stop - c.frames
         summary_path = self.run_dir / "summary.json"
-        print(f"[cpp_rl.train] run dir {self.run_dir.resolve()}: checkpoint "
-              f"{CHECKPOINT}, logs {self._log_location()}; device {self.device}, "
-              f"{self.threads} threads" + (f"; resumed at {c.frames} frames" if self.resumed
-                                           else ""), flush=True)
+        self.announce(f"run dir {self.run_dir.resolve()}: checkpoint {CHECKPOINT}, logs "
+                      f"{self._log_location()}; device {self.device}, {self.threads} threads"
+                      + (f"; resumed at {c.frames} frames" if self.resumed else ""))
         if remaining <= 0:
             if not self.last_eval:
                 self.last_eval = self.evaluate()
@@ -509,11 +512,11 @@ class Trainer:
                    "timing_s": {k: round(v, 3) for k, v in self.timing.items()},
                    "checkpoint": str((self.run_dir / CHECKPOINT).resolve())}
         path.write_text(json.dumps(summary, indent=2) + "\n")
-        print(f"[cpp_rl.train] {c.frames} frames, {c.updates} updates; eval coverage "
-              f"{self.last_eval.get('eval/coverage', float('nan')):.3f}, steps "
-              f"{self.last_eval.get('eval/steps', float('nan')):.0f}, 3D path "
-              f"{self.last_eval.get('eval/path_length_m', float('nan')):.2f} m; "
-              f"checkpoint {summary['checkpoint']}", flush=True)
+        self.announce(f"{c.frames} frames, {c.updates} updates; eval coverage "
+                      f"{self.last_eval.get('eval/coverage', float('nan')):.3f}, steps "
+                      f"{self.last_eval.get('eval/steps', float('nan')):.0f}, 3D path "
+                      f"{self.last_eval.get('eval/path_length_m', float('nan')):.2f} m; "
+                      f"checkpoint {summary['checkpoint']}")
         return summary
 
     def _log_location(self) -> str:
@@ -540,9 +543,15 @@ def _replace_env(cfg: Config, seed: int, **env: Any) -> Config:
     return dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, **env), seed=seed)
 
 
-def train(cfg: Config, run_dir: str | Path) -> dict[str, Any]:
+def train(cfg: Config, run_dir: str | Path,
+          announce: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Train with ``cfg`` in ``run_dir`` (resuming a checkpoint there); the summary."""
-    return Trainer(cfg, run_dir).run()
+    return Trainer(cfg, run_dir, announce).run()
+
+
+def _say(line: str) -> None:
+    """The CLI's voice: one line on stdout."""
+    print(f"[cpp_rl.train] {line}", flush=True)
 
 
 def _main(cfg) -> dict[str, Any]:
@@ -550,7 +559,7 @@ def _main(cfg) -> dict[str, Any]:
     from omegaconf import OmegaConf
 
     typed = OmegaConf.to_object(cfg)
-    return train(typed, HydraConfig.get().runtime.output_dir)
+    return train(typed, HydraConfig.get().runtime.output_dir, announce=_say)
 
 
 def main() -> None:
