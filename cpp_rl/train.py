@@ -29,7 +29,8 @@ each: sample, build the maps of observation and next observation, one trunk forw
 (the target trunk for the next observation), :class:`~torchrl.objectives.SACLoss`'s Q, actor and
 temperature losses, one Adam step per group, :class:`~torchrl.objectives.SoftUpdate` of the
 target Q nets and the target trunk (see :mod:`cpp_rl.models.actor_critic` for the weight
-sharing). """
+sharing).
+"""
 
 from __future__ import annotations
 
