@@ -30,6 +30,16 @@ def fail(message: str) -> None:
     raise SystemExit(EXIT_USER_ERROR)
 
 
+def announcer(prefix: str) -> Callable[[str], None]:
+    """A CLI's voice: ``announcer("cpp_rl.train")("...")`` prints ``[cpp_rl.train] ...`` as one
+    line on stdout (what a user must see, e.g. where a run writes), flushed."""
+    def say(line: str) -> None:
+        sys.stdout.write(f"[{prefix}] {line}\n")
+        sys.stdout.flush()
+
+    return say
+
+
 def explain_compose_error(err: BaseException, overrides: list[str]) -> str:
     """One line for a Hydra/OmegaConf composition error."""
     text = " ".join(str(err).split())

@@ -550,17 +550,15 @@ def train(cfg: Config, run_dir: str | Path,
     return Trainer(cfg, run_dir, announce).run()
 
 
-def _say(line: str) -> None:
-    """The CLI's voice: one line on stdout."""
-    print(f"[cpp_rl.train] {line}", flush=True)
-
 
 def _main(cfg) -> dict[str, Any]:
     from hydra.core.hydra_config import HydraConfig
     from omegaconf import OmegaConf
 
     typed = OmegaConf.to_object(cfg)
-    return train(typed, HydraConfig.get().runtime.output_dir, announce=_say)
+    from cpp_rl.cli import announcer
+
+    return train(typed, HydraConfig.get().runtime.output_dir, announce=announcer("cpp_rl.train"))
 
 
 def main() -> None:
