@@ -443,12 +443,15 @@ class FootprintContact:
         return self._frames(*self._check(object_index, poses))
 
     def _retreat(self, k: torch.Tensor, p: torch.Tensor, s: torch.Tensor, T: torch.Tensor
-                 ) -> torch.Tensor:
+                 ) -> torch.Tensor | None:
         """The press limit's back-off (N,) at each pose (:func:`press_retreat`), from the
-        pixels of a window around the pose that holds the sponge's rectangle."""
+        pixels of a window around the pose that holds the sponge's rectangle; None when the
+        limit is off (nothing added to the hot path)."""
         N, R = len(k), self.resolution
-        if self._retreat_windows is None or N == 0:
-            return torch.zeros(N, dtype=s.dtype, device=s.device)
+        if self._retreat_windows is None:
+            return None
+        if N == 0:
+            return torch.zeros(0, dtype=s.dtype, device=s.device)
         W = int(self._retreat_windows[k.cpu()].max())
         centre = ((p[:, :2].clamp(-1.0, 1.0) + 1.0) * (0.5 * R)).floor().long().clamp(0, R - 1)
         start = (centre - W // 2).clamp(0, R - W)  # (N, 2): column, row
