@@ -2,6 +2,7 @@
 
     python benchmarks/calibrate_footprint.py [--poses 200] [--objects bowl1 ... bowl10]
         [--json FILE] [--seed 0] [--cache DIR] [--check-objects plate ...] [--check-poses 10]
+        [--set KEY=VALUE ...]
 
 1. Random poses over the objects (uv uniform in [-0.7, 0.7]^2, heading uniform; the same poses
    for the same seed), each pressed still in MuJoCo (reset at the pose, one control step);
@@ -66,7 +67,7 @@ GRIDS = {
     "band_below": np.round(np.arange(0.0, 0.0121, 0.001), 4),
     "min_cos": np.array([-1.0, 0.0, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9]),
     "sag": np.round(np.arange(0.0, 0.0401, 0.0025), 4),
-    "curl": np.array([0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0]),
+    "curl": np.array([-3.0, -2.0, -1.0, 0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0]),
 }
 # After the descent, each of these moves to its most conservative grid value that costs at most
 # PREFER_TOL of the objective: +1 prefers larger values, -1 smaller.
@@ -76,7 +77,11 @@ RATIO_TOL = 0.03  # no penalty while |mean area ratio - 1| <= this
 RATIO_WEIGHT = 2.0
 
 
+OVERRIDES: list[str] = []  # --set: config overrides for every object (simulation and model)
+
+
 def compose_cfg(*overrides: str):
+    overrides = (*OVERRIDES, *overrides)
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
         return OmegaConf.to_object(compose(config_name="config", overrides=list(overrides)))
 
@@ -214,7 +219,8 @@ def speed(params: FootprintParams, sizes=(1, 16, 64, 256), seconds: float = 1.0)
     """Poses per second of ``touched`` on the procedural bowl, R = 128, one thread."""
     cfg = compose_cfg("object=bowl_procedural")
     g = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
-    backend = FootprintContact([g.raster], [g.uvmap], tuple(cfg.sponge.size), params, threads=1)
+    backend = FootprintContact([g.raster], [g.uvmap], tuple(cfg.sponge.size), params, threads=1,
+                               normal_radius=cfg.contact.normal_radius)
     rng = np.random.default_rng(0)
     out = {}
     for n in sizes:
@@ -232,9 +238,9 @@ def speed(params: FootprintParams, sizes=(1, 16, 64, 256), seconds: float = 1.0)
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--max-compression", type=float, default=0.0,
-                   help="model the simulation's press limit in the footprint (m; 0: off, the "
-                        "shipped model; it costs ~15x contact speed)")
+    p.add_argument("--max-compression", type=float, default=None,
+                   help="the press limit the footprint models (m; default: the simulation's "
+                        "contact.max_compression; 0: off)")
     p.add_argument("--poses", type=int, default=200, help="kept poses over all objects")
     p.add_argument("--objects", nargs="*", default=SPONGE_OBJECTS)
     p.add_argument("--json", default=None)
@@ -243,7 +249,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--check-objects", nargs="*", default=["plate"],
                    help="objects pressed to check the fit (not fitted)")
     p.add_argument("--check-poses", type=int, default=10, help="poses per check object")
+    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="config overrides for every press (e.g. sponge.pinned_length=1.0)")
     args = p.parse_args(argv)
+    OVERRIDES[:] = args.set
     logging.basicConfig(level=logging.ERROR)
     t_start = time.perf_counter()
     if args.cache:
@@ -273,11 +282,13 @@ def main(argv: list[str] | None = None) -> int:
     # 2. features of every pose's pixels, fit / held-out split
     cfg = compose_cfg()
     size = tuple(cfg.sponge.size)
+    limit = cfg.contact.max_compression if args.max_compression is None else args.max_compression
     start = FootprintParams(margin_x=0.0, margin_y=0.0, band_above=0.03, band_below=0.002,
                             min_cos=0.0, press_depth=float(cfg.contact.press_depth), sag=0.0,
-                            curl=0.0, max_compression=args.max_compression)
+                            curl=0.0, max_compression=float(limit))
     backend = FootprintContact([d["geometry"].raster for d in data],
-                               [d["geometry"].uvmap for d in data], size, start)
+                               [d["geometry"].uvmap for d in data], size, start,
+                               normal_radius=cfg.contact.normal_radius)
     obj = torch.cat([torch.full((len(d["poses"]),), i, dtype=torch.long)
                      for i, d in enumerate(data)])
     rank = torch.cat([torch.arange(len(d["poses"])) for d in data])
@@ -331,13 +342,15 @@ def main(argv: list[str] | None = None) -> int:
                     for n, v in dropped.items()},
         "iou_weighting": "raster.area",
         "seed": args.seed,
+        "overrides": args.set,
         "sim_version": sim_version(),
         "objects": args.objects,
     }
     result["check"] = {}
     for name, d in zip(args.check_objects, checks):
         g = d["geometry"]
-        chk = FootprintContact([g.raster], [g.uvmap], size, params)
+        chk = FootprintContact([g.raster], [g.uvmap], size, params,
+                               normal_radius=cfg.contact.normal_radius)
         k = torch.zeros(len(d["poses"]), dtype=torch.long)
         got = chk.touched(k, torch.as_tensor(d["poses"], dtype=torch.float32)).view(len(k), -1)
         a = torch.as_tensor(g.raster.area, dtype=torch.float32).ravel().expand(len(k), -1)

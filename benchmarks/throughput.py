@@ -111,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     cfg = compose_config([f"object={args.object}"])
     g = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
-    backend = FootprintContact([g.raster], [g.uvmap], cfg.sponge.size, threads=args.threads)
+    backend = FootprintContact.from_config(cfg, [g], threads=args.threads)
     maps = {"n_scales": 4, "factor": 4.0, "size": 32}
     env_rate, contact_rate, phases = {}, {}, {}
     for n in args.sizes:
@@ -124,8 +124,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{phases[n]['contact_model_in_env_ms'] or float('nan'):.2f}) + maps "
               f"{phases[n]['maps_ms']:.2f} (+ transform overhead)", file=sys.stderr)
     plain_rate, plain_phases = {}, {}
-    dense = FootprintContact([g.raster], [g.uvmap], cfg.sponge.size, threads=args.threads,
-                             mode="dense")
+    dense = FootprintContact.from_config(cfg, [g], threads=args.threads, mode="dense")
     for n in args.compare:
         cfg.env.num_envs = n
         plain_rate[n], _, plain_phases[n] = measure(cfg, g, dense, maps, args.steps,

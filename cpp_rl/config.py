@@ -123,6 +123,7 @@ class SpongeConfig:
     handle_inertia: float = 2e-3
     pinned_length: float = 0.6  # fraction of the long edge held by the handle (ends can bend)
     pinned_width: float = 1.0  # fraction of the short edge held by the handle
+    pinned_depth: float = 0.0  # fraction of the height held below the top (0: the top layer only)
     contact_timeconst: float = 0.005  # s, MuJoCo solref time constant of the sponge's contacts
     touch_margin: float = 0.002  # contacts this close (m) count as touching, without force
     dof: str = "quadratic"  # flexcomp dof: full (every vertex), quadratic or trilinear (interpolated)
@@ -141,6 +142,10 @@ class SpongeConfig:
             raise ConfigError(f"sponge.dof must be full, quadratic or trilinear, got {self.dof}")
         if not 0 <= self.poisson < 0.5 or self.young <= 0 or self.mass <= 0:
             raise ConfigError("sponge needs young > 0, 0 <= poisson < 0.5 and mass > 0")
+        for key in ("pinned_length", "pinned_width", "pinned_depth"):
+            if not 0 <= getattr(self, key) <= 1:
+                raise ConfigError(f"sponge.{key} is a fraction in [0, 1], got "
+                                  f"{getattr(self, key)}")
 
     @property
     def thickness(self) -> float:

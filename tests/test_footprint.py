@@ -199,11 +199,18 @@ def test_press_limit_backs_off_like_the_reference():
     g = geometry("bowl_procedural")
     fc, free = backend("bowl_procedural", params=limited), backend("bowl_procedural")
     q, valid, _ = fc.tool_coordinates(k, poses)
-    inside = (q[..., 0].abs() <= SIZE[0] / 2) & (q[..., 1].abs() <= SIZE[1] / 2) & valid
+    # the task's rule: pixels inside the rectangle and within its half diagonal (3D) of S
+    ball = float(np.hypot(SIZE[0] / 2, SIZE[1] / 2)) + 1e-3
+    inside = ((q[..., 0].abs() <= SIZE[0] / 2) & (q[..., 1].abs() <= SIZE[1] / 2) & valid
+              & (q[..., :3].norm(dim=-1) <= ball))
     rise = torch.where(inside, -q[..., 2], 0.0).reshape(n, -1).amax(1).clamp_min(0)
     expect = torch.minimum((rise + limited.press_depth - 0.006).clamp_min(0), rise)
     got = fc._retreat(*fc._check(k, poses), *fc._frames(*fc._check(k, poses)))
-    torch.testing.assert_close(got, expect, atol=1e-9, rtol=0)
+    torch.testing.assert_close(got, expect, atol=1e-7, rtol=0)  # float32 pixel coordinates
+    fc.has_blocks = False  # the float64 window path (rasters that are not a multiple of 8)
+    got64 = fc._retreat(*fc._check(k, poses), *fc._frames(*fc._check(k, poses)))
+    fc.has_blocks = True
+    torch.testing.assert_close(got64, expect, atol=1e-12, rtol=0)
     assert float(expect.max()) > 0.003  # the bowl really makes it back off
     for mode in ("dense", "window", "block"):
         a = backend("bowl_procedural", params=limited, mode=mode).touched(k, poses)
@@ -213,3 +220,28 @@ def test_press_limit_backs_off_like_the_reference():
     free_area = (free.touched(k, poses) * area).sum(dim=(1, 2))
     backed = expect > 1e-4
     assert bool((lim_area[backed] < free_area[backed]).all())
+
+
+def test_seated_tool_frames_match_the_simulation():
+    """With normal_radius the model's tool frames are the simulation's seated frames
+    (export.tool_frames(..., normal_radius)) at pixel centres, where its interpolation is exact;
+    on a flat plate seating changes nothing."""
+    from cpp_rl.export import tool_frames
+
+    g = geometry("bowl_procedural")
+    R = g.raster.resolution
+    rng = np.random.default_rng(3)
+    ij = rng.integers(R // 4, 3 * R // 4, size=(16, 2))
+    uv = -1.0 + (ij + 0.5) * 2.0 / R  # pixel centres (u = column, v = row)
+    heading = rng.uniform(-np.pi, np.pi, 16)
+    poses = torch.as_tensor(np.c_[uv, heading])
+    k = torch.zeros(16, dtype=torch.long)
+    seated = backend("bowl_procedural", normal_radius=0.04)
+    _, T = seated.tool_frames(k, poses)
+    np.testing.assert_allclose(T.numpy(), tool_frames(g.uvmap, uv, heading, 0.04), atol=1e-9)
+    _, T0 = backend("bowl_procedural").tool_frames(k, poses)
+    assert float((T - T0).abs().max()) > 1e-3  # seating really tilts the tool on the bowl
+    flat = random_poses(8, seed=2)
+    kk = torch.zeros(8, dtype=torch.long)
+    torch.testing.assert_close(backend("plate", normal_radius=0.04).touched(kk, flat),
+                               backend("plate").touched(kk, flat))

@@ -231,3 +231,24 @@ def test_random_45_degree_turns_run_on_bowl3():
                 break
         result[limit] = b.envs[0].task.failure
     assert result[0.0] == "tracking" and result[15.0] is None
+
+
+@pytest.mark.parametrize("depth, held", [(0.0, [9, 12, 15]), (0.5, [9, 10, 12, 13, 15, 16])])
+def test_pins_follow_the_held_fractions(depth, held):
+    """Quadratic dof (3 x 3 x 3 nodes, id (ix * 3 + iy) * 3 + iz): the middle 60 % of the long
+    edge is the middle column; pinned_depth 0.5 also holds the mid layer, so the held line is
+    no longer a hinge."""
+    from cpp_rl.config import SpongeConfig
+    from cpp_rl.sim.entities import Sponge
+
+    sponge = Sponge(SpongeConfig(pinned_length=0.6, pinned_depth=depth))
+    pins = sponge._flexcomp.pin  # the flexcomp's <pin> children
+    assert sorted(int(i) for p in pins for i in p.id) == held
+
+
+def test_pinned_fraction_outside_0_1_is_a_config_error():
+    from cpp_rl.config import SpongeConfig
+    from cpp_rl.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="pinned_depth"):
+        SpongeConfig(pinned_depth=1.5)

@@ -21,10 +21,9 @@ N_TRAIN, N_TEST = 64, 16
 
 
 def _footprint_touched(geo, cfg, poses: np.ndarray) -> np.ndarray:
-    from cpp_rl.contact.footprint import FootprintContact, FootprintParams
+    from cpp_rl.contact.footprint import FootprintContact
 
-    fc = FootprintContact([geo.raster], [geo.uvmap], cfg.sponge.size,
-                          FootprintParams(press_depth=cfg.contact.press_depth))
+    fc = FootprintContact.from_config(cfg, [geo])
     return fc.touched(torch.zeros(len(poses), dtype=torch.long),
                       torch.as_tensor(poses, dtype=torch.float32)).numpy()
 

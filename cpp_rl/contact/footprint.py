@@ -43,6 +43,7 @@ position). Three exact evaluations, picked per call (``mode="auto"``):
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import hashlib
 import math
 from collections.abc import Iterator, Sequence
@@ -144,9 +145,10 @@ def press_retreat(q: torch.Tensor, valid: torch.Tensor, sponge_size: Sequence[fl
                   params: FootprintParams) -> torch.Tensor:
     """How far the pressed bottom plane backs off along the tool z at each pose (m), as the
     MuJoCo task's press limit does (:meth:`cpp_rl.sim.wiping.WipingTask.press_retreat`): the
-    highest surface point under the sponge's nominal rectangle (``rise`` above the contact
-    point) is pressed at most ``max_compression``, and the press never backs off by more than
-    ``rise`` (the highest point keeps the commanded ``press_depth``).
+    highest surface point under the sponge's nominal rectangle and within its half diagonal of
+    the contact point (``rise`` above it) is pressed at most ``max_compression``, and the press
+    never backs off by more than ``rise`` (the highest point keeps the commanded
+    ``press_depth``).
 
     Parameters
     ----------
@@ -164,7 +166,11 @@ def press_retreat(q: torch.Tensor, valid: torch.Tensor, sponge_size: Sequence[fl
     if params.max_compression <= 0:
         return torch.zeros(n, dtype=q.dtype, device=q.device)
     hx, hy = 0.5 * float(sponge_size[0]), 0.5 * float(sponge_size[1])
-    inside = (q[..., 0].abs() <= hx) & (q[..., 1].abs() <= hy) & valid
+    # As the task: the pixels within the rectangle's half diagonal (3D) of S, inside it in xy
+    # (a wall that stands over the rectangle farther away, e.g. across a bowl, is not under it).
+    ball = math.hypot(hx, hy) + 1e-3
+    inside = ((q[..., 0].abs() <= hx) & (q[..., 1].abs() <= hy) & valid
+              & (q[..., :3].square().sum(-1) <= ball * ball))
     height = torch.where(inside, -q[..., 2], torch.zeros((), dtype=q.dtype, device=q.device))
     rise = height.reshape(n, -1).amax(dim=1).clamp_min(0.0) if height.numel() else \
         torch.zeros(n, dtype=q.dtype, device=q.device)
@@ -211,6 +217,18 @@ def _pixel_jacobians(raster: UVRaster, uvmap: UVMap) -> np.ndarray:
     if bad.any():
         face[bad], _, _ = uvmap.locate(pixel_centers(raster.resolution)[bad])
     return uvmap.face_jacobians[face]
+
+
+def _pixel_seated_normals(raster: UVRaster, uvmap: UVMap, radius: float) -> np.ndarray:
+    """The seated normals (:func:`cpp_rl.export.seated_normals`) at every pixel centre
+    (R, R, 3); invalid pixels keep their point normal."""
+    from cpp_rl.export import seated_normals
+
+    out = np.array(raster.normal, np.float64, copy=True)
+    if raster.valid.any():
+        out[raster.valid] = seated_normals(uvmap, pixel_centers(raster.resolution)[raster.valid],
+                                           radius)
+    return out
 
 
 _WINDOWS: dict[tuple, int] = {}
@@ -300,6 +318,11 @@ class FootprintContact:
         (``block`` needs R to be a multiple of 8).
     chunk : int
         Poses per GEMM in the dense evaluation (keeps the intermediates in cache).
+    normal_radius : float
+        Metres. The tool z is minus the mean surface normal within this radius (the
+        simulation's seated tool, ``contact.normal_radius``; :func:`cpp_rl.export.tool_frames`),
+        sampled at the pixel centres and interpolated like the point normal; 0: the point
+        normal (the paper's pose).
 
     Attributes
     ----------
@@ -312,7 +335,8 @@ class FootprintContact:
     def __init__(self, rasters: Sequence[UVRaster], uvmaps: Sequence[UVMap],
                  sponge_size: Sequence[float] = (0.105, 0.065, 0.02),
                  params: FootprintParams = FootprintParams(), device: str | torch.device = "cpu",
-                 threads: int | None = 1, mode: str = "auto", chunk: int = 8) -> None:
+                 threads: int | None = 1, mode: str = "auto", chunk: int = 8,
+                 normal_radius: float = 0.0) -> None:
         if len(rasters) == 0 or len(rasters) != len(uvmaps):
             raise CppRLError(f"FootprintContact needs one UV map per raster, got {len(rasters)} "
                              f"rasters and {len(uvmaps)} maps; pass matching non-empty lists")
@@ -341,11 +365,18 @@ class FootprintContact:
         nrm = np.stack([r.normal for r in rasters]).reshape(-1, 3)
         valid = np.stack([r.valid for r in rasters]).ravel()
         jac = np.stack([_pixel_jacobians(r, m) for r, m in zip(rasters, uvmaps)])
+        self.normal_radius = float(normal_radius)
+        if not (math.isfinite(self.normal_radius) and self.normal_radius >= 0):
+            raise CppRLError(f"normal_radius must be >= 0 metres, got {normal_radius}")
+        seat = (np.stack([_pixel_seated_normals(r, m, self.normal_radius)
+                          for r, m in zip(rasters, uvmaps)]).reshape(-1, 3)
+                if self.normal_radius > 0 else None)
         dev = self.device
         f64 = {"dtype": torch.float64, "device": dev}
         self._pos64 = torch.as_tensor(pos, **f64)  # (K*R*R, 3)
         self._nrm64 = torch.as_tensor(nrm, **f64)
         self._jac64 = torch.as_tensor(jac.reshape(-1, 3, 2), **f64)
+        self._seat64 = None if seat is None else torch.as_tensor(seat, **f64)
         self._valid = torch.as_tensor(valid, device=dev)
         fast = np.hstack([np.where(valid[:, None], pos, _FAR), np.where(valid[:, None], nrm, 0)])
         self._feat = torch.as_tensor(fast, dtype=torch.float32, device=dev)  # (K*R*R, 6)
@@ -361,6 +392,21 @@ class FootprintContact:
                              f"{BLOCK}, got {R}; use mode=auto or another uv.resolution")
         if self.has_blocks:
             self._init_blocks(pos, valid)
+
+    @classmethod
+    def from_config(cls, cfg, geometries: Sequence, params: FootprintParams | None = None,
+                    **kwargs) -> FootprintContact:
+        """The model that stands in for the simulation of record ``cfg.contact`` on
+        ``geometries`` (objects with ``raster`` and ``uvmap``): its press depth, press limit
+        (``max_compression``) and seated tool (``normal_radius``) on the calibrated
+        :class:`FootprintParams` (or ``params``'s other fields); ``kwargs`` go to the
+        constructor."""
+        base = FootprintParams() if params is None else params
+        params = dataclasses.replace(base, press_depth=float(cfg.contact.press_depth),
+                                     max_compression=float(cfg.contact.max_compression))
+        kwargs.setdefault("normal_radius", float(cfg.contact.normal_radius))
+        return cls([g.raster for g in geometries], [g.uvmap for g in geometries],
+                   tuple(cfg.sponge.size), params, **kwargs)
 
     def _init_blocks(self, pos: np.ndarray, valid: np.ndarray) -> None:
         """Per 8 x 8 block (index ``bi * (R / 8) + bj`` within an object): the features in block
@@ -432,6 +478,13 @@ class FootprintContact:
         t = torch.einsum("nij,nj->ni", J, torch.stack([h.cos(), h.sin()], dim=1))
         t = t - (t * n).sum(dim=1, keepdim=True) * n
         y = t / t.norm(dim=1, keepdim=True).clamp_min(1e-12)
+        if self._seat64 is not None:  # the seated tool: y projected onto the seated plane
+            m = torch.einsum("nc,ncd->nd", w, self._seat64[corners])
+            m = m / m.norm(dim=1, keepdim=True).clamp_min(1e-12)
+            ys = y - (y * m).sum(dim=1, keepdim=True) * m
+            ok = ys.norm(dim=1, keepdim=True) > 1e-9
+            n = torch.where(ok, m, n)
+            y = torch.where(ok, ys / ys.norm(dim=1, keepdim=True).clamp_min(1e-300), y)
         z = -n
         x = torch.linalg.cross(y, z, dim=1)
         return s, torch.stack([x, y, z], dim=2)
@@ -452,6 +505,8 @@ class FootprintContact:
             return None
         if N == 0:
             return torch.zeros(0, dtype=s.dtype, device=s.device)
+        if self.has_blocks:
+            return self._retreat_blocks(k, s, T)
         W = int(self._retreat_windows[k.cpu()].max())
         centre = ((p[:, :2].clamp(-1.0, 1.0) + 1.0) * (0.5 * R)).floor().long().clamp(0, R - 1)
         start = (centre - W // 2).clamp(0, R - W)  # (N, 2): column, row
@@ -461,6 +516,37 @@ class FootprintContact:
         xyz = torch.bmm(self._pos64[flat] - s[:, None, :], T)  # (N, W*W, 3)
         q = torch.cat([xyz, torch.ones_like(xyz[..., :1])], dim=-1)
         return press_retreat(q, self._valid[flat], self.sponge_size, self.params)
+
+    def _retreat_blocks(self, k: torch.Tensor, s: torch.Tensor, T: torch.Tensor
+                        ) -> torch.Tensor:
+        """:meth:`_retreat` on the 8 x 8 blocks within reach of each pose (float32 pixel
+        coordinates): the blocks whose bounding sphere meets the ball of the rectangle's half
+        diagonal around S, then the highest pixel under the rectangle in that ball."""
+        N, nb2, c = len(k), self.blocks_per_side ** 2, 512
+        hx, hy = 0.5 * self.sponge_size[0], 0.5 * self.sponge_size[1]
+        ball = math.hypot(hx, hy) + 1e-3
+        s32, T32 = s.float(), T.float()
+        centre = self._bcentre.expand(N, -1, -1) if self.num_objects == 1 else self._bcentre[k]
+        radius = self._bradius[0] if self.num_objects == 1 else self._bradius[k]
+        dist = (centre - s32.unsqueeze(2)).norm(dim=1)  # (N, NB)
+        ok = dist <= ball + radius + 1e-4
+        ok &= self._bvalid[0] if self.num_objects == 1 else self._bvalid[k]
+        env, block = torch.nonzero(ok, as_tuple=True)
+        flat = block if self.num_objects == 1 else block + k[env] * nb2
+        Tt = T32.transpose(1, 2).contiguous()  # rows: tool x, y, z in world coordinates
+        off = torch.einsum("nd,ndc->nc", s32, T32).unsqueeze(2)  # (N, 3, 1)
+        rise = torch.zeros(N, dtype=torch.float32, device=self.device)
+        for i in range(0, len(env), c):
+            e = env[i:i + c]
+            pos = self._featB.index_select(0, flat[i:i + c])[:, :3]  # (c, 3, 64)
+            xyz = torch.baddbmm(off.index_select(0, e), Tt.index_select(0, e), pos, beta=-1)
+            inside = ((xyz[:, 0].abs() <= hx) & (xyz[:, 1].abs() <= hy)
+                      & (xyz.square().sum(1) <= ball * ball))
+            height = torch.where(inside, -xyz[:, 2], 0.0).amax(dim=1)  # (c,)
+            rise.scatter_reduce_(0, e, height, reduce="amax")
+        rise = rise.to(s.dtype)
+        pd, limit = self.params.press_depth, self.params.max_compression
+        return torch.minimum((rise + pd - limit).clamp_min(0.0), rise)
 
     def _operators(self, s: torch.Tensor, T: torch.Tensor, retreat: torch.Tensor | None = None
                    ) -> tuple[torch.Tensor, torch.Tensor]:

@@ -443,11 +443,9 @@ def make_backend(cfg, geometries, object_index=None, device="cpu"):
     (``footprint``) or the MuJoCo simulation of record (``mujoco``, one object)."""
     index = [0] if object_index is None else list(object_index)
     if cfg.contact.backend == "footprint":
-        from cpp_rl.contact.footprint import FootprintContact, FootprintParams
+        from cpp_rl.contact.footprint import FootprintContact
 
-        params = FootprintParams(press_depth=cfg.contact.press_depth)
-        return FootprintContact([g.raster for g in geometries], [g.uvmap for g in geometries],
-                                cfg.sponge.size, params, device=device)
+        return FootprintContact.from_config(cfg, geometries, device=device)
     if cfg.contact.backend == "mujoco":
         from cpp_rl.contact.mujoco import MujocoContact
 

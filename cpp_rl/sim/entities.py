@@ -48,16 +48,21 @@ class Sponge(composer.Entity):
         # centimetres into the hulls under a press.
         fc.contact.solref = [spec.contact_timeconst, 1.0]
         fc.contact.solimp = [0.95, 0.99, 0.001, 0.5, 2]
-        # The handle holds the middle ``pinned_length`` of the top (z = 0, the handle side) so
-        # the ends can bend into a curved surface. Pins index the grid's vertices (dof full) or
-        # its interpolation nodes (3 x 3 x 3 for quadratic, 2 x 2 x 2 for trilinear); either
-        # way point (ix, iy, iz) has id (ix * ny + iy) * nz + iz.
+        # The handle holds the middle ``pinned_length`` x ``pinned_width`` of the top (z = 0,
+        # the handle side) down to ``pinned_depth`` of the height, so the ends can bend into a
+        # curved surface. Pins index the grid's vertices (dof full) or its interpolation nodes
+        # (3 x 3 x 3 for quadratic, 2 x 2 x 2 for trilinear); either way point (ix, iy, iz) has
+        # id (ix * ny + iy) * nz + iz. A single held column of the top layer is a hinge: the
+        # sponge seesaws about it at no elastic cost (``pinned_depth`` > 0 holds a second layer).
         gx, gy, gz = {"full": (nx, ny, nz), "quadratic": (3, 3, 3),
                       "trilinear": (2, 2, 2)}[spec.dof]
         x, y = np.linspace(-0.5, 0.5, gx), np.linspace(-0.5, 0.5, gy)
+        z = np.linspace(0.0, 1.0, gz)
         held_x = np.flatnonzero(np.abs(x) <= spec.pinned_length / 2 + 1e-9)
         held_y = np.flatnonzero(np.abs(y) <= spec.pinned_width / 2 + 1e-9)
-        fc.add("pin", id=[(int(ix) * gy + int(iy)) * gz for ix in held_x for iy in held_y])
+        held_z = np.flatnonzero(z <= spec.pinned_depth + 1e-9)
+        fc.add("pin", id=[(int(ix) * gy + int(iy)) * gz + int(iz)
+                          for ix in held_x for iy in held_y for iz in held_z])
         self._flexcomp = fc
 
     @property

@@ -152,11 +152,10 @@ def constant_scores(samples: Samples, prior: float, pos_weight: float = 1.0) -> 
 def footprint_scores(geometry, cfg, poses: np.ndarray, samples: Samples,
                      radius: float = CROP_RADIUS, pos_weight: float = 1.0) -> dict:
     """The footprint model's patches at ``poses`` (N, 3), scored on the samples' crops."""
-    from cpp_rl.contact.footprint import FootprintContact, FootprintParams
+    from cpp_rl.contact.footprint import FootprintContact
     from cpp_rl.sponge.dataset import ObjectCloud
 
-    fc = FootprintContact([geometry.raster], [geometry.uvmap], cfg.sponge.size,
-                          FootprintParams(press_depth=cfg.contact.press_depth))
+    fc = FootprintContact.from_config(cfg, [geometry])
     touched = fc.touched(torch.zeros(len(poses), dtype=torch.long),
                          torch.as_tensor(poses, dtype=torch.float32)).numpy()
     cloud = ObjectCloud(geometry)
