@@ -30,8 +30,10 @@ def _footprint_touched(geo, cfg, poses: np.ndarray) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def bowl():
+    # The unlimited press: whole-rectangle patches, learnable from 64 presses in seconds (the
+    # limited press's partial patches need the shipped model's hundreds of MuJoCo presses).
     cfg = compose_cfg("object=bowl_procedural", "contact=footprint", "policy=sponge",
-                      "uv.resolution=64")
+                      "uv.resolution=64", "contact.max_compression=0")
     return cfg, geometry("bowl_procedural", "square", "uv.resolution=64")
 
 

@@ -88,24 +88,25 @@ class FootprintParams:
         component along the tool x (m): the pressed sponge's free ends sag downhill.
     curl : float
         Upward bend of the pressed bottom along the long edge, 1/m: ``curl * x'^2`` metres at
-        ``x'`` from the centre (the sponge is held along its middle only; its ends lift).
+        ``x'`` from the centre (the sponge is held along its middle only; its ends lift when
+        > 0, hang when < 0).
     max_compression : float
-        The simulation's press limit (``contact.max_compression``; 0: off, the default): the
-        bottom plane backs off (:func:`press_retreat`) so that no surface point under the
-        sponge's nominal rectangle stands more than this above it, as the MuJoCo task presses.
-        Opt-in: it raised the calibration IoU against the limited MuJoCo press only from 0.22
-        to 0.28 and costs ~15x contact speed (benchmarks/calibrate_footprint.py
-        --max-compression).
+        The simulation's press limit (``contact.max_compression``; 0: off): the bottom plane
+        backs off (:func:`press_retreat`) so that no surface point under the sponge's nominal
+        rectangle stands more than this above it, as the MuJoCo task presses.
+        :meth:`FootprintContact.from_config` (what the environments use) takes it, the press
+        depth and the seated tool from the contact config; the other defaults were fitted with
+        them (the limit costs about 2x contact speed).
     """
 
-    margin_x: float = 0.003
+    margin_x: float = 0.005
     margin_y: float = 0.001
-    band_above: float = 0.04
-    band_below: float = 0.001
-    min_cos: float = 0.3
+    band_above: float = 0.025
+    band_below: float = 0.002
+    min_cos: float = 0.2
     press_depth: float = 0.003
-    sag: float = 0.0075
-    curl: float = 2.0
+    sag: float = 0.0
+    curl: float = -1.0
     max_compression: float = 0.0
 
     def __post_init__(self) -> None:
