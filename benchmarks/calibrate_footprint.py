@@ -20,7 +20,9 @@
    Poses on ``--check-objects`` (default: the flat plate; not fitted) check the fit elsewhere.
 3. Reported on the fit half, the held-out half and all: mean / median IoU (area-weighted with
    ``raster.area``; the pixel-count IoU too), area ratio (footprint touched area / MuJoCo
-   touched area) mean and std, per-object mean IoU; and the model's speed
+   touched area) mean and std, per-object mean IoU; the simulation's own repeatability
+   (``mujoco_perturbation_iou``: the IoU between the patches of a pose and of the same pose
+   moved about 1 mm and 1 degree, ``--perturb-poses`` per object); and the model's speed
    (``contact_steps_per_s``: poses per second of ``touched`` at N = 1, 16, 64, 256 on the
    procedural bowl, R = 128, one thread).
 """
@@ -99,6 +101,36 @@ def candidate_poses(name: str, seed: int, n: int) -> np.ndarray:
     rng = np.random.default_rng([seed, zlib.crc32(name.encode())])
     x = rng.uniform(size=(n, 3))
     return np.c_[-0.7 + 1.4 * x[:, :2], -np.pi + 2 * np.pi * x[:, 2]]
+
+
+PERTURB = np.array([0.01, 0.0, np.deg2rad(1.0)])  # about 1 mm and 1 degree on the bowls
+
+
+def perturbation_iou(name: str, d: dict, count: int, cache: Path, bar: tqdm) -> list[float]:
+    """The simulation's own repeatability: area-weighted IoU between the MuJoCo patch of each
+    of the first ``count`` kept poses and that of the pose moved by :data:`PERTURB` (cached
+    like the masks). No model can beat it by much: it bounds the calibration IoU."""
+    cfg = compose_cfg(f"object={name}")
+    key = digest("perturb", PERTURB.tolist(), to_container(cfg.object), to_container(cfg.uv),
+                 to_container(cfg.sponge), to_container(cfg.contact), cfg.seed, sim_version())
+    file = cache / f"perturb-{name}-{key}.npz"
+    poses = d["poses"][:count] + PERTURB
+    if file.is_file() and len(np.load(file)["masks"]) == len(poses):
+        masks = np.load(file)["masks"]
+    else:
+        from cpp_rl.sim.build import make_environment, still_press
+
+        env = make_environment(cfg, d["geometry"], start=poses[0])
+        masks = []
+        for pose in poses:
+            masks.append(still_press(env, pose)[0])
+            bar.update(1)
+        masks = np.stack(masks)
+        cache.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(file, masks=masks, poses=poses)
+    area = d["geometry"].raster.area
+    return [float((area * (a & b)).sum() / max((area * (a | b)).sum(), 1e-12))
+            for a, b in zip(d["masks"][:count], masks)]
 
 
 def collect(name: str, quota: int, seed: int, cache: Path, bar: tqdm) -> dict:
@@ -249,6 +281,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--check-objects", nargs="*", default=["plate"],
                    help="objects pressed to check the fit (not fitted)")
     p.add_argument("--check-poses", type=int, default=10, help="poses per check object")
+    p.add_argument("--perturb-poses", type=int, default=4,
+                   help="poses per object pressed again ~1 mm / 1 degree away (the "
+                        "simulation's own repeatability; 0: skip)")
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                    help="config overrides for every press (e.g. sponge.pinned_length=1.0)")
     args = p.parse_args(argv)
@@ -272,6 +307,9 @@ def main(argv: list[str] | None = None) -> int:
         bar.total += args.check_poses * len(args.check_objects)
         checks = [collect(name, args.check_poses, args.seed, cache, bar)
                   for name in args.check_objects]
+        bar.total += args.perturb_poses * len(args.objects)
+        perturbed = [v for name, d in zip(args.objects, data)
+                     for v in perturbation_iou(name, d, args.perturb_poses, cache, bar)]
     sim_s = sum(d["sim_s"] for d in data + checks)
     dropped = {n: d["dropped"] for n, d in zip(args.objects, data) if d["dropped"]}
     n_dropped = sum(len(v) for v in dropped.values())
@@ -358,6 +396,8 @@ def main(argv: list[str] | None = None) -> int:
               scores(got, torch.as_tensor(d["masks"]).view(len(k), -1), a).items()}
         result["check"][name] = {**summary(sc, np.ones(len(k), bool)),
                                  "dropped": len(d["dropped"])}
+    result["mujoco_perturbation_iou"] = float(np.mean(perturbed)) if perturbed else None
+    result["mujoco_perturbation_poses"] = len(perturbed)
     result["contact_steps_per_s"] = speed(params)
     result["sim_seconds"] = sim_s
     result["fit_seconds"] = fit_s
@@ -386,6 +426,9 @@ def main(argv: list[str] | None = None) -> int:
           f"area ratio {result['default_params_area_ratio_mean']:.3f}")
     print("contact_steps_per_s (poses/s, bowl_procedural, R=128, 1 thread): "
           + ", ".join(f"N={n}: {v:.0f}" for n, v in result["contact_steps_per_s"].items()))
+    if perturbed:
+        print(f"MuJoCo against itself, {len(perturbed)} poses moved ~1 mm / 1 degree: mean IoU "
+              f"{result['mujoco_perturbation_iou']:.3f} (the ceiling of any model's IoU)")
     ok_iou = result["held_out"]["mean_iou"] >= 0.8
     ok_ratio = abs(result["area_ratio_mean"] - 1) <= 0.1
     print(f"targets: held-out mean IoU >= 0.8: {'met' if ok_iou else 'MISSED'}; "

@@ -522,20 +522,25 @@ class FootprintContact:
                         ) -> torch.Tensor:
         """:meth:`_retreat` on the 8 x 8 blocks within reach of each pose (float32 pixel
         coordinates): the blocks whose bounding sphere meets the ball of the rectangle's half
-        diagonal around S, then the highest pixel under the rectangle in that ball."""
+        diagonal around S and the rectangle's slab, then the highest pixel under the rectangle
+        in that ball."""
         N, nb2, c = len(k), self.blocks_per_side ** 2, 512
         hx, hy = 0.5 * self.sponge_size[0], 0.5 * self.sponge_size[1]
         ball = math.hypot(hx, hy) + 1e-3
         s32, T32 = s.float(), T.float()
         centre = self._bcentre.expand(N, -1, -1) if self.num_objects == 1 else self._bcentre[k]
         radius = self._bradius[0] if self.num_objects == 1 else self._bradius[k]
-        dist = (centre - s32.unsqueeze(2)).norm(dim=1)  # (N, NB)
-        ok = dist <= ball + radius + 1e-4
+        Tt = T32.transpose(1, 2).contiguous()  # rows: tool x, y, z in world coordinates
+        off = torch.einsum("nd,ndc->nc", s32, T32).unsqueeze(2)  # (N, 3, 1)
+        # a block can hold a pixel under the rectangle within the ball only if its bounding
+        # sphere (centre c, radius r) meets both: |T^T (c - S)| and its x, y within reach
+        qc = torch.baddbmm(off, Tt, centre, beta=-1)  # (N, 3, NB) block centres, tool frame
+        slack = radius + 1e-4
+        ok = ((qc.square().sum(1) <= (ball + slack).square()) & (qc[:, 0].abs() <= hx + slack)
+              & (qc[:, 1].abs() <= hy + slack))
         ok &= self._bvalid[0] if self.num_objects == 1 else self._bvalid[k]
         env, block = torch.nonzero(ok, as_tuple=True)
         flat = block if self.num_objects == 1 else block + k[env] * nb2
-        Tt = T32.transpose(1, 2).contiguous()  # rows: tool x, y, z in world coordinates
-        off = torch.einsum("nd,ndc->nc", s32, T32).unsqueeze(2)  # (N, 3, 1)
         rise = torch.zeros(N, dtype=torch.float32, device=self.device)
         for i in range(0, len(env), c):
             e = env[i:i + c]
