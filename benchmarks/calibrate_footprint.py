@@ -11,13 +11,15 @@
    JSON, else ``/tmp/cpp_rl_footprint``) under a hash of the configs and of the ``cpp_rl/sim``
    sources, so a re-run skips the simulation (and a changed simulation is re-run).
 2. The poses are split per object into a fit half (even) and a held-out half (odd).
-   :class:`~cpp_rl.contact.footprint.FootprintParams` (margins, bands, min_cos, sag, curl) are
-   fitted on the fit half by coordinate descent over grids (from the start point and 3 random
-   ones),
-   maximising the mean IoU with a penalty when the mean area ratio leaves 1 +- 3 %; then each
-   of min_cos, band_above, band_below, sag, curl moves to its most conservative value that costs
-   at most 0.001 of the objective.
-   Poses on ``--check-objects`` (default: the flat plate; not fitted) check the fit elsewhere.
+   :class:`~cpp_rl.contact.footprint.FootprintParams` (margins, bands, min_cos, sag, curl,
+   free_curl and its span) are fitted on the fit half by coordinate descent over grids (from
+   the start point and 3 random ones), maximising the mean IoU with a penalty when the mean
+   area ratio leaves 1 +- 3 %; then each of min_cos, band_above, band_below, sag, curl,
+   free_curl moves to its most conservative value that costs at most 0.001 of the objective.
+   Then the free-end curl (``free_curl``, ``free_curl_span``: the ends of a press that does
+   not back off lift off) is fitted alone on the even poses of ``--check-objects`` (default:
+   the flat plate, where no press backs off; the bowls rarely show it) and checked on the odd
+   ones.
 3. Reported on the fit half, the held-out half and all: mean / median IoU (area-weighted with
    ``raster.area``; the pixel-count IoU too), area ratio (footprint touched area / MuJoCo
    touched area) mean and std, per-object mean IoU; the simulation's own repeatability
@@ -70,10 +72,18 @@ GRIDS = {
     "min_cos": np.array([-1.0, 0.0, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9]),
     "sag": np.round(np.arange(0.0, 0.0401, 0.0025), 4),
     "curl": np.array([-3.0, -2.0, -1.0, 0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0]),
+    "free_curl": np.array([0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]),
+    "free_curl_span": np.array([0.002, 0.005, 0.01, 0.02]),
 }
+# The free-end curl acts where the press does not back off, which the SPONGE bowls rarely see:
+# it is fitted on the flat check objects (stage 2), the rest on the bowls (stage 1).
+FREE = ("free_curl", "free_curl_span")
+FIT_GRIDS = {k: v for k, v in GRIDS.items() if k not in FREE}
+FREE_GRIDS = {k: GRIDS[k] for k in FREE}
 # After the descent, each of these moves to its most conservative grid value that costs at most
 # PREFER_TOL of the objective: +1 prefers larger values, -1 smaller.
 PREFER = {"min_cos": +1, "band_above": -1, "band_below": -1, "sag": -1, "curl": -1}
+FREE_PREFER = {"free_curl": -1}
 PREFER_TOL = 1e-3
 RATIO_TOL = 0.03  # no penalty while |mean area ratio - 1| <= this
 RATIO_WEIGHT = 2.0
@@ -199,9 +209,13 @@ def objective(iou: torch.Tensor, ratio: torch.Tensor) -> float:
 
 def fit(q: torch.Tensor, valid: torch.Tensor, down_x: torch.Tensor, ref: torch.Tensor,
         area: torch.Tensor, size, start: FootprintParams, restarts: int = 3, rounds: int = 6,
-        seed: int = 0, retreat: torch.Tensor | float = 0.0) -> tuple[FootprintParams, float]:
-    """Coordinate descent of the objective over :data:`GRIDS` (fit poses only) from ``start``
-    and ``restarts`` random grid points, the best kept; then the :data:`PREFER` step."""
+        seed: int = 0, retreat: torch.Tensor | float = 0.0, grids: dict | None = None,
+        prefer: dict | None = None) -> tuple[FootprintParams, float]:
+    """Coordinate descent of the objective over ``grids`` (default :data:`GRIDS`; fit poses
+    only) from ``start`` and ``restarts`` random grid points, the best kept; then the
+    ``prefer`` step (default :data:`PREFER`)."""
+    grids = FIT_GRIDS if grids is None else grids
+    prefer = PREFER if prefer is None else prefer
     def evaluate(params: FootprintParams) -> float:
         pred = footprint_mask(q, valid, half_extent(size, params), params, down_x, retreat)
         s = scores(pred, ref, area)
@@ -217,7 +231,7 @@ def fit(q: torch.Tensor, valid: torch.Tensor, down_x: torch.Tensor, ref: torch.T
         best, best_val = params, evaluate(params)
         for _ in range(rounds):
             improved = False
-            for name, grid in GRIDS.items():
+            for name, grid in grids.items():
                 for value in grid:
                     cand = replaced(best, **{name: value})
                     if cand is not None and (val := evaluate(cand)) > best_val + 1e-6:
@@ -227,16 +241,45 @@ def fit(q: torch.Tensor, valid: torch.Tensor, down_x: torch.Tensor, ref: torch.T
         return best, best_val
 
     rng = np.random.default_rng(seed)
-    starts = [start] + [s for s in (replaced(start, **{n: rng.choice(g) for n, g in GRIDS.items()})
+    starts = [start] + [s for s in (replaced(start, **{n: rng.choice(g) for n, g in grids.items()})
                                     for _ in range(restarts)) if s is not None]
     best, best_val = max((descend(s) for s in starts), key=lambda r: r[1])
-    for name, sign in PREFER.items():
-        for value in sorted(GRIDS[name], key=lambda v: -sign * v):
+    for name, sign in prefer.items():
+        for value in sorted(grids[name], key=lambda v: -sign * v):
             cand = replaced(best, **{name: value})
             if cand is not None and (val := evaluate(cand)) >= best_val - PREFER_TOL:
                 best, best_val = cand, val
                 break
     return best, best_val
+
+
+def features(data: list[dict], size, start: FootprintParams, normal_radius: float) -> dict:
+    """Every pose's pixels in its tool frame (``q``, ``valid``, ``down_x``), the press limit's
+    back-off (it depends on press_depth and max_compression only, not on the fitted
+    parameters), the MuJoCo masks ``ref``, pixel areas, object index and rank within the
+    object, for the poses of ``data`` (:func:`collect` results)."""
+    backend = FootprintContact([d["geometry"].raster for d in data],
+                               [d["geometry"].uvmap for d in data], size, start,
+                               normal_radius=normal_radius)
+    obj = torch.cat([torch.full((len(d["poses"]),), i, dtype=torch.long)
+                     for i, d in enumerate(data)])
+    poses = torch.as_tensor(np.concatenate([d["poses"] for d in data]), dtype=torch.float32)
+    M = backend.resolution ** 2
+    q, valid, down_x = backend.tool_coordinates(obj, poses, dtype=torch.float32)
+    q, valid, down_x = q.view(len(obj), M, 4), valid.view(len(obj), M), down_x.view(-1, 1)
+    areas = torch.stack([torch.as_tensor(d["geometry"].raster.area, dtype=torch.float32).ravel()
+                         for d in data])[obj]
+    return {"q": q, "valid": valid, "down_x": down_x,
+            "retreat": press_retreat(q, valid, size, start).view(-1, 1),
+            "ref": torch.as_tensor(np.concatenate([d["masks"] for d in data])).view(len(obj), M),
+            "areas": areas, "obj": obj,
+            "rank": torch.cat([torch.arange(len(d["poses"])) for d in data])}
+
+
+def score_params(f: dict, size, params: FootprintParams) -> dict[str, np.ndarray]:
+    pred = footprint_mask(f["q"], f["valid"], half_extent(size, params), params, f["down_x"],
+                          f["retreat"])
+    return {k: v.numpy().astype(np.float64) for k, v in scores(pred, f["ref"], f["areas"]).items()}
 
 
 def summary(s: dict[str, np.ndarray], sel: np.ndarray) -> dict:
@@ -279,8 +322,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--cache", default=None, help="folder of the cached MuJoCo masks")
     p.add_argument("--check-objects", nargs="*", default=["plate"],
-                   help="objects pressed to check the fit (not fitted)")
-    p.add_argument("--check-poses", type=int, default=10, help="poses per check object")
+                   help="flat objects: their even poses fit the free-end curl only, the odd "
+                        "ones check it")
+    p.add_argument("--check-poses", type=int, default=20, help="poses per check object")
     p.add_argument("--perturb-poses", type=int, default=4,
                    help="poses per object pressed again ~1 mm / 1 degree away (the "
                         "simulation's own repeatability; 0: skip)")
@@ -323,33 +367,28 @@ def main(argv: list[str] | None = None) -> int:
     limit = cfg.contact.max_compression if args.max_compression is None else args.max_compression
     start = FootprintParams(margin_x=0.0, margin_y=0.0, band_above=0.03, band_below=0.002,
                             min_cos=0.0, press_depth=float(cfg.contact.press_depth), sag=0.0,
-                            curl=0.0, max_compression=float(limit))
-    backend = FootprintContact([d["geometry"].raster for d in data],
-                               [d["geometry"].uvmap for d in data], size, start,
-                               normal_radius=cfg.contact.normal_radius)
-    obj = torch.cat([torch.full((len(d["poses"]),), i, dtype=torch.long)
-                     for i, d in enumerate(data)])
-    rank = torch.cat([torch.arange(len(d["poses"])) for d in data])
-    poses = torch.as_tensor(np.concatenate([d["poses"] for d in data]), dtype=torch.float32)
-    M = backend.resolution ** 2
-    q, valid, down_x = backend.tool_coordinates(obj, poses, dtype=torch.float32)
-    q, valid, down_x = q.view(len(obj), M, 4), valid.view(len(obj), M), down_x.view(-1, 1)
-    # The press limit's back-off depends on press_depth and max_compression only (not fitted).
-    retreat = press_retreat(q, valid, size, start).view(-1, 1)
-    ref = torch.as_tensor(np.concatenate([d["masks"] for d in data])).view(len(obj), M)
-    areas = torch.stack([torch.as_tensor(d["geometry"].raster.area, dtype=torch.float32).ravel()
-                         for d in data])[obj]
+                            curl=0.0, max_compression=float(limit), free_curl=0.0)
+    f = features(data, size, start, cfg.contact.normal_radius)
+    q, valid, down_x, retreat = f["q"], f["valid"], f["down_x"], f["retreat"]
+    ref, areas, obj, rank = f["ref"], f["areas"], f["obj"], f["rank"]
     fit_sel, held_sel = rank % 2 == 0, rank % 2 == 1
+    fc = features(checks, size, start, cfg.contact.normal_radius) if checks else None
 
-    # 3. fit
+    # 3. fit: stage 1 on the bowls, stage 2 (the free-end curl) on the check objects' even poses
     t_fit = time.perf_counter()
     params, _ = fit(q[fit_sel], valid[fit_sel], down_x[fit_sel], ref[fit_sel], areas[fit_sel],
                     size, start, retreat=retreat[fit_sel])
+    check_fit = None
+    if fc is not None:
+        check_fit = fc["rank"] % 2 == 0
+        c = check_fit
+        params, _ = fit(fc["q"][c], fc["valid"][c], fc["down_x"][c], fc["ref"][c],
+                        fc["areas"][c], size, params, retreat=fc["retreat"][c],
+                        grids=FREE_GRIDS, prefer=FREE_PREFER)
     fit_s = time.perf_counter() - t_fit
-    pred = footprint_mask(q, valid, half_extent(size, params), params, down_x, retreat)
-    s = {k: v.numpy().astype(np.float64) for k, v in scores(pred, ref, areas).items()}
+    s = score_params(f, size, params)
     ablation = {}  # held-out mean IoU with one term switched off (others as fitted)
-    for term in ("sag", "curl"):
+    for term in ("sag", "curl", "free_curl"):
         off = dataclasses.replace(params, **{term: 0.0})
         iou = scores(footprint_mask(q, valid, half_extent(size, off), off, down_x, retreat), ref,
                      areas)["iou"]
@@ -385,17 +424,14 @@ def main(argv: list[str] | None = None) -> int:
         "objects": args.objects,
     }
     result["check"] = {}
-    for name, d in zip(args.check_objects, checks):
-        g = d["geometry"]
-        chk = FootprintContact([g.raster], [g.uvmap], size, params,
-                               normal_radius=cfg.contact.normal_radius)
-        k = torch.zeros(len(d["poses"]), dtype=torch.long)
-        got = chk.touched(k, torch.as_tensor(d["poses"], dtype=torch.float32)).view(len(k), -1)
-        a = torch.as_tensor(g.raster.area, dtype=torch.float32).ravel().expand(len(k), -1)
-        sc = {n: v.numpy().astype(np.float64) for n, v in
-              scores(got, torch.as_tensor(d["masks"]).view(len(k), -1), a).items()}
-        result["check"][name] = {**summary(sc, np.ones(len(k), bool)),
-                                 "dropped": len(d["dropped"])}
+    if fc is not None:
+        sc = score_params(fc, size, params)
+        c_obj, c_fit = fc["obj"].numpy(), check_fit.numpy()
+        for i, (name, d) in enumerate(zip(args.check_objects, checks)):
+            mine = c_obj == i
+            result["check"][name] = {**summary(sc, mine), "dropped": len(d["dropped"]),
+                                     "fit_half": summary(sc, mine & c_fit),
+                                     "held_out": summary(sc, mine & ~c_fit)}
     result["mujoco_perturbation_iou"] = float(np.mean(perturbed)) if perturbed else None
     result["mujoco_perturbation_poses"] = len(perturbed)
     result["contact_steps_per_s"] = speed(params)
@@ -418,8 +454,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {label} | {r['n_poses']} | {r['mean_iou']:.3f} | {r['median_iou']:.3f} | "
               f"{r['area_ratio_mean']:.3f} | {r['area_ratio_std']:.3f} |")
     for name, r in result["check"].items():
-        print(f"| check: {name} (not fitted) | {r['n_poses']} | {r['mean_iou']:.3f} | "
-              f"{r['median_iou']:.3f} | {r['area_ratio_mean']:.3f} | {r['area_ratio_std']:.3f} |")
+        for label, part in (("fit half: free-end curl only", r["fit_half"]),
+                            ("held-out", r["held_out"])):
+            print(f"| {name}, {label} | {part['n_poses']} | {part['mean_iou']:.3f} | "
+                  f"{part['median_iou']:.3f} | {part['area_ratio_mean']:.3f} | "
+                  f"{part['area_ratio_std']:.3f} |")
     print("held-out mean IoU with a term switched off: "
           + ", ".join(f"{k} {v:.3f}" for k, v in ablation.items()))
     print(f"current FootprintParams() defaults: mean IoU {result['default_params_mean_iou']:.3f}, "

@@ -41,8 +41,7 @@ def main(argv: list[str] | None = None) -> int:
     rows, summary = [], {}
     for method in args.methods:
         pairs = []
-        for (obj, pol), m in sorted(mj.items(), key=lambda kv: int(kv[0][0].lstrip("bowl") or 0)
-                                    if kv[0][0].lstrip("bowl").isdigit() else 0):
+        for (obj, pol), m in mj.items():  # in the tables' object order
             f = fp.get((obj, pol))
             if pol != method or f is None or m["sim_failure"] or f["sim_failure"]:
                 continue
@@ -56,19 +55,20 @@ def main(argv: list[str] | None = None) -> int:
                            "mean_abs_diff_pp": float(np.abs(d).mean()),
                            "max_abs_diff_pp": float(np.abs(d).max()),
                            "correlation": float(np.corrcoef(a, b)[0, 1]) if len(a) > 2 else None,
-                           "footprint_mean_pct": float(a.mean()), "mujoco_mean_pct": float(b.mean())}
+                           "footprint_mean_pct": float(a.mean()),
+                           "mujoco_mean_pct": float(b.mean())}
     print("| object | method | footprint coverage % | MuJoCo coverage % | difference pp |")
     print("|---|---|---|---|---|")
     for obj, method, a, b in rows:
         print(f"| {obj} | {method} | {a:.1f} | {b:.1f} | {a - b:+.1f} |")
-    print("\n| method | objects | footprint mean % | MuJoCo mean % | mean diff pp | mean abs diff pp "
-          "| max abs diff pp | correlation |")
+    print("\n| method | objects | footprint mean % | MuJoCo mean % | mean diff pp "
+          "| mean abs diff pp | max abs diff pp | correlation |")
     print("|---|---|---|---|---|---|---|---|")
     for method, s in summary.items():
         corr = "-" if s["correlation"] is None else f"{s['correlation']:.2f}"
         print(f"| {method} | {s['objects']} | {s['footprint_mean_pct']:.1f} | "
-              f"{s['mujoco_mean_pct']:.1f} | {s['mean_diff_pp']:+.1f} | {s['mean_abs_diff_pp']:.1f} "
-              f"| {s['max_abs_diff_pp']:.1f} | {corr} |")
+              f"{s['mujoco_mean_pct']:.1f} | {s['mean_diff_pp']:+.1f} | "
+              f"{s['mean_abs_diff_pp']:.1f} | {s['max_abs_diff_pp']:.1f} | {corr} |")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump({"cells": [dict(zip(("object", "method", "footprint_pct", "mujoco_pct"), r))

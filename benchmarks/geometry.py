@@ -64,7 +64,8 @@ def main(argv: list[str] | None = None) -> int:
         cfg = compose_config([f"object={name}", f"uv={boundary}",
                               f"uv.resolution={args.resolution}"])
         g = build_geometry(cfg.object, cfg.uv, args.data_dir or cfg.data_dir, use_cache=False)
-        rows.append({k: g.info.get(k) for k, _ in COLUMNS} | {"build_seconds": g.info["build_seconds"]})
+        rows.append({k: g.info.get(k) for k, _ in COLUMNS}
+                    | {"build_seconds": g.info["build_seconds"]})
     table = markdown(rows, COLUMNS) + "\n\n" + compact_markdown(rows)
     print(table)
     print(f"\n{len(rows)} maps in {time.perf_counter() - t0:.1f} s, "

@@ -13,8 +13,17 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from cpp_rl.errors import CppRLError
-from cpp_rl.export import (CSV_COLUMNS, end_effector_path, heading_from_path, path_length,
-                           read_path_csv, s_dgamma, seated_normals, tool_frames, write_path_csv)
+from cpp_rl.export import (
+    CSV_COLUMNS,
+    end_effector_path,
+    heading_from_path,
+    path_length,
+    read_path_csv,
+    s_dgamma,
+    seated_normals,
+    tool_frames,
+    write_path_csv,
+)
 from tests.conftest import geometry
 
 ATOL = 1e-12

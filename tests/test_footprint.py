@@ -29,7 +29,8 @@ def random_poses(n: int, seed: int = 0, lim: float = 0.9) -> torch.Tensor:
                            dtype=torch.float32)
 
 
-@pytest.mark.parametrize("params", [FootprintParams(), FootprintParams(curl=0.0, sag=0.0)])
+@pytest.mark.parametrize("params", [FootprintParams(),
+                                    FootprintParams(curl=0.0, sag=0.0, free_curl=0.0)])
 def test_still_sponge_on_the_plate_covers_the_rectangle(params):
     fc = backend("plate", params=params)
     assert isinstance(fc, ContactBackend) and fc.resolution == 128
@@ -38,10 +39,12 @@ def test_still_sponge_on_the_plate_covers_the_rectangle(params):
     k = torch.zeros(2, dtype=torch.long)
     got = fc.touched(k, torch.tensor([[0.0, 0.0, 0.0], [0.0, 0.0, np.pi / 2]])).numpy()
     # heading 0 moves along +x: tool y = +x, the long edge (tool x) lies along world y; on the
-    # flat plate the bottom's curl lifts the ends off beyond sqrt((press + band_below) / curl)
+    # flat plate the bottom's curl lifts the ends off beyond sqrt((press + band_below) / curl),
+    # the curl of a press that does not back off being curl + free_curl
     long_, short = SIZE[0] / 2 + p.margin_x, SIZE[1] / 2 + p.margin_y
-    if p.curl > 0:
-        long_ = min(long_, np.sqrt((p.press_depth + p.band_below) / p.curl))
+    curl = p.curl + p.free_curl
+    if curl > 0:
+        long_ = min(long_, np.sqrt((p.press_depth + p.band_below) / curl))
     np.testing.assert_array_equal(got[0], (np.abs(y) <= long_) & (np.abs(x) <= short))
     np.testing.assert_array_equal(got[1], (np.abs(x) <= long_) & (np.abs(y) <= short))
     np.testing.assert_array_equal(got[1], got[0].T)  # rotated by 90 degrees
@@ -176,8 +179,9 @@ def test_block_evaluation_equals_dense(names):
     full[env, block // nb, block % nb] = hit.view(-1, 8, 8)
     torch.testing.assert_close(full.permute(0, 1, 3, 2, 4).reshape(n, 128, 128), want)
     assert torch.equal(env, env.sort().values)
-    # the culling is tight: few evaluated blocks hold no touched pixel
-    assert hit.any(dim=1).float().mean() > 0.6
+    # the culling is tight: most evaluated blocks hold a touched pixel (the bottom's curl on
+    # flat objects narrows the patch inside the rectangle that the culling bounds)
+    assert hit.any(dim=1).float().mean() > 0.5
     # skipped blocks are left out, the others are unchanged
     skip = torch.zeros(n, nb * nb, dtype=torch.bool)
     skip[env[::2], block[::2]] = True
@@ -245,3 +249,15 @@ def test_seated_tool_frames_match_the_simulation():
     kk = torch.zeros(8, dtype=torch.long)
     torch.testing.assert_close(backend("plate", normal_radius=0.04).touched(kk, flat),
                                backend("plate").touched(kk, flat))
+
+
+def test_free_curl_fades_with_the_back_off():
+    """curl_at: curl + free_curl without back-off, linear down to curl at free_curl_span."""
+    p = FootprintParams(curl=-1.0, free_curl=6.0, free_curl_span=0.005)
+    assert p.curl_at(0.0) == pytest.approx(5.0)
+    assert p.curl_at(0.0025) == pytest.approx(2.0)
+    assert p.curl_at(0.02) == pytest.approx(-1.0)
+    torch.testing.assert_close(p.curl_at(torch.tensor([0.0, 0.001, 0.01], dtype=torch.float64)),
+                               torch.tensor([5.0, 3.8, -1.0], dtype=torch.float64))
+    with pytest.raises(CppRLError, match="free_curl_span"):
+        FootprintParams(free_curl_span=0.0)

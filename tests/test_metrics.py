@@ -9,8 +9,16 @@ import pytest
 
 from cpp_rl.errors import CppRLError
 from cpp_rl.geometry.raster import UVRaster
-from cpp_rl.metrics import (coverage_efficiency, coverage_ratio, cumulative_length, length_to,
-                            path_length, path_metrics, s_dgamma, yaw)
+from cpp_rl.metrics import (
+    coverage_efficiency,
+    coverage_ratio,
+    cumulative_length,
+    length_to,
+    path_length,
+    path_metrics,
+    s_dgamma,
+    yaw,
+)
 from tests.conftest import geometry
 
 SQUARE = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 0]], float)

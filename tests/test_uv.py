@@ -6,8 +6,12 @@ import numpy as np
 import pytest
 
 from cpp_rl.config import known_objects
-from cpp_rl.geometry.uv import (chordal_parameter, disk_boundary, square_boundary,
-                                snapped_square_boundary)
+from cpp_rl.geometry.uv import (
+    chordal_parameter,
+    disk_boundary,
+    snapped_square_boundary,
+    square_boundary,
+)
 from tests.conftest import geometry, needs_sponge
 
 SPONGE = [f"bowl{i}" for i in range(1, 11)]

@@ -97,6 +97,14 @@ class FootprintParams:
         :meth:`FootprintContact.from_config` (what the environments use) takes it, the press
         depth and the seated tool from the contact config; the other defaults were fitted with
         them (the limit costs about 2x contact speed).
+    free_curl : float
+        Extra curl (1/m) of the free ends where the press does not back off, fading out
+        linearly as the back-off grows to ``free_curl_span`` (m): the curl at a pose is
+        ``curl + free_curl * max(0, 1 - retreat / free_curl_span)``. The MuJoCo sponge's ends
+        lift off a flat surface (its outer vertex columns do not touch a plate), while under a
+        limited press the highest point, often an end on a wall, carries the press.
+    free_curl_span : float
+        Metres, > 0.
     """
 
     margin_x: float = 0.005
@@ -108,6 +116,8 @@ class FootprintParams:
     sag: float = 0.0
     curl: float = -1.0
     max_compression: float = 0.0
+    free_curl: float = 5.0
+    free_curl_span: float = 0.005
 
     def __post_init__(self) -> None:
         values = self.as_dict()
@@ -118,6 +128,15 @@ class FootprintParams:
                              f"{self.band_above} + {self.band_below}")
         if not -1.0 <= self.min_cos <= 1.0:
             raise CppRLError(f"FootprintParams: min_cos must be in [-1, 1], got {self.min_cos}")
+        if self.free_curl_span <= 0:
+            raise CppRLError(f"FootprintParams: free_curl_span must be > 0 metres, got "
+                             f"{self.free_curl_span}")
+
+    def curl_at(self, retreat: torch.Tensor | float = 0.0) -> torch.Tensor | float:
+        """The bottom's curl (1/m) at a pose whose press backs off by ``retreat`` (m)."""
+        fade = 1.0 - retreat / self.free_curl_span
+        fade = fade.clamp(0.0, 1.0) if torch.is_tensor(fade) else min(max(fade, 0.0), 1.0)
+        return self.curl + self.free_curl * fade
 
     def as_dict(self) -> dict[str, float]:
         return {k: float(v) for k, v in asdict(self).items()}
@@ -133,7 +152,8 @@ def reach(sponge_size: Sequence[float], params: FootprintParams) -> float:
     """Largest 3D distance (m) from the contact point to a pixel the model can mark touched."""
     hx, hy = half_extent(sponge_size, params)
     hx += abs(params.sag)
-    lift = params.curl * hx * hx  # the bottom's bend at the rectangle's ends
+    curls = (params.curl, params.curl + params.free_curl)  # its extremes over the back-off
+    lift = max(curls, key=abs) * hx * hx  # the bottom's bend at the rectangle's ends
     # The press limit raises the bottom by at most the rise under the sponge (bounded here by
     # its long edge: steeper rises fold any sponge).
     back = float(sponge_size[0]) if params.max_compression > 0 else 0.0
@@ -204,7 +224,7 @@ def footprint_mask(q: torch.Tensor, valid: torch.Tensor, half: tuple[float, floa
     """
     x = q[..., 0] - params.sag * down_x
     height = (params.press_depth - retreat - q[..., 2]
-              - params.curl * x * x)  # above the pressed bottom
+              - params.curl_at(retreat) * x * x)  # above the pressed bottom
     return ((x.abs() <= half[0]) & (q[..., 1].abs() <= half[1])
             & (height <= params.band_above) & (height >= -params.band_below)
             & (q[..., 3] >= params.min_cos) & (q[..., 3] <= 1.0 + _COS_SLACK) & valid)
@@ -360,8 +380,8 @@ class FootprintContact:
         if min(self.half) <= 0:
             raise CppRLError(f"FootprintParams margins leave an empty rectangle (half sides "
                              f"{self.half} m); use margins above minus half the sponge's sides")
-        self._curl_k = params.curl * self.half[0] ** 2 / (0.5 * (params.band_above
-                                                                 + params.band_below))
+        # the curl in the normalised coordinates: z' = z + curl x'^2 is q_2 += c q_0^2
+        self._curl_scale = self.half[0] ** 2 / (0.5 * (params.band_above + params.band_below))
         pos = np.stack([r.position for r in rasters]).reshape(-1, 3)
         nrm = np.stack([r.normal for r in rasters]).reshape(-1, 3)
         valid = np.stack([r.valid for r in rasters]).ravel()
@@ -579,14 +599,27 @@ class FootprintContact:
         return A.float(), b.float()
 
     # ------------------------------------------------------------------ evaluation
-    def _curl(self, q: torch.Tensor) -> torch.Tensor:
+    def _curl_coeffs(self, retreat: torch.Tensor | None, n: int) -> torch.Tensor | None:
+        """Per pose (n,) float32 the curl in normalised units, ``curl hx^2 / z_half`` (the curl
+        depends on the press's back-off, :meth:`FootprintParams.curl_at`); None if 0."""
+        curl = self.params.curl_at(0.0 if retreat is None else retreat.float())
+        if not torch.is_tensor(curl):
+            if curl == 0:
+                return None
+            curl = torch.full((n,), curl, dtype=torch.float32, device=self.device)
+        return (curl * self._curl_scale).float()
+
+    @staticmethod
+    def _curl(q: torch.Tensor, ck: torch.Tensor | None) -> torch.Tensor:
         """Add the bottom's curl to the normalised z row of ``q`` (n, 4, m), in place: with
-        ``q0 = x' / hx``, ``z' = z + curl x'^2`` becomes ``q2 += curl hx^2 / z_half * q0^2``."""
-        if self._curl_k:
-            q[:, 2].addcmul_(q[:, 0], q[:, 0], value=self._curl_k)
+        ``q0 = x' / hx``, ``z' = z + curl x'^2`` becomes ``q2 += ck * q0^2``, ``ck`` (n,) the
+        poses' :meth:`_curl_coeffs`."""
+        if ck is not None:
+            q[:, 2].addcmul_(q[:, 0], q[:, 0] * ck.unsqueeze(1))
         return q
 
-    def _dense(self, k: torch.Tensor, A: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    def _dense(self, k: torch.Tensor, A: torch.Tensor, b: torch.Tensor,
+               ck: torch.Tensor | None) -> torch.Tensor:
         """Every pixel of each pose's object, one GEMM per object and chunk. (N, R*R) bool."""
         N, M, c = len(k), self.resolution ** 2, self.chunk
         out = torch.empty(N, M, dtype=torch.bool, device=self.device)
@@ -594,19 +627,21 @@ class FootprintContact:
         for obj in objects:
             sel = None if self.num_objects == 1 else torch.nonzero(k == obj).squeeze(1)
             Ao, bo = (A, b) if sel is None else (A[sel], b[sel])
+            co = ck if sel is None or ck is None else ck[sel]
             Ao, bo = Ao.reshape(-1, 6), bo.reshape(-1, 1)
             n = len(Ao) // 4
             res = out if sel is None else torch.empty(n, M, dtype=torch.bool, device=self.device)
             for i in range(0, n, c):
                 q = torch.addmm(bo[4 * i:4 * (i + c)], Ao[4 * i:4 * (i + c)], self._featT[obj],
                                 beta=-1).view(-1, 4, M)
-                torch.le(self._curl(q).abs_().amax(dim=1), 1.0, out=res[i:i + c])
+                cc = None if co is None else co[i:i + c]
+                torch.le(self._curl(q, cc).abs_().amax(dim=1), 1.0, out=res[i:i + c])
             if sel is not None:
                 out[sel] = res
         return out
 
     def _window(self, k: torch.Tensor, p: torch.Tensor, A: torch.Tensor, b: torch.Tensor,
-                W: int) -> torch.Tensor:
+                W: int, ck: torch.Tensor | None) -> torch.Tensor:
         """Only a W x W pixel window around each pose. (N, R*R) bool."""
         N, R, c = len(k), self.resolution, self.chunk
         half = W // 2
@@ -620,12 +655,13 @@ class FootprintContact:
         for i in range(0, N, c):
             f = self._feat[flat[i:i + c]]  # (c, W*W, 6)
             q = torch.baddbmm(b[i:i + c], A[i:i + c], f.transpose(1, 2), beta=-1)
-            torch.le(self._curl(q).abs_().amax(dim=1), 1.0, out=hit[i:i + c])
+            cc = None if ck is None else ck[i:i + c]
+            torch.le(self._curl(q, cc).abs_().amax(dim=1), 1.0, out=hit[i:i + c])
         out = torch.zeros(N, R * R, dtype=torch.bool, device=self.device)
         return out.scatter_(1, local, hit)
 
     def _candidates(self, k: torch.Tensor, A: torch.Tensor, b: torch.Tensor,
-                    skip: torch.Tensor | None) -> torch.Tensor:
+                    skip: torch.Tensor | None, ck: torch.Tensor | None) -> torch.Tensor:
         """(N, NB) bool: the blocks of each pose's object that may hold a touched pixel.
 
         With ``c`` a block's centre and ``r`` its radius, every valid pixel p of the block has
@@ -641,12 +677,12 @@ class FootprintContact:
         lim = 1.0 + _BLOCK_SLACK
         a0 = q[:, 0].abs()
         ok = (a0 - d[:, 0] <= lim) & (q[:, 1].abs() - d[:, 1] <= lim)
-        if self._curl_k:
+        if ck is not None:
             m0 = (a0 - d[:, 0]).clamp_min(0.0).square()  # smallest q_0^2 in the block
             big = (a0 + d[:, 0]).square()  # largest q_0^2
-            lo_c, hi_c = (m0, big) if self._curl_k > 0 else (big, m0)
-            lo = q[:, 2] - d[:, 2] + self._curl_k * lo_c
-            hi = q[:, 2] + d[:, 2] + self._curl_k * hi_c
+            up, down = ck.clamp_min(0.0).unsqueeze(1), ck.clamp_max(0.0).unsqueeze(1)
+            lo = q[:, 2] - d[:, 2] + up * m0 + down * big
+            hi = q[:, 2] + d[:, 2] + up * big + down * m0
         else:
             lo, hi = q[:, 2] - d[:, 2], q[:, 2] + d[:, 2]
         ok &= (lo <= lim) & (hi >= -lim)
@@ -656,7 +692,8 @@ class FootprintContact:
         return ok
 
     def _eval_blocks(self, k: torch.Tensor, A: torch.Tensor, b: torch.Tensor,
-                     env: torch.Tensor, block: torch.Tensor) -> torch.Tensor:
+                     env: torch.Tensor, block: torch.Tensor, ck: torch.Tensor | None
+                     ) -> torch.Tensor:
         """(P, 64) bool: the touched pixels of blocks ``block`` (P,) for poses ``env`` (P,),
         pixel ``8 * r + c`` of a block being its row r, column c."""
         P, B2, c = len(env), BLOCK * BLOCK, 512
@@ -667,7 +704,8 @@ class FootprintContact:
             e = env[i:i + c]
             f = self._featB.index_select(0, flat[i:i + c])  # (c, 6, 64)
             q = torch.baddbmm(b.index_select(0, e), A.index_select(0, e), f, beta=-1)
-            torch.le(self._curl(q).abs_().amax(dim=1), 1.0, out=hit[i:i + c])
+            cc = None if ck is None else ck.index_select(0, e)
+            torch.le(self._curl(q, cc).abs_().amax(dim=1), 1.0, out=hit[i:i + c])
         return hit
 
     def touched_blocks(self, object_index: torch.Tensor, poses: torch.Tensor,
@@ -699,9 +737,11 @@ class FootprintContact:
         with _threads(self.threads), torch.no_grad():
             k, p = self._check(object_index, poses)
             s, T = self._frames(k, p)
-            A, b = self._operators(s, T, self._retreat(k, p, s, T))
-            env, block = torch.nonzero(self._candidates(k, A, b, skip), as_tuple=True)
-            return env, block, self._eval_blocks(k, A, b, env, block)
+            retreat = self._retreat(k, p, s, T)
+            A, b = self._operators(s, T, retreat)
+            ck = self._curl_coeffs(retreat, len(k))
+            env, block = torch.nonzero(self._candidates(k, A, b, skip, ck), as_tuple=True)
+            return env, block, self._eval_blocks(k, A, b, env, block, ck)
 
     def _scatter_blocks(self, n: int, env: torch.Tensor, block: torch.Tensor,
                         hit: torch.Tensor) -> torch.Tensor:
@@ -732,16 +772,18 @@ class FootprintContact:
             if N == 0:
                 return torch.zeros(0, R, R, dtype=torch.bool, device=self.device)
             s, T = self._frames(k, p)
-            A, b = self._operators(s, T, self._retreat(k, p, s, T))
+            retreat = self._retreat(k, p, s, T)
+            A, b = self._operators(s, T, retreat)
+            ck = self._curl_coeffs(retreat, N)
             if self.has_blocks and self.mode in ("auto", "block"):
-                env, block = torch.nonzero(self._candidates(k, A, b, None), as_tuple=True)
+                env, block = torch.nonzero(self._candidates(k, A, b, None, ck), as_tuple=True)
                 if self.mode == "block" or BLOCK_COST * len(env) * BLOCK ** 2 < N * R * R:
-                    hit = self._eval_blocks(k, A, b, env, block)
+                    hit = self._eval_blocks(k, A, b, env, block, ck)
                     return self._scatter_blocks(N, env, block, hit).view(N, R, R)
             W = int(self.windows.max() if self.num_objects == 1 else self.windows[k.cpu()].max())
             use_window = (self.mode == "window"
                           or (self.mode == "auto" and WINDOW_COST * W * W < R * R))
-            out = self._window(k, p, A, b, W) if use_window else self._dense(k, A, b)
+            out = self._window(k, p, A, b, W, ck) if use_window else self._dense(k, A, b, ck)
             return out.view(N, R, R)
 
     # ------------------------------------------------------------------ reference, calibration

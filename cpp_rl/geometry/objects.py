@@ -19,8 +19,14 @@ import numpy as np
 from cpp_rl import data
 from cpp_rl.config import ObjectConfig, UVConfig, known_objects, to_container
 from cpp_rl.errors import ConfigError, ROIError
-from cpp_rl.geometry.mesh import (Mesh, check_finite, clean_mesh, load_mesh, region_of_interest,
-                                  up_axis_rotation)
+from cpp_rl.geometry.mesh import (
+    Mesh,
+    check_finite,
+    clean_mesh,
+    load_mesh,
+    region_of_interest,
+    up_axis_rotation,
+)
 from cpp_rl.geometry.procedural import build_procedural
 from cpp_rl.geometry.raster import UVRaster
 from cpp_rl.geometry.uv import UVMap, harmonic_map
