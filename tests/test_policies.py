@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from cpp_rl.contact.footprint import FootprintContact, FootprintParams
 from cpp_rl.errors import ConfigError
 from cpp_rl.evaluate import evaluate
 from cpp_rl.metrics import path_length, s_dgamma, yaw
@@ -65,7 +66,10 @@ def test_spiral_covers_the_disk_with_the_expected_length():
     assert cfg.uv.boundary.value == "disk"  # conf/policy/spiral.yaml selects the disk map
     g = geometry("disk_plate", "disk")
     policy = make_policy(cfg)
-    ep = evaluate(policy, g, cfg)
+    # A sponge that touches its whole rectangle (no curl: the calibrated model's ends lift off
+    # a flat plate, as MuJoCo's do), so the coverage checks the planner's lane spacing alone.
+    flat = FootprintContact.from_config(cfg, [g], FootprintParams(curl=0.0, free_curl=0.0))
+    ep = evaluate(policy, g, cfg, backend=flat)
     lay = policy.layout(PolicyContext(g, cfg))
     s_uv = 0.0945 / 0.1  # the 10 cm disk maps to the unit disk: 0.1 m per UV unit
     assert lay["interval_uv"] == pytest.approx(s_uv, rel=1e-3)

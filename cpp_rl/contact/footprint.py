@@ -245,11 +245,17 @@ def _pixel_seated_normals(raster: UVRaster, uvmap: UVMap, radius: float) -> np.n
     (R, R, 3); invalid pixels keep their point normal."""
     from cpp_rl.export import seated_normals
 
-    out = np.array(raster.normal, np.float64, copy=True)
-    if raster.valid.any():
-        out[raster.valid] = seated_normals(uvmap, pixel_centers(raster.resolution)[raster.valid],
-                                           radius)
-    return out
+    # A few seconds on a dense mesh (hundreds of faces within 4 cm of each pixel): memoised on
+    # the map's own cache of derived data, so every backend over the same object shares it.
+    key = ("seat_pixels", raster.resolution, float(radius),
+           hashlib.sha1(np.asarray(raster.valid).tobytes()).hexdigest())
+    if key not in uvmap._trees:
+        out = np.array(raster.normal, np.float64, copy=True)
+        if raster.valid.any():
+            out[raster.valid] = seated_normals(
+                uvmap, pixel_centers(raster.resolution)[raster.valid], radius)
+        uvmap._trees[key] = out
+    return uvmap._trees[key]
 
 
 _WINDOWS: dict[tuple, int] = {}
