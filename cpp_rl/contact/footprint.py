@@ -8,17 +8,23 @@ the long edge, y along the motion, z into the surface, origin at the contact poi
   with ``x' = x - sag * g_x``, where ``g_x`` is the component of gravity's direction (world -z)
   along the tool's x (the MuJoCo sponge, held along the middle of its long edge, sags
   downhill);
-- lies near the pressed bottom: the bottom sits ``press_depth`` into the surface at the centre
-  and curls up towards the free ends by ``curl * x'^2``; the pixel's height above it,
-  ``press_depth - z - curl * x'^2``, is in ``[-band_below, band_above]`` (a concave surface rises
-  into the compressed, bending sponge and is touched; on a flat one the curled ends are not; a
-  wall far above the sponge, or a surface falling away below it, is not);
+- lies near the pressed bottom: the bottom sits ``press_depth - retreat`` into the surface at
+  the centre and curls up towards the free ends by ``c * x'^2``; the pixel's height above it,
+  ``press_depth - retreat - z - c * x'^2``, is in ``[-band_below, band_above]`` (a concave
+  surface rises into the compressed, bending sponge and is touched; on a flat one the curled
+  ends are not; a wall far above the sponge, or a surface falling away below it, is not).
+  ``retreat`` is the simulation's press-limit back-off (:func:`press_retreat`, 0 without a
+  limit) and the curl ``c = curl + free_curl * max(0, 1 - retreat / free_curl_span)``
+  (:meth:`FootprintParams.curl_at`: the free ends lift unless the press backs off);
 - faces the sponge: ``n_pixel . n_tool >= min_cos``;
 - is valid (in the UV domain).
 
 The pose quantities are sampled on the raster itself: S and the normal bilinearly between pixel
 centres (the normal renormalised), the Jacobian dS/d(u, v) at the nearest pixel; the heading's
 3D direction is ``J (cos h, sin h)`` projected onto the tangent plane, as in ``tool_frames``.
+With ``normal_radius`` > 0 the tool is seated as in the simulation: z is minus the mean normal
+within that radius (sampled at the pixel centres and interpolated the same way) and y the
+heading direction projected onto the seated plane.
 
 Each pose becomes a (4, 6) matrix ``A`` and offset ``b`` acting on the per-pixel features
 ``f = [S_pixel, n_pixel]`` so that, with ``q = A f - b`` and the curl added to the height row
