@@ -1,11 +1,11 @@
 """TorchRL transforms: egocentric multi-scale maps (coverage, border, frontier)."""
 
 from cpp_rl.transforms.maps import (
-                                    EgocentricMaps,
-                                    dilate,
-                                    egocentric_maps,
-                                    frontier,
-                                    total_variation,
+    EgocentricMaps,
+    dilate,
+    egocentric_maps,
+    frontier,
+    total_variation,
 )
 
 __all__ = ["EgocentricMaps", "dilate", "egocentric_maps", "frontier", "total_variation"]
