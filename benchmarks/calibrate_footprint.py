@@ -24,7 +24,8 @@
    ``raster.area``; the pixel-count IoU too), area ratio (footprint touched area / MuJoCo
    touched area) mean and std, per-object mean IoU; the simulation's own repeatability
    (``mujoco_perturbation_iou``: the IoU between the patches of a pose and of the same pose
-   moved about 1 mm and 1 degree, ``--perturb-poses`` per object); and the model's speed
+   moved about 1 mm and 1 degree, ``--perturb-poses`` per object); where the held-out misses lie
+   (by height above the model's pressed bottom); and the model's speed
    (``contact_steps_per_s``: poses per second of ``touched`` at N = 1, 16, 64, 256 on the
    procedural bowl, R = 128, one thread).
 """
@@ -282,6 +283,31 @@ def score_params(f: dict, size, params: FootprintParams) -> dict[str, np.ndarray
     return {k: v.numpy().astype(np.float64) for k, v in scores(pred, f["ref"], f["areas"]).items()}
 
 
+HEIGHT_BINS_MM = (-1000, -10, -5, -2, 0, 2, 5, 10, 25, 1000)
+
+
+def misses_by_height(f: dict, size, params: FootprintParams, sel: torch.Tensor) -> list[dict]:
+    """Where the model and MuJoCo disagree, on the poses ``sel``: the missed (MuJoCo touched,
+    model not) and extra (model touched, MuJoCo not) area per pose (cm²) of the pixels inside
+    the model's rectangle, by their height above the model's pressed bottom (mm; negative:
+    below it), in :data:`HEIGHT_BINS_MM`."""
+    q, retreat = f["q"][sel], f["retreat"][sel]
+    ref, area, valid = f["ref"][sel], f["areas"][sel], f["valid"][sel]
+    pred = footprint_mask(q, valid, half_extent(size, params), params, f["down_x"][sel], retreat)
+    x = q[..., 0] - params.sag * f["down_x"][sel]
+    hx, hy = half_extent(size, params)
+    rect = (x.abs() <= hx) & (q[..., 1].abs() <= hy) & valid
+    height = 1e3 * (params.press_depth - retreat - q[..., 2] - params.curl_at(retreat) * x * x)
+    n, out = max(int(sel.sum()), 1), []
+    for lo, hi in zip(HEIGHT_BINS_MM[:-1], HEIGHT_BINS_MM[1:]):
+        b = rect & (height >= lo) & (height < hi)
+        out.append({"height_mm": [lo, hi],
+                    "missed_cm2": float((area * (ref & ~pred & b)).sum()) * 1e4 / n,
+                    "extra_cm2": float((area * (pred & ~ref & b)).sum()) * 1e4 / n,
+                    "both_cm2": float((area * (pred & ref & b)).sum()) * 1e4 / n})
+    return out
+
+
 def summary(s: dict[str, np.ndarray], sel: np.ndarray) -> dict:
     iou, ratio = s["iou"][sel], s["ratio"][sel]
     return {"n_poses": int(len(iou)), "mean_iou": float(iou.mean()),
@@ -432,6 +458,7 @@ def main(argv: list[str] | None = None) -> int:
             result["check"][name] = {**summary(sc, mine), "dropped": len(d["dropped"]),
                                      "fit_half": summary(sc, mine & c_fit),
                                      "held_out": summary(sc, mine & ~c_fit)}
+    result["held_out_misses_by_height"] = misses_by_height(f, size, params, held_sel)
     result["mujoco_perturbation_iou"] = float(np.mean(perturbed)) if perturbed else None
     result["mujoco_perturbation_poses"] = len(perturbed)
     result["contact_steps_per_s"] = speed(params)
@@ -465,6 +492,13 @@ def main(argv: list[str] | None = None) -> int:
           f"area ratio {result['default_params_area_ratio_mean']:.3f}")
     print("contact_steps_per_s (poses/s, bowl_procedural, R=128, 1 thread): "
           + ", ".join(f"N={n}: {v:.0f}" for n, v in result["contact_steps_per_s"].items()))
+    print("\nheld-out disagreement inside the rectangle by height above the model's bottom "
+          "(cm² a pose):\n| height mm | missed (MuJoCo only) | extra (model only) | both |\n"
+          "|---|---|---|---|")
+    for r in result["held_out_misses_by_height"]:
+        lo, hi = r["height_mm"]
+        label = f"< {hi}" if lo <= -1000 else f">= {lo}" if hi >= 1000 else f"{lo} .. {hi}"
+        print(f"| {label} | {r['missed_cm2']:.2f} | {r['extra_cm2']:.2f} | {r['both_cm2']:.2f} |")
     if perturbed:
         print(f"MuJoCo against itself, {len(perturbed)} poses moved ~1 mm / 1 degree: mean IoU "
               f"{result['mujoco_perturbation_iou']:.3f} (the ceiling of any model's IoU)")
