@@ -126,7 +126,7 @@ class SpongeConfig:
     pinned_depth: float = 0.0  # fraction of the height held below the top (0: the top layer only)
     contact_timeconst: float = 0.005  # s, MuJoCo solref time constant of the sponge's contacts
     touch_margin: float = 0.002  # contacts this close (m) count as touching, without force
-    dof: str = "quadratic"  # flexcomp dof: full (every vertex), quadratic or trilinear (interpolated)
+    dof: str = "quadratic"  # flexcomp dof: full (every vertex), quadratic, trilinear (interpolated)
     name: str = "default"
 
     def __post_init__(self) -> None:
@@ -187,6 +187,9 @@ class ContactConfig:
         from cpp_rl.errors import ConfigError
 
         # No upper bound on press_depth: an absurd press is the stability guard's to report.
+        if not self.normal_radius >= 0:
+            raise ConfigError(f"contact.normal_radius must be >= 0 metres (0 seats the tool on "
+                              f"the point normal), got {self.normal_radius}")
         if not self.max_compression >= 0:
             raise ConfigError(f"contact.max_compression must be >= 0 metres (0 turns the press "
                               f"limit off), got {self.max_compression}")

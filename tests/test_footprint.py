@@ -261,3 +261,10 @@ def test_free_curl_fades_with_the_back_off():
                                torch.tensor([5.0, 3.8, -1.0], dtype=torch.float64))
     with pytest.raises(CppRLError, match="free_curl_span"):
         FootprintParams(free_curl_span=0.0)
+
+
+def test_negative_normal_radius_is_a_config_error():
+    from cpp_rl.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="contact.normal_radius"):
+        compose_cfg("contact.normal_radius=-0.01")
