@@ -158,14 +158,28 @@ def reach(sponge_size: Sequence[float], params: FootprintParams) -> float:
     """Largest 3D distance (m) from the contact point to a pixel the model can mark touched."""
     hx, hy = half_extent(sponge_size, params)
     hx += abs(params.sag)
-    curls = (params.curl, params.curl + params.free_curl)  # its extremes over the back-off
-    lift = max(curls, key=abs) * hx * hx  # the bottom's bend at the rectangle's ends
     # The press limit raises the bottom by at most the rise under the sponge (bounded here by
     # its long edge: steeper rises fold any sponge).
     back = float(sponge_size[0]) if params.max_compression > 0 else 0.0
-    z_max = max(abs(params.press_depth - back - params.band_above + min(-lift, 0.0)),
-                abs(params.press_depth + params.band_below + max(-lift, 0.0)))
+    z_max = 0.0
+    for curl in (params.curl, params.curl + params.free_curl):  # the curl's extremes
+        lift = curl * hx * hx  # the bottom's bend at the rectangle's ends
+        z_max = max(z_max, abs(params.press_depth - back - params.band_above + min(-lift, 0.0)),
+                    abs(params.press_depth + params.band_below + max(-lift, 0.0)))
     return math.sqrt(max(hx, 0.0) ** 2 + max(hy, 0.0) ** 2 + z_max ** 2)
+
+
+def _retreat_ball(sponge_size: Sequence[float]) -> float:
+    """Radius (m) around S of the pixels the press limit looks at, as the task: the nominal
+    rectangle's half diagonal (+ 1 mm)."""
+    return math.hypot(0.5 * float(sponge_size[0]), 0.5 * float(sponge_size[1])) + 1e-3
+
+
+def _back_off(rise: torch.Tensor, params: FootprintParams) -> torch.Tensor:
+    """The press limit's back-off from the rise (m) of the highest point under the sponge:
+    that point pressed at most ``max_compression``, never backing off by more than the rise."""
+    return torch.minimum((rise + params.press_depth - params.max_compression).clamp_min(0.0),
+                         rise)
 
 
 def press_retreat(q: torch.Tensor, valid: torch.Tensor, sponge_size: Sequence[float],
@@ -195,14 +209,13 @@ def press_retreat(q: torch.Tensor, valid: torch.Tensor, sponge_size: Sequence[fl
     hx, hy = 0.5 * float(sponge_size[0]), 0.5 * float(sponge_size[1])
     # As the task: the pixels within the rectangle's half diagonal (3D) of S, inside it in xy
     # (a wall that stands over the rectangle farther away, e.g. across a bowl, is not under it).
-    ball = math.hypot(hx, hy) + 1e-3
+    ball = _retreat_ball(sponge_size)
     inside = ((q[..., 0].abs() <= hx) & (q[..., 1].abs() <= hy) & valid
               & (q[..., :3].square().sum(-1) <= ball * ball))
     height = torch.where(inside, -q[..., 2], torch.zeros((), dtype=q.dtype, device=q.device))
     rise = height.reshape(n, -1).amax(dim=1).clamp_min(0.0) if height.numel() else \
         torch.zeros(n, dtype=q.dtype, device=q.device)
-    return torch.minimum((rise + params.press_depth - params.max_compression).clamp_min(0.0),
-                         rise)
+    return _back_off(rise, params)
 
 
 def footprint_mask(q: torch.Tensor, valid: torch.Tensor, half: tuple[float, float],
@@ -417,7 +430,7 @@ class FootprintContact:
         radius = reach(self.sponge_size, params)
         self.windows = torch.tensor([safe_window(r, radius) for r in rasters], dtype=torch.long)
         self._retreat_windows = (torch.tensor(
-            [safe_window(r, float(np.hypot(*self.sponge_size[:2])) / 2) for r in rasters],
+            [safe_window(r, _retreat_ball(self.sponge_size)) for r in rasters],
             dtype=torch.long) if params.max_compression > 0 else None)
         self.has_blocks = R % BLOCK == 0
         if mode == "block" and not self.has_blocks:
@@ -558,7 +571,7 @@ class FootprintContact:
         in that ball."""
         N, nb2, c = len(k), self.blocks_per_side ** 2, 512
         hx, hy = 0.5 * self.sponge_size[0], 0.5 * self.sponge_size[1]
-        ball = math.hypot(hx, hy) + 1e-3
+        ball = _retreat_ball(self.sponge_size)
         s32, T32 = s.float(), T.float()
         centre = self._bcentre.expand(N, -1, -1) if self.num_objects == 1 else self._bcentre[k]
         radius = self._bradius[0] if self.num_objects == 1 else self._bradius[k]
@@ -582,9 +595,7 @@ class FootprintContact:
                       & (xyz.square().sum(1) <= ball * ball))
             height = torch.where(inside, -xyz[:, 2], 0.0).amax(dim=1)  # (c,)
             rise.scatter_reduce_(0, e, height, reduce="amax")
-        rise = rise.to(s.dtype)
-        pd, limit = self.params.press_depth, self.params.max_compression
-        return torch.minimum((rise + pd - limit).clamp_min(0.0), rise)
+        return _back_off(rise.to(s.dtype), self.params)
 
     def _operators(self, s: torch.Tensor, T: torch.Tensor, retreat: torch.Tensor | None = None
                    ) -> tuple[torch.Tensor, torch.Tensor]:
