@@ -6,7 +6,8 @@ Measures, in one process: env steps/s (N environments x steps / wall time) of th
 environment with full observations (egocentric maps, 4 scales of 32 x 32, factor 4, R = 128)
 at N = 1, 16, 64, 256; the footprint contact model alone (poses/s); the per-phase time of one
 batched step (contact model, environment step without maps, egocentric maps); and the MuJoCo
-backend's control steps/s on the same object (one env, a straight stroke). Prints the ratios.
+backend's control steps/s on the same object (one env, a straight stroke). Prints the ratios,
+and what the press limit costs the contact model (the same random poses with and without it).
 ``--compare`` (default N = 64) also times, in the same run, the plain full-raster
 implementations (dense footprint, full-raster coverage / TV updates, float-layer maps): the
 speed-up holds on a shared machine where absolute figures swing with the other load.
@@ -123,6 +124,23 @@ def main(argv: list[str] | None = None) -> int:
               f"{phases[n]['env_step_without_maps_ms']:.2f} (of which contact model "
               f"{phases[n]['contact_model_in_env_ms'] or float('nan'):.2f}) + maps "
               f"{phases[n]['maps_ms']:.2f} (+ transform overhead)", file=sys.stderr)
+    # what the press limit costs: the same model without it (contact.max_compression = 0),
+    # timed on the same random poses
+    unlimited = FootprintContact.from_config(compose_config([f"object={args.object}",
+                                                             "contact.max_compression=0"]),
+                                             [g], threads=args.threads)
+    rng = torch.Generator().manual_seed(0)
+    limit_cost = {}
+    for n in args.sizes:
+        k = torch.zeros(n, dtype=torch.long)
+        poses = torch.cat([torch.rand(n, 2, generator=rng) * 1.4 - 0.7,
+                           torch.rand(n, 1, generator=rng) * 6.28 - 3.14], 1)
+        t_lim = timed(lambda: backend.touched(k, poses), args.steps, args.repeats)
+        t_free = timed(lambda: unlimited.touched(k, poses), args.steps, args.repeats)
+        limit_cost[n] = {"with_limit_poses_per_s": n / t_lim,
+                         "without_limit_poses_per_s": n / t_free, "cost": t_lim / t_free}
+        print(f"N = {n:4d}: contact model on random poses {n / t_lim:9.0f} poses/s with the "
+              f"press limit, {n / t_free:9.0f} without ({t_lim / t_free:.2f}x)", file=sys.stderr)
     plain_rate, plain_phases = {}, {}
     dense = FootprintContact.from_config(cfg, [g], threads=args.threads, mode="dense")
     for n in args.compare:
@@ -150,7 +168,8 @@ def main(argv: list[str] | None = None) -> int:
               "mujoco_control_steps_per_s": mujoco_rate,
               "ratio_env64_to_mujoco": env_rate.get(64, float("nan")) / mujoco_rate,
               "phases_ms": phases, "plain_env_steps_per_s": plain_rate,
-              "plain_phases_ms": plain_phases, "load_average": os.getloadavg()[0]}
+              "plain_phases_ms": plain_phases, "press_limit_cost": limit_cost,
+              "load_average": os.getloadavg()[0]}
     print(f"MuJoCo backend: {mujoco_rate:.1f} control steps/s; N = 64 env / MuJoCo = "
           f"{result['ratio_env64_to_mujoco']:.0f}x (1-minute load average "
           f"{result['load_average']:.1f} on {os.cpu_count()} cores)")
