@@ -102,7 +102,7 @@ class FootprintParams:
         rectangle stands more than this above it, as the MuJoCo task presses.
         :meth:`FootprintContact.from_config` (what the environments use) takes it, the press
         depth and the seated tool from the contact config; the other defaults were fitted with
-        them (the limit costs about 2x contact speed).
+        them (the limit costs 1.4-1.8x in contact speed: benchmarks/throughput.py).
     free_curl : float
         Extra curl (1/m) of the free ends where the press does not back off, fading out
         linearly as the back-off grows to ``free_curl_span`` (m): the curl at a pose is
