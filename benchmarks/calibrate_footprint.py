@@ -114,6 +114,14 @@ def candidate_poses(name: str, seed: int, n: int) -> np.ndarray:
     return np.c_[-0.7 + 1.4 * x[:, :2], -np.pi + 2 * np.pi * x[:, 2]]
 
 
+def save_npz(file: Path, **arrays) -> None:
+    """Write ``file`` whole or not at all (a temporary file, then an atomic rename)."""
+    file.parent.mkdir(parents=True, exist_ok=True)
+    tmp = file.with_suffix(".tmp.npz")
+    np.savez_compressed(tmp, **arrays)
+    os.replace(tmp, file)
+
+
 PERTURB = np.array([0.01, 0.0, np.deg2rad(1.0)])  # about 1 mm and 1 degree on the bowls
 
 
@@ -137,8 +145,7 @@ def perturbation_iou(name: str, d: dict, count: int, cache: Path, bar: tqdm) -> 
             masks.append(still_press(env, pose)[0])
             bar.update(1)
         masks = np.stack(masks)
-        cache.mkdir(parents=True, exist_ok=True)
-        np.savez_compressed(file, masks=masks, poses=poses)
+        save_npz(file, masks=masks, poses=poses)
     area = d["geometry"].raster.area
     return [float((area * (a & b)).sum() / max((area * (a | b)).sum(), 1e-12))
             for a, b in zip(d["masks"][:count], masks)]
@@ -178,13 +185,9 @@ def collect(name: str, quota: int, seed: int, cache: Path, bar: tqdm) -> dict:
             kept.append(i)
         i += 1
     if sim_s:
-        cache.mkdir(parents=True, exist_ok=True)
         idx = sorted(done)
-        tmp = file.with_suffix(".tmp.npz")
-        np.savez_compressed(tmp, index=np.array(idx), failure=np.array([done[j][0] for j in idx]),
-                            masks=np.stack([done[j][1] for j in idx]).reshape(-1, R, R),
-                            poses=cand[idx])
-        os.replace(tmp, file)
+        save_npz(file, index=np.array(idx), failure=np.array([done[j][0] for j in idx]),
+                 masks=np.stack([done[j][1] for j in idx]).reshape(-1, R, R), poses=cand[idx])
     dropped = [(cand[j].tolist(), done[j][0]) for j in range(i) if done[j][0]]
     return dict(geometry=geometry, poses=cand[kept], masks=np.stack([done[j][1] for j in kept]),
                 dropped=dropped, sim_s=sim_s)
