@@ -12,6 +12,7 @@ from torchrl.envs import Compose, EnvBase, ParallelEnv, SerialEnv, TransformedEn
 from torchrl.envs.transforms import RenameTransform
 from torchrl.envs.utils import check_env_specs
 
+from cpp_rl import kernels
 from cpp_rl.transforms import EgocentricMaps, egocentric_maps, frontier, total_variation
 from cpp_rl.transforms import maps as maps_module
 from cpp_rl.transforms.maps import tv_counts, tv_from_counts
@@ -71,10 +72,14 @@ def test_frontier_invariants():
 # ---------------------------------------------------------------- egocentric maps
 
 
-@pytest.fixture(params=["plain", "fast"])
+@pytest.fixture(params=["plain", "fast", "kernel"])
 def path(request, monkeypatch):
-    """Run a test on the plain and on the fast implementation of the maps."""
+    """Run a test on the plain, the torch fast and the numba kernel implementation of the
+    maps."""
+    if request.param == "kernel" and not kernels.ENABLED:
+        pytest.skip("numba kernels disabled")
     monkeypatch.setattr(maps_module, "FAST_MIN_PIXELS", 0 if request.param == "fast" else 1 << 60)
+    monkeypatch.setattr(maps_module, "_KERNEL", request.param == "kernel")
     return request.param
 
 
@@ -311,14 +316,19 @@ def test_tv_counts_and_from_counts():
     torch.testing.assert_close(total_variation(x), total_variation(x.float()))
 
 
+@pytest.mark.parametrize("impl", ["fast", "kernel"])
 @pytest.mark.parametrize(("r", "kwargs"), [(128, {}), (64, {"n_scales": 3, "size": 16}),
                                            (256, {"size": 32}), (64, {"n_scales": 2})])
-def test_fast_maps_equal_the_reference(r, kwargs, monkeypatch):
+def test_fast_maps_equal_the_reference(r, kwargs, impl, monkeypatch):
     """The fast path (crop, packed bits, sub-windows) gives the plain implementation's maps:
-    bit for bit on the pooled scales, to float32 rounding on the raster-resolution one."""
+    bit for bit on the pooled scales, to float32 rounding on the raster-resolution one; the
+    numba kernel to float32 rounding on every scale."""
     from cpp_rl.transforms.maps import _level_k, _maps_reference
 
+    if impl == "kernel" and not kernels.ENABLED:
+        pytest.skip("numba kernels disabled")
     monkeypatch.setattr(maps_module, "FAST_MIN_PIXELS", 0)
+    monkeypatch.setattr(maps_module, "_KERNEL", impl == "kernel")
     g = torch.Generator().manual_seed(r)
     n = 12
     cov = torch.rand(n, r, r, generator=g) < 0.1
@@ -335,7 +345,7 @@ def test_fast_maps_equal_the_reference(r, kwargs, monkeypatch):
                            size * 2.0 / r).clamp_(0.0, 1.0)
     for scale in range(s):
         a, b = got[:, 3 * scale:3 * scale + 3], want[:, 3 * scale:3 * scale + 3]
-        if _level_k(size * 2.0 / r, factor, size, r, scale) == 1:
+        if impl == "kernel" or _level_k(size * 2.0 / r, factor, size, r, scale) == 1:
             torch.testing.assert_close(a, b, rtol=0, atol=1e-5)
         else:
             assert torch.equal(a, b), scale

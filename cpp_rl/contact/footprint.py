@@ -58,6 +58,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
+from cpp_rl import kernels
 from cpp_rl.errors import CppRLError
 from cpp_rl.geometry.raster import UVRaster, pixel_centers
 from cpp_rl.geometry.uv import UVMap
@@ -401,6 +402,7 @@ class FootprintContact:
         self.params = params
         self.device = torch.device(device)
         self.threads, self.mode, self.chunk = threads, mode, max(1, int(chunk))
+        self.kernel = kernels.ENABLED  # the fused numba press-limit search (cpp_rl.kernels)
         self.half = half_extent(self.sponge_size, params)
         if min(self.half) <= 0:
             raise CppRLError(f"FootprintParams margins leave an empty rectangle (half sides "
@@ -572,6 +574,10 @@ class FootprintContact:
         N, nb2, c = len(k), self.blocks_per_side ** 2, 512
         hx, hy = 0.5 * self.sponge_size[0], 0.5 * self.sponge_size[1]
         ball = _retreat_ball(self.sponge_size)
+        if self.kernel and kernels.available(s):  # the same search, fused (float64 pixels)
+            rise = kernels.press_rise(s, T, k, self._bcentre, self._bradius, self._bvalid,
+                                      self._featB, hx, hy, ball)
+            return _back_off(rise.to(s.dtype), self.params)
         s32, T32 = s.float(), T.float()
         centre = self._bcentre.expand(N, -1, -1) if self.num_objects == 1 else self._bcentre[k]
         radius = self._bradius[0] if self.num_objects == 1 else self._bradius[k]

@@ -28,10 +28,13 @@ from tensordict.utils import NestedKey
 from torchrl.data import Bounded, Composite
 from torchrl.envs.transforms import Transform
 
+from cpp_rl import kernels
+
 __all__ = ["LAYERS", "EgocentricMaps", "dilate", "egocentric_maps", "frontier", "total_variation"]
 
 LAYERS = ("coverage", "border", "frontier")  # layer k of every scale: channel 3 * s + k
 _FAST_PATH = True  # False: always the plain implementation (benchmarks compare the two)
+_KERNEL = kernels.ENABLED  # the fused numba kernel (cpp_rl.kernels) where it applies
 FAST_MIN_PIXELS = 8 * 128 * 128  # below (n R^2 raster pixels), the plain implementation is faster
 
 
@@ -142,11 +145,12 @@ def egocentric_maps(coverage: torch.Tensor, valid: torch.Tensor, uv: torch.Tenso
     nearest to the output pixel (at least 1), so a value is the covered (valid, frontier)
     fraction of an area about one output pixel wide. Outside ``[-1, 1]^2`` every layer is 0.
 
-    Two implementations give these maps: the plain one (float layers over the whole raster,
-    average pooling, ``grid_sample``) and, for bool rasters with R a multiple of 64 and batches
-    of at least ``FAST_MIN_PIXELS`` raster pixels, a fast one (:func:`_maps_fast`) equal to it
-    bit for bit on the pooled scales and to float32 rounding of the sample coordinates (a few
-    1e-6) on the raster-resolution ones.
+    Three implementations give these maps: the plain one (float layers over the whole raster,
+    average pooling, ``grid_sample``); for bool rasters with R a multiple of 64 on the CPU, the
+    fused numba kernel (:func:`cpp_rl.kernels.egocentric_maps`, equal to the plain one to
+    float32 rounding, a few 1e-6); elsewhere, for batches of at least ``FAST_MIN_PIXELS`` raster
+    pixels, a torch one (:func:`_maps_fast`) equal to it bit for bit on the pooled scales and to
+    float32 rounding of the sample coordinates on the raster-resolution ones.
 
     Args:
         coverage: (..., R, R) bool (or float in [0, 1]): covered pixels (holes pre-covered).
@@ -181,10 +185,12 @@ def egocentric_maps(coverage: torch.Tensor, valid: torch.Tensor, uv: torch.Tenso
     val = valid.reshape(n, r, r).bool()
     uv, heading = uv.reshape(n, 2).float(), heading.reshape(n, 1).float()
     ks = [_level_k(base_extent, factor, size, r, s) for s in range(n_scales)]
-    fast = (_FAST_PATH and cov.dtype == torch.bool and r % 64 == 0 and _PACKING_OK
-            and n * r * r >= FAST_MIN_PIXELS
-            and all(k == 1 or (k % 4 == 0 and r % k == 0) for k in ks))
-    if fast:
+    packed = (_FAST_PATH and cov.dtype == torch.bool and _PACKING_OK
+              and kernels.maps_supported(r, ks))
+    if packed and _KERNEL and kernels.available(cov, val, uv, heading):
+        pxs = [base_extent * factor**s / size for s in range(n_scales)]
+        out = kernels.egocentric_maps(cov, val, uv, heading, out, pxs, ks, size)
+    elif packed and n * r * r >= FAST_MIN_PIXELS:
         out = _maps_fast(cov, val, uv, heading, out, n_scales, factor, size, base_extent)
     else:
         out = _maps_reference(cov, val, uv, heading, out, n_scales, factor, size,

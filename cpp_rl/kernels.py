@@ -1,0 +1,294 @@
+"""Fused CPU kernels (numba) for the two hot loops of a batched coverage step.
+
+Why hand-written: a step of N = 64 environments touches a few thousand raster pixels per env and
+samples ~2,000 map pixels per env; torch expresses either as dozens of small batched ops whose
+fixed cost (dispatch, intermediates, gathers) dominates on 2 cores (profiled: ~15 ms of a
+~16 ms step). One compiled loop per environment, parallel over environments (``prange``), does
+the same arithmetic without intermediates. No library offers these two loops.
+
+- :func:`egocentric_maps` fuses :func:`cpp_rl.transforms.maps.egocentric_maps` (bit-packed
+  frontier, 4 x 4 block counts, bilinear sampling with zero padding, grid_sample's
+  ``align_corners=False`` convention);
+- :func:`press_rise` fuses the footprint model's press-limit search (block culling and the
+  highest pixel under the sponge, :meth:`cpp_rl.contact.footprint.FootprintContact._retreat`).
+
+The torch implementations stay the reference (and the path for other devices); the tests check
+that these kernels give the same results. Set ``CPP_RL_NUMBA=0`` to switch the kernels off.
+Compiled code is cached on disk (numba's ``cache=True``), so only the first run compiles.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+import torch
+
+try:  # numba is a dependency; the torch paths remain usable without it (e.g. on a GPU)
+    import numba
+    from numba import njit, prange
+except ImportError:  # pragma: no cover - exercised only without numba
+    numba = None
+
+ENABLED = numba is not None and os.environ.get("CPP_RL_NUMBA", "1") != "0"
+
+__all__ = ["ENABLED", "available", "egocentric_maps", "maps_supported", "press_rise"]
+
+
+def available(*tensors: torch.Tensor) -> bool:
+    """Whether the kernels can run on these tensors (numba present and enabled, CPU)."""
+    return ENABLED and all(t.device.type == "cpu" for t in tensors)
+
+
+def _threads() -> None:
+    """Run numba's parallel loops on as many threads as torch uses (the caller's setting)."""
+    numba.set_num_threads(max(1, min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS)))
+
+
+if numba is not None:
+    _U = np.uint64
+    _PACK = _U(0x0102040810204080)  # (bytes 0/1) * _PACK >> 56: byte j's bit lands on bit j
+    _M55, _M33 = _U(0x5555555555555555), _U(0x3333333333333333)
+    _M0F, _FF = _U(0x0F0F0F0F0F0F0F0F), _U(0xFF)
+
+    @njit(cache=True, inline="always", error_model="numpy")
+    def _pack_row(src, dst):
+        """Bytes 0/1 ``src`` (R / 8,) uint64 -> bits ``dst`` (R / 64,) uint64 (pixel 64 m + p
+        is bit p of word m; little-endian bytes)."""
+        for w in range(dst.shape[0]):
+            bits = _U(0)
+            for m in range(8):
+                bits |= ((src[8 * w + m] * _PACK) >> _U(56)) << _U(8 * m)
+            dst[w] = bits
+
+    @njit(cache=True, inline="always", error_model="numpy")
+    def _count4(x, out, r4):
+        """Set bits of the 4 x 4 pixel blocks of rows ``4 r4 .. 4 r4 + 3`` of packed rows ``x``
+        (R, W) uint64 into ``out[r4, :]`` (R / 4 columns): SWAR nibble counts, even and odd
+        nibbles in separate bytes so that the sum over 4 rows (<= 16) fits a byte."""
+        for w in range(x.shape[1]):
+            even, odd = _U(0), _U(0)
+            for a in range(4):
+                y = x[4 * r4 + a, w]
+                y = y - ((y >> _U(1)) & _M55)
+                y = (y & _M33) + ((y >> _U(2)) & _M33)
+                even += y & _M0F
+                odd += (y >> _U(4)) & _M0F
+            for j in range(8):
+                out[r4, 16 * w + 2 * j] = (even >> _U(8 * j)) & _FF
+                out[r4, 16 * w + 2 * j + 1] = (odd >> _U(8 * j)) & _FF
+
+    @njit(cache=True, inline="always", error_model="numpy")
+    def _bit(x, i, j):
+        return np.float32((x[i, j >> 6] >> _U(j & 63)) & _U(1))
+
+    @njit(cache=True, parallel=True, error_model="numpy")
+    def _maps_kernel(cov8, val8, uv, heading, out, pxs, ks, offs, size, bits, counts, lev,
+):
+        n, r = cov8.shape[0], cov8.shape[1]
+        nw = r // 64
+        for e in prange(n):
+            c, v, f = bits[e, 0], bits[e, 1], bits[e, 2]
+            for i in range(r):
+                _pack_row(cov8[e, i], c[i])
+                _pack_row(val8[e, i], v[i])
+            # frontier = dilate_3x3(coverage) & valid & ~coverage, on 64 pixels a word
+            for i in range(r):
+                for w in range(nw):
+                    d = c[i, w]
+                    if i > 0:
+                        d |= c[i - 1, w]
+                    if i < r - 1:
+                        d |= c[i + 1, w]
+                    f[i, w] = d  # vertical dilation first, in place of the frontier
+            for i in range(r):
+                prev = _U(0)
+                for w in range(nw):
+                    d = f[i, w]
+                    h = d | (d << _U(1)) | (d >> _U(1)) | (prev >> _U(63))
+                    if w < nw - 1:
+                        h |= f[i, w + 1] << _U(63)
+                    prev = d
+                    f[i, w] = h
+            for i in range(r):
+                for w in range(nw):
+                    f[i, w] &= v[i, w] & ~c[i, w]
+            if counts.shape[-1] > 0:  # 4 x 4 block counts of the three layers
+                for layer in range(3):
+                    for r4 in range(r // 4):
+                        _count4(bits[e, layer], counts[e, layer], r4)
+                for s in range(ks.shape[0]):  # pooled levels: block means, padded (m + 3)^2 x 3
+                    k = ks[s]
+                    if k == 1:
+                        continue
+                    m, g = r // k, k // 4
+                    inv = np.float32(1.0) / np.float32(k * k)
+                    for y in range(m):
+                        for x in range(m):
+                            for layer in range(3):
+                                t = 0
+                                for p in range(y * g, y * g + g):
+                                    for q in range(x * g, x * g + g):
+                                        t += counts[e, layer, p, q]
+                                lev[e, offs[s] + ((y + 1) * (m + 3) + x + 1) * 3 + layer] = \
+                                    np.float32(t) * inv
+            cs, sn = np.float32(math.cos(heading[e])), np.float32(math.sin(heading[e]))
+            for s in range(ks.shape[0]):
+                _sample(out[e], 3 * s, ks[s], pxs[s], r // ks[s], size, cs, sn, uv[e, 0],
+                        uv[e, 1], c, v, f, lev[e], offs[s])
+
+    @njit(cache=True, inline="always", error_model="numpy")
+    def _tap(x, i, j, m):
+        """Pixel (i, j) of packed rows ``x`` as float32, 0 outside the m x m raster."""
+        if i < 0 or j < 0 or i >= m or j >= m:
+            return np.float32(0.0)
+        return np.float32((x[i, j >> 6] >> _U(j & 63)) & _U(1))
+
+    @njit(cache=True, inline="always", error_model="numpy")
+    def _sample(out, ch, k, px, m, size, cs, sn, u0, v0, c, v, f, lev, off):
+        """One scale (channels ch .. ch + 2) of one env's maps: bilinear samples with zero
+        padding (grid_sample's pixel coordinate ``((g + 1) m - 1) / 2``) of the packed layers
+        (k = 1) or of the padded pooled level ``lev[off:]`` ((m + 3)^2 x 3, entry (i + 1,
+        j + 1) = level pixel (i, j), zeros around)."""
+        one, zero = np.float32(1.0), np.float32(0.0)
+        half, hm, top = np.float32(0.5 * size), np.float32(0.5 * m), np.float32(m)
+        stride = (m + 3) * 3
+        for a in range(size):
+            ta = np.float32(a) + np.float32(0.5) - half  # forward offset
+            for b in range(size):
+                tb = np.float32(b) + np.float32(0.5) - half  # right offset
+                u = (ta * cs + tb * sn) * px + u0
+                w_ = (ta * sn - tb * cs) * px + v0
+                ix = (u + one) * hm - np.float32(0.5)
+                iy = (w_ + one) * hm - np.float32(0.5)
+                if not (ix > -one and iy > -one and ix < top and iy < top):
+                    out[ch, a, b] = out[ch + 1, a, b] = out[ch + 2, a, b] = zero
+                    continue
+                x0, y0 = int(ix + one) - 1, int(iy + one) - 1  # floor (ix, iy > -1)
+                fx, fy = ix - np.float32(x0), iy - np.float32(y0)
+                w00, w01 = (one - fx) * (one - fy), fx * (one - fy)
+                w10, w11 = (one - fx) * fy, fx * fy
+                if k == 1:
+                    acc0 = (w00 * _tap(c, y0, x0, m) + w01 * _tap(c, y0, x0 + 1, m)
+                            + w10 * _tap(c, y0 + 1, x0, m) + w11 * _tap(c, y0 + 1, x0 + 1, m))
+                    acc1 = (w00 * _tap(v, y0, x0, m) + w01 * _tap(v, y0, x0 + 1, m)
+                            + w10 * _tap(v, y0 + 1, x0, m) + w11 * _tap(v, y0 + 1, x0 + 1, m))
+                    acc2 = (w00 * _tap(f, y0, x0, m) + w01 * _tap(f, y0, x0 + 1, m)
+                            + w10 * _tap(f, y0 + 1, x0, m) + w11 * _tap(f, y0 + 1, x0 + 1, m))
+                else:
+                    i00 = off + (y0 + 1) * stride + (x0 + 1) * 3
+                    i10 = i00 + stride
+                    acc0 = (w00 * lev[i00] + w01 * lev[i00 + 3] + w10 * lev[i10]
+                            + w11 * lev[i10 + 3])
+                    acc1 = (w00 * lev[i00 + 1] + w01 * lev[i00 + 4] + w10 * lev[i10 + 1]
+                            + w11 * lev[i10 + 4])
+                    acc2 = (w00 * lev[i00 + 2] + w01 * lev[i00 + 5] + w10 * lev[i10 + 2]
+                            + w11 * lev[i10 + 5])
+                out[ch, a, b] = min(max(acc0, zero), one)
+                out[ch + 1, a, b] = min(max(acc1, zero), one)
+                out[ch + 2, a, b] = min(max(acc2, zero), one)
+
+
+if numba is not None:
+    @njit(cache=True, parallel=True, error_model="numpy")
+    def _rise_kernel(s, T, obj, centre, radius, bvalid, feat, hx, hy, ball, rise):
+        n, nb = s.shape[0], centre.shape[2]
+        b2 = ball * ball
+        for e in prange(n):
+            k = obj[e]
+            top = 0.0
+            for blk in range(nb):
+                if not bvalid[k, blk]:
+                    continue
+                q = np.empty(3)
+                for a in range(3):  # the block centre in the tool frame
+                    q[a] = ((centre[k, 0, blk] - s[e, 0]) * T[e, 0, a]
+                            + (centre[k, 1, blk] - s[e, 1]) * T[e, 1, a]
+                            + (centre[k, 2, blk] - s[e, 2]) * T[e, 2, a])
+                slack = radius[k, blk] + 1e-4
+                if (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] > (ball + slack) ** 2
+                        or abs(q[0]) > hx + slack or abs(q[1]) > hy + slack):
+                    continue
+                f = feat[k * nb + blk]
+                for p in range(f.shape[1]):
+                    dx, dy, dz = f[0, p] - s[e, 0], f[1, p] - s[e, 1], f[2, p] - s[e, 2]
+                    x = dx * T[e, 0, 0] + dy * T[e, 1, 0] + dz * T[e, 2, 0]
+                    y = dx * T[e, 0, 1] + dy * T[e, 1, 1] + dz * T[e, 2, 1]
+                    z = dx * T[e, 0, 2] + dy * T[e, 1, 2] + dz * T[e, 2, 2]
+                    if abs(x) <= hx and abs(y) <= hy and x * x + y * y + z * z <= b2:
+                        top = max(top, -z)
+            rise[e] = top
+
+
+def press_rise(s: torch.Tensor, T: torch.Tensor, obj: torch.Tensor, centre: torch.Tensor,
+               radius: torch.Tensor, bvalid: torch.Tensor, feat: torch.Tensor, hx: float,
+               hy: float, ball: float) -> torch.Tensor:
+    """The rise (N,) float64, >= 0, of the highest pixel under the sponge's nominal rectangle
+    (half sides hx, hy) and within ``ball`` of the contact point, per pose (the press limit's
+    input, :func:`cpp_rl.contact.footprint.press_retreat`), over the 8 x 8 blocks whose
+    bounding sphere can reach it.
+
+    Args:
+        s: (N, 3) float64 contact points; T: (N, 3, 3) float64 tool frames (columns x, y, z).
+        obj: (N,) long object of each pose.
+        centre: (K, 3, NB) float32 block centres; radius, bvalid: (K, NB) block radii, blocks
+            holding a valid pixel; feat: (K * NB, 6, 64) float32 block features (positions in
+            rows 0-2, far away for invalid pixels).
+    """
+    _threads()
+    n = len(s)
+    rise = np.zeros(n, np.float64)
+    _rise_kernel(s.contiguous().numpy(), T.contiguous().numpy(), obj.contiguous().numpy(),
+                 centre.numpy(), radius.numpy(), bvalid.numpy(), feat.numpy(), float(hx),
+                 float(hy), float(ball), rise)
+    return torch.from_numpy(rise)
+
+
+_SCRATCH: dict[tuple, tuple] = {}
+
+
+def _scratch(n: int, r: int, levels: int, pooled: bool) -> tuple:
+    """Work arrays of the maps kernel, kept between calls: the padded borders of the levels
+    are written once (zeros) and never again."""
+    key = (n, r, levels, pooled)
+    if key not in _SCRATCH:
+        if len(_SCRATCH) > 8:
+            _SCRATCH.clear()
+        counts = np.zeros((n, 3, r // 4, r // 4) if pooled else (n, 3, 0, 0), np.int32)
+        _SCRATCH[key] = (np.zeros((n, 3, r, r // 64), np.uint64), counts,
+                         np.zeros((n, levels), np.float32))
+    return _SCRATCH[key]
+
+
+def maps_supported(r: int, ks: list[int]) -> bool:
+    """Whether :func:`egocentric_maps` handles rasters of side ``r`` with pooled levels of
+    ``ks`` raster pixels (R a multiple of 64; each k 1 or a multiple of 4 dividing R)."""
+    return r % 64 == 0 and all(k == 1 or (k % 4 == 0 and r % k == 0) for k in ks)
+
+
+def egocentric_maps(cov: torch.Tensor, val: torch.Tensor, uv: torch.Tensor,
+                    heading: torch.Tensor, out: torch.Tensor, pxs: list[float], ks: list[int],
+                    size: int) -> torch.Tensor:
+    """The egocentric maps (:func:`cpp_rl.transforms.maps.egocentric_maps`) in one fused loop.
+
+    Args:
+        cov, val: (n, R, R) bool rasters (coverage, valid domain), R a multiple of 64.
+        uv: (n, 2) float32; heading: (n, 1) float32.
+        out: (n, 3 S, size, size) float32, written in full.
+        pxs: per scale the output pixel's side in UV units; ks: per scale raster pixels per
+            pooled pixel (:func:`maps_supported`).
+        size: output side.
+    """
+    n, r = cov.shape[0], cov.shape[-1]
+    _threads()
+    cov8 = cov.contiguous().view(torch.uint8).view(torch.int64).numpy().view(np.uint64)
+    val8 = val.contiguous().view(torch.uint8).view(torch.int64).numpy().view(np.uint64)
+    pooled = any(k > 1 for k in ks)
+    sizes = [0 if k == 1 else 3 * (r // k + 3) ** 2 for k in ks]
+    offs = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+    bits, counts, lev = _scratch(n, r, int(sum(sizes)), pooled)
+    _maps_kernel(cov8, val8, uv.contiguous().numpy(), heading.reshape(n).contiguous().numpy(),
+                 out.numpy(), np.asarray(pxs, np.float32), np.asarray(ks, np.int64), offs,
+                 int(size), bits, counts, lev)
+    return out
