@@ -3,14 +3,21 @@
 Why hand-written: a step of N = 64 environments touches a few thousand raster pixels per env and
 samples ~2,000 map pixels per env; torch expresses either as dozens of small batched ops whose
 fixed cost (dispatch, intermediates, gathers) dominates on 2 cores (profiled: ~15 ms of a
-~16 ms step). One compiled loop per environment, parallel over environments (``prange``), does
-the same arithmetic without intermediates. No library offers these two loops.
+~16 ms step). One compiled loop over the environments does the same arithmetic without
+intermediates. No library offers these loops.
+
+The loops are serial on purpose: numba's parallel loops need a threading layer, and the one
+that pip's numba has (GNU OpenMP) aborts a process that forks after using it (TorchRL's
+``ParallelEnv`` forks); the other one (workqueue) is not thread-safe. Scale out with
+``ParallelEnv`` / more processes instead.
 
 - :func:`egocentric_maps` fuses :func:`cpp_rl.transforms.maps.egocentric_maps` (bit-packed
   frontier, 4 x 4 block counts, bilinear sampling with zero padding, grid_sample's
   ``align_corners=False`` convention);
 - :func:`press_rise` fuses the footprint model's press-limit search (block culling and the
-  highest pixel under the sponge, :meth:`cpp_rl.contact.footprint.FootprintContact._retreat`).
+  highest pixel under the sponge, :meth:`cpp_rl.contact.footprint.FootprintContact._retreat`);
+- :func:`touched_blocks` fuses its block culling and block evaluation
+  (:meth:`cpp_rl.contact.footprint.FootprintContact.touched_blocks`).
 
 The torch implementations stay the reference (and the path for other devices); the tests check
 that these kernels give the same results. Set ``CPP_RL_NUMBA=0`` to switch the kernels off.
@@ -27,23 +34,19 @@ import torch
 
 try:  # numba is a dependency; the torch paths remain usable without it (e.g. on a GPU)
     import numba
-    from numba import njit, prange
+    from numba import njit
 except ImportError:  # pragma: no cover - exercised only without numba
     numba = None
 
 ENABLED = numba is not None and os.environ.get("CPP_RL_NUMBA", "1") != "0"
 
-__all__ = ["ENABLED", "available", "egocentric_maps", "maps_supported", "press_rise"]
+__all__ = ["ENABLED", "available", "egocentric_maps", "maps_supported", "press_rise",
+           "touched_blocks"]
 
 
 def available(*tensors: torch.Tensor) -> bool:
     """Whether the kernels can run on these tensors (numba present and enabled, CPU)."""
     return ENABLED and all(t.device.type == "cpu" for t in tensors)
-
-
-def _threads() -> None:
-    """Run numba's parallel loops on as many threads as torch uses (the caller's setting)."""
-    numba.set_num_threads(max(1, min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS)))
 
 
 if numba is not None:
@@ -83,12 +86,12 @@ if numba is not None:
     def _bit(x, i, j):
         return np.float32((x[i, j >> 6] >> _U(j & 63)) & _U(1))
 
-    @njit(cache=True, parallel=True, error_model="numpy")
+    @njit(cache=True, error_model="numpy")
     def _maps_kernel(cov8, val8, uv, heading, out, pxs, ks, offs, size, bits, counts, lev,
 ):
         n, r = cov8.shape[0], cov8.shape[1]
         nw = r // 64
-        for e in prange(n):
+        for e in range(n):
             c, v, f = bits[e, 0], bits[e, 1], bits[e, 2]
             for i in range(r):
                 _pack_row(cov8[e, i], c[i])
@@ -191,11 +194,11 @@ if numba is not None:
 
 
 if numba is not None:
-    @njit(cache=True, parallel=True, error_model="numpy")
+    @njit(cache=True, error_model="numpy")
     def _rise_kernel(s, T, obj, centre, radius, bvalid, feat, hx, hy, ball, rise):
         n, nb = s.shape[0], centre.shape[2]
         b2 = ball * ball
-        for e in prange(n):
+        for e in range(n):
             k = obj[e]
             top = 0.0
             for blk in range(nb):
@@ -236,13 +239,112 @@ def press_rise(s: torch.Tensor, T: torch.Tensor, obj: torch.Tensor, centre: torc
             holding a valid pixel; feat: (K * NB, 6, 64) float32 block features (positions in
             rows 0-2, far away for invalid pixels).
     """
-    _threads()
     n = len(s)
     rise = np.zeros(n, np.float64)
     _rise_kernel(s.contiguous().numpy(), T.contiguous().numpy(), obj.contiguous().numpy(),
                  centre.numpy(), radius.numpy(), bvalid.numpy(), feat.numpy(), float(hx),
                  float(hy), float(ball), rise)
     return torch.from_numpy(rise)
+
+
+if numba is not None:
+    @njit(cache=True, error_model="numpy")
+    def _blocks_kernel(A, b, ck, obj, centre, radius, bvalid, feat, skip, lim, count, cand,
+                       hits):
+        n, nb = A.shape[0], centre.shape[2]
+        for e in range(n):
+            k = obj[e]
+            sc = np.empty(3)
+            for i in range(3):
+                sc[i] = math.sqrt(A[e, i, 0] ** 2 + A[e, i, 1] ** 2 + A[e, i, 2] ** 2)
+            c = ck[e]
+            up, down = max(c, 0.0), min(c, 0.0)
+            m = 0
+            for blk in range(nb):
+                if not bvalid[k, blk] or skip[e, blk]:
+                    continue
+                q = np.empty(3)
+                for i in range(3):
+                    q[i] = (A[e, i, 0] * centre[k, 0, blk] + A[e, i, 1] * centre[k, 1, blk]
+                            + A[e, i, 2] * centre[k, 2, blk] - b[e, i, 0])
+                rb = radius[k, blk]
+                a0 = abs(q[0])
+                if a0 - rb * sc[0] > lim or abs(q[1]) - rb * sc[1] > lim:
+                    continue
+                m0 = max(a0 - rb * sc[0], 0.0) ** 2  # the block's smallest and largest q0^2
+                big = (a0 + rb * sc[0]) ** 2
+                lo = q[2] - rb * sc[2] + up * m0 + down * big
+                hi = q[2] + rb * sc[2] + up * big + down * m0
+                if lo > lim or hi < -lim:
+                    continue
+                f = feat[k * nb + blk]
+                for p in range(64):
+                    x = (A[e, 0, 0] * f[0, p] + A[e, 0, 1] * f[1, p] + A[e, 0, 2] * f[2, p]
+                         - b[e, 0, 0])
+                    y = (A[e, 1, 0] * f[0, p] + A[e, 1, 1] * f[1, p] + A[e, 1, 2] * f[2, p]
+                         - b[e, 1, 0])
+                    z = (A[e, 2, 0] * f[0, p] + A[e, 2, 1] * f[1, p] + A[e, 2, 2] * f[2, p]
+                         - b[e, 2, 0]) + c * x * x
+                    w = (A[e, 3, 3] * f[3, p] + A[e, 3, 4] * f[4, p] + A[e, 3, 5] * f[5, p]
+                         - b[e, 3, 0])
+                    hits[e, m, p] = abs(x) <= 1.0 and abs(y) <= 1.0 and abs(z) <= 1.0 \
+                        and abs(w) <= 1.0
+                cand[e, m] = blk
+                m += 1
+            count[e] = m
+
+    @njit(cache=True, error_model="numpy")
+    def _compact(count, cand, hits, env, block, hit):
+        j = 0
+        for e in range(count.shape[0]):
+            for m in range(count[e]):
+                env[j], block[j] = e, cand[e, m]
+                hit[j] = hits[e, m]
+                j += 1
+
+
+def touched_blocks(A: torch.Tensor, b: torch.Tensor, ck: torch.Tensor | None, obj: torch.Tensor,
+                   centre: torch.Tensor, radius: torch.Tensor, bvalid: torch.Tensor,
+                   feat: torch.Tensor, skip: torch.Tensor | None, slack: float
+                   ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The footprint's block culling and block evaluation in one loop
+    (:meth:`cpp_rl.contact.footprint.FootprintContact.touched_blocks`: the same tests, the
+    pixels in float64 from the float32 operators).
+
+    Args:
+        A: (N, 4, 6), b: (N, 4, 1) float32 per-pose operators; ck: (N,) float32 normalised curl
+            or None; obj: (N,) long; centre (K, 3, NB), radius and bvalid (K, NB), feat
+            (K * NB, 6, 64): the blocks; skip: (N, NB) bool or None; slack: of the culling.
+
+    Returns:
+        env (P,), block (P,) long, in increasing order, and hit (P, 64) bool.
+    """
+    n, nb = A.shape[0], centre.shape[2]
+    count = np.zeros(n, np.int64)
+    cand = np.empty((n, nb), np.int64)
+    hits = _hits_scratch(n, nb)
+    skip_np = (np.zeros((n, nb), np.bool_) if skip is None
+               else skip.contiguous().numpy())
+    ck_np = np.zeros(n, np.float32) if ck is None else ck.contiguous().numpy()
+    _blocks_kernel(A.contiguous().numpy(), b.contiguous().numpy(), ck_np,
+                   obj.contiguous().numpy(), centre.numpy(), radius.numpy(), bvalid.numpy(),
+                   feat.numpy(), skip_np, 1.0 + slack, count, cand, hits)
+    total = int(count.sum())
+    env, block = np.empty(total, np.int64), np.empty(total, np.int64)
+    hit = np.empty((total, 64), np.bool_)
+    _compact(count, cand, hits, env, block, hit)
+    return torch.from_numpy(env), torch.from_numpy(block), torch.from_numpy(hit)
+
+
+_HITS: dict[tuple, np.ndarray] = {}
+
+
+def _hits_scratch(n: int, nb: int) -> np.ndarray:
+    if (n, nb) not in _HITS:
+        if len(_HITS) > 8:
+            _HITS.clear()
+        _HITS[(n, nb)] = np.empty((n, nb, 64), np.bool_)
+    return _HITS[(n, nb)]
 
 
 _SCRATCH: dict[tuple, tuple] = {}
@@ -281,7 +383,6 @@ def egocentric_maps(cov: torch.Tensor, val: torch.Tensor, uv: torch.Tensor,
         size: output side.
     """
     n, r = cov.shape[0], cov.shape[-1]
-    _threads()
     cov8 = cov.contiguous().view(torch.uint8).view(torch.int64).numpy().view(np.uint64)
     val8 = val.contiguous().view(torch.uint8).view(torch.int64).numpy().view(np.uint64)
     pooled = any(k > 1 for k in ks)

@@ -769,6 +769,9 @@ class FootprintContact:
             retreat = self._retreat(k, p, s, T)
             A, b = self._operators(s, T, retreat)
             ck = self._curl_coeffs(retreat, len(k))
+            if self.kernel and kernels.available(A):
+                return kernels.touched_blocks(A, b, ck, k, self._bcentre, self._bradius,
+                                              self._bvalid, self._featB, skip, _BLOCK_SLACK)
             env, block = torch.nonzero(self._candidates(k, A, b, skip, ck), as_tuple=True)
             return env, block, self._eval_blocks(k, A, b, env, block, ck)
 
