@@ -8,9 +8,10 @@ at N = 1, 16, 64, 256; the footprint contact model alone (poses/s); the per-phas
 batched step (contact model, environment step without maps, egocentric maps); and the MuJoCo
 backend's control steps/s on the same object (one env, a straight stroke). Prints the ratios,
 and what the press limit costs the contact model (the same random poses with and without it).
-``--compare`` (default N = 64) also times, in the same run, the plain full-raster
-implementations (dense footprint, full-raster coverage / TV updates, float-layer maps): the
-speed-up holds on a shared machine where absolute figures swing with the other load.
+``--compare`` (default N = 64) also times, in the same run, the torch implementations with the
+fused numba kernels off (:mod:`cpp_rl.kernels`; ``torch_env_steps_per_s``) and the plain
+full-raster ones (dense footprint, full-raster coverage / TV updates, float-layer maps): the
+speed-ups hold on a shared machine where absolute figures swing with the other load.
 
 Each figure is the median of ``--repeats`` timed blocks of ``--steps`` steps (the machine may be
 shared: the median of blocks resists bursts of other load better than one long block).
@@ -30,6 +31,7 @@ import torch
 from _common import compose_config
 from torchrl.envs import TransformedEnv
 
+from cpp_rl import kernels
 from cpp_rl.contact.footprint import FootprintContact
 from cpp_rl.envs.coverage import CoverageEnv
 from cpp_rl.geometry.objects import build_geometry
@@ -50,14 +52,17 @@ def timed(fn, steps: int, repeats: int) -> float:
 
 
 def measure(cfg, g, backend: FootprintContact, maps: dict, steps: int, repeats: int,
-            plain: bool = False) -> tuple[float, float, dict[str, float]]:
+            plain: bool = False, kernel: bool = kernels.ENABLED
+            ) -> tuple[float, float, dict[str, float]]:
     """Env steps/s with maps, contact-model poses/s and the phases (ms) of one batched step
     at ``cfg.env.num_envs`` envs. ``plain``: the full-raster implementations instead (dense
-    footprint, full-raster coverage and TV updates, float-layer maps), for comparison."""
+    footprint, full-raster coverage and TV updates, float-layer maps), for comparison;
+    ``kernel=False``: the torch implementations instead of the fused numba kernels."""
     n = cfg.env.num_envs
     base = CoverageEnv([g.raster], backend, cfg.env, cfg.reward)
     base._blocked = base._blocked and not plain
     maps_module._FAST_PATH = not plain
+    maps_module._KERNEL = backend.kernel = kernel and not plain and kernels.ENABLED
     env = TransformedEnv(base, EgocentricMaps(**maps))
     td = env.reset()
     action = torch.zeros(n, 1)
@@ -92,7 +97,8 @@ def measure(cfg, g, backend: FootprintContact, maps: dict, steps: int, repeats: 
     phases = {"step_ms": 1e3 * n / env_rate, "env_step_without_maps_ms": 1e3 * t_env,
               "maps_ms": 1e3 * t_maps, "contact_model_full_mask_ms": 1e3 * t_contact,
               "contact_model_in_env_ms": None if t_blocks is None else 1e3 * t_blocks}
-    maps_module._FAST_PATH = True
+    maps_module._FAST_PATH, maps_module._KERNEL = True, kernels.ENABLED
+    backend.kernel = kernels.ENABLED
     return env_rate, n / t_contact, phases
 
 
@@ -141,9 +147,17 @@ def main(argv: list[str] | None = None) -> int:
                          "without_limit_poses_per_s": n / t_free, "cost": t_lim / t_free}
         print(f"N = {n:4d}: contact model on random poses {n / t_lim:9.0f} poses/s with the "
               f"press limit, {n / t_free:9.0f} without ({t_lim / t_free:.2f}x)", file=sys.stderr)
-    plain_rate, plain_phases = {}, {}
+    plain_rate, plain_phases, torch_rate, torch_phases = {}, {}, {}, {}
     dense = FootprintContact.from_config(cfg, [g], threads=args.threads, mode="dense")
     for n in args.compare:
+        cfg.env.num_envs = n
+        if kernels.ENABLED:
+            torch_rate[n], _, torch_phases[n] = measure(cfg, g, backend, maps, args.steps,
+                                                        args.repeats, kernel=False)
+            print(f"N = {n:4d}, torch (numba kernels off): env {torch_rate[n]:9.0f} steps/s; "
+                  f"step {torch_phases[n]['step_ms']:.2f} ms = env "
+                  f"{torch_phases[n]['env_step_without_maps_ms']:.2f} + maps "
+                  f"{torch_phases[n]['maps_ms']:.2f}", file=sys.stderr)
         cfg.env.num_envs = n
         plain_rate[n], _, plain_phases[n] = measure(cfg, g, dense, maps, args.steps,
                                                     args.repeats, plain=True)
@@ -168,7 +182,9 @@ def main(argv: list[str] | None = None) -> int:
               "mujoco_control_steps_per_s": mujoco_rate,
               "ratio_env64_to_mujoco": env_rate.get(64, float("nan")) / mujoco_rate,
               "phases_ms": phases, "plain_env_steps_per_s": plain_rate,
-              "plain_phases_ms": plain_phases, "press_limit_cost": limit_cost,
+              "plain_phases_ms": plain_phases, "torch_env_steps_per_s": torch_rate,
+              "torch_phases_ms": torch_phases, "numba_kernels": kernels.ENABLED,
+              "press_limit_cost": limit_cost,
               "load_average": os.getloadavg()[0]}
     print(f"MuJoCo backend: {mujoco_rate:.1f} control steps/s; N = 64 env / MuJoCo = "
           f"{result['ratio_env64_to_mujoco']:.0f}x (1-minute load average "
