@@ -40,8 +40,8 @@ except ImportError:  # pragma: no cover - exercised only without numba
 
 ENABLED = numba is not None and os.environ.get("CPP_RL_NUMBA", "1") != "0"
 
-__all__ = ["ENABLED", "available", "egocentric_maps", "maps_supported", "press_rise",
-           "touched_blocks"]
+__all__ = ["ENABLED", "available", "egocentric_maps", "maps_supported", "operators",
+           "press_rise", "tool_frames", "touched_blocks"]
 
 
 def available(*tensors: torch.Tensor) -> bool:
@@ -198,9 +198,11 @@ if numba is not None:
     def _rise_kernel(s, T, obj, centre, radius, bvalid, feat, hx, hy, ball, rise):
         n, nb = s.shape[0], centre.shape[2]
         b2 = ball * ball
+        order = np.empty(nb, np.int64)
+        bound = np.empty(nb)
         for e in range(n):
             k = obj[e]
-            top = 0.0
+            m = 0
             for blk in range(nb):
                 if not bvalid[k, blk]:
                     continue
@@ -211,9 +213,18 @@ if numba is not None:
                             + (centre[k, 2, blk] - s[e, 2]) * T[e, 2, a])
                 slack = radius[k, blk] + 1e-4
                 if (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] > (ball + slack) ** 2
-                        or abs(q[0]) > hx + slack or abs(q[1]) > hy + slack):
+                        or abs(q[0]) > hx + slack or abs(q[1]) > hy + slack
+                        or slack - q[2] <= 0.0):
                     continue
-                f = feat[k * nb + blk]
+                order[m], bound[m] = blk, slack - q[2]  # no pixel of the block rises above
+                m += 1
+            # branch and bound: the blocks in decreasing bound, until none can beat the top
+            rank = np.argsort(-bound[:m])
+            top = 0.0
+            for t in range(m):
+                if bound[rank[t]] <= top:
+                    break
+                f = feat[k * nb + order[rank[t]]]
                 for p in range(f.shape[1]):
                     dx, dy, dz = f[0, p] - s[e, 0], f[1, p] - s[e, 1], f[2, p] - s[e, 2]
                     x = dx * T[e, 0, 0] + dy * T[e, 1, 0] + dz * T[e, 2, 0]
@@ -224,13 +235,105 @@ if numba is not None:
             rise[e] = top
 
 
+    @njit(cache=True, error_model="numpy")
+    def _frames_kernel(p, obj, r, pos, nrm, jac, seat, s_out, T_out):
+        for e in range(p.shape[0]):
+            base = obj[e] * r * r
+            uv0 = (min(max(p[e, 0], -1.0), 1.0) + 1.0) * (0.5 * r)
+            uv1 = (min(max(p[e, 1], -1.0), 1.0) + 1.0) * (0.5 * r)
+            lo0 = min(max(math.floor(uv0 - 0.5), 0.0), r - 2.0)
+            lo1 = min(max(math.floor(uv1 - 0.5), 0.0), r - 2.0)
+            fu = min(max(uv0 - 0.5 - lo0, 0.0), 1.0)
+            fv = min(max(uv1 - 0.5 - lo1, 0.0), 1.0)
+            c00 = base + int(lo1) * r + int(lo0)
+            idx = (c00, c00 + 1, c00 + r, c00 + r + 1)
+            w = ((1 - fu) * (1 - fv), fu * (1 - fv), (1 - fu) * fv, fu * fv)
+            sp, n, m = np.zeros(3), np.zeros(3), np.zeros(3)
+            for c in range(4):
+                for d in range(3):
+                    sp[d] += w[c] * pos[idx[c], d]
+                    n[d] += w[c] * nrm[idx[c], d]
+                    if seat.shape[0]:
+                        m[d] += w[c] * seat[idx[c], d]
+            n /= math.sqrt(n[0] ** 2 + n[1] ** 2 + n[2] ** 2)
+            near = base + int(min(max(math.floor(uv1), 0.0), r - 1.0)) * r + \
+                int(min(max(math.floor(uv0), 0.0), r - 1.0))
+            ch, sh = math.cos(p[e, 2]), math.sin(p[e, 2])
+            t = np.empty(3)
+            for d in range(3):
+                t[d] = jac[near, d, 0] * ch + jac[near, d, 1] * sh
+            tn = t[0] * n[0] + t[1] * n[1] + t[2] * n[2]
+            t -= tn * n
+            y = t / max(math.sqrt(t[0] ** 2 + t[1] ** 2 + t[2] ** 2), 1e-12)
+            if seat.shape[0]:  # the seated tool: y projected onto the seated plane
+                m /= max(math.sqrt(m[0] ** 2 + m[1] ** 2 + m[2] ** 2), 1e-12)
+                ym = y[0] * m[0] + y[1] * m[1] + y[2] * m[2]
+                ys = y - ym * m
+                norm = math.sqrt(ys[0] ** 2 + ys[1] ** 2 + ys[2] ** 2)
+                if norm > 1e-9:
+                    n, y = m, ys / max(norm, 1e-300)
+            z = -n
+            x = np.array([y[1] * z[2] - y[2] * z[1], y[2] * z[0] - y[0] * z[2],
+                          y[0] * z[1] - y[1] * z[0]])
+            for d in range(3):
+                s_out[e, d] = sp[d]
+                T_out[e, d, 0], T_out[e, d, 1], T_out[e, d, 2] = x[d], y[d], z[d]
+
+
+    @njit(cache=True, error_model="numpy")
+    def _operators_kernel(s, T, retreat, scale, sag, z_mid, c_mid, c_half, A, b):
+        for e in range(s.shape[0]):
+            for i in range(3):
+                for d in range(3):
+                    A[e, i, d] = T[e, d, i] * scale[i]
+                A[e, i, 3] = A[e, i, 4] = A[e, i, 5] = 0.0
+                A[e, 3, i] = 0.0
+                A[e, 3, 3 + i] = -T[e, i, 2] / c_half
+                b[e, i, 0] = (s[e, 0] * T[e, 0, i] + s[e, 1] * T[e, 1, i]
+                              + s[e, 2] * T[e, 2, i]) * scale[i]
+            b[e, 0, 0] += sag * -T[e, 2, 0] * scale[0]
+            b[e, 2, 0] += z_mid * scale[2] - retreat[e] * scale[2]
+            b[e, 3, 0] = c_mid / c_half
+
+
+def operators(s: torch.Tensor, T: torch.Tensor, retreat: torch.Tensor | None,
+              scale: tuple[float, float, float], sag: float, z_mid: float, c_mid: float,
+              c_half: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """The footprint's per-pose operators A (N, 4, 6), b (N, 4, 1) float32
+    (:meth:`cpp_rl.contact.footprint.FootprintContact._operators`: float64, then rounded)."""
+    n = len(s)
+    A, b = np.empty((n, 4, 6)), np.empty((n, 4, 1))
+    ret = np.zeros(n) if retreat is None else retreat.double().contiguous().numpy()
+    _operators_kernel(s.contiguous().numpy(), T.contiguous().numpy(), ret,
+                      np.asarray(scale, np.float64), float(sag), float(z_mid), float(c_mid),
+                      float(c_half), A, b)
+    return torch.from_numpy(A.astype(np.float32)), torch.from_numpy(b.astype(np.float32))
+
+
+def tool_frames(poses: torch.Tensor, obj: torch.Tensor, r: int, pos: torch.Tensor,
+                nrm: torch.Tensor, jac: torch.Tensor, seat: torch.Tensor | None
+                ) -> tuple[torch.Tensor, torch.Tensor]:
+    """The footprint's contact points S (N, 3) and tool frames T (N, 3, 3) float64
+    (:meth:`cpp_rl.contact.footprint.FootprintContact._frames`, the same float64 arithmetic
+    per pose): poses (N, 3) float64, obj (N,) long, the K objects' per-pixel positions and
+    normals (K R R, 3), Jacobians (K R R, 3, 2) and seated normals (or None) float64."""
+    n = len(poses)
+    s, T = np.empty((n, 3)), np.empty((n, 3, 3))
+    seat_np = np.zeros((0, 3)) if seat is None else seat.numpy()
+    _frames_kernel(poses.contiguous().numpy(), obj.contiguous().numpy(), int(r), pos.numpy(),
+                   nrm.numpy(), jac.numpy(), seat_np, s, T)
+    return torch.from_numpy(s), torch.from_numpy(T)
+
+
 def press_rise(s: torch.Tensor, T: torch.Tensor, obj: torch.Tensor, centre: torch.Tensor,
                radius: torch.Tensor, bvalid: torch.Tensor, feat: torch.Tensor, hx: float,
                hy: float, ball: float) -> torch.Tensor:
     """The rise (N,) float64, >= 0, of the highest pixel under the sponge's nominal rectangle
     (half sides hx, hy) and within ``ball`` of the contact point, per pose (the press limit's
     input, :func:`cpp_rl.contact.footprint.press_retreat`), over the 8 x 8 blocks whose
-    bounding sphere can reach it.
+    bounding sphere can reach it, highest bound first, stopping when no block can rise above
+    the highest pixel found (exact: a block's pixels rise at most its centre's rise plus its
+    radius).
 
     Args:
         s: (N, 3) float64 contact points; T: (N, 3, 3) float64 tool frames (columns x, y, z).

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from cpp_rl import kernels
 from cpp_rl.contact import ContactBackend
 from cpp_rl.contact.footprint import FootprintContact, FootprintParams, footprint_mask
 from cpp_rl.errors import CppRLError
@@ -268,3 +269,32 @@ def test_negative_normal_radius_is_a_config_error():
 
     with pytest.raises(ConfigError, match="contact.normal_radius"):
         compose_cfg("contact.normal_radius=-0.01")
+
+
+@pytest.mark.skipif(not kernels.ENABLED, reason="numba kernels disabled")
+def test_numba_kernels_equal_the_torch_paths():
+    """The fused kernels (cpp_rl.kernels) give the torch block path's frames, back-off,
+    operators and touched blocks, on two objects, with the press limit and the seated tool."""
+    params = FootprintParams(max_compression=0.006)
+    fc = backend("bowl_procedural", "plate", params=params, mode="block", normal_radius=0.04)
+    n = 64
+    k, p = fc._check(torch.arange(n) % 2, random_poses(n, seed=11, lim=1.05))
+    skip = torch.zeros(n, fc.blocks_per_side ** 2, dtype=torch.bool)
+    skip[::3, ::5] = True
+    got, want = {}, {}
+    for kernel, out in ((True, got), (False, want)):
+        fc.kernel = kernel
+        s, T = fc._frames(k, p)
+        retreat = fc._retreat(k, p, s, T)
+        A, b = fc._operators(s, T, retreat)
+        env, block, hit = fc.touched_blocks(k, p, skip=skip)
+        full = fc._scatter_blocks(n, env, block, hit)
+        out.update(s=s, T=T, retreat=retreat, A=A, b=b, full=full, env=env)
+    torch.testing.assert_close(got["s"], want["s"], rtol=0, atol=1e-12)
+    torch.testing.assert_close(got["T"], want["T"], rtol=0, atol=1e-12)
+    torch.testing.assert_close(got["retreat"], want["retreat"], rtol=0, atol=1e-7)
+    assert float(want["retreat"].max()) > 0.002  # the bowl backs off
+    torch.testing.assert_close(got["A"], want["A"], rtol=0, atol=1e-6)
+    torch.testing.assert_close(got["b"], want["b"], rtol=0, atol=1e-6)
+    assert torch.equal(got["full"], want["full"]) and bool(want["full"].any())
+    assert torch.equal(got["env"], got["env"].sort().values)

@@ -508,6 +508,9 @@ class FootprintContact:
         """Contact points S (N, 3) and tool frames T (N, 3, 3) (columns x, y, z), float64,
         sampled on the raster."""
         R = self.resolution
+        if self.kernel and kernels.available(p):  # the same float64 arithmetic, one loop
+            return kernels.tool_frames(p, k, R, self._pos64, self._nrm64, self._jac64,
+                                       self._seat64)
         base = k * (R * R)
         uv = (p[:, :2].clamp(-1.0, 1.0) + 1.0) * (0.5 * R)  # pixel units, 0 at the edge
         cont = uv - 0.5  # pixel-centre coordinates
@@ -612,6 +615,9 @@ class FootprintContact:
         z_mid = p.press_depth + 0.5 * (p.band_below - p.band_above)
         z_half = 0.5 * (p.band_above + p.band_below)
         c_mid, c_half = 0.5 * (1 + _COS_SLACK + p.min_cos), 0.5 * (1 + _COS_SLACK - p.min_cos)
+        if self.kernel and kernels.available(T):
+            return kernels.operators(s, T, retreat, (1 / self.half[0], 1 / self.half[1],
+                                                     1 / z_half), p.sag, z_mid, c_mid, c_half)
         scale = torch.tensor([1 / self.half[0], 1 / self.half[1], 1 / z_half],
                              dtype=T.dtype, device=T.device)
         N = len(s)
