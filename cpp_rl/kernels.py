@@ -17,7 +17,10 @@ that pip's numba has (GNU OpenMP) aborts a process that forks after using it (To
 - :func:`press_rise` fuses the footprint model's press-limit search (block culling and the
   highest pixel under the sponge, :meth:`cpp_rl.contact.footprint.FootprintContact._retreat`);
 - :func:`touched_blocks` fuses its block culling and block evaluation
-  (:meth:`cpp_rl.contact.footprint.FootprintContact.touched_blocks`).
+  (:meth:`cpp_rl.contact.footprint.FootprintContact.touched_blocks`), :func:`tool_frames` and
+  :func:`operators` its per-pose frames and operators;
+- :func:`update_blocks` presses the touched blocks into the coverage environment's state
+  (:meth:`cpp_rl.envs.coverage.CoverageEnv._update_blocks`).
 
 The torch implementations stay the reference (and the path for other devices); the tests check
 that these kernels give the same results. Set ``CPP_RL_NUMBA=0`` to switch the kernels off.
@@ -41,7 +44,8 @@ except ImportError:  # pragma: no cover - exercised only without numba
 ENABLED = numba is not None and os.environ.get("CPP_RL_NUMBA", "1") != "0"
 
 __all__ = ["ENABLED", "available", "egocentric_maps", "maps_supported", "operators",
-           "press_rise", "tool_frames", "touched_blocks"]
+           "press_rise", "tool_frames", "touched_blocks",
+           "update_blocks"]
 
 
 def available(*tensors: torch.Tensor) -> bool:
@@ -448,6 +452,81 @@ def _hits_scratch(n: int, nb: int) -> np.ndarray:
             _HITS.clear()
         _HITS[(n, nb)] = np.empty((n, nb, 64), np.bool_)
     return _HITS[(n, nb)]
+
+
+if numba is not None:
+    @njit(cache=True, error_model="numpy")
+    def _update_kernel(cov, valid, obj, env, block, hit, done, tv_blk, tv_e, tv_b, area_b,
+                       new_area, new_count, mark):
+        n, r = cov.shape[0], cov.shape[1]
+        nb = r // 8
+        nb2 = nb * nb
+        start = 0
+        while start < env.shape[0]:
+            e = env[start]
+            stop = start
+            while stop < env.shape[0] and env[stop] == e:
+                stop += 1
+            k = obj[e]
+            marked = 0
+            for t in range(start, stop):  # press the touched blocks
+                b = block[t]
+                bi, bj = b // nb, b % nb
+                cnt = 0
+                area = np.float32(0.0)
+                for p in range(64):
+                    i, j = 8 * bi + p // 8, 8 * bj + p % 8
+                    if hit[t, p] and valid[k, i, j] and not cov[e, i, j]:
+                        cov[e, i, j] = True
+                        cnt += 1
+                        area += area_b[k * nb2 + b, p]
+                done[e * nb2 + b] += cnt
+                new_count[e] += cnt
+                new_area[e] += area
+                if cnt:  # its TV terms and those of the blocks above and left of it change
+                    for c in (b, b - nb if bi > 0 else b, b - 1 if bj > 0 else b):
+                        if not mark[c]:
+                            mark[c] = True
+                            marked += 1
+            if marked:
+                for b in range(nb2):
+                    if not mark[b]:
+                        continue
+                    mark[b] = False
+                    bi, bj = b // nb, b % nb
+                    either = both = 0
+                    for i in range(8 * bi, min(8 * bi + 8, r - 1)):
+                        for j in range(8 * bj, min(8 * bj + 8, r - 1)):
+                            base = cov[e, i, j]
+                            di, dj = cov[e, i + 1, j] != base, cov[e, i, j + 1] != base
+                            either += di or dj
+                            both += di and dj
+                    q = e * nb2 + b
+                    tv_e[e] += either - tv_blk[q, 0]
+                    tv_b[e] += both - tv_blk[q, 1]
+                    tv_blk[q, 0], tv_blk[q, 1] = either, both
+            start = stop
+
+
+def update_blocks(coverage: torch.Tensor, valid: torch.Tensor, obj: torch.Tensor,
+                  env: torch.Tensor, block: torch.Tensor, hit: torch.Tensor, done: torch.Tensor,
+                  tv_blk: torch.Tensor, tv_e: torch.Tensor, tv_b: torch.Tensor,
+                  area_b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Press the touched blocks into the coverage environment's state, in place
+    (:meth:`cpp_rl.envs.coverage.CoverageEnv._update_blocks`): coverage (n, R, R) bool,
+    per-block finished-pixel counts ``done`` (n NB,) and TV term counts ``tv_blk`` (n NB, 2),
+    per-env TV counts ``tv_e``, ``tv_b`` (n,) long. ``env`` (P,) must be sorted; ``hit``
+    (P, 64) bool; valid (K, R, R) bool; area_b (K NB, 64) float32.
+
+    Returns the new area (n,) and new pixel count (n,) float32."""
+    n, nb2 = coverage.shape[0], (coverage.shape[-1] // 8) ** 2
+    new_area, new_count = np.zeros(n, np.float32), np.zeros(n, np.float32)
+    mark = np.zeros(nb2, np.bool_)
+    _update_kernel(coverage.numpy(), valid.numpy(), obj.contiguous().numpy(),
+                   env.contiguous().numpy(), block.contiguous().numpy(),
+                   hit.contiguous().numpy(), done.numpy(), tv_blk.numpy(), tv_e.numpy(),
+                   tv_b.numpy(), area_b.numpy(), new_area, new_count, mark)
+    return torch.from_numpy(new_area), torch.from_numpy(new_count)
 
 
 _SCRATCH: dict[tuple, tuple] = {}

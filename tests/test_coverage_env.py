@@ -9,6 +9,7 @@ import torch
 from torchrl.envs import ParallelEnv, SerialEnv, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
+from cpp_rl import kernels
 from cpp_rl.config import EnvConfig, RewardConfig
 from cpp_rl.contact.footprint import FootprintContact
 from cpp_rl.envs.coverage import CoverageEnv
@@ -169,9 +170,11 @@ def test_incremental_updates_equal_the_full_raster_ones():
     cfg = EnvConfig(num_envs=4, speed=0.05, max_steps=10)
     reward = RewardConfig()
 
-    def rollout(backend, blocked: bool):
+    def rollout(backend, blocked: bool, kernel: bool = False):
         env = CoverageEnv([g.raster for g in gs], backend, cfg, reward, seed=1)
-        env._blocked = blocked
+        env._blocked, env.kernel = blocked, kernel
+        if isinstance(backend, FootprintContact):
+            backend.kernel = kernel
         gen = torch.Generator().manual_seed(5)
         td, out = env.reset(), []
         for _ in range(22):
@@ -183,9 +186,12 @@ def test_incremental_updates_equal_the_full_raster_ones():
                 td = env.reset(td.select().set("_reset", td["done"].clone()))
         return torch.stack(out)
 
-    full = rollout(fc, False)
+    full = rollout(fc, False)  # the torch contact paths, the full-raster update
     assert bool(full["truncated"].any())  # resets happened
-    for got in (rollout(fc, True), rollout(_FullMaskBackend(fc), True)):
+    runs = [rollout(fc, True), rollout(_FullMaskBackend(fc), True)]
+    if kernels.ENABLED:  # the fused numba kernels (contact model and block update)
+        runs += [rollout(fc, True, kernel=True), rollout(_FullMaskBackend(fc), True, kernel=True)]
+    for got in runs:
         for key in full.keys(True, True):
             if key == "coverage_ratio":  # area sums in another order: float32 rounding
                 torch.testing.assert_close(got[key], full[key], rtol=1e-6, atol=1e-6)

@@ -43,6 +43,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from cpp_rl import kernels
 from cpp_rl.config import EnvConfig, RewardConfig
 from cpp_rl.envs.kinematics import advance, pixel_of, wrap_angle
 from cpp_rl.errors import ConfigError
@@ -113,6 +114,7 @@ class CoverageEnv(EnvBase):
             self._valid_w = self.valid_k.view(torch.int64).view(-1)  # (K*R*R/8,) row words
             self._tables(device)
         self._valid_obj, self._valid_n = None, None
+        self.kernel = kernels.ENABLED  # the fused numba block update (cpp_rl.kernels)
         self._make_specs()
         self.set_seed(seed)
         self._state_init()
@@ -388,6 +390,11 @@ class CoverageEnv(EnvBase):
         n, nb, R, dev = len(obj), self._nb, self.R, self.device
         nb2, env_words = nb * nb, R * nb
         env, block, hit = self._touched_blocks(obj, poses)
+        if self.kernel and kernels.available(self.coverage):  # the same update, one loop
+            return kernels.update_blocks(self.coverage, self.valid_k, obj, env, block,
+                                         hit.view(torch.bool).view(-1, BLOCK * BLOCK),
+                                         self._done, self._tv_blk, self._tv_e, self._tv_b,
+                                         self._area_b)
         word = self._blk_word[block]
         idx = (env * env_words + word).unsqueeze(1) + self._row8  # (P, 8) coverage words
         cov_w = self.coverage.view(torch.int64).view(-1)
