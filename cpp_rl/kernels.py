@@ -141,9 +141,69 @@ if numba is not None:
                                 lev[e, offs[s] + ((y + 1) * (m + 3) + x + 1) * 3 + layer] = \
                                     np.float32(t) * inv
             cs, sn = np.float32(math.cos(heading[e])), np.float32(math.sin(heading[e]))
+            xs, ys = np.empty(size, np.float32), np.empty(size, np.float32)
             for s in range(ks.shape[0]):
-                _sample(out[e], 3 * s, ks[s], pxs[s], r // ks[s], size, cs, sn, uv[e, 0],
-                        uv[e, 1], c, v, f, lev[e], offs[s])
+                if ks[s] == 1:
+                    _sample(out[e], 3 * s, ks[s], pxs[s], r, size, cs, sn, uv[e, 0],
+                            uv[e, 1], c, v, f, lev[e], offs[s])
+                else:
+                    _sample_level(out[e], 3 * s, pxs[s], r // ks[s], size, cs, sn, uv[e, 0],
+                                  uv[e, 1], lev[e], offs[s], xs, ys)
+
+    @njit(cache=True, inline="always", error_model="numpy")
+    def _span(c0, d, lo, hi, size):
+        """Integer range [b0, b1) of b in 0 .. size holding every b with lo < c0 + b d < hi
+        (widened by one on each side: the samples are clamped, so extra ones read zeros)."""
+        if abs(d) < 1e-12:
+            return (0, size) if lo < c0 < hi else (0, 0)
+        t0, t1 = (lo - c0) / d, (hi - c0) / d
+        if t0 > t1:
+            t0, t1 = t1, t0
+        if t1 < -1.0 or t0 > size + 1.0:
+            return 0, 0
+        return max(int(math.floor(t0)) - 1, 0), min(int(math.ceil(t1)) + 2, size)
+
+    @njit(cache=True, error_model="numpy", fastmath=True)  # not inlined: its own flags
+    def _sample_level(out, ch, px, m, size, cs, sn, u0, v0, lev, off, xs, ys):
+        """One pooled scale (channels ch .. ch + 2) of one env's maps: bilinear samples with
+        zero padding (grid_sample's pixel coordinate ``((g + 1) m - 1) / 2``) of the padded
+        level ``lev[off:]`` ((m + 3)^2 x 3, entry (i + 1, j + 1) = level pixel (i, j), zeros
+        around), branch-free: coordinates clamped to [-1, m] read only zeros outside; per
+        output row only the span of samples that can see the level is computed."""
+        one, zero = np.float32(1.0), np.float32(0.0)
+        half, hm, top = np.float32(0.5 * size), np.float32(0.5 * m), np.float32(m)
+        stride = (m + 3) * 3
+        tb0 = np.float32(0.5) - half
+        for a in range(size):
+            ta = np.float32(a) + np.float32(0.5) - half  # forward offset
+            # the span of right offsets whose sample lies within the level (linear in b)
+            cx = ((ta * cs + tb0 * sn) * px + u0 + 1.0) * hm - 0.5
+            cy = ((ta * sn - tb0 * cs) * px + v0 + 1.0) * hm - 0.5
+            bx0, bx1 = _span(cx, sn * px * hm, -1.0, m, size)
+            by0, by1 = _span(cy, -cs * px * hm, -1.0, m, size)
+            b0, b1 = max(bx0, by0), min(bx1, by1)
+            if b1 <= b0:
+                b0 = b1 = 0
+            for b in range(b0):
+                out[ch, a, b] = out[ch + 1, a, b] = out[ch + 2, a, b] = zero
+            for b in range(b1, size):
+                out[ch, a, b] = out[ch + 1, a, b] = out[ch + 2, a, b] = zero
+            for b in range(b0, b1):
+                tb = np.float32(b) + np.float32(0.5) - half  # right offset
+                u = (ta * cs + tb * sn) * px + u0
+                w_ = (ta * sn - tb * cs) * px + v0
+                xs[b] = min(max((u + one) * hm - np.float32(0.5), -one), top)
+                ys[b] = min(max((w_ + one) * hm - np.float32(0.5), -one), top)
+            for b in range(b0, b1):
+                x0, y0 = int(xs[b] + one), int(ys[b] + one)  # floor + 1: the padded index
+                fx, fy = xs[b] + one - np.float32(x0), ys[b] + one - np.float32(y0)
+                gx, gy = one - fx, one - fy
+                i00 = off + y0 * stride + x0 * 3
+                i10 = i00 + stride
+                for layer in range(3):
+                    acc = (gy * (gx * lev[i00 + layer] + fx * lev[i00 + 3 + layer])
+                           + fy * (gx * lev[i10 + layer] + fx * lev[i10 + 3 + layer]))
+                    out[ch + layer, a, b] = min(max(acc, zero), one)
 
     @njit(cache=True, inline="always", error_model="numpy")
     def _tap(x, i, j, m):
@@ -458,7 +518,7 @@ if numba is not None:
     @njit(cache=True, error_model="numpy")
     def _update_kernel(cov, valid, obj, env, block, hit, done, tv_blk, tv_e, tv_b, area_b,
                        new_area, new_count, mark):
-        n, r = cov.shape[0], cov.shape[1]
+        r = cov.shape[1]
         nb = r // 8
         nb2 = nb * nb
         start = 0
