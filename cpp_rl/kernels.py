@@ -270,17 +270,19 @@ if numba is not None:
             for blk in range(nb):
                 if not bvalid[k, blk]:
                     continue
-                q = np.empty(3)
-                for a in range(3):  # the block centre in the tool frame
-                    q[a] = ((centre[k, 0, blk] - s[e, 0]) * T[e, 0, a]
-                            + (centre[k, 1, blk] - s[e, 1]) * T[e, 1, a]
-                            + (centre[k, 2, blk] - s[e, 2]) * T[e, 2, a])
+                # the block centre in the tool frame (scalars: no allocation in the loop)
+                dx = centre[k, 0, blk] - s[e, 0]
+                dy = centre[k, 1, blk] - s[e, 1]
+                dz = centre[k, 2, blk] - s[e, 2]
+                q0 = dx * T[e, 0, 0] + dy * T[e, 1, 0] + dz * T[e, 2, 0]
+                q1 = dx * T[e, 0, 1] + dy * T[e, 1, 1] + dz * T[e, 2, 1]
+                q2 = dx * T[e, 0, 2] + dy * T[e, 1, 2] + dz * T[e, 2, 2]
                 slack = radius[k, blk] + 1e-4
-                if (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] > (ball + slack) ** 2
-                        or abs(q[0]) > hx + slack or abs(q[1]) > hy + slack
-                        or slack - q[2] <= 0.0):
+                if (q0 * q0 + q1 * q1 + q2 * q2 > (ball + slack) ** 2
+                        or abs(q0) > hx + slack or abs(q1) > hy + slack
+                        or slack - q2 <= 0.0):
                     continue
-                order[m], bound[m] = blk, slack - q[2]  # no pixel of the block rises above
+                order[m], bound[m] = blk, slack - q2  # no pixel of the block rises above
                 m += 1
             # branch and bound: the blocks in decreasing bound, until none can beat the top
             rank = np.argsort(-bound[:m])
@@ -421,27 +423,27 @@ if numba is not None:
         n, nb = A.shape[0], centre.shape[2]
         for e in range(n):
             k = obj[e]
-            sc = np.empty(3)
-            for i in range(3):
-                sc[i] = math.sqrt(A[e, i, 0] ** 2 + A[e, i, 1] ** 2 + A[e, i, 2] ** 2)
+            sc0 = math.sqrt(A[e, 0, 0] ** 2 + A[e, 0, 1] ** 2 + A[e, 0, 2] ** 2)
+            sc1 = math.sqrt(A[e, 1, 0] ** 2 + A[e, 1, 1] ** 2 + A[e, 1, 2] ** 2)
+            sc2 = math.sqrt(A[e, 2, 0] ** 2 + A[e, 2, 1] ** 2 + A[e, 2, 2] ** 2)
             c = ck[e]
             up, down = max(c, 0.0), min(c, 0.0)
             m = 0
             for blk in range(nb):
                 if not bvalid[k, blk] or skip[e, blk]:
                     continue
-                q = np.empty(3)
-                for i in range(3):
-                    q[i] = (A[e, i, 0] * centre[k, 0, blk] + A[e, i, 1] * centre[k, 1, blk]
-                            + A[e, i, 2] * centre[k, 2, blk] - b[e, i, 0])
+                cx, cy, cz = centre[k, 0, blk], centre[k, 1, blk], centre[k, 2, blk]
+                q0 = A[e, 0, 0] * cx + A[e, 0, 1] * cy + A[e, 0, 2] * cz - b[e, 0, 0]
+                q1 = A[e, 1, 0] * cx + A[e, 1, 1] * cy + A[e, 1, 2] * cz - b[e, 1, 0]
+                q2 = A[e, 2, 0] * cx + A[e, 2, 1] * cy + A[e, 2, 2] * cz - b[e, 2, 0]
                 rb = radius[k, blk]
-                a0 = abs(q[0])
-                if a0 - rb * sc[0] > lim or abs(q[1]) - rb * sc[1] > lim:
+                a0 = abs(q0)
+                if a0 - rb * sc0 > lim or abs(q1) - rb * sc1 > lim:
                     continue
-                m0 = max(a0 - rb * sc[0], 0.0) ** 2  # the block's smallest and largest q0^2
-                big = (a0 + rb * sc[0]) ** 2
-                lo = q[2] - rb * sc[2] + up * m0 + down * big
-                hi = q[2] + rb * sc[2] + up * big + down * m0
+                m0 = max(a0 - rb * sc0, 0.0) ** 2  # the block's smallest and largest q0^2
+                big = (a0 + rb * sc0) ** 2
+                lo = q2 - rb * sc2 + up * m0 + down * big
+                hi = q2 + rb * sc2 + up * big + down * m0
                 if lo > lim or hi < -lim:
                     continue
                 f = feat[k * nb + blk]

@@ -201,7 +201,9 @@ class CoverageEnv(EnvBase):
     def _observation(self, extra: dict | None = None) -> TensorDict:
         out = {
             "coverage": self.coverage.clone(),
-            "valid": self._valid_envs().clone(),
+            # the same read-only tensor every step (the mask never changes; a clone would cost
+            # 1 MB a step at N = 64, R = 128): do not write into it
+            "valid": self._valid_envs(),
             "uv": self.uv.clone(),
             "heading": self.heading.unsqueeze(-1).clone(),
             "coverage_ratio": self.ratio.unsqueeze(-1).clone(),
