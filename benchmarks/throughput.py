@@ -9,7 +9,8 @@ batched step (contact model, environment step without maps, egocentric maps); an
 backend's control steps/s on the same object (one env, a straight stroke). Prints the ratios,
 and what the press limit costs the contact model (the same random poses with and without it).
 ``--compare`` (default N = 64) also times, in the same run, the torch implementations with the
-fused numba kernels off (:mod:`cpp_rl.kernels`; ``torch_env_steps_per_s``) and the plain
+fused numba kernels off (:mod:`cpp_rl.kernels`; ``torch_env_steps_per_s``, and ``kernel_rounds``:
+``--rounds`` alternating rounds of kernels on and off, with the median speed-up) and the plain
 full-raster ones (dense footprint, full-raster coverage / TV updates, float-layer maps): the
 speed-ups hold on a shared machine where absolute figures swing with the other load.
 
@@ -112,6 +113,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--mujoco-steps", type=int, default=40)
     p.add_argument("--compare", type=int, nargs="*", default=[64],
                    help="N at which to also time the plain full-raster implementations")
+    p.add_argument("--rounds", type=int, default=3,
+                   help="alternating kernels-on / kernels-off rounds at the --compare sizes")
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
@@ -147,17 +150,30 @@ def main(argv: list[str] | None = None) -> int:
                          "without_limit_poses_per_s": n / t_free, "cost": t_lim / t_free}
         print(f"N = {n:4d}: contact model on random poses {n / t_lim:9.0f} poses/s with the "
               f"press limit, {n / t_free:9.0f} without ({t_lim / t_free:.2f}x)", file=sys.stderr)
-    plain_rate, plain_phases, torch_rate, torch_phases = {}, {}, {}, {}
+    plain_rate, plain_phases, torch_rate, torch_phases, kernel_rounds = {}, {}, {}, {}, {}
     dense = FootprintContact.from_config(cfg, [g], threads=args.threads, mode="dense")
     for n in args.compare:
         cfg.env.num_envs = n
         if kernels.ENABLED:
-            torch_rate[n], _, torch_phases[n] = measure(cfg, g, backend, maps, args.steps,
-                                                        args.repeats, kernel=False)
+            # kernels on and off in alternating rounds: the ratio resists the host's drift
+            on, off = [], []
+            for _ in range(args.rounds):
+                on.append(measure(cfg, g, backend, maps, args.steps, args.repeats)[0])
+                off.append(measure(cfg, g, backend, maps, args.steps, args.repeats,
+                                   kernel=False))
+            torch_rate[n], _, torch_phases[n] = \
+                sorted(off, key=lambda r: r[0])[len(off) // 2]
+            kernel_rounds[n] = {"kernels_on_steps_per_s": [r for r in on],
+                                "kernels_off_steps_per_s": [r[0] for r in off],
+                                "speedup_median": statistics.median(
+                                    a / b[0] for a, b in zip(on, off))}
             print(f"N = {n:4d}, torch (numba kernels off): env {torch_rate[n]:9.0f} steps/s; "
                   f"step {torch_phases[n]['step_ms']:.2f} ms = env "
                   f"{torch_phases[n]['env_step_without_maps_ms']:.2f} + maps "
-                  f"{torch_phases[n]['maps_ms']:.2f}", file=sys.stderr)
+                  f"{torch_phases[n]['maps_ms']:.2f}; alternating rounds: kernels on "
+                  f"{', '.join(f'{r:.0f}' for r in on)}, off "
+                  f"{', '.join(f'{r[0]:.0f}' for r in off)} steps/s (median speed-up "
+                  f"{kernel_rounds[n]['speedup_median']:.2f}x)", file=sys.stderr)
         cfg.env.num_envs = n
         plain_rate[n], _, plain_phases[n] = measure(cfg, g, dense, maps, args.steps,
                                                     args.repeats, plain=True)
@@ -184,6 +200,7 @@ def main(argv: list[str] | None = None) -> int:
               "phases_ms": phases, "plain_env_steps_per_s": plain_rate,
               "plain_phases_ms": plain_phases, "torch_env_steps_per_s": torch_rate,
               "torch_phases_ms": torch_phases, "numba_kernels": kernels.ENABLED,
+              "kernel_rounds": kernel_rounds,
               "press_limit_cost": limit_cost,
               "load_average": os.getloadavg()[0]}
     print(f"MuJoCo backend: {mujoco_rate:.1f} control steps/s; N = 64 env / MuJoCo = "
