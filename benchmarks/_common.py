@@ -25,6 +25,14 @@ def markdown(rows: list[dict], columns: Sequence[tuple[str, str]]) -> str:
     return "\n".join([head, sep, *body])
 
 
+def report_json(result: Any, path: str | None) -> None:
+    """Print ``result`` as JSON and write it to ``path`` when given."""
+    print(json.dumps(result, indent=2))
+    if path:
+        with open(path, "w") as fh:
+            json.dump(result, fh, indent=2)
+
+
 def write_outputs(rows: Any, table: str, json_path: str | None, md_path: str | None) -> None:
     """Write the rows as JSON and the table as Markdown, where asked."""
     if json_path:

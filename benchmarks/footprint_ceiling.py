@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import os
 import sys
 from pathlib import Path
@@ -41,6 +40,7 @@ from tqdm import tqdm  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).parent))
 import calibrate_footprint as cf  # noqa: E402
+from _common import report_json  # noqa: E402
 
 from cpp_rl.contact.footprint import FootprintParams, footprint_mask, half_extent  # noqa: E402
 
@@ -151,10 +151,7 @@ def main(argv: list[str] | None = None) -> int:
               "shipped_held_out_iou": float(shipped[odd].mean()),
               "shipped_fit_iou": float(shipped[~odd].mean()),
               "mlp_best_held_out_iou": max(c["held_out_iou"] for c in curve), "curve": curve}
-    print(json.dumps(result, indent=2))
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(result, fh, indent=2)
+    report_json(result, args.json)
     return 0
 
 

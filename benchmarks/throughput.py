@@ -21,7 +21,6 @@ shared: the median of blocks resists bursts of other load better than one long b
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import os
 import statistics
@@ -29,7 +28,7 @@ import sys
 import time
 
 import torch
-from _common import compose_config
+from _common import compose_config, report_json
 from torchrl.envs import TransformedEnv
 
 from cpp_rl import kernels
@@ -206,10 +205,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"MuJoCo backend: {mujoco_rate:.1f} control steps/s; N = 64 env / MuJoCo = "
           f"{result['ratio_env64_to_mujoco']:.0f}x (1-minute load average "
           f"{result['load_average']:.1f} on {os.cpu_count()} cores)")
-    print(json.dumps(result, indent=2))
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(result, fh, indent=2)
+    report_json(result, args.json)
     return 0
 
 
