@@ -91,7 +91,8 @@ if numba is not None:
         return np.float32((x[i, j >> 6] >> _U(j & 63)) & _U(1))
 
     @njit(cache=True, error_model="numpy")
-    def _maps_kernel(cov8, val8, uv, heading, out, pxs, ks, offs, size, bits, counts, lev,
+    def _maps_kernel(cov8, val8, cov1, val1, uv, heading, out, pxs, ks, offs, size, bits,
+                     counts, lev,
 ):
         n, r = cov8.shape[0], cov8.shape[1]
         nw = r // 64
@@ -144,8 +145,8 @@ if numba is not None:
             xs, ys = np.empty(size, np.float32), np.empty(size, np.float32)
             for s in range(ks.shape[0]):
                 if ks[s] == 1:
-                    _sample(out[e], 3 * s, ks[s], pxs[s], r, size, cs, sn, uv[e, 0],
-                            uv[e, 1], c, v, f, lev[e], offs[s])
+                    _sample_raster(out[e], 3 * s, pxs[s], r, size, cs, sn, uv[e, 0], uv[e, 1],
+                                   cov1[e], val1[e], f, xs, ys)
                 else:
                     _sample_level(out[e], 3 * s, pxs[s], r // ks[s], size, cs, sn, uv[e, 0],
                                   uv[e, 1], lev[e], offs[s], xs, ys)
@@ -205,57 +206,41 @@ if numba is not None:
                            + fy * (gx * lev[i10 + layer] + fx * lev[i10 + 3 + layer]))
                     out[ch + layer, a, b] = min(max(acc, zero), one)
 
-    @njit(cache=True, inline="always", error_model="numpy")
-    def _tap(x, i, j, m):
-        """Pixel (i, j) of packed rows ``x`` as float32, 0 outside the m x m raster."""
-        if i < 0 or j < 0 or i >= m or j >= m:
-            return np.float32(0.0)
-        return np.float32((x[i, j >> 6] >> _U(j & 63)) & _U(1))
-
-    @njit(cache=True, inline="always", error_model="numpy")
-    def _sample(out, ch, k, px, m, size, cs, sn, u0, v0, c, v, f, lev, off):
-        """One scale (channels ch .. ch + 2) of one env's maps: bilinear samples with zero
-        padding (grid_sample's pixel coordinate ``((g + 1) m - 1) / 2``) of the packed layers
-        (k = 1) or of the padded pooled level ``lev[off:]`` ((m + 3)^2 x 3, entry (i + 1,
-        j + 1) = level pixel (i, j), zeros around)."""
+    @njit(cache=True, error_model="numpy")
+    def _sample_raster(out, ch, px, m, size, cs, sn, u0, v0, cov, val, f, xs, ys):
+        """The raster-resolution scale (channels ch .. ch + 2) of one env's maps: bilinear
+        samples with zero padding (grid_sample's pixel coordinate ``(g + 1) m / 2 - 0.5``) of
+        the coverage and valid bytes ``cov``, ``val`` (m, m) uint8 and the packed frontier
+        ``f``, branch-free: taps outside the raster get weight 0 (and read a clamped pixel)."""
         one, zero = np.float32(1.0), np.float32(0.0)
         half, hm, top = np.float32(0.5 * size), np.float32(0.5 * m), np.float32(m)
-        stride = (m + 3) * 3
         for a in range(size):
             ta = np.float32(a) + np.float32(0.5) - half  # forward offset
             for b in range(size):
                 tb = np.float32(b) + np.float32(0.5) - half  # right offset
                 u = (ta * cs + tb * sn) * px + u0
                 w_ = (ta * sn - tb * cs) * px + v0
-                ix = (u + one) * hm - np.float32(0.5)
-                iy = (w_ + one) * hm - np.float32(0.5)
-                if not (ix > -one and iy > -one and ix < top and iy < top):
-                    out[ch, a, b] = out[ch + 1, a, b] = out[ch + 2, a, b] = zero
-                    continue
-                x0, y0 = int(ix + one) - 1, int(iy + one) - 1  # floor (ix, iy > -1)
-                fx, fy = ix - np.float32(x0), iy - np.float32(y0)
-                w00, w01 = (one - fx) * (one - fy), fx * (one - fy)
-                w10, w11 = (one - fx) * fy, fx * fy
-                if k == 1:
-                    acc0 = (w00 * _tap(c, y0, x0, m) + w01 * _tap(c, y0, x0 + 1, m)
-                            + w10 * _tap(c, y0 + 1, x0, m) + w11 * _tap(c, y0 + 1, x0 + 1, m))
-                    acc1 = (w00 * _tap(v, y0, x0, m) + w01 * _tap(v, y0, x0 + 1, m)
-                            + w10 * _tap(v, y0 + 1, x0, m) + w11 * _tap(v, y0 + 1, x0 + 1, m))
-                    acc2 = (w00 * _tap(f, y0, x0, m) + w01 * _tap(f, y0, x0 + 1, m)
-                            + w10 * _tap(f, y0 + 1, x0, m) + w11 * _tap(f, y0 + 1, x0 + 1, m))
-                else:
-                    i00 = off + (y0 + 1) * stride + (x0 + 1) * 3
-                    i10 = i00 + stride
-                    acc0 = (w00 * lev[i00] + w01 * lev[i00 + 3] + w10 * lev[i10]
-                            + w11 * lev[i10 + 3])
-                    acc1 = (w00 * lev[i00 + 1] + w01 * lev[i00 + 4] + w10 * lev[i10 + 1]
-                            + w11 * lev[i10 + 4])
-                    acc2 = (w00 * lev[i00 + 2] + w01 * lev[i00 + 5] + w10 * lev[i10 + 2]
-                            + w11 * lev[i10 + 5])
+                xs[b] = min(max((u + one) * hm - np.float32(0.5), -one), top)
+                ys[b] = min(max((w_ + one) * hm - np.float32(0.5), -one), top)
+            for b in range(size):
+                x0, y0 = int(xs[b] + one) - 1, int(ys[b] + one) - 1  # floor, in -1 .. m
+                fx, fy = xs[b] - np.float32(x0), ys[b] - np.float32(y0)
+                gx = (one - fx) * np.float32(0 <= x0 < m)
+                gy = (one - fy) * np.float32(0 <= y0 < m)
+                fx = fx * np.float32(x0 + 1 < m)
+                fy = fy * np.float32(y0 + 1 < m)
+                xa, xb = min(max(x0, 0), m - 1), min(x0 + 1, m - 1)
+                ya, yb = min(max(y0, 0), m - 1), min(y0 + 1, m - 1)
+                w00, w01, w10, w11 = gy * gx, gy * fx, fy * gx, fy * fx
+                acc0 = (w00 * np.float32(cov[ya, xa]) + w01 * np.float32(cov[ya, xb])
+                        + w10 * np.float32(cov[yb, xa]) + w11 * np.float32(cov[yb, xb]))
+                acc1 = (w00 * np.float32(val[ya, xa]) + w01 * np.float32(val[ya, xb])
+                        + w10 * np.float32(val[yb, xa]) + w11 * np.float32(val[yb, xb]))
+                acc2 = (w00 * _bit(f, ya, xa) + w01 * _bit(f, ya, xb)
+                        + w10 * _bit(f, yb, xa) + w11 * _bit(f, yb, xb))
                 out[ch, a, b] = min(max(acc0, zero), one)
                 out[ch + 1, a, b] = min(max(acc1, zero), one)
                 out[ch + 2, a, b] = min(max(acc2, zero), one)
-
 
 if numba is not None:
     @njit(cache=True, error_model="numpy")
@@ -633,7 +618,9 @@ def egocentric_maps(cov: torch.Tensor, val: torch.Tensor, uv: torch.Tensor,
     sizes = [0 if k == 1 else 3 * (r // k + 3) ** 2 for k in ks]
     offs = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
     bits, counts, lev = _scratch(n, r, int(sum(sizes)), pooled)
-    _maps_kernel(cov8, val8, uv.contiguous().numpy(), heading.reshape(n).contiguous().numpy(),
+    cov1, val1 = cov8.view(np.uint8).reshape(n, r, r), val8.view(np.uint8).reshape(n, r, r)
+    _maps_kernel(cov8, val8, cov1, val1, uv.contiguous().numpy(),
+                 heading.reshape(n).contiguous().numpy(),
                  out.numpy(), np.asarray(pxs, np.float32), np.asarray(ks, np.int64), offs,
                  int(size), bits, counts, lev)
     return out
