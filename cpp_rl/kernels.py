@@ -126,27 +126,21 @@ if numba is not None:
                 for layer in range(3):
                     for r4 in range(r // 4):
                         _count4(bits[e, layer], counts[e, layer], r4)
-                acc = np.empty((r // 4, r // 4), np.int32)
                 for s in range(ks.shape[0]):  # pooled levels: block means, padded (m + 3)^2 x 3
                     k = ks[s]
                     if k == 1:
                         continue
                     m, g = r // k, k // 4
                     inv = np.float32(1.0) / np.float32(k * k)
-                    stride = (m + 3) * 3
-                    base = offs[s] + stride + 3  # level pixel (0, 0) of the padded grid
-                    for layer in range(3):  # block sums of the 4 x 4 counts, row by row
-                        for y in range(m):
-                            for x in range(m):
-                                acc[y, x] = 0
-                        for p in range(r // 4):
-                            y = p // g
-                            for q in range(r // 4):
-                                acc[y, q // g] += counts[e, layer, p, q]
-                        for y in range(m):
-                            for x in range(m):
-                                lev[e, base + y * stride + 3 * x + layer] = \
-                                    np.float32(acc[y, x]) * inv
+                    for y in range(m):
+                        for x in range(m):
+                            for layer in range(3):
+                                t = 0
+                                for p in range(y * g, y * g + g):
+                                    for q in range(x * g, x * g + g):
+                                        t += counts[e, layer, p, q]
+                                lev[e, offs[s] + ((y + 1) * (m + 3) + x + 1) * 3 + layer] = \
+                                    np.float32(t) * inv
             cs, sn = np.float32(math.cos(heading[e])), np.float32(math.sin(heading[e]))
             xs, ys = np.empty(size, np.float32), np.empty(size, np.float32)
             for s in range(ks.shape[0]):
