@@ -1,10 +1,11 @@
-"""Fused CPU kernels (numba) for the two hot loops of a batched coverage step.
+"""Fused CPU kernels (numba) for the hot loops of a batched coverage step.
 
 Why hand-written: a step of N = 64 environments touches a few thousand raster pixels per env and
-samples ~2,000 map pixels per env; torch expresses either as dozens of small batched ops whose
-fixed cost (dispatch, intermediates, gathers) dominates on 2 cores (profiled: ~15 ms of a
-~16 ms step). One compiled loop over the environments does the same arithmetic without
-intermediates. No library offers these loops.
+samples ~4,000 map pixels per env; torch expresses either as hundreds of small batched ops whose
+fixed cost (dispatch, intermediates, gathers) dominated on 2 cores (profiled in session 4: most
+of a ~15 ms step). One compiled loop over the environments does the same arithmetic without
+intermediates (2-2.3x the torch code at N = 64, benchmarks/throughput.py). No library offers
+these loops.
 
 The loops are serial on purpose: numba's parallel loops need a threading layer, and the one
 that pip's numba has (GNU OpenMP) aborts a process that forks after using it (TorchRL's

@@ -43,7 +43,10 @@ position). Three exact evaluations, picked per call (``mode="auto"``):
   with ``bmm``. The window's side is computed once per object (:func:`safe_window`) so that it
   holds every pixel that can be touched; it pays off on objects much larger than the sponge.
 
-:meth:`FootprintContact.touched_reference` is the plain float64 full-raster evaluation.
+:meth:`FootprintContact.touched_reference` is the plain float64 full-raster evaluation. On the
+CPU the frames, operators, press-limit search and block evaluation run in fused numba kernels
+(:mod:`cpp_rl.kernels`; ``FootprintContact.kernel``, off with ``CPP_RL_NUMBA=0``), with the same
+results as the torch code (tested).
 """
 
 from __future__ import annotations

@@ -29,7 +29,9 @@ a block row is one int64 word of the bool raster, and the newly covered pixels, 
 the change of the total variation (kept as exact integer counts of its 1 and sqrt(2) terms, so
 the TV equals the full recomputation bit for bit) are computed on the changed blocks and their
 neighbours only. Small batches (N R^2 below ``BLOCKED_MIN_PIXELS``) use the plain full-raster
-update, as fast there; both give the same state (the covered area to float32 rounding).
+update, as fast there; both give the same state (the covered area to float32 rounding). On the
+CPU the block update runs in a fused numba kernel (:func:`cpp_rl.kernels.update_blocks`; the
+torch code when ``CPP_RL_NUMBA=0``), with the same result.
 """
 
 from __future__ import annotations
