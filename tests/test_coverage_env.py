@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import os
+from pathlib import Path
 
 import pytest
 import torch
@@ -197,3 +199,39 @@ def test_incremental_updates_equal_the_full_raster_ones():
                 torch.testing.assert_close(got[key], full[key], rtol=1e-6, atol=1e-6)
             else:
                 assert torch.equal(got[key], full[key]), key
+
+
+def test_numba_switch_off_runs_the_torch_code(tmp_path):
+    """CPP_RL_NUMBA=0 (a fresh process): the kernels are off everywhere and a batched step with
+    maps gives the same observations as with them on."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "run.py"
+    script.write_text(
+        "import os, sys, torch\n"
+        "from torchrl.envs import TransformedEnv\n"
+        "from cpp_rl import kernels\n"
+        "from cpp_rl.transforms import EgocentricMaps\n"
+        "from tests.conftest import compose_cfg, geometry\n"
+        "from cpp_rl.envs.coverage import make_coverage_env\n"
+        "cfg = compose_cfg('object=bowl_procedural', 'contact=footprint', 'env.num_envs=8')\n"
+        "env = TransformedEnv(make_coverage_env(cfg, [geometry('bowl_procedural')]),\n"
+        "                     EgocentricMaps())\n"
+        "assert kernels.ENABLED == (os.environ['CPP_RL_NUMBA'] != '0')\n"
+        "assert env.base_env.kernel == env.base_env.backend.kernel == kernels.ENABLED\n"
+        "torch.manual_seed(0)\n"
+        "td = env.reset()\n"
+        "for _ in range(5):\n"
+        "    td = env.step(td.set('action', torch.rand(8, 1) - 0.5))['next']\n"
+        "torch.save({k: td[k] for k in ('coverage', 'maps', 'reward')}, sys.argv[1])\n")
+    root = Path(__file__).resolve().parents[1]
+    out = {}
+    for flag in ("0", "1"):
+        env = {**os.environ, "CPP_RL_NUMBA": flag, "PYTHONPATH": str(root)}
+        subprocess.run([sys.executable, str(script), str(tmp_path / f"{flag}.pt")], env=env,
+                       check=True, cwd=root, capture_output=True)
+        out[flag] = torch.load(tmp_path / f"{flag}.pt")
+    assert torch.equal(out["0"]["coverage"], out["1"]["coverage"])
+    torch.testing.assert_close(out["0"]["maps"], out["1"]["maps"], rtol=0, atol=1e-5)
+    torch.testing.assert_close(out["0"]["reward"], out["1"]["reward"])
