@@ -746,6 +746,13 @@ class FootprintContact:
             torch.le(self._curl(q, cc).abs_().amax(dim=1), 1.0, out=hit[i:i + c])
         return hit
 
+    def _kernel_blocks(self, k: torch.Tensor, A: torch.Tensor, b: torch.Tensor,
+                       ck: torch.Tensor | None, skip: torch.Tensor | None
+                       ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """:meth:`_candidates` and :meth:`_eval_blocks` in the fused numba kernel."""
+        return kernels.touched_blocks(A, b, ck, k, self._bcentre, self._bradius, self._bvalid,
+                                      self._featB, skip, _BLOCK_SLACK)
+
     def touched_blocks(self, object_index: torch.Tensor, poses: torch.Tensor,
                        skip: torch.Tensor | None = None
                        ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -779,8 +786,7 @@ class FootprintContact:
             A, b = self._operators(s, T, retreat)
             ck = self._curl_coeffs(retreat, len(k))
             if self.kernel and kernels.available(A):
-                return kernels.touched_blocks(A, b, ck, k, self._bcentre, self._bradius,
-                                              self._bvalid, self._featB, skip, _BLOCK_SLACK)
+                return self._kernel_blocks(k, A, b, ck, skip)
             env, block = torch.nonzero(self._candidates(k, A, b, skip, ck), as_tuple=True)
             return env, block, self._eval_blocks(k, A, b, env, block, ck)
 
@@ -817,6 +823,9 @@ class FootprintContact:
             A, b = self._operators(s, T, retreat)
             ck = self._curl_coeffs(retreat, N)
             if self.has_blocks and self.mode in ("auto", "block"):
+                if self.kernel and kernels.available(A):  # the fused blocks: always cheapest
+                    env, block, hit = self._kernel_blocks(k, A, b, ck, None)
+                    return self._scatter_blocks(N, env, block, hit).view(N, R, R)
                 env, block = torch.nonzero(self._candidates(k, A, b, None, ck), as_tuple=True)
                 if self.mode == "block" or BLOCK_COST * len(env) * BLOCK ** 2 < N * R * R:
                     hit = self._eval_blocks(k, A, b, env, block, ck)
