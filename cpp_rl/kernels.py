@@ -45,8 +45,7 @@ except ImportError:  # pragma: no cover - exercised only without numba
 ENABLED = numba is not None and os.environ.get("CPP_RL_NUMBA", "1") != "0"
 
 __all__ = ["ENABLED", "available", "egocentric_maps", "maps_supported", "operators",
-           "press_rise", "tool_frames", "touched_blocks",
-           "update_blocks"]
+           "press_rise", "tool_frames", "touched_blocks", "update_blocks"]
 
 
 def available(*tensors: torch.Tensor) -> bool:
@@ -93,8 +92,9 @@ if numba is not None:
 
     @njit(cache=True, error_model="numpy")
     def _maps_kernel(cov8, val8, cov1, val1, uv, heading, out, pxs, ks, offs, size, bits,
-                     counts, lev,
-):
+                     counts, lev):
+        """:func:`egocentric_maps`, one env after the other: pack, frontier, counts, levels,
+        then every scale sampled into ``out``."""
         n, r = cov8.shape[0], cov8.shape[1]
         nw = r // 64
         for e in range(n):
