@@ -62,7 +62,7 @@ def measure(cfg, g, backend: FootprintContact, maps: dict, steps: int, repeats: 
     base = CoverageEnv([g.raster], backend, cfg.env, cfg.reward)
     base._blocked = base._blocked and not plain
     maps_module._FAST_PATH = not plain
-    maps_module._KERNEL = backend.kernel = kernel and not plain and kernels.ENABLED
+    maps_module._KERNEL = backend.kernel = base.kernel = kernel and not plain and kernels.ENABLED
     env = TransformedEnv(base, EgocentricMaps(**maps))
     td = env.reset()
     action = torch.zeros(n, 1)
