@@ -163,6 +163,7 @@ if numba is not None:
             t0, t1 = t1, t0
         if t1 < -1.0 or t0 > size + 1.0:
             return 0, 0
+        t0, t1 = max(t0, -2.0), min(t1, size + 2.0)  # far-away agents: no int overflow
         return max(int(math.floor(t0)) - 1, 0), min(int(math.ceil(t1)) + 2, size)
 
     @njit(cache=True, error_model="numpy", fastmath=True)  # not inlined: its own flags

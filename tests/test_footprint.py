@@ -298,3 +298,13 @@ def test_numba_kernels_equal_the_torch_paths():
     torch.testing.assert_close(got["b"], want["b"], rtol=0, atol=1e-6)
     assert torch.equal(got["full"], want["full"]) and bool(want["full"].any())
     assert torch.equal(got["env"], got["env"].sort().values)
+
+
+def test_touched_blocks_rejects_a_bad_skip_mask():
+    fc = backend("plate", mode="block")
+    k, poses = torch.zeros(3, dtype=torch.long), random_poses(3)
+    nb2 = fc.blocks_per_side ** 2
+    for bad in (torch.zeros(2, nb2, dtype=torch.bool), torch.zeros(3, nb2 - 1, dtype=torch.bool),
+                torch.zeros(3, nb2)):
+        with pytest.raises(CppRLError, match="skip has shape"):
+            fc.touched_blocks(k, poses, skip=bad)

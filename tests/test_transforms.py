@@ -350,3 +350,19 @@ def test_fast_maps_equal_the_reference(r, kwargs, impl, monkeypatch):
         else:
             assert torch.equal(a, b), scale
     assert got[:, 2::3].amax() > 0  # frontier present
+
+
+def test_non_finite_or_far_agents(path):
+    """NaN / inf positions or headings are a clear error on every implementation; an agent far
+    outside the domain sees empty maps (no overflow in the kernel's sample spans)."""
+    r = 64
+    cov = torch.ones(2, r, r, dtype=torch.bool)
+    valid = torch.ones(2, r, r, dtype=torch.bool)
+    h = torch.zeros(2, 1)
+    for bad in (float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="NaN or inf"):
+            egocentric_maps(cov, valid, torch.tensor([[0.0, 0.0], [bad, 0.0]]), h)
+        with pytest.raises(ValueError, match="NaN or inf"):
+            egocentric_maps(cov, valid, torch.zeros(2, 2), torch.tensor([[0.0], [bad]]))
+    far = egocentric_maps(cov, valid, torch.tensor([[1e30, -1e30], [0.0, 0.0]]), h)
+    assert float(far[0].abs().max()) == 0.0 and float(far[1].max()) > 0.0

@@ -106,7 +106,8 @@ class FootprintParams:
         rectangle stands more than this above it, as the MuJoCo task presses.
         :meth:`FootprintContact.from_config` (what the environments use) takes it, the press
         depth and the seated tool from the contact config; the other defaults were fitted with
-        them (the limit costs 1.4-1.8x in contact speed: benchmarks/throughput.py).
+        them (what the limit costs in contact speed: ``press_limit_cost`` of
+        benchmarks/throughput.py).
     free_curl : float
         Extra curl (1/m) of the free ends where the press does not back off, fading out
         linearly as the back-off grows to ``free_curl_span`` (m): the curl at a pose is
@@ -365,7 +366,8 @@ class FootprintContact:
         One thread is the fastest on 2 shared cores.
     mode : {"auto", "block", "dense", "window"}
         How :meth:`touched` evaluates (the same result): ``auto`` picks the cheaper one per call
-        (``block`` needs R to be a multiple of 8).
+        (the fused numba blocks whenever the kernels run; ``block`` needs R to be a multiple
+        of 8).
     chunk : int
         Poses per GEMM in the dense evaluation (keeps the intermediates in cache).
     normal_radius : float
@@ -405,7 +407,7 @@ class FootprintContact:
         self.params = params
         self.device = torch.device(device)
         self.threads, self.mode, self.chunk = threads, mode, max(1, int(chunk))
-        self.kernel = kernels.ENABLED  # the fused numba press-limit search (cpp_rl.kernels)
+        self.kernel = kernels.ENABLED  # the fused numba kernels on the CPU (cpp_rl.kernels)
         self.half = half_extent(self.sponge_size, params)
         if min(self.half) <= 0:
             raise CppRLError(f"FootprintParams margins leave an empty rectangle (half sides "
@@ -746,6 +748,14 @@ class FootprintContact:
             torch.le(self._curl(q, cc).abs_().amax(dim=1), 1.0, out=hit[i:i + c])
         return hit
 
+    def _pose_operators(self, k: torch.Tensor, p: torch.Tensor
+                        ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """Each pose's frame, press-limit back-off, operators ``A``, ``b`` and curl ``ck``."""
+        s, T = self._frames(k, p)
+        retreat = self._retreat(k, p, s, T)
+        A, b = self._operators(s, T, retreat)
+        return A, b, self._curl_coeffs(retreat, len(k))
+
     def _kernel_blocks(self, k: torch.Tensor, A: torch.Tensor, b: torch.Tensor,
                        ck: torch.Tensor | None, skip: torch.Tensor | None
                        ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -781,10 +791,13 @@ class FootprintContact:
                              f"got {self.resolution}; use touched()")
         with _threads(self.threads), torch.no_grad():
             k, p = self._check(object_index, poses)
-            s, T = self._frames(k, p)
-            retreat = self._retreat(k, p, s, T)
-            A, b = self._operators(s, T, retreat)
-            ck = self._curl_coeffs(retreat, len(k))
+            if skip is not None:
+                skip = torch.as_tensor(skip, device=self.device)
+                if skip.shape != (len(k), self.blocks_per_side ** 2) or skip.dtype != torch.bool:
+                    raise CppRLError(f"skip has shape {tuple(skip.shape)} and dtype {skip.dtype};"
+                                     f" pass (N, {self.blocks_per_side ** 2}) bool, one row per "
+                                     f"pose")
+            A, b, ck = self._pose_operators(k, p)
             if self.kernel and kernels.available(A):
                 return self._kernel_blocks(k, A, b, ck, skip)
             env, block = torch.nonzero(self._candidates(k, A, b, skip, ck), as_tuple=True)
@@ -818,12 +831,11 @@ class FootprintContact:
             N, R = len(k), self.resolution
             if N == 0:
                 return torch.zeros(0, R, R, dtype=torch.bool, device=self.device)
-            s, T = self._frames(k, p)
-            retreat = self._retreat(k, p, s, T)
-            A, b = self._operators(s, T, retreat)
-            ck = self._curl_coeffs(retreat, N)
+            A, b, ck = self._pose_operators(k, p)
             if self.has_blocks and self.mode in ("auto", "block"):
-                if self.kernel and kernels.available(A):  # the fused blocks: always cheapest
+                # the fused blocks (numba): faster than the torch paths here (throughput.py,
+                # contact_steps_per_s), and they evaluate about the footprint's area only
+                if self.kernel and kernels.available(A):
                     env, block, hit = self._kernel_blocks(k, A, b, ck, None)
                     return self._scatter_blocks(N, env, block, hit).view(N, R, R)
                 env, block = torch.nonzero(self._candidates(k, A, b, None, ck), as_tuple=True)

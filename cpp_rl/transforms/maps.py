@@ -174,6 +174,9 @@ def egocentric_maps(coverage: torch.Tensor, valid: torch.Tensor, uv: torch.Tenso
     if uv.shape[:-1] != batch or heading.shape[:-1] != batch:
         raise ValueError(f"uv {tuple(uv.shape)} and heading {tuple(heading.shape)} must have "
                          f"the raster's batch dims {tuple(batch)}")
+    if not (bool(torch.isfinite(uv).all()) and bool(torch.isfinite(heading).all())):
+        raise ValueError("egocentric_maps: uv or heading holds NaN or inf; pass finite agent "
+                         "positions and headings")
     if base_extent is None:
         base_extent = size * 2.0 / r
     n = math.prod(batch)
