@@ -1,6 +1,7 @@
 """Throughput of the batched coverage environment against the MuJoCo simulation of record.
 
-    python benchmarks/throughput.py [--object bowl_procedural] [--threads 1] [--json FILE]
+    python benchmarks/throughput.py [--object bowl_procedural] [--threads 1]
+        [--kernel-threads 0] [--json FILE]
 
 Measures, in one process: env steps/s (N environments x steps / wall time) of the footprint
 environment with full observations (egocentric maps, 4 scales of 32 x 32, factor 4, R = 128)
@@ -12,7 +13,10 @@ and what the press limit costs the contact model (the same random poses with and
 fused numba kernels off (:mod:`cpp_rl.kernels`; ``torch_env_steps_per_s``, and ``kernel_rounds``:
 ``--rounds`` alternating rounds of kernels on and off, with the median speed-up) and the plain
 full-raster ones (dense footprint, full-raster coverage / TV updates, float-layer maps): the
-speed-ups hold on a shared machine where absolute figures swing with the other load.
+speed-ups hold on a shared machine where absolute figures swing with the other load. The
+kernels' loops over envs run on ``--kernel-threads`` threads (0: every core; numba's TBB layer,
+:data:`cpp_rl.kernels.PARALLEL`); the rounds also time them on one thread
+(``kernels_serial_steps_per_s``), and torch uses ``--threads`` intra-op threads.
 
 Each figure is the median of ``--repeats`` timed blocks of ``--steps`` steps (the machine may be
 shared: the median of blocks resists bursts of other load better than one long block).
@@ -105,7 +109,9 @@ def measure(cfg, g, backend: FootprintContact, maps: dict, steps: int, repeats: 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--object", default="bowl_procedural")
-    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
+    p.add_argument("--kernel-threads", type=int, default=0,
+                   help="threads of the numba kernels (0: every core)")
     p.add_argument("--sizes", type=int, nargs="*", default=[1, 16, 64, 256])
     p.add_argument("--steps", type=int, default=20, help="steps per timed block")
     p.add_argument("--repeats", type=int, default=5, help="timed blocks per figure")
@@ -118,6 +124,8 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
     torch.set_num_threads(args.threads)
+    kernel_threads = args.kernel_threads or os.cpu_count() or 1
+    kernels.set_threads(kernel_threads)
     cfg = compose_config([f"object={args.object}"])
     g = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
     backend = FootprintContact.from_config(cfg, [g], threads=args.threads)
@@ -155,24 +163,33 @@ def main(argv: list[str] | None = None) -> int:
         cfg.env.num_envs = n
         if kernels.ENABLED:
             # kernels on and off in alternating rounds: the ratio resists the host's drift
-            on, off = [], []
+            on, serial, off = [], [], []
             for _ in range(args.rounds):
                 on.append(measure(cfg, g, backend, maps, args.steps, args.repeats)[0])
+                kernels.set_threads(1)
+                serial.append(measure(cfg, g, backend, maps, args.steps, args.repeats)[0])
+                kernels.set_threads(kernel_threads)
                 off.append(measure(cfg, g, backend, maps, args.steps, args.repeats,
                                    kernel=False))
             torch_rate[n], _, torch_phases[n] = \
                 sorted(off, key=lambda r: r[0])[len(off) // 2]
             kernel_rounds[n] = {"kernels_on_steps_per_s": [r for r in on],
+                                "kernels_serial_steps_per_s": serial,
                                 "kernels_off_steps_per_s": [r[0] for r in off],
                                 "speedup_median": statistics.median(
-                                    a / b[0] for a, b in zip(on, off))}
+                                    a / b[0] for a, b in zip(on, off)),
+                                "threads_speedup_median": statistics.median(
+                                    a / b for a, b in zip(on, serial))}
             print(f"N = {n:4d}, torch (numba kernels off): env {torch_rate[n]:9.0f} steps/s; "
                   f"step {torch_phases[n]['step_ms']:.2f} ms = env "
                   f"{torch_phases[n]['env_step_without_maps_ms']:.2f} + maps "
                   f"{torch_phases[n]['maps_ms']:.2f}; alternating rounds: kernels on "
-                  f"{', '.join(f'{r:.0f}' for r in on)}, off "
+                  f"{', '.join(f'{r:.0f}' for r in on)}, on one thread "
+                  f"{', '.join(f'{r:.0f}' for r in serial)}, off "
                   f"{', '.join(f'{r[0]:.0f}' for r in off)} steps/s (median speed-up "
-                  f"{kernel_rounds[n]['speedup_median']:.2f}x)", file=sys.stderr)
+                  f"{kernel_rounds[n]['speedup_median']:.2f}x over off, "
+                  f"{kernel_rounds[n]['threads_speedup_median']:.2f}x over one thread)",
+                  file=sys.stderr)
         cfg.env.num_envs = n
         plain_rate[n], _, plain_phases[n] = measure(cfg, g, dense, maps, args.steps,
                                                     args.repeats, plain=True)
@@ -192,7 +209,9 @@ def main(argv: list[str] | None = None) -> int:
         menv.step(pose)
         k += 1
     mujoco_rate = k / (time.perf_counter() - t0)
-    result = {"object": args.object, "threads": args.threads, "resolution": g.raster.resolution,
+    result = {"object": args.object, "threads": args.threads,
+              "kernel_threads": kernels.threads(), "kernels_parallel": kernels.PARALLEL,
+              "resolution": g.raster.resolution,
               "maps": maps, "env_steps_per_s": env_rate, "contact_steps_per_s": contact_rate,
               "mujoco_control_steps_per_s": mujoco_rate,
               "ratio_env64_to_mujoco": env_rate.get(64, float("nan")) / mujoco_rate,

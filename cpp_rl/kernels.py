@@ -7,10 +7,12 @@ of a ~15 ms step). One compiled loop over the environments does the same arithme
 intermediates (2-2.3x the torch code at N = 64, benchmarks/throughput.py). No library offers
 these loops.
 
-The loops are serial on purpose: numba's parallel loops need a threading layer, and the one
-that pip's numba has (GNU OpenMP) aborts a process that forks after using it (TorchRL's
-``ParallelEnv`` forks); the other one (workqueue) is not thread-safe. Scale out with
-``ParallelEnv`` / more processes instead.
+The loops over environments run on all cores through numba's TBB threading layer (the
+``tbb`` wheel from PyPI), the only one that survives TorchRL's ``ParallelEnv`` forking a process
+that already used it: the GNU OpenMP layer of pip's numba aborts it, and the workqueue layer is
+not thread-safe. Without TBB the kernels run serially (``PARALLEL`` is False). Set the threads
+with :func:`set_threads` or ``NUMBA_NUM_THREADS`` (``CPP_RL_NUMBA_THREADS=1`` forces serial
+kernels); more cores can also go to more ``ParallelEnv`` processes.
 
 - :func:`egocentric_maps` fuses :func:`cpp_rl.transforms.maps.egocentric_maps` (bit-packed
   frontier, 4 x 4 block counts, bilinear sampling with zero padding, grid_sample's
@@ -30,8 +32,10 @@ Compiled code is cached on disk (numba's ``cache=True``), so only the first run 
 
 from __future__ import annotations
 
+import ctypes
 import math
 import os
+import sys
 
 import numpy as np
 import torch
@@ -44,8 +48,48 @@ except ImportError:  # pragma: no cover - exercised only without numba
 
 ENABLED = numba is not None and os.environ.get("CPP_RL_NUMBA", "1") != "0"
 
-__all__ = ["ENABLED", "available", "egocentric_maps", "maps_supported", "operators",
-           "press_rise", "tool_frames", "touched_blocks", "update_blocks"]
+
+def _load_tbb() -> bool:
+    """Select numba's TBB threading layer; False (serial kernels) when TBB cannot be loaded.
+
+    pip's ``tbb`` wheel puts ``libtbb.so.12`` in ``<prefix>/lib``, which the dynamic loader does
+    not search from a virtual environment (numba issue #6108): load it by path first."""
+    if not ENABLED or os.environ.get("CPP_RL_NUMBA_THREADS", "") == "1":
+        return False
+    lib = os.path.join(sys.prefix, "lib", "libtbb.so.12")
+    if os.path.exists(lib):
+        try:
+            ctypes.CDLL(lib, mode=ctypes.RTLD_GLOBAL)
+        except OSError:
+            return False
+    try:
+        from numba.np.ufunc import tbbpool  # noqa: F401  (the layer's extension module)
+    except ImportError:
+        return False
+    if os.environ.get("NUMBA_THREADING_LAYER") not in (None, "", "tbb", "safe", "forksafe"):
+        return False  # the user chose another layer: keep to serial kernels, which need none
+    numba.config.THREADING_LAYER = "tbb"
+    return True
+
+
+PARALLEL = _load_tbb()
+prange = numba.prange if numba is not None else range
+
+
+def set_threads(n: int) -> None:
+    """Threads of the parallel kernels in this process (at most numba's ``NUMBA_NUM_THREADS``,
+    by default the number of cores); no effect on serial kernels."""
+    if PARALLEL:
+        numba.set_num_threads(max(1, min(int(n), numba.config.NUMBA_NUM_THREADS)))
+
+
+def threads() -> int:
+    """Threads the parallel kernels use in this process (1 when they are serial)."""
+    return numba.get_num_threads() if PARALLEL else 1
+
+__all__ = ["ENABLED", "PARALLEL", "available", "egocentric_maps", "maps_supported",
+           "operators", "press_rise", "set_threads", "threads", "tool_frames", "touched_blocks",
+           "update_blocks"]
 
 
 def available(*tensors: torch.Tensor) -> bool:
@@ -90,14 +134,14 @@ if numba is not None:
     def _bit(x, i, j):
         return np.float32((x[i, j >> 6] >> _U(j & 63)) & _U(1))
 
-    @njit(cache=True, error_model="numpy")
+    @njit(cache=True, error_model="numpy", parallel=PARALLEL)
     def _maps_kernel(cov8, val8, cov1, val1, uv, heading, out, pxs, ks, offs, size, bits,
                      counts, lev):
-        """:func:`egocentric_maps`, one env after the other: pack, frontier, counts, levels,
+        """:func:`egocentric_maps`, env by env (in parallel): pack, frontier, counts, levels,
         then every scale sampled into ``out``."""
         n, r = cov8.shape[0], cov8.shape[1]
         nw = r // 64
-        for e in range(n):
+        for e in prange(n):
             c, v, f = bits[e, 0], bits[e, 1], bits[e, 2]
             for i in range(r):
                 _pack_row(cov8[e, i], c[i])
@@ -245,13 +289,13 @@ if numba is not None:
                 out[ch + 2, a, b] = min(max(acc2, zero), one)
 
 if numba is not None:
-    @njit(cache=True, error_model="numpy")
+    @njit(cache=True, error_model="numpy", parallel=PARALLEL)
     def _rise_kernel(s, T, obj, centre, radius, bvalid, feat, hx, hy, ball, rise):
         n, nb = s.shape[0], centre.shape[2]
         b2 = ball * ball
-        order = np.empty(nb, np.int64)
-        bound = np.empty(nb)
-        for e in range(n):
+        for e in prange(n):
+            order = np.empty(nb, np.int64)
+            bound = np.empty(nb)
             k = obj[e]
             m = 0
             for blk in range(nb):
@@ -404,11 +448,11 @@ def press_rise(s: torch.Tensor, T: torch.Tensor, obj: torch.Tensor, centre: torc
 
 
 if numba is not None:
-    @njit(cache=True, error_model="numpy")
+    @njit(cache=True, error_model="numpy", parallel=PARALLEL)
     def _blocks_kernel(A, b, ck, obj, centre, radius, bvalid, feat, skip, lim, count, cand,
                        hits):
         n, nb = A.shape[0], centre.shape[2]
-        for e in range(n):
+        for e in prange(n):
             k = obj[e]
             sc0 = math.sqrt(A[e, 0, 0] ** 2 + A[e, 0, 1] ** 2 + A[e, 0, 2] ** 2)
             sc1 = math.sqrt(A[e, 1, 0] ** 2 + A[e, 1, 1] ** 2 + A[e, 1, 2] ** 2)

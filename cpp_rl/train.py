@@ -19,7 +19,9 @@ buffer out (small checkpoints; a resumed run refills it before updating again).
 
 Threads: ``train.threads`` defaults to 1. On a shared 2-core machine two OpenMP threads made
 an update many times slower as soon as other processes competed for the cores
-(benchmarks/train_speed.py, ``cpu32_2threads``); ``train.threads=0`` uses every core.
+(benchmarks/train_speed.py, ``cpu32_2threads``); ``train.threads=0`` uses every core. The
+env's numba kernels use every core by default (``train.kernel_threads``; they run while torch
+waits, so the two do not compete).
 
 One iteration: a TorchRL :class:`~torchrl.collectors.Collector` (the synchronous collector)
 steps the N batched envs ``frames_per_batch / N`` times with the policy (maps -> SGCNN ->
@@ -48,6 +50,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
+from cpp_rl import kernels
 from cpp_rl.config import Config, to_container
 from cpp_rl.errors import ConfigError
 
@@ -179,6 +182,7 @@ class Trainer:
                               f"of env.num_envs ({cfg.env.num_envs})")
         self.device = resolve_device(cfg.device)
         self.threads = set_threads(cfg.train.threads)
+        kernels.set_threads(cfg.train.kernel_threads or os.cpu_count() or 1)
         seed_everything(cfg.seed)
         self.geometry = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir,
                                        cfg.use_cache)
@@ -414,7 +418,8 @@ class Trainer:
         remaining = stop - c.frames
         summary_path = self.run_dir / "summary.json"
         self.announce(f"run dir {self.run_dir.resolve()}: checkpoint {CHECKPOINT}, logs "
-                      f"{self._log_location()}; device {self.device}, {self.threads} threads"
+                      f"{self._log_location()}; device {self.device}, {self.threads} threads "
+                      f"(env kernels {kernels.threads()})"
                       + (f"; resumed at {c.frames} frames" if self.resumed else ""))
         if remaining <= 0:
             if not self.last_eval:

@@ -235,3 +235,55 @@ def test_numba_switch_off_runs_the_torch_code(tmp_path):
     assert torch.equal(out["0"]["coverage"], out["1"]["coverage"])
     torch.testing.assert_close(out["0"]["maps"], out["1"]["maps"], rtol=0, atol=1e-5)
     torch.testing.assert_close(out["0"]["reward"], out["1"]["reward"])
+
+
+def test_parallel_kernels_equal_serial_and_survive_fork(tmp_path):
+    """With TBB (a dependency on x86_64) the kernels run their env loops on several threads:
+    the same observations as on one thread, and a process forked after using them (TorchRL's
+    ParallelEnv) runs them too. CPP_RL_NUMBA_THREADS=1 makes them serial."""
+    import subprocess
+    import sys
+
+    if not kernels.ENABLED:
+        pytest.skip("numba kernels disabled")
+    script = tmp_path / "run.py"
+    script.write_text(
+        "import os, sys, torch\n"
+        "torch.set_num_threads(1)  # torch's own OpenMP pool hangs a forked child\n"
+        "from torchrl.envs import TransformedEnv\n"
+        "from cpp_rl import kernels\n"
+        "from cpp_rl.transforms import EgocentricMaps\n"
+        "from tests.conftest import compose_cfg, geometry\n"
+        "from cpp_rl.envs.coverage import make_coverage_env\n"
+        "if os.environ.get('CPP_RL_NUMBA_THREADS') == '1':\n"
+        "    assert not kernels.PARALLEL and kernels.threads() == 1\n"
+        "    sys.exit(0)\n"
+        "assert kernels.PARALLEL, 'TBB threading layer not loaded'\n"
+        "cfg = compose_cfg('object=bowl_procedural', 'contact=footprint', 'env.num_envs=8')\n"
+        "out = []\n"
+        "for n in (1, 2):\n"
+        "    kernels.set_threads(n)\n"
+        "    assert kernels.threads() == n\n"
+        "    env = TransformedEnv(make_coverage_env(cfg, [geometry('bowl_procedural')]),\n"
+        "                         EgocentricMaps())\n"
+        "    env.set_seed(0)\n"
+        "    torch.manual_seed(0)\n"
+        "    td = env.reset()\n"
+        "    for _ in range(5):\n"
+        "        td = env.step(td.set('action', torch.rand(8, 1) - 0.5))['next']\n"
+        "    out.append(td)\n"
+        "for k in ('coverage', 'maps', 'reward', 'uv'):\n"
+        "    assert torch.equal(out[0][k], out[1][k]), k\n"
+        "pid = os.fork()\n"
+        "if pid == 0:\n"
+        "    td = env.step(td.set('action', torch.zeros(8, 1)))['next']\n"
+        "    os._exit(0 if td['maps'].isfinite().all() else 3)\n"
+        "_, status = os.waitpid(pid, 0)\n"
+        "assert os.waitstatus_to_exitcode(status) == 0, status\n")
+    root = Path(__file__).resolve().parents[1]
+    for threads in ("", "1"):
+        env = {**os.environ, "PYTHONPATH": str(root), "CPP_RL_NUMBA_THREADS": threads}
+        env.pop("NUMBA_NUM_THREADS", None)
+        res = subprocess.run([sys.executable, str(script)], env=env, cwd=root,
+                             capture_output=True, text=True, timeout=300)
+        assert res.returncode == 0, res.stderr[-2000:]
