@@ -177,15 +177,17 @@ if numba is not None:
                         continue
                     m, g = r // k, k // 4
                     inv = np.float32(1.0) / np.float32(k * k)
-                    for y in range(m):
-                        for x in range(m):
-                            for layer in range(3):
+                    le = lev[e, offs[s]:]
+                    for layer in range(3):
+                        cl = counts[e, layer]
+                        for y in range(m):
+                            row = ((y + 1) * (m + 3) + 1) * 3 + layer
+                            for x in range(m):
                                 t = 0
                                 for p in range(y * g, y * g + g):
                                     for q in range(x * g, x * g + g):
-                                        t += counts[e, layer, p, q]
-                                lev[e, offs[s] + ((y + 1) * (m + 3) + x + 1) * 3 + layer] = \
-                                    np.float32(t) * inv
+                                        t += cl[p, q]
+                                le[row + 3 * x] = np.float32(t) * inv
             cs, sn = np.float32(math.cos(heading[e])), np.float32(math.sin(heading[e]))
             xs, ys = np.empty(size, np.float32), np.empty(size, np.float32)
             for s in range(ks.shape[0]):
@@ -252,14 +254,43 @@ if numba is not None:
                            + fy * (gx * lev[i10 + layer] + fx * lev[i10 + 3 + layer]))
                     out[ch + layer, a, b] = min(max(acc, zero), one)
 
-    @njit(cache=True, error_model="numpy")
+    @njit(cache=True, error_model="numpy", fastmath=True)
     def _sample_raster(out, ch, px, m, size, cs, sn, u0, v0, cov, val, f, xs, ys):
         """The raster-resolution scale (channels ch .. ch + 2) of one env's maps: bilinear
         samples with zero padding (grid_sample's pixel coordinate ``(g + 1) m / 2 - 0.5``) of
         the coverage and valid bytes ``cov``, ``val`` (m, m) uint8 and the packed frontier
-        ``f``, branch-free: taps outside the raster get weight 0 (and read a clamped pixel)."""
+        ``f``. The pixels the samples can reach (the window's bounding box plus a pixel, zeros
+        outside the raster) are first copied to a float crop, three layers interleaved, so that
+        each sample reads 4 x 3 adjacent floats with neither masks nor clamping."""
         one, zero = np.float32(1.0), np.float32(0.0)
         half, hm, top = np.float32(0.5 * size), np.float32(0.5 * m), np.float32(m)
+        # the bounding box of the sample coordinates (the window's corners), in -1 .. m
+        lo_x = lo_y = np.float32(np.inf)
+        hi_x = hi_y = np.float32(-np.inf)
+        for a in (0, size - 1):
+            ta = np.float32(a) + np.float32(0.5) - half
+            for b in (0, size - 1):
+                tb = np.float32(b) + np.float32(0.5) - half
+                x = min(max(((ta * cs + tb * sn) * px + u0 + one) * hm - np.float32(0.5),
+                            -one), top)
+                y = min(max(((ta * sn - tb * cs) * px + v0 + one) * hm - np.float32(0.5),
+                            -one), top)
+                lo_x, hi_x = min(lo_x, x), max(hi_x, x)
+                lo_y, hi_y = min(lo_y, y), max(hi_y, y)
+        x_lo = max(int(math.floor(lo_x)) - 1, -1)  # one pixel of slack for rounding
+        x_hi = min(int(math.floor(hi_x)) + 2, m)
+        y_lo = max(int(math.floor(lo_y)) - 1, -1)
+        y_hi = min(int(math.floor(hi_y)) + 2, m)
+        w = x_hi - x_lo + 2  # columns x_lo .. x_hi + 1 (the last tap of a sample at x_hi)
+        crop = np.zeros((y_hi - y_lo + 2) * w * 3, np.float32)
+        for y in range(max(y_lo, 0), min(y_hi + 2, m)):
+            row = (y - y_lo) * w * 3
+            for x in range(max(x_lo, 0), min(x_hi + 2, m)):
+                q = row + (x - x_lo) * 3
+                crop[q] = np.float32(cov[y, x])
+                crop[q + 1] = np.float32(val[y, x])
+                crop[q + 2] = _bit(f, y, x)
+        stride = 3 * w
         for a in range(size):
             ta = np.float32(a) + np.float32(0.5) - half  # forward offset
             for b in range(size):
@@ -269,26 +300,34 @@ if numba is not None:
                 xs[b] = min(max((u + one) * hm - np.float32(0.5), -one), top)
                 ys[b] = min(max((w_ + one) * hm - np.float32(0.5), -one), top)
             for b in range(size):
-                x0, y0 = int(xs[b] + one) - 1, int(ys[b] + one) - 1  # floor, in -1 .. m
+                # floor, kept inside the crop (it always is; the clamp guards the reads)
+                x0 = min(max(int(xs[b] + one) - 1, x_lo), x_hi)
+                y0 = min(max(int(ys[b] + one) - 1, y_lo), y_hi)
                 fx, fy = xs[b] - np.float32(x0), ys[b] - np.float32(y0)
-                gx = (one - fx) * np.float32(0 <= x0 < m)
-                gy = (one - fy) * np.float32(0 <= y0 < m)
-                fx = fx * np.float32(x0 + 1 < m)
-                fy = fy * np.float32(y0 + 1 < m)
-                xa, xb = min(max(x0, 0), m - 1), min(x0 + 1, m - 1)
-                ya, yb = min(max(y0, 0), m - 1), min(y0 + 1, m - 1)
-                w00, w01, w10, w11 = gy * gx, gy * fx, fy * gx, fy * fx
-                acc0 = (w00 * np.float32(cov[ya, xa]) + w01 * np.float32(cov[ya, xb])
-                        + w10 * np.float32(cov[yb, xa]) + w11 * np.float32(cov[yb, xb]))
-                acc1 = (w00 * np.float32(val[ya, xa]) + w01 * np.float32(val[ya, xb])
-                        + w10 * np.float32(val[yb, xa]) + w11 * np.float32(val[yb, xb]))
-                acc2 = (w00 * _bit(f, ya, xa) + w01 * _bit(f, ya, xb)
-                        + w10 * _bit(f, yb, xa) + w11 * _bit(f, yb, xb))
-                out[ch, a, b] = min(max(acc0, zero), one)
-                out[ch + 1, a, b] = min(max(acc1, zero), one)
-                out[ch + 2, a, b] = min(max(acc2, zero), one)
+                gx, gy = one - fx, one - fy
+                i0 = (y0 - y_lo) * stride + (x0 - x_lo) * 3
+                i1 = i0 + stride
+                for layer in range(3):
+                    acc = (gy * (gx * crop[i0 + layer] + fx * crop[i0 + 3 + layer])
+                           + fy * (gx * crop[i1 + layer] + fx * crop[i1 + 3 + layer]))
+                    out[ch + layer, a, b] = min(max(acc, zero), one)
 
 if numba is not None:
+    @njit(cache=True, error_model="numpy", fastmath=True)
+    def _block_rise(f, s, T, e, hx, hy, b2):
+        """The highest rise (-z in the tool frame) of the block's pixels ``f`` (6, 64) under
+        the rectangle (half sides hx, hy) and in the ball (squared radius b2), else 0;
+        branch-free, so that it vectorises."""
+        top = 0.0
+        for p in range(f.shape[1]):
+            dx, dy, dz = f[0, p] - s[e, 0], f[1, p] - s[e, 1], f[2, p] - s[e, 2]
+            x = dx * T[e, 0, 0] + dy * T[e, 1, 0] + dz * T[e, 2, 0]
+            y = dx * T[e, 0, 1] + dy * T[e, 1, 1] + dz * T[e, 2, 1]
+            z = dx * T[e, 0, 2] + dy * T[e, 1, 2] + dz * T[e, 2, 2]
+            inside = (abs(x) <= hx) & (abs(y) <= hy) & (x * x + y * y + z * z <= b2)
+            top = max(top, -z if inside else 0.0)
+        return top
+
     @njit(cache=True, error_model="numpy", parallel=PARALLEL)
     def _rise_kernel(s, T, obj, centre, radius, bvalid, feat, hx, hy, ball, rise):
         n, nb = s.shape[0], centre.shape[2]
@@ -316,19 +355,16 @@ if numba is not None:
                 order[m], bound[m] = blk, slack - q2  # no pixel of the block rises above
                 m += 1
             # branch and bound: the blocks in decreasing bound, until none can beat the top
-            rank = np.argsort(-bound[:m])
             top = 0.0
-            for t in range(m):
-                if bound[rank[t]] <= top:
+            while True:
+                best, cut = -1, top
+                for t in range(m):
+                    if bound[t] > cut:
+                        best, cut = t, bound[t]
+                if best < 0:
                     break
-                f = feat[k * nb + order[rank[t]]]
-                for p in range(f.shape[1]):
-                    dx, dy, dz = f[0, p] - s[e, 0], f[1, p] - s[e, 1], f[2, p] - s[e, 2]
-                    x = dx * T[e, 0, 0] + dy * T[e, 1, 0] + dz * T[e, 2, 0]
-                    y = dx * T[e, 0, 1] + dy * T[e, 1, 1] + dz * T[e, 2, 1]
-                    z = dx * T[e, 0, 2] + dy * T[e, 1, 2] + dz * T[e, 2, 2]
-                    if abs(x) <= hx and abs(y) <= hy and x * x + y * y + z * z <= b2:
-                        top = max(top, -z)
+                bound[best] = -1.0  # evaluated
+                top = max(top, _block_rise(feat[k * nb + order[best]], s, T, e, hx, hy, b2))
             rise[e] = top
 
 
@@ -487,8 +523,8 @@ if numba is not None:
                          - b[e, 2, 0]) + c * x * x
                     w = (A[e, 3, 3] * f[3, p] + A[e, 3, 4] * f[4, p] + A[e, 3, 5] * f[5, p]
                          - b[e, 3, 0])
-                    hits[e, m, p] = abs(x) <= 1.0 and abs(y) <= 1.0 and abs(z) <= 1.0 \
-                        and abs(w) <= 1.0
+                    hits[e, m, p] = (abs(x) <= 1.0) & (abs(y) <= 1.0) & (abs(z) <= 1.0) \
+                        & (abs(w) <= 1.0)
                 cand[e, m] = blk
                 m += 1
             count[e] = m
