@@ -329,7 +329,8 @@ if numba is not None:
         return top
 
     @njit(cache=True, error_model="numpy", parallel=PARALLEL)
-    def _rise_kernel(s, T, obj, centre, radius, bvalid, feat, hx, hy, ball, rise):
+    def _rise_kernel(s, T, obj, centre, radius, bvalid, feat, hx, hy, ball, plane, floor,
+                     rise):
         n, nb = s.shape[0], centre.shape[2]
         b2 = ball * ball
         for e in prange(n):
@@ -350,12 +351,21 @@ if numba is not None:
                 slack = radius[k, blk] + 1e-4
                 if (q0 * q0 + q1 * q1 + q2 * q2 > (ball + slack) ** 2
                         or abs(q0) > hx + slack or abs(q1) > hy + slack
-                        or slack - q2 <= 0.0):
+                        or slack - q2 <= floor):
                     continue
-                order[m], bound[m] = blk, slack - q2  # no pixel of the block rises above
+                # a pixel's offset from the centre along the tool z: at most rho sin(angle
+                # between the block's plane normal and z) + its distance off the plane
+                c = (plane[k, 0, blk] * T[e, 0, 2] + plane[k, 1, blk] * T[e, 1, 2]
+                     + plane[k, 2, blk] * T[e, 2, 2])
+                extent = plane[k, 3, blk] * math.sqrt(max(1.0 - c * c, 0.0)) \
+                    + plane[k, 4, blk] + 1e-4
+                up = min(slack, extent) - q2  # no pixel of the block rises above this
+                if up <= floor:
+                    continue
+                order[m], bound[m] = blk, up
                 m += 1
             # branch and bound: the blocks in decreasing bound, until none can beat the top
-            top = 0.0
+            top = floor
             while True:
                 best, cut = -1, top
                 for t in range(m):
@@ -363,7 +373,7 @@ if numba is not None:
                         best, cut = t, bound[t]
                 if best < 0:
                     break
-                bound[best] = -1.0  # evaluated
+                bound[best] = -np.inf  # evaluated
                 top = max(top, _block_rise(feat[k * nb + order[best]], s, T, e, hx, hy, b2))
             rise[e] = top
 
@@ -460,13 +470,15 @@ def tool_frames(poses: torch.Tensor, obj: torch.Tensor, r: int, pos: torch.Tenso
 
 def press_rise(s: torch.Tensor, T: torch.Tensor, obj: torch.Tensor, centre: torch.Tensor,
                radius: torch.Tensor, bvalid: torch.Tensor, feat: torch.Tensor, hx: float,
-               hy: float, ball: float) -> torch.Tensor:
-    """The rise (N,) float64, >= 0, of the highest pixel under the sponge's nominal rectangle
-    (half sides hx, hy) and within ``ball`` of the contact point, per pose (the press limit's
-    input, :func:`cpp_rl.contact.footprint.press_retreat`), over the 8 x 8 blocks whose
-    bounding sphere can reach it, highest bound first, stopping when no block can rise above
-    the highest pixel found (exact: a block's pixels rise at most its centre's rise plus its
-    radius).
+               hy: float, ball: float, plane: torch.Tensor | None = None,
+               floor: float = 0.0) -> torch.Tensor:
+    """The rise (N,) float64, >= ``floor`` >= 0, of the highest pixel under the sponge's
+    nominal rectangle (half sides hx, hy) and within ``ball`` of the contact point, per pose
+    (the press limit's input, :func:`cpp_rl.contact.footprint.press_retreat`), or ``floor``
+    where none rises above it. A branch and bound over the 8 x 8 blocks whose bounding sphere
+    can reach the rectangle: highest bound first, stopping when no block can rise above the
+    highest pixel found. Exact: a block's pixels rise at most its centre's rise plus the lesser
+    of its radius and its extent along the tool z (from its plane, ``plane``).
 
     Args:
         s: (N, 3) float64 contact points; T: (N, 3, 3) float64 tool frames (columns x, y, z).
@@ -474,12 +486,18 @@ def press_rise(s: torch.Tensor, T: torch.Tensor, obj: torch.Tensor, centre: torc
         centre: (K, 3, NB) float32 block centres; radius, bvalid: (K, NB) block radii, blocks
             holding a valid pixel; feat: (K * NB, 6, 64) float32 block features (positions in
             rows 0-2, far away for invalid pixels).
+        plane: (K, 5, NB) float64 per block its plane's unit normal, the largest in-plane and
+            off-plane distance of its pixels to the centre; None: radii only.
+        floor: rises up to this are not told apart (the back-off is 0 below it).
     """
     n = len(s)
     rise = np.zeros(n, np.float64)
+    if plane is None:  # an extent that never beats the radius
+        plane = torch.zeros(centre.shape[0], 5, centre.shape[2], dtype=torch.float64)
+        plane[:, 4] = np.inf
     _rise_kernel(s.contiguous().numpy(), T.contiguous().numpy(), obj.contiguous().numpy(),
                  centre.numpy(), radius.numpy(), bvalid.numpy(), feat.numpy(), float(hx),
-                 float(hy), float(ball), rise)
+                 float(hy), float(ball), plane.numpy(), float(floor), rise)
     return torch.from_numpy(rise)
 
 
@@ -584,21 +602,17 @@ def _hits_scratch(n: int, nb: int) -> np.ndarray:
 
 
 if numba is not None:
-    @njit(cache=True, error_model="numpy")
+    @njit(cache=True, error_model="numpy", parallel=PARALLEL)
     def _update_kernel(cov, valid, obj, env, block, hit, done, tv_blk, tv_e, tv_b, area_b,
-                       new_area, new_count, mark):
+                       new_area, new_count, starts, mark):
         r = cov.shape[1]
         nb = r // 8
         nb2 = nb * nb
-        start = 0
-        while start < env.shape[0]:
-            e = env[start]
-            stop = start
-            while stop < env.shape[0] and env[stop] == e:
-                stop += 1
+        for e in prange(cov.shape[0]):  # env e's touched blocks: starts[e] .. starts[e + 1]
             k = obj[e]
+            mk = mark[e]
             marked = 0
-            for t in range(start, stop):  # press the touched blocks
+            for t in range(starts[e], starts[e + 1]):  # press the touched blocks
                 b = block[t]
                 bi, bj = b // nb, b % nb
                 cnt = 0
@@ -614,14 +628,14 @@ if numba is not None:
                 new_area[e] += area
                 if cnt:  # its TV terms and those of the blocks above and left of it change
                     for c in (b, b - nb if bi > 0 else b, b - 1 if bj > 0 else b):
-                        if not mark[c]:
-                            mark[c] = True
+                        if not mk[c]:
+                            mk[c] = True
                             marked += 1
             if marked:
                 for b in range(nb2):
-                    if not mark[b]:
+                    if not mk[b]:
                         continue
-                    mark[b] = False
+                    mk[b] = False
                     bi, bj = b // nb, b % nb
                     either = both = 0
                     for i in range(8 * bi, min(8 * bi + 8, r - 1)):
@@ -634,7 +648,6 @@ if numba is not None:
                     tv_e[e] += either - tv_blk[q, 0]
                     tv_b[e] += both - tv_blk[q, 1]
                     tv_blk[q, 0], tv_blk[q, 1] = either, both
-            start = stop
 
 
 def update_blocks(coverage: torch.Tensor, valid: torch.Tensor, obj: torch.Tensor,
@@ -650,12 +663,25 @@ def update_blocks(coverage: torch.Tensor, valid: torch.Tensor, obj: torch.Tensor
     Returns the new area (n,) and new pixel count (n,) float32."""
     n, nb2 = coverage.shape[0], (coverage.shape[-1] // 8) ** 2
     new_area, new_count = np.zeros(n, np.float32), np.zeros(n, np.float32)
-    mark = np.zeros(nb2, np.bool_)
-    _update_kernel(coverage.numpy(), valid.numpy(), obj.contiguous().numpy(),
-                   env.contiguous().numpy(), block.contiguous().numpy(),
-                   hit.contiguous().numpy(), done.numpy(), tv_blk.numpy(), tv_e.numpy(),
-                   tv_b.numpy(), area_b.numpy(), new_area, new_count, mark)
+    env_np = env.contiguous().numpy()
+    starts = np.searchsorted(env_np, np.arange(n + 1))  # env sorted: each env's run
+    _update_kernel(coverage.numpy(), valid.numpy(), obj.contiguous().numpy(), env_np,
+                   block.contiguous().numpy(), hit.contiguous().numpy(), done.numpy(),
+                   tv_blk.numpy(), tv_e.numpy(), tv_b.numpy(), area_b.numpy(), new_area,
+                   new_count, starts, _mark_scratch(n, nb2))
     return torch.from_numpy(new_area), torch.from_numpy(new_count)
+
+
+_MARK: dict[tuple, np.ndarray] = {}
+
+
+def _mark_scratch(n: int, nb2: int) -> np.ndarray:
+    """The update kernel's per-env block marks (all False between calls: it clears them)."""
+    if (n, nb2) not in _MARK:
+        if len(_MARK) > 8:
+            _MARK.clear()
+        _MARK[(n, nb2)] = np.zeros((n, nb2), np.bool_)
+    return _MARK[(n, nb2)]
 
 
 _SCRATCH: dict[tuple, tuple] = {}

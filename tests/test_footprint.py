@@ -300,6 +300,27 @@ def test_numba_kernels_equal_the_torch_paths():
     assert torch.equal(got["env"], got["env"].sort().values)
 
 
+@pytest.mark.skipif(not kernels.ENABLED, reason="numba kernels disabled")
+def test_press_rise_plane_bounds_and_floor_keep_it_exact():
+    """The press-limit search's tighter block bounds (best planes) and its floor prune blocks
+    only: the same rise as with the radii alone, and max(rise, floor) with a floor."""
+    from cpp_rl.contact.footprint import _retreat_ball
+
+    fc = backend("bowl_procedural", "plate", mode="block", normal_radius=0.04)
+    n = 128
+    k, p = fc._check(torch.arange(n) % 2, random_poses(n, seed=5, lim=1.05))
+    s, T = fc._frames(k, p)
+    hx, hy = 0.5 * fc.sponge_size[0], 0.5 * fc.sponge_size[1]
+    args = (s, T, k, fc._bcentre, fc._bradius, fc._bvalid, fc._featB, hx, hy,
+            _retreat_ball(fc.sponge_size))
+    exact = kernels.press_rise(*args)
+    assert float(exact.max()) > 0.01 and bool((exact == 0).any())  # walls and flat parts
+    assert torch.equal(kernels.press_rise(*args, fc._bplane), exact)
+    for floor in (0.002, 0.009):
+        got = kernels.press_rise(*args, fc._bplane, floor)
+        assert torch.equal(got, exact.clamp_min(floor))
+
+
 def test_touched_blocks_rejects_a_bad_skip_mask():
     fc = backend("plate", mode="block")
     k, poses = torch.zeros(3, dtype=torch.long), random_poses(3)

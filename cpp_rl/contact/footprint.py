@@ -464,8 +464,10 @@ class FootprintContact:
     def _init_blocks(self, pos: np.ndarray, valid: np.ndarray) -> None:
         """Per 8 x 8 block (index ``bi * (R / 8) + bj`` within an object): the features in block
         order ``_featB`` (K*NB, 6, 64), the mean position of the valid pixels ``_bcentre``
-        (K, 3, NB), their largest distance to it ``_bradius`` (K, NB) (m) and ``_bvalid``
-        (K, NB): the block holds a valid pixel."""
+        (K, 3, NB), their largest distance to it ``_bradius`` (K, NB) (m), ``_bvalid``
+        (K, NB): the block holds a valid pixel, and ``_bplane`` (K, 5, NB) float64: the normal
+        of the valid pixels' best plane (3), their largest distance to the centre within it and
+        off it (m), which bound a block's extent along a tool axis tighter than its radius."""
         K, R, B = self.num_objects, self.resolution, BLOCK
         nb = R // B
         self.blocks_per_side = nb
@@ -487,6 +489,13 @@ class FootprintContact:
                                         device=self.device)
         self._bradius = torch.as_tensor(dist.max(axis=2), dtype=torch.float32, device=self.device)
         self._bvalid = torch.as_tensor(count[..., 0] > 0, device=self.device)
+        d = (p - centre[:, :, None]) * w  # (K, NB, 64, 3), zero at invalid pixels
+        normal = np.linalg.eigh(np.einsum("knpi,knpj->knij", d, d))[1][..., 0]  # (K, NB, 3)
+        off = np.abs(np.einsum("knpi,kni->knp", d, normal))
+        within = np.sqrt(np.maximum(np.square(d).sum(-1) - off ** 2, 0.0))
+        self._bplane = torch.as_tensor(
+            np.concatenate([normal, within.max(axis=2)[..., None], off.max(axis=2)[..., None]],
+                           axis=-1).transpose(0, 2, 1).copy(), device=self.device)
 
     # ------------------------------------------------------------------ input
     def _check(self, object_index, poses) -> tuple[torch.Tensor, torch.Tensor]:
@@ -583,8 +592,11 @@ class FootprintContact:
         hx, hy = 0.5 * self.sponge_size[0], 0.5 * self.sponge_size[1]
         ball = _retreat_ball(self.sponge_size)
         if self.kernel and kernels.available(s):  # the same search, fused (float64 pixels)
+            # rises up to max_compression - press_depth give no back-off: the search may stop
+            # there (the back-off is the same)
+            floor = max(self.params.max_compression - self.params.press_depth, 0.0)
             rise = kernels.press_rise(s, T, k, self._bcentre, self._bradius, self._bvalid,
-                                      self._featB, hx, hy, ball)
+                                      self._featB, hx, hy, ball, self._bplane, floor)
             return _back_off(rise.to(s.dtype), self.params)
         s32, T32 = s.float(), T.float()
         centre = self._bcentre.expand(N, -1, -1) if self.num_objects == 1 else self._bcentre[k]
