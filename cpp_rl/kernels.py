@@ -254,7 +254,9 @@ if numba is not None:
                            + fy * (gx * lev[i10 + layer] + fx * lev[i10 + 3 + layer]))
                     out[ch + layer, a, b] = min(max(acc, zero), one)
 
-    @njit(cache=True, error_model="numpy", fastmath=True)
+    # no NaN / inf here (finite inputs, checked by the caller): min / max compile to plain
+    # instructions; no reassociation or contraction, so the arithmetic is grid_sample's
+    @njit(cache=True, error_model="numpy", fastmath={"nnan", "ninf", "nsz"})
     def _sample_raster(out, ch, px, m, size, cs, sn, u0, v0, cov, val, f, xs, ys):
         """The raster-resolution scale (channels ch .. ch + 2) of one env's maps: bilinear
         samples with zero padding (grid_sample's pixel coordinate ``(g + 1) m / 2 - 0.5``) of
