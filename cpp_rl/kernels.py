@@ -4,15 +4,18 @@ Why hand-written: a step of N = 64 environments touches a few thousand raster pi
 samples ~4,000 map pixels per env; torch expresses either as hundreds of small batched ops whose
 fixed cost (dispatch, intermediates, gathers) dominated on 2 cores (profiled in session 4: most
 of a ~15 ms step). One compiled loop over the environments does the same arithmetic without
-intermediates (2-2.3x the torch code at N = 64, benchmarks/throughput.py). No library offers
-these loops.
+intermediates (benchmarks/throughput.py times both in the same run). No library offers these
+loops.
 
 The loops over environments run on all cores through numba's TBB threading layer (the
 ``tbb`` wheel from PyPI), the only one that survives TorchRL's ``ParallelEnv`` forking a process
 that already used it: the GNU OpenMP layer of pip's numba aborts it, and the workqueue layer is
 not thread-safe. Without TBB the kernels run serially (``PARALLEL`` is False). Set the threads
 with :func:`set_threads` or ``NUMBA_NUM_THREADS`` (``CPP_RL_NUMBA_THREADS=1`` forces serial
-kernels); more cores can also go to more ``ParallelEnv`` processes.
+kernels); more cores can also go to more ``ParallelEnv`` processes. (torch's own OpenMP pool,
+unlike TBB, hangs a forked child once it has run on several threads: TorchRL's workers, and
+this project's defaults, keep torch on one thread.) The kernels, like the env, are not meant to
+be called from several Python threads at once (they share scratch arrays).
 
 - :func:`egocentric_maps` fuses :func:`cpp_rl.transforms.maps.egocentric_maps` (bit-packed
   frontier, 4 x 4 block counts, bilinear sampling with zero padding, grid_sample's
