@@ -182,6 +182,9 @@ class Trainer:
                               f"of env.num_envs ({cfg.env.num_envs})")
         self.device = resolve_device(cfg.device)
         self.threads = set_threads(cfg.train.threads)
+        if cfg.train.kernel_threads < 0:
+            raise ConfigError(f"train.kernel_threads={cfg.train.kernel_threads}: give a thread "
+                              f"count, or 0 for all cores")
         kernels.set_threads(cfg.train.kernel_threads or os.cpu_count() or 1)
         seed_everything(cfg.seed)
         self.geometry = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir,

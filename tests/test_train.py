@@ -77,6 +77,13 @@ def test_device_auto():
             resolve_device("cuda")
 
 
+def test_negative_kernel_threads_is_a_clear_error(tmp_path):
+    from cpp_rl.train import Trainer
+
+    with pytest.raises(ConfigError, match="train.kernel_threads=-1"):
+        Trainer(train_cfg(*TINY, "logger=none", "train.kernel_threads=-1"), tmp_path)
+
+
 @pytest.mark.parametrize("algo,model", [("sac_cpu", "cpu32"), ("sac_paper", "paper64")])
 def test_preset_smoke(tmp_path, algo, model):
     """Every algo / model preset with its real network, a few dozen frames and updates."""
