@@ -39,6 +39,7 @@ import ctypes
 import math
 import os
 import sys
+import warnings
 
 import numpy as np
 import torch
@@ -72,6 +73,13 @@ def _load_tbb() -> bool:
     if os.environ.get("NUMBA_THREADING_LAYER") not in (None, "", "tbb", "safe", "forksafe"):
         return False  # the user chose another layer: keep to serial kernels, which need none
     numba.config.THREADING_LAYER = "tbb"
+    try:  # start the pool now: numba rejects a TBB older than 2021.6 only at this point
+        from numba.np.ufunc.parallel import _launch_threads
+        _launch_threads()
+    except (ImportError, ValueError) as err:
+        warnings.warn(f"cpp_rl.kernels: numba's TBB threading layer did not start ({err}); "
+                      f"the kernels run serially")
+        return False
     return True
 
 
