@@ -341,42 +341,46 @@ if numba is not None:
             top = max(top, -z if inside else 0.0)
         return top
 
+    @njit(cache=True, error_model="numpy", fastmath={"nnan", "ninf", "nsz", "contract"})
+    def _block_bounds(e, k, s, T, centre, radius, bvalid, plane, hx, hy, ball, up):
+        """Per block of object k, ``up`` (NB,): how far its pixels can rise above pose e's
+        contact point along the tool z (-inf when the block cannot reach the rectangle within
+        the ball), branch-free so that it vectorises. A pixel's offset from the block centre
+        along z is at most the lesser of the block's radius and rho sin(angle between its
+        plane normal and z) + its distance off the plane; 1e-4 m of slack covers rounding."""
+        for blk in range(centre.shape[2]):
+            # the block centre in the tool frame
+            dx = centre[k, 0, blk] - s[e, 0]
+            dy = centre[k, 1, blk] - s[e, 1]
+            dz = centre[k, 2, blk] - s[e, 2]
+            q0 = dx * T[e, 0, 0] + dy * T[e, 1, 0] + dz * T[e, 2, 0]
+            q1 = dx * T[e, 0, 1] + dy * T[e, 1, 1] + dz * T[e, 2, 1]
+            q2 = dx * T[e, 0, 2] + dy * T[e, 1, 2] + dz * T[e, 2, 2]
+            slack = radius[k, blk] + 1e-4
+            c = (plane[k, 0, blk] * T[e, 0, 2] + plane[k, 1, blk] * T[e, 1, 2]
+                 + plane[k, 2, blk] * T[e, 2, 2])
+            extent = plane[k, 3, blk] * math.sqrt(max(1.0 - c * c, 0.0)) + plane[k, 4, blk] \
+                + 1e-4
+            reach = ((q0 * q0 + q1 * q1 + q2 * q2 <= (ball + slack) ** 2)
+                     & (abs(q0) <= hx + slack) & (abs(q1) <= hy + slack) & bvalid[k, blk])
+            up[blk] = min(slack, extent) - q2 if reach else -np.inf
+
     @njit(cache=True, error_model="numpy", parallel=PARALLEL)
     def _rise_kernel(s, T, obj, centre, radius, bvalid, feat, hx, hy, ball, plane, floor,
                      rise):
         n, nb = s.shape[0], centre.shape[2]
         b2 = ball * ball
         for e in prange(n):
+            k = obj[e]
+            up = np.empty(nb)
+            _block_bounds(e, k, s, T, centre, radius, bvalid, plane, hx, hy, ball, up)
             order = np.empty(nb, np.int64)
             bound = np.empty(nb)
-            k = obj[e]
             m = 0
-            for blk in range(nb):
-                if not bvalid[k, blk]:
-                    continue
-                # the block centre in the tool frame (scalars: no allocation in the loop)
-                dx = centre[k, 0, blk] - s[e, 0]
-                dy = centre[k, 1, blk] - s[e, 1]
-                dz = centre[k, 2, blk] - s[e, 2]
-                q0 = dx * T[e, 0, 0] + dy * T[e, 1, 0] + dz * T[e, 2, 0]
-                q1 = dx * T[e, 0, 1] + dy * T[e, 1, 1] + dz * T[e, 2, 1]
-                q2 = dx * T[e, 0, 2] + dy * T[e, 1, 2] + dz * T[e, 2, 2]
-                slack = radius[k, blk] + 1e-4
-                if (q0 * q0 + q1 * q1 + q2 * q2 > (ball + slack) ** 2
-                        or abs(q0) > hx + slack or abs(q1) > hy + slack
-                        or slack - q2 <= floor):
-                    continue
-                # a pixel's offset from the centre along the tool z: at most rho sin(angle
-                # between the block's plane normal and z) + its distance off the plane
-                c = (plane[k, 0, blk] * T[e, 0, 2] + plane[k, 1, blk] * T[e, 1, 2]
-                     + plane[k, 2, blk] * T[e, 2, 2])
-                extent = plane[k, 3, blk] * math.sqrt(max(1.0 - c * c, 0.0)) \
-                    + plane[k, 4, blk] + 1e-4
-                up = min(slack, extent) - q2  # no pixel of the block rises above this
-                if up <= floor:
-                    continue
-                order[m], bound[m] = blk, up
-                m += 1
+            for blk in range(nb):  # the blocks that may rise above the floor
+                if up[blk] > floor:
+                    order[m], bound[m] = blk, up[blk]
+                    m += 1
             # branch and bound: the blocks in decreasing bound, until none can beat the top
             top = floor
             while True:
@@ -391,9 +395,13 @@ if numba is not None:
             rise[e] = top
 
 
-    @njit(cache=True, error_model="numpy")
-    def _frames_kernel(p, obj, r, pos, nrm, jac, seat, s_out, T_out):
-        for e in range(p.shape[0]):
+    @njit(cache=True, error_model="numpy", parallel=PARALLEL)
+    def _frames_kernel(p, obj, r, pos, nrm, jac, seat, s_out, T_out, work):
+        """Per pose: bilinear S, normal and seated normal, the heading's tangent, the frame;
+        ``work`` (N, 6, 3) holds each pose's vectors (no allocation in the loop)."""
+        for e in prange(p.shape[0]):
+            sp, n, m, t, y, ys = work[e, 0], work[e, 1], work[e, 2], work[e, 3], work[e, 4], \
+                work[e, 5]
             base = obj[e] * r * r
             uv0 = (min(max(p[e, 0], -1.0), 1.0) + 1.0) * (0.5 * r)
             uv1 = (min(max(p[e, 1], -1.0), 1.0) + 1.0) * (0.5 * r)
@@ -404,36 +412,49 @@ if numba is not None:
             c00 = base + int(lo1) * r + int(lo0)
             idx = (c00, c00 + 1, c00 + r, c00 + r + 1)
             w = ((1 - fu) * (1 - fv), fu * (1 - fv), (1 - fu) * fv, fu * fv)
-            sp, n, m = np.zeros(3), np.zeros(3), np.zeros(3)
+            for d in range(3):
+                sp[d] = n[d] = m[d] = 0.0
             for c in range(4):
                 for d in range(3):
                     sp[d] += w[c] * pos[idx[c], d]
                     n[d] += w[c] * nrm[idx[c], d]
                     if seat.shape[0]:
                         m[d] += w[c] * seat[idx[c], d]
-            n /= math.sqrt(n[0] ** 2 + n[1] ** 2 + n[2] ** 2)
+            nn = math.sqrt(n[0] ** 2 + n[1] ** 2 + n[2] ** 2)
+            for d in range(3):
+                n[d] /= nn
             near = base + int(min(max(math.floor(uv1), 0.0), r - 1.0)) * r + \
                 int(min(max(math.floor(uv0), 0.0), r - 1.0))
             ch, sh = math.cos(p[e, 2]), math.sin(p[e, 2])
-            t = np.empty(3)
             for d in range(3):
                 t[d] = jac[near, d, 0] * ch + jac[near, d, 1] * sh
             tn = t[0] * n[0] + t[1] * n[1] + t[2] * n[2]
-            t -= tn * n
-            y = t / max(math.sqrt(t[0] ** 2 + t[1] ** 2 + t[2] ** 2), 1e-12)
+            for d in range(3):
+                t[d] -= tn * n[d]
+            tt = max(math.sqrt(t[0] ** 2 + t[1] ** 2 + t[2] ** 2), 1e-12)
+            for d in range(3):
+                y[d] = t[d] / tt
+            seated = False
             if seat.shape[0]:  # the seated tool: y projected onto the seated plane
-                m /= max(math.sqrt(m[0] ** 2 + m[1] ** 2 + m[2] ** 2), 1e-12)
+                mm = max(math.sqrt(m[0] ** 2 + m[1] ** 2 + m[2] ** 2), 1e-12)
+                for d in range(3):
+                    m[d] /= mm
                 ym = y[0] * m[0] + y[1] * m[1] + y[2] * m[2]
-                ys = y - ym * m
+                for d in range(3):
+                    ys[d] = y[d] - ym * m[d]
                 norm = math.sqrt(ys[0] ** 2 + ys[1] ** 2 + ys[2] ** 2)
                 if norm > 1e-9:
-                    n, y = m, ys / max(norm, 1e-300)
-            z = -n
-            x = np.array([y[1] * z[2] - y[2] * z[1], y[2] * z[0] - y[0] * z[2],
-                          y[0] * z[1] - y[1] * z[0]])
+                    seated = True
+                    for d in range(3):
+                        y[d] = ys[d] / max(norm, 1e-300)
+            nz = m if seated else n  # z = -(the normal)
+            z0, z1, z2 = -nz[0], -nz[1], -nz[2]
+            x0, x1, x2 = y[1] * z2 - y[2] * z1, y[2] * z0 - y[0] * z2, y[0] * z1 - y[1] * z0
             for d in range(3):
                 s_out[e, d] = sp[d]
-                T_out[e, d, 0], T_out[e, d, 1], T_out[e, d, 2] = x[d], y[d], z[d]
+            T_out[e, 0, 0], T_out[e, 1, 0], T_out[e, 2, 0] = x0, x1, x2
+            T_out[e, 0, 1], T_out[e, 1, 1], T_out[e, 2, 1] = y[0], y[1], y[2]
+            T_out[e, 0, 2], T_out[e, 1, 2], T_out[e, 2, 2] = z0, z1, z2
 
 
     @njit(cache=True, error_model="numpy")
@@ -477,7 +498,7 @@ def tool_frames(poses: torch.Tensor, obj: torch.Tensor, r: int, pos: torch.Tenso
     s, T = np.empty((n, 3)), np.empty((n, 3, 3))
     seat_np = np.zeros((0, 3)) if seat is None else seat.numpy()
     _frames_kernel(poses.contiguous().numpy(), obj.contiguous().numpy(), int(r), pos.numpy(),
-                   nrm.numpy(), jac.numpy(), seat_np, s, T)
+                   nrm.numpy(), jac.numpy(), seat_np, s, T, np.empty((n, 6, 3)))
     return torch.from_numpy(s), torch.from_numpy(T)
 
 
@@ -566,7 +587,8 @@ if numba is not None:
         for e in range(count.shape[0]):
             for m in range(count[e]):
                 env[j], block[j] = e, cand[e, m]
-                hit[j] = hits[e, m]
+                for p in range(hits.shape[2]):  # element-wise: no array views in the loop
+                    hit[j, p] = hits[e, m, p]
                 j += 1
 
 
