@@ -99,8 +99,8 @@ def threads() -> int:
     return numba.get_num_threads() if PARALLEL else 1
 
 __all__ = ["ENABLED", "PARALLEL", "available", "egocentric_maps", "maps_supported",
-           "operators", "press_rise", "set_threads", "threads", "tool_frames", "touched_blocks",
-           "update_blocks"]
+           "operators", "press_operators", "press_rise", "set_threads", "threads",
+           "tool_frames", "touched_blocks", "update_blocks"]
 
 
 def available(*tensors: torch.Tensor) -> bool:
@@ -457,20 +457,37 @@ if numba is not None:
             T_out[e, 0, 2], T_out[e, 1, 2], T_out[e, 2, 2] = z0, z1, z2
 
 
+    @njit(cache=True, inline="always", error_model="numpy")
+    def _operator_one(e, s, T, retreat, scale, sag, z_mid, c_mid, c_half, A, b):
+        for i in range(3):
+            for d in range(3):
+                A[e, i, d] = T[e, d, i] * scale[i]
+            A[e, i, 3] = A[e, i, 4] = A[e, i, 5] = 0.0
+            A[e, 3, i] = 0.0
+            A[e, 3, 3 + i] = -T[e, i, 2] / c_half
+            b[e, i, 0] = (s[e, 0] * T[e, 0, i] + s[e, 1] * T[e, 1, i]
+                          + s[e, 2] * T[e, 2, i]) * scale[i]
+        b[e, 0, 0] += sag * -T[e, 2, 0] * scale[0]
+        b[e, 2, 0] += z_mid * scale[2] - retreat * scale[2]
+        b[e, 3, 0] = c_mid / c_half
+
     @njit(cache=True, error_model="numpy")
     def _operators_kernel(s, T, retreat, scale, sag, z_mid, c_mid, c_half, A, b):
         for e in range(s.shape[0]):
-            for i in range(3):
-                for d in range(3):
-                    A[e, i, d] = T[e, d, i] * scale[i]
-                A[e, i, 3] = A[e, i, 4] = A[e, i, 5] = 0.0
-                A[e, 3, i] = 0.0
-                A[e, 3, 3 + i] = -T[e, i, 2] / c_half
-                b[e, i, 0] = (s[e, 0] * T[e, 0, i] + s[e, 1] * T[e, 1, i]
-                              + s[e, 2] * T[e, 2, i]) * scale[i]
-            b[e, 0, 0] += sag * -T[e, 2, 0] * scale[0]
-            b[e, 2, 0] += z_mid * scale[2] - retreat[e] * scale[2]
-            b[e, 3, 0] = c_mid / c_half
+            _operator_one(e, s, T, retreat[e], scale, sag, z_mid, c_mid, c_half, A, b)
+
+    @njit(cache=True, error_model="numpy")
+    def _press_operators_kernel(s, T, rise, pd, mc, curl, free_curl, span, curl_scale, scale,
+                                sag, z_mid, c_mid, c_half, retreat, A, b, ck):
+        f32 = np.float32
+        for e in range(s.shape[0]):
+            # the back-off (footprint._back_off) and the curl (FootprintParams.curl_at, in
+            # float32 as the torch code computes it from the float32 back-off)
+            ret = min(max(rise[e] + pd - mc, 0.0), rise[e])
+            retreat[e] = ret
+            fade = min(max(f32(1.0) - f32(ret) / f32(span), f32(0.0)), f32(1.0))
+            ck[e] = (f32(curl) + f32(free_curl) * fade) * f32(curl_scale)
+            _operator_one(e, s, T, ret, scale, sag, z_mid, c_mid, c_half, A, b)
 
 
 def operators(s: torch.Tensor, T: torch.Tensor, retreat: torch.Tensor | None,
@@ -485,6 +502,27 @@ def operators(s: torch.Tensor, T: torch.Tensor, retreat: torch.Tensor | None,
                       np.asarray(scale, np.float64), float(sag), float(z_mid), float(c_mid),
                       float(c_half), A, b)
     return torch.from_numpy(A.astype(np.float32)), torch.from_numpy(b.astype(np.float32))
+
+
+def press_operators(s: torch.Tensor, T: torch.Tensor, rise: torch.Tensor, press_depth: float,
+                    max_compression: float, curl: float, free_curl: float, span: float,
+                    curl_scale: float, scale: tuple[float, float, float], sag: float,
+                    z_mid: float, c_mid: float, c_half: float
+                    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """:func:`press_rise`'s rises (N,) to the press limit's back-off (N,) float64, then the
+    curl coefficients (N,) float32 and the operators A, b (:func:`operators`) in one loop: what
+    :meth:`cpp_rl.contact.footprint.FootprintContact._pose_operators` computes with torch ops
+    (``_back_off``, ``FootprintParams.curl_at``, ``_curl_coeffs``, ``_operators``)."""
+    n = len(s)
+    retreat, ck = np.empty(n), np.empty(n, np.float32)
+    A, b = np.empty((n, 4, 6)), np.empty((n, 4, 1))
+    _press_operators_kernel(s.contiguous().numpy(), T.contiguous().numpy(),
+                            rise.contiguous().numpy(), float(press_depth),
+                            float(max_compression), float(curl), float(free_curl), float(span),
+                            float(curl_scale), np.asarray(scale, np.float64), float(sag),
+                            float(z_mid), float(c_mid), float(c_half), retreat, A, b, ck)
+    return (torch.from_numpy(retreat), torch.from_numpy(A.astype(np.float32)),
+            torch.from_numpy(b.astype(np.float32)), torch.from_numpy(ck))
 
 
 def tool_frames(poses: torch.Tensor, obj: torch.Tensor, r: int, pos: torch.Tensor,

@@ -290,6 +290,11 @@ def test_numba_kernels_equal_the_torch_paths():
         env, block, hit = fc.touched_blocks(k, p, skip=skip)
         full = fc._scatter_blocks(n, env, block, hit)
         out.update(s=s, T=T, retreat=retreat, A=A, b=b, full=full, env=env)
+    # the fused route of touched_blocks (rise, then back-off, curl and operators in one kernel)
+    fc.kernel = True
+    A, b, ck = fc._pose_operators(k, p)
+    assert torch.equal(A, got["A"]) and torch.equal(b, got["b"])
+    assert torch.equal(ck, fc._curl_coeffs(got["retreat"], n))
     torch.testing.assert_close(got["s"], want["s"], rtol=0, atol=1e-12)
     torch.testing.assert_close(got["T"], want["T"], rtol=0, atol=1e-12)
     torch.testing.assert_close(got["retreat"], want["retreat"], rtol=0, atol=1e-7)

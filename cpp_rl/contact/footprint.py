@@ -582,6 +582,16 @@ class FootprintContact:
         q = torch.cat([xyz, torch.ones_like(xyz[..., :1])], dim=-1)
         return press_retreat(q, self._valid[flat], self.sponge_size, self.params)
 
+    def _rise_kernel(self, k: torch.Tensor, s: torch.Tensor, T: torch.Tensor) -> torch.Tensor:
+        """The press limit's rise (N,) float64 per pose, by :func:`cpp_rl.kernels.press_rise`.
+        Rises up to ``max_compression - press_depth`` give no back-off, so the search stops
+        there (the back-off is the same)."""
+        floor = max(self.params.max_compression - self.params.press_depth, 0.0)
+        return kernels.press_rise(s, T, k, self._bcentre, self._bradius, self._bvalid,
+                                  self._featB, 0.5 * self.sponge_size[0],
+                                  0.5 * self.sponge_size[1], _retreat_ball(self.sponge_size),
+                                  self._bplane, floor)
+
     def _retreat_blocks(self, k: torch.Tensor, s: torch.Tensor, T: torch.Tensor
                         ) -> torch.Tensor:
         """:meth:`_retreat` on the 8 x 8 blocks within reach of each pose (float32 pixel
@@ -592,12 +602,7 @@ class FootprintContact:
         hx, hy = 0.5 * self.sponge_size[0], 0.5 * self.sponge_size[1]
         ball = _retreat_ball(self.sponge_size)
         if self.kernel and kernels.available(s):  # the same search, fused (float64 pixels)
-            # rises up to max_compression - press_depth give no back-off: the search may stop
-            # there (the back-off is the same)
-            floor = max(self.params.max_compression - self.params.press_depth, 0.0)
-            rise = kernels.press_rise(s, T, k, self._bcentre, self._bradius, self._bvalid,
-                                      self._featB, hx, hy, ball, self._bplane, floor)
-            return _back_off(rise.to(s.dtype), self.params)
+            return _back_off(self._rise_kernel(k, s, T).to(s.dtype), self.params)
         s32, T32 = s.float(), T.float()
         centre = self._bcentre.expand(N, -1, -1) if self.num_objects == 1 else self._bcentre[k]
         radius = self._bradius[0] if self.num_objects == 1 else self._bradius[k]
@@ -623,20 +628,26 @@ class FootprintContact:
             rise.scatter_reduce_(0, e, height, reduce="amax")
         return _back_off(rise.to(s.dtype), self.params)
 
+    def _operator_terms(self) -> tuple[tuple[float, float, float], float, float, float, float]:
+        """The operators' constants: the scales of the tool x, y, z rows, the sag, the band's
+        middle z and the normal test's middle and half width."""
+        p = self.params
+        z_half = 0.5 * (p.band_above + p.band_below)
+        return ((1 / self.half[0], 1 / self.half[1], 1 / z_half), p.sag,
+                p.press_depth + 0.5 * (p.band_below - p.band_above),
+                0.5 * (1 + _COS_SLACK + p.min_cos), 0.5 * (1 + _COS_SLACK - p.min_cos))
+
     def _operators(self, s: torch.Tensor, T: torch.Tensor, retreat: torch.Tensor | None = None
                    ) -> tuple[torch.Tensor, torch.Tensor]:
         """Per pose ``A`` (N, 4, 6) and ``b`` (N, 4, 1), float32: a pixel with features
         ``f = [S, n]`` is touched iff ``max |A f - b| <= 1``; ``retreat`` (N,) raises each
         pose's bottom plane (the press limit)."""
-        p = self.params
-        z_mid = p.press_depth + 0.5 * (p.band_below - p.band_above)
-        z_half = 0.5 * (p.band_above + p.band_below)
-        c_mid, c_half = 0.5 * (1 + _COS_SLACK + p.min_cos), 0.5 * (1 + _COS_SLACK - p.min_cos)
+        (sx, sy, sz), sag, z_mid, c_mid, c_half = self._operator_terms()
         if self.kernel and kernels.available(T):
-            return kernels.operators(s, T, retreat, (1 / self.half[0], 1 / self.half[1],
-                                                     1 / z_half), p.sag, z_mid, c_mid, c_half)
-        scale = torch.tensor([1 / self.half[0], 1 / self.half[1], 1 / z_half],
-                             dtype=T.dtype, device=T.device)
+            return kernels.operators(s, T, retreat, (sx, sy, sz), sag, z_mid, c_mid, c_half)
+        scale = torch.tensor([sx, sy, sz], dtype=T.dtype, device=T.device)
+        p = self.params
+        z_half = 0.5 * (p.band_above + p.band_below)
         N = len(s)
         A = torch.zeros(N, 4, 6, dtype=T.dtype, device=T.device)
         A[:, :3, :3] = T.transpose(1, 2) * scale[:, None]
@@ -764,6 +775,15 @@ class FootprintContact:
                         ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
         """Each pose's frame, press-limit back-off, operators ``A``, ``b`` and curl ``ck``."""
         s, T = self._frames(k, p)
+        if (self.kernel and kernels.available(s) and self.has_blocks and len(k)
+                and self._retreat_windows is not None):
+            # the same steps in two kernels: the press limit's rise, then the back-off, the
+            # curl and the operators in one loop
+            q = self.params
+            retreat, A, b, ck = kernels.press_operators(
+                s, T, self._rise_kernel(k, s, T), q.press_depth, q.max_compression, q.curl,
+                q.free_curl, q.free_curl_span, self._curl_scale, *self._operator_terms())
+            return A, b, ck
         retreat = self._retreat(k, p, s, T)
         A, b = self._operators(s, T, retreat)
         return A, b, self._curl_coeffs(retreat, len(k))
