@@ -178,6 +178,7 @@ if numba is not None:
             for i in range(r):
                 for w in range(nw):
                     f[i, w] &= v[i, w] & ~c[i, w]
+            rs = np.empty(counts.shape[-1], np.int32)  # a row of summed counts
             if counts.shape[-1] > 0:  # 4 x 4 block counts of the three layers
                 for layer in range(3):
                     for r4 in range(r // 4):
@@ -189,25 +190,37 @@ if numba is not None:
                     m, g = r // k, k // 4
                     inv = np.float32(1.0) / np.float32(k * k)
                     le = lev[e, offs[s]:]
+                    plane = (m + 3) * (m + 3)
                     for layer in range(3):
                         cl = counts[e, layer]
                         for y in range(m):
-                            row = ((y + 1) * (m + 3) + 1) * 3 + layer
+                            row = layer * plane + (y + 1) * (m + 3) + 1
+                            if g == 1:  # the 4 x 4 counts themselves
+                                for x in range(m):
+                                    le[row + x] = np.float32(cl[y, x]) * inv
+                                continue
+                            # the g rows of 4 x 4 counts summed column-wise (vectorises),
+                            # then g columns at a time
+                            for q in range(rs.shape[0]):
+                                rs[q] = 0
+                            for p in range(y * g, y * g + g):
+                                for q in range(rs.shape[0]):
+                                    rs[q] += cl[p, q]
                             for x in range(m):
                                 t = 0
-                                for p in range(y * g, y * g + g):
-                                    for q in range(x * g, x * g + g):
-                                        t += cl[p, q]
-                                le[row + 3 * x] = np.float32(t) * inv
+                                for q in range(x * g, x * g + g):
+                                    t += rs[q]
+                                le[row + x] = np.float32(t) * inv
             cs, sn = np.float32(math.cos(heading[e])), np.float32(math.sin(heading[e]))
             xs, ys = np.empty(size, np.float32), np.empty(size, np.float32)
+            idx = np.empty(size, np.int32)
             for s in range(ks.shape[0]):
                 if ks[s] == 1:
                     _sample_raster(out[e], 3 * s, pxs[s], r, size, cs, sn, uv[e, 0], uv[e, 1],
-                                   cov1[e], val1[e], f, xs, ys)
+                                   cov1[e], val1[e], f, xs, ys, idx)
                 else:
                     _sample_level(out[e], 3 * s, pxs[s], r // ks[s], size, cs, sn, uv[e, 0],
-                                  uv[e, 1], lev[e], offs[s], xs, ys)
+                                  uv[e, 1], lev[e], offs[s], xs, ys, idx)
 
     @njit(cache=True, inline="always", error_model="numpy")
     def _span(c0, d, lo, hi, size):
@@ -223,16 +236,29 @@ if numba is not None:
         t0, t1 = max(t0, -2.0), min(t1, size + 2.0)  # far-away agents: no int overflow
         return max(int(math.floor(t0)) - 1, 0), min(int(math.ceil(t1)) + 2, size)
 
+    @njit(cache=True, inline="always", error_model="numpy")
+    def _bilinear_row(o, c, base, w, idx, fx, fy, b0, b1):
+        """``o[b]`` for b in b0 .. b1: the bilinear sample, clamped to [0, 1], of the plane
+        ``c[base:]`` (rows of ``w``) at pixel ``idx[b]`` with fractions ``fx[b]``, ``fy[b]``
+        (the caller's pass computed them; one layer at a time, so that the loop vectorises)."""
+        one, zero = np.float32(1.0), np.float32(0.0)
+        for b in range(b0, b1):
+            i = base + idx[b]
+            gx, gy = one - fx[b], one - fy[b]
+            acc = (gy * (gx * c[i] + fx[b] * c[i + 1])
+                   + fy[b] * (gx * c[i + w] + fx[b] * c[i + w + 1]))
+            o[b] = min(max(acc, zero), one)
+
     @njit(cache=True, error_model="numpy", fastmath=True)  # not inlined: its own flags
-    def _sample_level(out, ch, px, m, size, cs, sn, u0, v0, lev, off, xs, ys):
+    def _sample_level(out, ch, px, m, size, cs, sn, u0, v0, lev, off, xs, ys, idx):
         """One pooled scale (channels ch .. ch + 2) of one env's maps: bilinear samples with
         zero padding (grid_sample's pixel coordinate ``((g + 1) m - 1) / 2``) of the padded
-        level ``lev[off:]`` ((m + 3)^2 x 3, entry (i + 1, j + 1) = level pixel (i, j), zeros
-        around), branch-free: coordinates clamped to [-1, m] read only zeros outside; per
-        output row only the span of samples that can see the level is computed."""
+        level ``lev[off:]`` (3 planes of (m + 3)^2, entry (i + 1, j + 1) = level pixel (i, j),
+        zeros around), branch-free: coordinates clamped to [-1, m] read only zeros outside;
+        per output row only the span of samples that can see the level is computed."""
         one, zero = np.float32(1.0), np.float32(0.0)
         half, hm, top = np.float32(0.5 * size), np.float32(0.5 * m), np.float32(m)
-        stride = (m + 3) * 3
+        w, plane = m + 3, (m + 3) * (m + 3)
         tb0 = np.float32(0.5) - half
         for a in range(size):
             ta = np.float32(a) + np.float32(0.5) - half  # forward offset
@@ -252,30 +278,26 @@ if numba is not None:
                 tb = np.float32(b) + np.float32(0.5) - half  # right offset
                 u = (ta * cs + tb * sn) * px + u0
                 w_ = (ta * sn - tb * cs) * px + v0
-                xs[b] = min(max((u + one) * hm - np.float32(0.5), -one), top)
-                ys[b] = min(max((w_ + one) * hm - np.float32(0.5), -one), top)
-            for b in range(b0, b1):
-                x0, y0 = int(xs[b] + one), int(ys[b] + one)  # floor + 1: the padded index
-                fx, fy = xs[b] + one - np.float32(x0), ys[b] + one - np.float32(y0)
-                gx, gy = one - fx, one - fy
-                i00 = off + y0 * stride + x0 * 3
-                i10 = i00 + stride
-                for layer in range(3):
-                    acc = (gy * (gx * lev[i00 + layer] + fx * lev[i00 + 3 + layer])
-                           + fy * (gx * lev[i10 + layer] + fx * lev[i10 + 3 + layer]))
-                    out[ch + layer, a, b] = min(max(acc, zero), one)
+                x = min(max((u + one) * hm - np.float32(0.5), -one), top)
+                y = min(max((w_ + one) * hm - np.float32(0.5), -one), top)
+                x0, y0 = int(x + one), int(y + one)  # floor + 1: the padded index
+                xs[b], ys[b] = x + one - np.float32(x0), y + one - np.float32(y0)
+                idx[b] = np.int32(y0 * w + x0)
+            for layer in range(3):
+                _bilinear_row(out[ch + layer, a], lev, off + layer * plane, w, idx, xs, ys,
+                              b0, b1)
 
     # no NaN / inf here (finite inputs, checked by the caller): min / max compile to plain
     # instructions; no reassociation or contraction, so the arithmetic is grid_sample's
     @njit(cache=True, error_model="numpy", fastmath={"nnan", "ninf", "nsz"})
-    def _sample_raster(out, ch, px, m, size, cs, sn, u0, v0, cov, val, f, xs, ys):
+    def _sample_raster(out, ch, px, m, size, cs, sn, u0, v0, cov, val, f, xs, ys, idx):
         """The raster-resolution scale (channels ch .. ch + 2) of one env's maps: bilinear
         samples with zero padding (grid_sample's pixel coordinate ``(g + 1) m / 2 - 0.5``) of
         the coverage and valid bytes ``cov``, ``val`` (m, m) uint8 and the packed frontier
         ``f``. The pixels the samples can reach (the window's bounding box plus a pixel, zeros
-        outside the raster) are first copied to a float crop, three layers interleaved, so that
-        each sample reads 4 x 3 adjacent floats with neither masks nor clamping."""
-        one, zero = np.float32(1.0), np.float32(0.0)
+        outside the raster) are first copied to three float planes, so that each sample reads
+        2 x 2 adjacent floats a layer with neither masks nor clamping."""
+        one = np.float32(1.0)
         half, hm, top = np.float32(0.5 * size), np.float32(0.5 * m), np.float32(m)
         # the bounding box of the sample coordinates (the window's corners), in -1 .. m
         lo_x = lo_y = np.float32(np.inf)
@@ -295,35 +317,29 @@ if numba is not None:
         y_lo = max(int(math.floor(lo_y)) - 1, -1)
         y_hi = min(int(math.floor(hi_y)) + 2, m)
         w = x_hi - x_lo + 2  # columns x_lo .. x_hi + 1 (the last tap of a sample at x_hi)
-        crop = np.zeros((y_hi - y_lo + 2) * w * 3, np.float32)
+        plane = (y_hi - y_lo + 2) * w
+        crop = np.zeros(3 * plane, np.float32)
         for y in range(max(y_lo, 0), min(y_hi + 2, m)):
-            row = (y - y_lo) * w * 3
+            row = (y - y_lo) * w - x_lo
             for x in range(max(x_lo, 0), min(x_hi + 2, m)):
-                q = row + (x - x_lo) * 3
-                crop[q] = np.float32(cov[y, x])
-                crop[q + 1] = np.float32(val[y, x])
-                crop[q + 2] = _bit(f, y, x)
-        stride = 3 * w
+                crop[row + x] = np.float32(cov[y, x])
+                crop[plane + row + x] = np.float32(val[y, x])
+                crop[2 * plane + row + x] = _bit(f, y, x)
         for a in range(size):
             ta = np.float32(a) + np.float32(0.5) - half  # forward offset
             for b in range(size):
                 tb = np.float32(b) + np.float32(0.5) - half  # right offset
                 u = (ta * cs + tb * sn) * px + u0
                 w_ = (ta * sn - tb * cs) * px + v0
-                xs[b] = min(max((u + one) * hm - np.float32(0.5), -one), top)
-                ys[b] = min(max((w_ + one) * hm - np.float32(0.5), -one), top)
-            for b in range(size):
+                x = min(max((u + one) * hm - np.float32(0.5), -one), top)
+                y = min(max((w_ + one) * hm - np.float32(0.5), -one), top)
                 # floor, kept inside the crop (it always is; the clamp guards the reads)
-                x0 = min(max(int(xs[b] + one) - 1, x_lo), x_hi)
-                y0 = min(max(int(ys[b] + one) - 1, y_lo), y_hi)
-                fx, fy = xs[b] - np.float32(x0), ys[b] - np.float32(y0)
-                gx, gy = one - fx, one - fy
-                i0 = (y0 - y_lo) * stride + (x0 - x_lo) * 3
-                i1 = i0 + stride
-                for layer in range(3):
-                    acc = (gy * (gx * crop[i0 + layer] + fx * crop[i0 + 3 + layer])
-                           + fy * (gx * crop[i1 + layer] + fx * crop[i1 + 3 + layer]))
-                    out[ch + layer, a, b] = min(max(acc, zero), one)
+                x0 = min(max(int(x + one) - 1, x_lo), x_hi)
+                y0 = min(max(int(y + one) - 1, y_lo), y_hi)
+                xs[b], ys[b] = x - np.float32(x0), y - np.float32(y0)
+                idx[b] = np.int32((y0 - y_lo) * w + (x0 - x_lo))
+            for layer in range(3):
+                _bilinear_row(out[ch + layer, a], crop, layer * plane, w, idx, xs, ys, 0, size)
 
 if numba is not None:
     @njit(cache=True, error_model="numpy", fastmath=True)
