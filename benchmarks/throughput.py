@@ -19,7 +19,9 @@ kernels' loops over envs run on ``--kernel-threads`` threads (0: every core; num
 (``kernels_serial_steps_per_s``), and torch uses ``--threads`` intra-op threads.
 
 Each figure is the median of ``--repeats`` timed blocks of ``--steps`` steps (the machine may be
-shared: the median of blocks resists bursts of other load better than one long block).
+shared: the median of blocks resists bursts of other load better than one long block); the
+phases also record the env's fastest block (``best_block_steps_per_s``: what the code does when
+nothing else competes for the cores).
 """
 
 from __future__ import annotations
@@ -43,8 +45,12 @@ from cpp_rl.transforms import EgocentricMaps, egocentric_maps
 from cpp_rl.transforms import maps as maps_module
 
 
+BEST: dict[str, float] = {}  # the last timed() call's fastest block (s per call)
+
+
 def timed(fn, steps: int, repeats: int) -> float:
-    """Median seconds per call of ``fn`` over ``repeats`` blocks of ``steps`` calls."""
+    """Median seconds per call of ``fn`` over ``repeats`` blocks of ``steps`` calls (the
+    fastest block goes to ``BEST["last"]``)."""
     fn()  # warm-up
     blocks = []
     for _ in range(repeats):
@@ -52,6 +58,7 @@ def timed(fn, steps: int, repeats: int) -> float:
         for _ in range(steps):
             fn()
         blocks.append((time.perf_counter() - t0) / steps)
+    BEST["last"] = min(blocks)
     return statistics.median(blocks)
 
 
@@ -78,6 +85,7 @@ def measure(cfg, g, backend: FootprintContact, maps: dict, steps: int, repeats: 
             td = env.reset()
 
     env_rate = n / timed(step, steps, repeats)
+    best_rate = n / BEST["last"]
     # the phases of one batched step, each on the env's current state
     poses = torch.cat([base.uv, base.heading.unsqueeze(-1)], 1)
     obj = base.object_index
@@ -98,7 +106,7 @@ def measure(cfg, g, backend: FootprintContact, maps: dict, steps: int, repeats: 
         t_blocks = timed(lambda: backend.touched_blocks(obj, bposes, skip=skip), steps, repeats)
     cov, val, uv, heading = (btd[k] for k in ("coverage", "valid", "uv", "heading"))
     t_maps = timed(lambda: egocentric_maps(cov, val, uv, heading, **maps), steps, repeats)
-    phases = {"step_ms": 1e3 * n / env_rate, "env_step_without_maps_ms": 1e3 * t_env,
+    phases = {"step_ms": 1e3 * n / env_rate, "best_block_steps_per_s": best_rate, "env_step_without_maps_ms": 1e3 * t_env,
               "maps_ms": 1e3 * t_maps, "contact_model_full_mask_ms": 1e3 * t_contact,
               "contact_model_in_env_ms": None if t_blocks is None else 1e3 * t_blocks}
     maps_module._FAST_PATH, maps_module._KERNEL = True, kernels.ENABLED
