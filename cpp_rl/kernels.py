@@ -183,7 +183,7 @@ if numba is not None:
                 for layer in range(3):
                     for r4 in range(r // 4):
                         _count4(bits[e, layer], counts[e, layer], r4)
-                for s in range(ks.shape[0]):  # pooled levels: block means, padded (m + 3)^2 x 3
+                for s in range(ks.shape[0]):  # pooled levels: block means, 3 padded planes
                     k = ks[s]
                     if k == 1:
                         continue
