@@ -44,7 +44,6 @@ from cpp_rl.geometry.objects import build_geometry
 from cpp_rl.transforms import EgocentricMaps, egocentric_maps
 from cpp_rl.transforms import maps as maps_module
 
-
 BEST: dict[str, float] = {}  # the last timed() call's fastest block (s per call)
 
 
@@ -106,7 +105,8 @@ def measure(cfg, g, backend: FootprintContact, maps: dict, steps: int, repeats: 
         t_blocks = timed(lambda: backend.touched_blocks(obj, bposes, skip=skip), steps, repeats)
     cov, val, uv, heading = (btd[k] for k in ("coverage", "valid", "uv", "heading"))
     t_maps = timed(lambda: egocentric_maps(cov, val, uv, heading, **maps), steps, repeats)
-    phases = {"step_ms": 1e3 * n / env_rate, "best_block_steps_per_s": best_rate, "env_step_without_maps_ms": 1e3 * t_env,
+    phases = {"step_ms": 1e3 * n / env_rate, "best_block_steps_per_s": best_rate,
+              "env_step_without_maps_ms": 1e3 * t_env,
               "maps_ms": 1e3 * t_maps, "contact_model_full_mask_ms": 1e3 * t_contact,
               "contact_model_in_env_ms": None if t_blocks is None else 1e3 * t_blocks}
     maps_module._FAST_PATH, maps_module._KERNEL = True, kernels.ENABLED
@@ -132,8 +132,8 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
     torch.set_num_threads(args.threads)
-    kernel_threads = args.kernel_threads or os.cpu_count() or 1
-    kernels.set_threads(kernel_threads)
+    kernels.set_threads(args.kernel_threads)
+    kernel_threads = kernels.threads()
     cfg = compose_config([f"object={args.object}"])
     g = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
     backend = FootprintContact.from_config(cfg, [g], threads=args.threads)

@@ -88,10 +88,14 @@ prange = numba.prange if numba is not None else range
 
 
 def set_threads(n: int) -> None:
-    """Threads of the parallel kernels in this process (at most numba's ``NUMBA_NUM_THREADS``,
-    by default the number of cores); no effect on serial kernels."""
+    """Threads of the parallel kernels in this process: ``n``, or 0 for all (numba's
+    ``NUMBA_NUM_THREADS``, by default the number of cores, is the most); no effect on serial
+    kernels."""
+    if n < 0:
+        raise ValueError(f"kernel threads must be >= 0 (0: all cores), got {n}")
     if PARALLEL:
-        numba.set_num_threads(max(1, min(int(n), numba.config.NUMBA_NUM_THREADS)))
+        top = numba.config.NUMBA_NUM_THREADS
+        numba.set_num_threads(min(int(n), top) if n else top)
 
 
 def threads() -> int:
@@ -212,15 +216,16 @@ if numba is not None:
                                     t += rs[q]
                                 le[row + x] = np.float32(t) * inv
             cs, sn = np.float32(math.cos(heading[e])), np.float32(math.sin(heading[e]))
-            xs, ys = np.empty(size, np.float32), np.empty(size, np.float32)
+            # one output row's sample fractions and pixel indices
+            fx, fy = np.empty(size, np.float32), np.empty(size, np.float32)
             idx = np.empty(size, np.int32)
             for s in range(ks.shape[0]):
                 if ks[s] == 1:
                     _sample_raster(out[e], 3 * s, pxs[s], r, size, cs, sn, uv[e, 0], uv[e, 1],
-                                   cov1[e], val1[e], f, xs, ys, idx)
+                                   cov1[e], val1[e], f, fx, fy, idx)
                 else:
                     _sample_level(out[e], 3 * s, pxs[s], r // ks[s], size, cs, sn, uv[e, 0],
-                                  uv[e, 1], lev[e], offs[s], xs, ys, idx)
+                                  uv[e, 1], lev[e], offs[s], fx, fy, idx)
 
     @njit(cache=True, inline="always", error_model="numpy")
     def _span(c0, d, lo, hi, size):
@@ -237,6 +242,18 @@ if numba is not None:
         return max(int(math.floor(t0)) - 1, 0), min(int(math.ceil(t1)) + 2, size)
 
     @njit(cache=True, inline="always", error_model="numpy")
+    def _sample_xy(ta, tb, cs, sn, px, u0, v0, hm, top):
+        """The pixel coordinates, clamped to [-1, m] (``top`` = m), of the sample at forward
+        offset ``ta`` and right offset ``tb`` (output pixels) of an agent at (u0, v0) heading
+        (cs, sn), ``px`` UV units an output pixel, ``hm`` = m / 2 level pixels a UV unit
+        (grid_sample's ``(g + 1) m / 2 - 0.5``)."""
+        one = np.float32(1.0)
+        u = (ta * cs + tb * sn) * px + u0
+        v = (ta * sn - tb * cs) * px + v0
+        return (min(max((u + one) * hm - np.float32(0.5), -one), top),
+                min(max((v + one) * hm - np.float32(0.5), -one), top))
+
+    @njit(cache=True, inline="always", error_model="numpy")
     def _bilinear_row(o, c, base, w, idx, fx, fy, b0, b1):
         """``o[b]`` for b in b0 .. b1: the bilinear sample, clamped to [0, 1], of the plane
         ``c[base:]`` (rows of ``w``) at pixel ``idx[b]`` with fractions ``fx[b]``, ``fy[b]``
@@ -250,7 +267,7 @@ if numba is not None:
             o[b] = min(max(acc, zero), one)
 
     @njit(cache=True, error_model="numpy", fastmath=True)  # not inlined: its own flags
-    def _sample_level(out, ch, px, m, size, cs, sn, u0, v0, lev, off, xs, ys, idx):
+    def _sample_level(out, ch, px, m, size, cs, sn, u0, v0, lev, off, fx, fy, idx):
         """One pooled scale (channels ch .. ch + 2) of one env's maps: bilinear samples with
         zero padding (grid_sample's pixel coordinate ``((g + 1) m - 1) / 2``) of the padded
         level ``lev[off:]`` (3 planes of (m + 3)^2, entry (i + 1, j + 1) = level pixel (i, j),
@@ -276,21 +293,18 @@ if numba is not None:
                 out[ch, a, b] = out[ch + 1, a, b] = out[ch + 2, a, b] = zero
             for b in range(b0, b1):
                 tb = np.float32(b) + np.float32(0.5) - half  # right offset
-                u = (ta * cs + tb * sn) * px + u0
-                w_ = (ta * sn - tb * cs) * px + v0
-                x = min(max((u + one) * hm - np.float32(0.5), -one), top)
-                y = min(max((w_ + one) * hm - np.float32(0.5), -one), top)
+                x, y = _sample_xy(ta, tb, cs, sn, px, u0, v0, hm, top)
                 x0, y0 = int(x + one), int(y + one)  # floor + 1: the padded index
-                xs[b], ys[b] = x + one - np.float32(x0), y + one - np.float32(y0)
+                fx[b], fy[b] = x + one - np.float32(x0), y + one - np.float32(y0)
                 idx[b] = np.int32(y0 * w + x0)
             for layer in range(3):
-                _bilinear_row(out[ch + layer, a], lev, off + layer * plane, w, idx, xs, ys,
+                _bilinear_row(out[ch + layer, a], lev, off + layer * plane, w, idx, fx, fy,
                               b0, b1)
 
     # no NaN / inf here (finite inputs, checked by the caller): min / max compile to plain
     # instructions; no reassociation or contraction, so the arithmetic is grid_sample's
     @njit(cache=True, error_model="numpy", fastmath={"nnan", "ninf", "nsz"})
-    def _sample_raster(out, ch, px, m, size, cs, sn, u0, v0, cov, val, f, xs, ys, idx):
+    def _sample_raster(out, ch, px, m, size, cs, sn, u0, v0, cov, val, f, fx, fy, idx):
         """The raster-resolution scale (channels ch .. ch + 2) of one env's maps: bilinear
         samples with zero padding (grid_sample's pixel coordinate ``(g + 1) m / 2 - 0.5``) of
         the coverage and valid bytes ``cov``, ``val`` (m, m) uint8 and the packed frontier
@@ -306,10 +320,7 @@ if numba is not None:
             ta = np.float32(a) + np.float32(0.5) - half
             for b in (0, size - 1):
                 tb = np.float32(b) + np.float32(0.5) - half
-                x = min(max(((ta * cs + tb * sn) * px + u0 + one) * hm - np.float32(0.5),
-                            -one), top)
-                y = min(max(((ta * sn - tb * cs) * px + v0 + one) * hm - np.float32(0.5),
-                            -one), top)
+                x, y = _sample_xy(ta, tb, cs, sn, px, u0, v0, hm, top)
                 lo_x, hi_x = min(lo_x, x), max(hi_x, x)
                 lo_y, hi_y = min(lo_y, y), max(hi_y, y)
         x_lo = max(int(math.floor(lo_x)) - 1, -1)  # one pixel of slack for rounding
@@ -329,19 +340,23 @@ if numba is not None:
             ta = np.float32(a) + np.float32(0.5) - half  # forward offset
             for b in range(size):
                 tb = np.float32(b) + np.float32(0.5) - half  # right offset
-                u = (ta * cs + tb * sn) * px + u0
-                w_ = (ta * sn - tb * cs) * px + v0
-                x = min(max((u + one) * hm - np.float32(0.5), -one), top)
-                y = min(max((w_ + one) * hm - np.float32(0.5), -one), top)
+                x, y = _sample_xy(ta, tb, cs, sn, px, u0, v0, hm, top)
                 # floor, kept inside the crop (it always is; the clamp guards the reads)
                 x0 = min(max(int(x + one) - 1, x_lo), x_hi)
                 y0 = min(max(int(y + one) - 1, y_lo), y_hi)
-                xs[b], ys[b] = x - np.float32(x0), y - np.float32(y0)
+                fx[b], fy[b] = x - np.float32(x0), y - np.float32(y0)
                 idx[b] = np.int32((y0 - y_lo) * w + (x0 - x_lo))
             for layer in range(3):
-                _bilinear_row(out[ch + layer, a], crop, layer * plane, w, idx, xs, ys, 0, size)
+                _bilinear_row(out[ch + layer, a], crop, layer * plane, w, idx, fx, fy, 0, size)
 
 if numba is not None:
+    @njit(cache=True, inline="always", error_model="numpy")
+    def _tool_xyz(dx, dy, dz, T, e):
+        """A world offset (dx, dy, dz) in pose e's tool frame (the columns of T[e])."""
+        return (dx * T[e, 0, 0] + dy * T[e, 1, 0] + dz * T[e, 2, 0],
+                dx * T[e, 0, 1] + dy * T[e, 1, 1] + dz * T[e, 2, 1],
+                dx * T[e, 0, 2] + dy * T[e, 1, 2] + dz * T[e, 2, 2])
+
     @njit(cache=True, error_model="numpy", fastmath=True)
     def _block_rise(f, s, T, e, hx, hy, b2):
         """The highest rise (-z in the tool frame) of the block's pixels ``f`` (6, 64) under
@@ -349,10 +364,7 @@ if numba is not None:
         branch-free, so that it vectorises."""
         top = 0.0
         for p in range(f.shape[1]):
-            dx, dy, dz = f[0, p] - s[e, 0], f[1, p] - s[e, 1], f[2, p] - s[e, 2]
-            x = dx * T[e, 0, 0] + dy * T[e, 1, 0] + dz * T[e, 2, 0]
-            y = dx * T[e, 0, 1] + dy * T[e, 1, 1] + dz * T[e, 2, 1]
-            z = dx * T[e, 0, 2] + dy * T[e, 1, 2] + dz * T[e, 2, 2]
+            x, y, z = _tool_xyz(f[0, p] - s[e, 0], f[1, p] - s[e, 1], f[2, p] - s[e, 2], T, e)
             inside = (abs(x) <= hx) & (abs(y) <= hy) & (x * x + y * y + z * z <= b2)
             top = max(top, -z if inside else 0.0)
         return top
@@ -365,13 +377,8 @@ if numba is not None:
         along z is at most the lesser of the block's radius and rho sin(angle between its
         plane normal and z) + its distance off the plane; 1e-4 m of slack covers rounding."""
         for blk in range(centre.shape[2]):
-            # the block centre in the tool frame
-            dx = centre[k, 0, blk] - s[e, 0]
-            dy = centre[k, 1, blk] - s[e, 1]
-            dz = centre[k, 2, blk] - s[e, 2]
-            q0 = dx * T[e, 0, 0] + dy * T[e, 1, 0] + dz * T[e, 2, 0]
-            q1 = dx * T[e, 0, 1] + dy * T[e, 1, 1] + dz * T[e, 2, 1]
-            q2 = dx * T[e, 0, 2] + dy * T[e, 1, 2] + dz * T[e, 2, 2]
+            q0, q1, q2 = _tool_xyz(centre[k, 0, blk] - s[e, 0], centre[k, 1, blk] - s[e, 1],
+                                   centre[k, 2, blk] - s[e, 2], T, e)  # the block centre
             slack = radius[k, blk] + 1e-4
             c = (plane[k, 0, blk] * T[e, 0, 2] + plane[k, 1, blk] * T[e, 1, 2]
                  + plane[k, 2, blk] * T[e, 2, 2])

@@ -185,7 +185,7 @@ class Trainer:
         if cfg.train.kernel_threads < 0:
             raise ConfigError(f"train.kernel_threads={cfg.train.kernel_threads}: give a thread "
                               f"count, or 0 for all cores")
-        kernels.set_threads(cfg.train.kernel_threads or os.cpu_count() or 1)
+        kernels.set_threads(cfg.train.kernel_threads)
         seed_everything(cfg.seed)
         self.geometry = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir,
                                        cfg.use_cache)

@@ -248,7 +248,7 @@ def test_parallel_kernels_equal_serial_and_survive_fork(tmp_path):
         pytest.skip("numba kernels disabled")
     script = tmp_path / "run.py"
     script.write_text(
-        "import os, sys, torch\n"
+        "import os, sys, numba, torch\n"
         "torch.set_num_threads(1)  # torch's own OpenMP pool hangs a forked child\n"
         "from torchrl.envs import TransformedEnv\n"
         "from cpp_rl import kernels\n"
@@ -259,6 +259,13 @@ def test_parallel_kernels_equal_serial_and_survive_fork(tmp_path):
         "    assert not kernels.PARALLEL and kernels.threads() == 1\n"
         "    sys.exit(0)\n"
         "assert kernels.PARALLEL, 'TBB threading layer not loaded'\n"
+        "kernels.set_threads(0)\n"
+        "assert kernels.threads() == numba.config.NUMBA_NUM_THREADS\n"
+        "try:\n"
+        "    kernels.set_threads(-1)\n"
+        "    raise SystemExit('negative threads accepted')\n"
+        "except ValueError:\n"
+        "    pass\n"
         "cfg = compose_cfg('object=bowl_procedural', 'contact=footprint', 'env.num_envs=8')\n"
         "out = []\n"
         "for n in (1, 2):\n"

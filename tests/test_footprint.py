@@ -295,6 +295,11 @@ def test_numba_kernels_equal_the_torch_paths():
     A, b, ck = fc._pose_operators(k, p)
     assert torch.equal(A, got["A"]) and torch.equal(b, got["b"])
     assert torch.equal(ck, fc._curl_coeffs(got["retreat"], n))
+    q = fc.params
+    retreat = kernels.press_operators(got["s"], got["T"], fc._rise_kernel(k, got["s"], got["T"]),
+                                      q.press_depth, q.max_compression, q.curl, q.free_curl,
+                                      q.free_curl_span, fc._curl_scale, *fc._operator_terms())[0]
+    assert torch.equal(retreat, got["retreat"])
     torch.testing.assert_close(got["s"], want["s"], rtol=0, atol=1e-12)
     torch.testing.assert_close(got["T"], want["T"], rtol=0, atol=1e-12)
     torch.testing.assert_close(got["retreat"], want["retreat"], rtol=0, atol=1e-7)

@@ -598,11 +598,11 @@ class FootprintContact:
         coordinates): the blocks whose bounding sphere meets the ball of the rectangle's half
         diagonal around S and the rectangle's slab, then the highest pixel under the rectangle
         in that ball."""
+        if self.kernel and kernels.available(s):  # the same search, fused (float64 pixels)
+            return _back_off(self._rise_kernel(k, s, T).to(s.dtype), self.params)
         N, nb2, c = len(k), self.blocks_per_side ** 2, 512
         hx, hy = 0.5 * self.sponge_size[0], 0.5 * self.sponge_size[1]
         ball = _retreat_ball(self.sponge_size)
-        if self.kernel and kernels.available(s):  # the same search, fused (float64 pixels)
-            return _back_off(self._rise_kernel(k, s, T).to(s.dtype), self.params)
         s32, T32 = s.float(), T.float()
         centre = self._bcentre.expand(N, -1, -1) if self.num_objects == 1 else self._bcentre[k]
         radius = self._bradius[0] if self.num_objects == 1 else self._bradius[k]
@@ -647,7 +647,7 @@ class FootprintContact:
             return kernels.operators(s, T, retreat, (sx, sy, sz), sag, z_mid, c_mid, c_half)
         scale = torch.tensor([sx, sy, sz], dtype=T.dtype, device=T.device)
         p = self.params
-        z_half = 0.5 * (p.band_above + p.band_below)
+        z_half = 0.5 * (p.band_above + p.band_below)  # divided by below, as this code always did
         N = len(s)
         A = torch.zeros(N, 4, 6, dtype=T.dtype, device=T.device)
         A[:, :3, :3] = T.transpose(1, 2) * scale[:, None]
