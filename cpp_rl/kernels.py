@@ -11,11 +11,11 @@ The loops over environments run on all cores through numba's TBB threading layer
 ``tbb`` wheel from PyPI), the only one that survives TorchRL's ``ParallelEnv`` forking a process
 that already used it: the GNU OpenMP layer of pip's numba aborts it, and the workqueue layer is
 not thread-safe. Without TBB the kernels run serially (``PARALLEL`` is False). Set the threads
-with :func:`set_threads` or ``NUMBA_NUM_THREADS`` (``CPP_RL_NUMBA_THREADS=1`` forces serial
-kernels); more cores can also go to more ``ParallelEnv`` processes. (torch's own OpenMP pool,
-unlike TBB, hangs a forked child once it has run on several threads: TorchRL's workers, and
-this project's defaults, keep torch on one thread.) The kernels, like the env, are not meant to
-be called from several Python threads at once (they share scratch arrays).
+with :func:`set_threads`, ``CPP_RL_NUMBA_THREADS`` (1: serial kernels) or
+``NUMBA_NUM_THREADS``; more cores can also go to more ``ParallelEnv`` processes. (torch's own
+OpenMP pool, unlike TBB, hangs a forked child once it has run on several threads: TorchRL's
+workers, and this project's defaults, keep torch on one thread.) The kernels, like the env, are
+not meant to be called from several Python threads at once (they share scratch arrays).
 
 - :func:`egocentric_maps` fuses :func:`cpp_rl.transforms.maps.egocentric_maps` (bit-packed
   frontier, 4 x 4 block counts, bilinear sampling with zero padding, grid_sample's
@@ -51,6 +51,10 @@ except ImportError:  # pragma: no cover - exercised only without numba
     numba = None
 
 ENABLED = numba is not None and os.environ.get("CPP_RL_NUMBA", "1") != "0"
+_THREADS_ENV = os.environ.get("CPP_RL_NUMBA_THREADS", "").strip()
+if _THREADS_ENV and not (_THREADS_ENV.isdigit() and int(_THREADS_ENV) >= 1):
+    raise ValueError(f"CPP_RL_NUMBA_THREADS={_THREADS_ENV!r}: give a thread count >= 1 (1: serial "
+                     f"kernels), or leave it unset for all cores")
 
 
 def _load_tbb() -> bool:
@@ -58,7 +62,7 @@ def _load_tbb() -> bool:
 
     pip's ``tbb`` wheel puts ``libtbb.so.12`` in ``<prefix>/lib``, which the dynamic loader does
     not search from a virtual environment (numba issue #6108): load it by path first."""
-    if not ENABLED or os.environ.get("CPP_RL_NUMBA_THREADS", "") == "1":
+    if not ENABLED or _THREADS_ENV == "1":
         return False
     lib = os.path.join(sys.prefix, "lib", "libtbb.so.12")
     if os.path.exists(lib):
@@ -88,14 +92,18 @@ prange = numba.prange if numba is not None else range
 
 
 def set_threads(n: int) -> None:
-    """Threads of the parallel kernels in this process: ``n``, or 0 for all (numba's
-    ``NUMBA_NUM_THREADS``, by default the number of cores, is the most); no effect on serial
-    kernels."""
+    """Threads of the parallel kernels in this process: ``n``, or 0 for the default
+    (``CPP_RL_NUMBA_THREADS`` when set, else all cores; numba's ``NUMBA_NUM_THREADS``, by
+    default the number of cores, is the most); no effect on serial kernels."""
     if n < 0:
-        raise ValueError(f"kernel threads must be >= 0 (0: all cores), got {n}")
+        raise ValueError(f"kernel threads must be >= 0 (0: the default, all cores), got {n}")
     if PARALLEL:
         top = numba.config.NUMBA_NUM_THREADS
-        numba.set_num_threads(min(int(n), top) if n else top)
+        n = n or (int(_THREADS_ENV) if _THREADS_ENV else top)
+        numba.set_num_threads(min(int(n), top))
+
+
+set_threads(0)  # CPP_RL_NUMBA_THREADS, else all cores
 
 
 def threads() -> int:

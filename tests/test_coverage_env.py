@@ -288,9 +288,12 @@ def test_parallel_kernels_equal_serial_and_survive_fork(tmp_path):
         "_, status = os.waitpid(pid, 0)\n"
         "assert os.waitstatus_to_exitcode(status) == 0, status\n")
     root = Path(__file__).resolve().parents[1]
-    for threads in ("", "1"):
+    for threads in ("", "1", "0"):
         env = {**os.environ, "PYTHONPATH": str(root), "CPP_RL_NUMBA_THREADS": threads}
         env.pop("NUMBA_NUM_THREADS", None)
         res = subprocess.run([sys.executable, str(script)], env=env, cwd=root,
                              capture_output=True, text=True, timeout=300)
-        assert res.returncode == 0, res.stderr[-2000:]
+        if threads == "0":  # not a thread count: a clear error at import
+            assert res.returncode != 0 and "CPP_RL_NUMBA_THREADS='0'" in res.stderr
+        else:
+            assert res.returncode == 0, res.stderr[-2000:]
