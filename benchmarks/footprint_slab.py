@@ -1,7 +1,8 @@
 """What bounds the footprint IoU: the MuJoCo patch is the contacts' outline within a slab.
 
     python benchmarks/footprint_slab.py [--poses 1000] [--cache DIR] [--workers 2]
-        [--seed 0] [--json FILE] [--plot PNG]
+        [--seed 0] [--json FILE] [--plot PNG] [--set KEY=VALUE ...]
+        [--against KEY=VALUE ... [--against-poses 20]]
 
 The simulation marks touched (``WipingTask.touched_pixels``) the pixels inside the outline of
 the contact points, in the tool's xy, whose depth along the tool z lies within
@@ -26,7 +27,10 @@ pressed bottom (from the handle's pose) and ``top = z_b - 3 cm`` unless stated:
   trained on 1/2, 1/4, ... 1/16 of the fit poses: ``learned_deepest_by_fit_size``);
 - ``shipped``: the shipped footprint model (:class:`FootprintParams` defaults), for reference.
 
-The area-weighted IoU is averaged per pose, as in the calibration. Presses are cached in
+The area-weighted IoU is averaged per pose, as in the calibration. ``--set`` presses with config
+overrides (another sponge, say); ``--against`` presses the first poses of each object again with
+more overrides and reports how much the patches (mask IoU) and the deepest contact move
+(``contact.settle_time=0.6``: are the presses settled?). Presses are cached in
 ``--cache`` (masks, contact points, handle poses, per object, keyed like the calibration's).
 """
 
@@ -69,11 +73,14 @@ def cache_file(cfg, name: str, seed: int, cache: str) -> Path:
     return Path(cache) / f"contacts-{name}-{key}.npz"
 
 
-def press_contacts(name: str, quota: int, seed: int, cache: str) -> dict:
+def press_contacts(name: str, quota: int, seed: int, cache: str,
+                   overrides: tuple[str, ...] = ()) -> dict:
     """The first ``quota`` kept still presses of the calibration's pose sequence of ``name``
     with their masks, contact points (world, NaN-padded), handle positions, the task's hull
-    lift per pixel and the dropped count. Cached in ``cache``; a larger ``quota`` extends the
-    cached presses (the sequence's first poses do not depend on its length)."""
+    lift per pixel and the dropped count, with the config ``overrides`` on every press. Cached
+    in ``cache``; a larger ``quota`` extends the cached presses (the sequence's first poses do
+    not depend on its length)."""
+    cf.OVERRIDES[:] = overrides  # this may run in a worker process
     cfg = cf.compose_cfg(f"object={name}")
     file = cache_file(cfg, name, seed, cache)
     keys = ("poses", "masks", "contacts", "handle")
@@ -108,6 +115,17 @@ def press_contacts(name: str, quota: int, seed: int, cache: str) -> dict:
     result = {k: np.stack(v[:quota]) for k, v in out.items()}
     result.update(hull_lift=lift, dropped=np.array(dropped))
     return result
+
+
+def contact_depths(d: dict, uvmap, cfg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per press of ``d`` (:func:`press_contacts`): the depth of the deepest and of the highest
+    contact point and of the task's pressed bottom (the handle + the sponge's height), along
+    the tool z of the pose's frame (origin S(u, v), z into the surface). (P,) each, metres."""
+    rot = tool_frames(uvmap, d["poses"][:, :2], d["poses"][:, 2], cfg.contact.normal_radius)
+    S = uvmap.point(d["poses"][:, :2])
+    depth = np.einsum("pki,pi->pk", d["contacts"] - S[:, None], rot[:, :, 2])
+    bottom = np.einsum("pi,pi->p", d["handle"] - S, rot[:, :, 2]) + cfg.sponge.size[2]
+    return np.nanmax(depth, 1), np.nanmin(depth, 1), bottom
 
 
 def slab_mask(q: torch.Tensor, valid: torch.Tensor, half: tuple[float, float],
@@ -168,13 +186,27 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", default=None)
     p.add_argument("--plot", default=None, help="PNG of the IoU against the deepest contact's "
                    "error and of the learning curve")
+    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="config overrides for every press (e.g. sponge.pinned_depth=0.5)")
+    p.add_argument("--against", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="also press the first --against-poses poses of each object with these "
+                        "overrides added, and report how much the patches and the deepest "
+                        "contact change (e.g. contact.settle_time=0.6)")
+    p.add_argument("--against-poses", type=int, default=20)
     args = p.parse_args(argv)
     torch.set_num_threads(1)
     quota = args.poses // len(args.objects)
+    base = tuple(args.set)
     with ProcessPoolExecutor(max(1, args.workers)) as pool:
-        jobs = [pool.submit(press_contacts, n, quota, args.seed, args.cache)
+        jobs = [pool.submit(press_contacts, n, quota, args.seed, args.cache, base)
                 for n in args.objects]
+        if args.against:
+            alt = [pool.submit(press_contacts, n, min(args.against_poses, quota), args.seed,
+                               args.cache, base + tuple(args.against)) for n in args.objects]
         presses = [j.result() for j in tqdm(jobs, desc="objects pressed (or cached)")]
+        if args.against:
+            alt = [j.result() for j in tqdm(alt, desc="objects pressed again (--against)")]
+    cf.OVERRIDES[:] = base
     cfg = cf.compose_cfg(f"object={args.objects[0]}")
     size, band = tuple(cfg.sponge.size), cfg.contact.contact_band
     params = dataclasses.replace(FootprintParams(), press_depth=cfg.contact.press_depth,
@@ -192,14 +224,11 @@ def main(argv: list[str] | None = None) -> int:
     # The contacts and the handle in each pose's tool frame (origin S, z into the surface).
     deepest, highest, zb, lift = [], [], [], []
     for d, item in zip(presses, data):
-        uvmap = item["geometry"].uvmap
-        rot = tool_frames(uvmap, d["poses"][:, :2], d["poses"][:, 2], cfg.contact.normal_radius)
-        S = uvmap.point(d["poses"][:, :2])
-        local = np.einsum("pki,pij->pkj", d["contacts"] - S[:, None], rot)
-        deepest.append(np.nanmax(local[..., 2], 1))
-        highest.append(np.nanmin(local[..., 2], 1))
-        zb.append(np.einsum("pi,pi->p", d["handle"] - S, rot[:, :, 2]) + size[2])
-        lift.append(np.repeat(d["hull_lift"].reshape(1, -1), len(S), 0))
+        low, high, bottom = contact_depths(d, item["geometry"].uvmap, cfg)
+        deepest.append(low)
+        highest.append(high)
+        zb.append(bottom)
+        lift.append(np.repeat(d["hull_lift"].reshape(1, -1), len(d["poses"]), 0))
     deepest, highest, zb = (torch.as_tensor(np.concatenate(v), dtype=torch.float32)
                             for v in (deepest, highest, zb))
     lift = torch.as_tensor(np.concatenate(lift), dtype=torch.float32)
@@ -240,13 +269,37 @@ def main(argv: list[str] | None = None) -> int:
               "learned_deepest_abs_error_mm": {"mean": 1e3 * float(err.mean()),
                                                "median": 1e3 * float(err.median())},
               "mean_iou": rules, "oracle_deepest_shifted": shifted,
-              "learned_deepest_by_fit_size": curve}
+              "learned_deepest_by_fit_size": curve, "overrides": list(base)}
+    if args.against:
+        result["against"] = against(presses, alt, data, cfg, args.against)
     for k, v in rules.items():
         print(f"{k:32s} fit {v['fit']:.3f}  held out {v['held_out']:.3f}", file=sys.stderr)
     report_json(result, args.json)
     if args.plot:
         plot(result, args.plot)
     return 0
+
+
+def against(presses: list[dict], alt: list[dict], data: list[dict], cfg,
+            overrides: list[str]) -> dict:
+    """How much the patches and the deepest contact of the same poses change when pressed
+    with ``overrides`` added (``alt``) against the base presses."""
+    ious, moved = [], []
+    for d, e, item in zip(presses, alt, data):
+        k, area = len(e["poses"]), item["geometry"].raster.area
+        if not np.allclose(d["poses"][:k], e["poses"]):
+            raise RuntimeError("--against dropped other poses than the base presses; compare "
+                               "with fewer --against-poses")
+        a, b = d["masks"][:k], e["masks"]
+        ious += list((area * (a & b)).sum((1, 2)) / np.maximum((area * (a | b)).sum((1, 2)),
+                                                                1e-12))
+        moved += list(contact_depths(e, item["geometry"].uvmap, cfg)[0]
+                      - contact_depths(d, item["geometry"].uvmap, cfg)[0][:k])
+    moved = 1e3 * np.abs(np.array(moved))
+    return {"overrides": overrides, "n_poses": len(ious), "mask_iou_mean": float(np.mean(ious)),
+            "mask_iou_median": float(np.median(ious)),
+            "deepest_moved_mm": {"mean": float(moved.mean()), "median": float(np.median(moved)),
+                                 "p90": float(np.percentile(moved, 90))}}
 
 
 def plot(result: dict, path: str) -> None:
