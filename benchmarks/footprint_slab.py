@@ -11,8 +11,9 @@ of the same still presses as the calibration (``calibrate_footprint.py``: per ob
 pose sequence, split into fit (even) and held-out (odd) poses) and scores, against the task's
 masks, rules that know more or less of them. Every rule marks the pixels inside the footprint
 model's rectangle (its calibrated margins) whose depth ``z`` (tool frame of the pose, origin at
-S(u, v), z into the surface) satisfies ``top < z < deepest + band``, with ``z_b`` the task's
-pressed bottom (from the handle's pose) and ``top = z_b - 3 cm`` unless stated:
+S(u, v), z into the surface) satisfies ``top - band < z < deepest + band`` (``band`` =
+``contact.contact_band``), with ``z_b`` the task's pressed bottom (from the handle's pose) and
+``top = z_b - 3 cm`` unless stated:
 
 - ``oracle_deepest_and_highest``: the deepest and the highest contact point known;
 - ``oracle_deepest``: the deepest contact point known; also with it moved by up to 3 mm
@@ -25,6 +26,10 @@ pressed bottom (from the handle's pose) and ``top = z_b - 3 cm`` unless stated:
   ``z_b``) in each cell of a 7 x 3 grid over the rectangle, the press limit's back-off and
   gravity along the tool x; trained on the fit poses, scored on the held-out ones (and
   trained on 1/2, 1/4, ... 1/16 of the fit poses: ``learned_deepest_by_fit_size``);
+- ``learned_deepest_cnn``: the same predicted by a small CNN (three 3 x 3 convolution layers)
+  from images of the surface under the sponge (24 x 16 cells over the rectangle + 8 mm: the
+  deepest and the highest hull point of each cell, and whether it has one), the back-off and
+  gravity;
 - ``shipped``: the shipped footprint model (:class:`FootprintParams` defaults), for reference.
 
 The area-weighted IoU is averaged per pose, as in the calibration. ``--set`` presses with config
@@ -63,6 +68,7 @@ from cpp_rl.io import digest  # noqa: E402
 MAX_CONTACTS = 400  # contact points kept per press (a press has about 100-150)
 TOP = 0.03  # the slab's fixed upper edge: this far above the pressed bottom (m)
 GRID = (7, 3)  # cells of the learned predictor's surface profile over the rectangle
+HEIGHTFIELD = (24, 16)  # cells of the CNN's images of the surface under the sponge
 SHIFTS_MM = (-3.0, -2.0, -1.0, -0.5, 0.0, 0.5, 1.0, 2.0, 3.0)  # the deepest contact moved
 
 
@@ -176,6 +182,57 @@ def learn_deepest(X: torch.Tensor, Y: torch.Tensor, fit: torch.Tensor, seed: int
         return net(Xn).squeeze(1) / 100
 
 
+def heightfield(q: torch.Tensor, valid: torch.Tensor, lift: torch.Tensor, zb: torch.Tensor,
+                size) -> torch.Tensor:
+    """(P, 3, 24, 16) images of the surface under the sponge (cells of about 4.4 x 4.1 mm over
+    its rectangle + 8 mm): the deepest and the highest hull-surface point of each cell relative
+    to ``zb`` (within 3 cm of it; +-3 cm where a cell has none) and whether it has one, in cm."""
+    gx, gy = HEIGHTFIELD
+    hx, hy = 0.5 * size[0] + 0.008, 0.5 * size[1] + 0.008
+    x, y = q[..., 0], q[..., 1]
+    h = q[..., 2] - lift * q[..., 3] - zb[:, None]
+    inside = valid & (x.abs() <= hx) & (y.abs() <= hy) & (h.abs() < TOP)
+    cx = ((x + hx) / (2 * hx) * gx).long().clamp(0, gx - 1)
+    cy = ((y + hy) / (2 * hy) * gy).long().clamp(0, gy - 1)
+    cell = torch.where(inside, cx * gy + cy, gx * gy)  # outside: a spare cell, dropped
+    n = len(q)
+    deep = torch.full((n, gx * gy + 1), -TOP).scatter_reduce_(
+        1, cell, torch.where(inside, h, -TOP), "amax")
+    high = torch.full((n, gx * gy + 1), TOP).scatter_reduce_(
+        1, cell, torch.where(inside, h, TOP), "amin")
+    seen = torch.zeros(n, gx * gy + 1).scatter_add_(1, cell, inside.float()).clamp_(max=1.0)
+    return 100 * torch.stack([deep, high, TOP * seen], 1)[..., :-1].reshape(n, 3, gx, gy)
+
+
+def learn_deepest_cnn(img: torch.Tensor, extra: torch.Tensor, Y: torch.Tensor,
+                      fit: torch.Tensor, seed: int, epochs: int = 60) -> torch.Tensor:
+    """Predict Y (P,) from the heightfield images (P, 3, H, W) and per-pose extras (P, E) with
+    a small CNN trained on the rows ``fit``."""
+    torch.manual_seed(seed)
+    conv = torch.nn.Sequential(
+        torch.nn.Conv2d(img.shape[1], 16, 3, padding=1), torch.nn.ReLU(), torch.nn.MaxPool2d(2),
+        torch.nn.Conv2d(16, 32, 3, padding=1), torch.nn.ReLU(), torch.nn.MaxPool2d(2),
+        torch.nn.Conv2d(32, 32, 3, padding=1), torch.nn.ReLU(),
+        torch.nn.AdaptiveAvgPool2d((3, 2)), torch.nn.Flatten())
+    head = torch.nn.Sequential(torch.nn.Linear(32 * 6 + extra.shape[1], 64), torch.nn.ReLU(),
+                               torch.nn.Linear(64, 1))
+    ex = 100 * extra
+
+    def net(rows: torch.Tensor) -> torch.Tensor:
+        return head(torch.cat([conv(img[rows]), ex[rows]], 1)).squeeze(1)
+
+    opt = torch.optim.Adam([*conv.parameters(), *head.parameters()], 2e-3, weight_decay=1e-4)
+    rows = torch.nonzero(fit).squeeze(1)
+    for _ in tqdm(range(epochs), desc="deepest-contact CNN", leave=False):
+        for b in rows[torch.randperm(len(rows))].split(128):
+            loss = torch.nn.functional.smooth_l1_loss(net(b), 100 * Y[b], beta=0.1)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+    with torch.no_grad():
+        return torch.cat([net(b) for b in torch.arange(len(img)).split(1024)]) / 100
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--poses", type=int, default=1000, help="kept poses over all objects")
@@ -251,6 +308,11 @@ def main(argv: list[str] | None = None) -> int:
     X = torch.cat([profile(q, valid, lift, zb, size), f["retreat"], f["down_x"]], 1)
     pred = zb + learn_deepest(X, deepest - zb, ~odd, args.seed)
     rules["learned_deepest"] = iou(slab_mask(q, valid, half, top, pred, band))
+    extra = torch.cat([f["retreat"], f["down_x"]], 1)
+    pred_cnn = zb + learn_deepest_cnn(heightfield(q, valid, lift, zb, size), extra,
+                                      deepest - zb, ~odd, args.seed)
+    rules["learned_deepest_cnn"] = iou(slab_mask(q, valid, half, top, pred_cnn, band))
+    err_cnn = (pred_cnn - deepest)[odd].abs()
     # Learning curve: the same held-out poses, fewer fit poses (every 2nd / 4th of them).
     curve = []
     for every in (16, 8, 4, 2, 1):
@@ -268,6 +330,8 @@ def main(argv: list[str] | None = None) -> int:
               "constant_offset_mm": 1e3 * offset,
               "learned_deepest_abs_error_mm": {"mean": 1e3 * float(err.mean()),
                                                "median": 1e3 * float(err.median())},
+              "learned_deepest_cnn_abs_error_mm": {"mean": 1e3 * float(err_cnn.mean()),
+                                                   "median": 1e3 * float(err_cnn.median())},
               "mean_iou": rules, "oracle_deepest_shifted": shifted,
               "learned_deepest_by_fit_size": curve, "overrides": list(base)}
     if args.against:
@@ -315,7 +379,8 @@ def plot(result: dict, path: str) -> None:
     sh = result["oracle_deepest_shifted"]
     a.plot([r["shift_mm"] for r in sh], [r["held_out_iou"] for r in sh], "o-",
            label="rectangle + slab, deepest contact known, moved")
-    for key, style in (("shipped", "k:"), ("constant", "g--"), ("learned_deepest", "m-.")):
+    for key, style in (("shipped", "k:"), ("constant", "g--"), ("learned_deepest", "m-."),
+                       ("learned_deepest_cnn", "c-.")):
         a.axhline(rules[key]["held_out"], ls=style[1:], color=style[0], label=key)
     a.axhline(0.8, color="r", lw=0.8, label="issue bound 0.8")
     a.set(xlabel="error in the deepest contact (mm)", ylabel="held-out mean IoU",
@@ -327,7 +392,7 @@ def plot(result: dict, path: str) -> None:
     b.minorticks_off()
     b.axhline(rules["oracle_deepest"]["held_out"], color="b", ls="--", label="deepest known")
     b.axhline(0.8, color="r", lw=0.8, label="issue bound 0.8")
-    b.set(xlabel="fit poses", ylabel="held-out mean IoU", title="learned deepest contact")
+    b.set(xlabel="fit poses", ylabel="held-out mean IoU", title="learned deepest contact (MLP)")
     b.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
