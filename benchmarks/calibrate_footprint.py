@@ -52,7 +52,9 @@ from omegaconf import OmegaConf  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from cpp_rl.config import CONF_DIR, to_container  # noqa: E402
+from cpp_rl.contact.depth_head import DepthHead  # noqa: E402
 from cpp_rl.contact.footprint import (  # noqa: E402
+    HEAD_PARAMS,
     FootprintContact,
     FootprintParams,
     footprint_mask,
@@ -81,6 +83,13 @@ GRIDS = {
 FREE = ("free_curl", "free_curl_span")
 FIT_GRIDS = {k: v for k, v in GRIDS.items() if k not in FREE}
 FREE_GRIDS = {k: GRIDS[k] for k in FREE}
+# With a depth head (--head) the bottom is the head's deepest contact: no curl, no sag (the
+# head sees gravity), and the band below it in finer steps.
+HEAD_GRIDS = {"margin_x": GRIDS["margin_x"], "margin_y": GRIDS["margin_y"],
+              "band_above": np.array([0.02, 0.025, 0.03, 0.034, 0.037, 0.04, 0.045, 0.05]),
+              "band_below": np.round(np.arange(0.0, 0.0081, 0.0005), 4),
+              "min_cos": GRIDS["min_cos"]}
+HEAD_PREFER = {"min_cos": +1, "band_above": -1, "band_below": -1}
 # After the descent, each of these moves to its most conservative grid value that costs at most
 # PREFER_TOL of the objective: +1 prefers larger values, -1 smaller.
 PREFER = {"min_cos": +1, "band_above": -1, "band_below": -1, "sag": -1, "curl": -1}
@@ -97,6 +106,15 @@ def compose_cfg(*overrides: str):
     overrides = (*OVERRIDES, *overrides)
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
         return OmegaConf.to_object(compose(config_name="config", overrides=list(overrides)))
+
+
+MODEL_ONLY = ("depth_head",)  # contact keys the simulation does not read
+
+
+def sim_contact(cfg) -> dict:
+    """``cfg.contact`` as the simulation sees it, for the press caches' keys: the footprint
+    model's own keys (:data:`MODEL_ONLY`) left out, so that they do not re-run the presses."""
+    return {k: v for k, v in to_container(cfg.contact).items() if k not in MODEL_ONLY}
 
 
 def sim_version() -> str:
@@ -131,7 +149,7 @@ def perturbation_iou(name: str, d: dict, count: int, cache: Path, bar: tqdm) -> 
     like the masks). No model can beat it by much: it bounds the calibration IoU."""
     cfg = compose_cfg(f"object={name}")
     key = digest("perturb", PERTURB.tolist(), to_container(cfg.object), to_container(cfg.uv),
-                 to_container(cfg.sponge), to_container(cfg.contact), cfg.seed, sim_version())
+                 to_container(cfg.sponge), sim_contact(cfg), cfg.seed, sim_version())
     file = cache / f"perturb-{name}-{key}.npz"
     poses = d["poses"][:count] + PERTURB
     if file.is_file() and len(np.load(file)["masks"]) == len(poses):
@@ -160,7 +178,7 @@ def collect(name: str, quota: int, seed: int, cache: Path, bar: tqdm) -> dict:
     cfg = compose_cfg(f"object={name}")
     geometry = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
     key = digest(seed, to_container(cfg.object), to_container(cfg.uv), to_container(cfg.sponge),
-                 to_container(cfg.contact), cfg.seed, sim_version())
+                 sim_contact(cfg), cfg.seed, sim_version())
     file = cache / f"masks-{name}-{key}.npz"
     cand = candidate_poses(name, seed, MAX_ATTEMPTS * quota)
     R = geometry.raster.resolution
@@ -276,7 +294,7 @@ def features(data: list[dict], size, start: FootprintParams, normal_radius: floa
     return {"q": q, "valid": valid, "down_x": down_x,
             "retreat": press_retreat(q, valid, size, start).view(-1, 1),
             "ref": torch.as_tensor(np.concatenate([d["masks"] for d in data])).view(len(obj), M),
-            "areas": areas, "obj": obj,
+            "areas": areas, "obj": obj, "poses": poses,
             "rank": torch.cat([torch.arange(len(d["poses"])) for d in data])}
 
 
@@ -319,12 +337,13 @@ def summary(s: dict[str, np.ndarray], sel: np.ndarray) -> dict:
             "mean_iou_pixels": float(s["iou_pixels"][sel].mean())}
 
 
-def speed(params: FootprintParams, sizes=(1, 16, 64, 256), seconds: float = 1.0) -> dict:
+def speed(params: FootprintParams, sizes=(1, 16, 64, 256), seconds: float = 1.0,
+          head: DepthHead | None = None) -> dict:
     """Poses per second of ``touched`` on the procedural bowl, R = 128, one thread."""
     cfg = compose_cfg("object=bowl_procedural")
     g = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
     backend = FootprintContact([g.raster], [g.uvmap], tuple(cfg.sponge.size), params, threads=1,
-                               normal_radius=cfg.contact.normal_radius)
+                               normal_radius=cfg.contact.normal_radius, head=head)
     rng = np.random.default_rng(0)
     out = {}
     for n in sizes:
@@ -359,7 +378,12 @@ def main(argv: list[str] | None = None) -> int:
                         "simulation's own repeatability; 0: skip)")
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                    help="config overrides for every press (e.g. sponge.pinned_length=1.0)")
+    p.add_argument("--head", default=None, metavar="NPZ",
+                   help="calibrate the model with this depth head (cpp_rl/contact/"
+                        "depth_head.npz: the shipped one): the margins, the band about the "
+                        "head's deepest contact and min_cos (HEAD_PARAMS), no curl")
     args = p.parse_args(argv)
+    head = DepthHead.load(args.head) if args.head else None
     OVERRIDES[:] = args.set
     logging.basicConfig(level=logging.ERROR)
     t_start = time.perf_counter()
@@ -398,6 +422,14 @@ def main(argv: list[str] | None = None) -> int:
                             min_cos=0.0, press_depth=float(cfg.contact.press_depth), sag=0.0,
                             curl=0.0, max_compression=float(limit), free_curl=0.0)
     f = features(data, size, start, cfg.contact.normal_radius)
+    if head is not None:  # the bottom moves to the head's deepest contact
+        start = dataclasses.replace(HEAD_PARAMS, press_depth=start.press_depth,
+                                    max_compression=start.max_compression)
+        model = FootprintContact([d["geometry"].raster for d in data],
+                                 [d["geometry"].uvmap for d in data], size, start,
+                                 normal_radius=cfg.contact.normal_radius, head=head)
+        shift = head.predict(model.head_features(f["obj"], f["poses"])).float()
+        f["retreat"] = f["retreat"] - shift[:, None]
     q, valid, down_x, retreat = f["q"], f["valid"], f["down_x"], f["retreat"]
     ref, areas, obj, rank = f["ref"], f["areas"], f["obj"], f["rank"]
     fit_sel, held_sel = rank % 2 == 0, rank % 2 == 1
@@ -405,10 +437,19 @@ def main(argv: list[str] | None = None) -> int:
 
     # 3. fit: stage 1 on the bowls, stage 2 (the free-end curl) on the check objects' even poses
     t_fit = time.perf_counter()
+    retreat = f["retreat"]
     params, _ = fit(q[fit_sel], valid[fit_sel], down_x[fit_sel], ref[fit_sel], areas[fit_sel],
-                    size, start, retreat=retreat[fit_sel])
+                    size, start, retreat=retreat[fit_sel],
+                    **({} if head is None else {"grids": HEAD_GRIDS, "prefer": HEAD_PREFER}))
     check_fit = None
-    if fc is not None:
+    if fc is not None and head is not None:  # the check objects are scored, not fitted
+        fh = FootprintContact([d["geometry"].raster for d in checks],
+                              [d["geometry"].uvmap for d in checks], size, start,
+                              normal_radius=cfg.contact.normal_radius, head=head)
+        shift = head.predict(fh.head_features(fc["obj"], fc["poses"])).float()
+        fc["retreat"] = fc["retreat"] - shift[:, None]
+        check_fit = fc["rank"] % 2 == 0
+    elif fc is not None:
         check_fit = fc["rank"] % 2 == 0
         c = check_fit
         params, _ = fit(fc["q"][c], fc["valid"][c], fc["down_x"][c], fc["ref"][c],
@@ -417,7 +458,7 @@ def main(argv: list[str] | None = None) -> int:
     fit_s = time.perf_counter() - t_fit
     s = score_params(f, size, params)
     ablation = {}  # held-out mean IoU with one term switched off (others as fitted)
-    for term in ("sag", "curl", "free_curl"):
+    for term in (("sag", "curl", "free_curl") if head is None else ()):
         off = dataclasses.replace(params, **{term: 0.0})
         iou = scores(footprint_mask(q, valid, half_extent(size, off), off, down_x, retreat), ref,
                      areas)["iou"]
@@ -464,7 +505,8 @@ def main(argv: list[str] | None = None) -> int:
     result["held_out_misses_by_height"] = misses_by_height(f, size, params, held_sel)
     result["mujoco_perturbation_iou"] = float(np.mean(perturbed)) if perturbed else None
     result["mujoco_perturbation_poses"] = len(perturbed)
-    result["contact_steps_per_s"] = speed(params)
+    result["contact_steps_per_s"] = speed(params, head=head)
+    result["head"] = None if head is None else {"path": args.head, **head.info}
     result["sim_seconds"] = sim_s
     result["fit_seconds"] = fit_s
     result["seconds"] = time.perf_counter() - t_start
@@ -484,7 +526,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {label} | {r['n_poses']} | {r['mean_iou']:.3f} | {r['median_iou']:.3f} | "
               f"{r['area_ratio_mean']:.3f} | {r['area_ratio_std']:.3f} |")
     for name, r in result["check"].items():
-        for label, part in (("fit half: free-end curl only", r["fit_half"]),
+        first = "fit half: free-end curl only" if head is None else "even half (not fitted)"
+        for label, part in ((first, r["fit_half"]),
                             ("held-out", r["held_out"])):
             print(f"| {name}, {label} | {part['n_poses']} | {part['mean_iou']:.3f} | "
                   f"{part['median_iou']:.3f} | {part['area_ratio_mean']:.3f} | "

@@ -26,6 +26,8 @@ S(u, v), z into the surface) satisfies ``top - band < z < deepest + band`` (``ba
   ``z_b``) in each cell of a 7 x 3 grid over the rectangle, the press limit's back-off and
   gravity along the tool x; trained on the fit poses, scored on the held-out ones (and
   trained on 1/2, 1/4, ... 1/16 of the fit poses: ``learned_deepest_by_fit_size``);
+- ``learned_deepest_model_features``: the same MLP on what the footprint model has: the mesh
+  surface (no hull lift) and its own pressed bottom ``press_depth - retreat`` for ``z_b``;
 - ``learned_deepest_cnn``: the same predicted by a small CNN (three 3 x 3 convolution layers)
   from images of the surface under the sponge (24 x 16 cells over the rectangle + 8 mm: the
   deepest and the highest hull point of each cell, and whether it has one), the back-off and
@@ -35,7 +37,10 @@ S(u, v), z into the surface) satisfies ``top - band < z < deepest + band`` (``ba
 The area-weighted IoU is averaged per pose, as in the calibration. ``--set`` presses with config
 overrides (another sponge, say); ``--against`` presses the first poses of each object again with
 more overrides and reports how much the patches (mask IoU) and the deepest contact move
-(``contact.settle_time=0.6``: are the presses settled?). Presses are cached in
+(``contact.settle_time=0.6``: are the presses settled?); ``--jitter MM DEG`` presses them again
+moved by MM millimetres (3D, a random tangent direction) and turned by DEG degrees, and reports
+the same: how far the simulation agrees with itself under a pose change no rule can resolve
+(the noise floor of any model of it). Presses are cached in
 ``--cache`` (masks, contact points, handle poses, per object, keyed like the calibration's).
 """
 
@@ -45,6 +50,7 @@ import argparse
 import dataclasses
 import os
 import sys
+import zlib
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -60,7 +66,14 @@ import calibrate_footprint as cf  # noqa: E402
 from _common import report_json  # noqa: E402
 
 from cpp_rl.config import to_container  # noqa: E402
-from cpp_rl.contact.footprint import FootprintParams, footprint_mask, half_extent  # noqa: E402
+from cpp_rl.contact.depth_head import DepthHead  # noqa: E402
+from cpp_rl.contact.footprint import (  # noqa: E402
+    HEAD_PARAMS,
+    FootprintContact,
+    FootprintParams,
+    footprint_mask,
+    half_extent,
+)
 from cpp_rl.export import tool_frames  # noqa: E402
 from cpp_rl.geometry.objects import build_geometry  # noqa: E402
 from cpp_rl.io import digest  # noqa: E402
@@ -72,26 +85,44 @@ HEIGHTFIELD = (24, 16)  # cells of the CNN's images of the surface under the spo
 SHIFTS_MM = (-3.0, -2.0, -1.0, -0.5, 0.0, 0.5, 1.0, 2.0, 3.0)  # the deepest contact moved
 
 
-def cache_file(cfg, name: str, seed: int, cache: str) -> Path:
-    """Where the presses of ``name`` are cached (keyed on the configs and the sim sources)."""
+def cache_file(cfg, name: str, seed: int, cache: str, jitter: tuple[float, float] = ()) -> Path:
+    """Where the presses of ``name`` are cached (keyed on the configs, the sim sources and the
+    pose jitter)."""
     key = digest("contacts", seed, to_container(cfg.object), to_container(cfg.uv),
-                 to_container(cfg.sponge), to_container(cfg.contact), cfg.seed, cf.sim_version())
+                 to_container(cfg.sponge), cf.sim_contact(cfg), cfg.seed, cf.sim_version(),
+                 *(["jitter", *map(float, jitter)] if jitter else []))
     return Path(cache) / f"contacts-{name}-{key}.npz"
 
 
+def jittered(poses: np.ndarray, uvmap, name: str, seed: int, mm: float, deg: float
+             ) -> np.ndarray:
+    """``poses`` (n, 3) each moved ``mm`` millimetres on the surface (a random UV direction,
+    scaled by the map's Jacobian at the pose) and turned by ``deg`` degrees (a random sign)."""
+    rng = np.random.default_rng([seed, zlib.crc32(name.encode()), 1])
+    phi = rng.uniform(-np.pi, np.pi, len(poses))
+    e = np.c_[np.cos(phi), np.sin(phi)]
+    face, _, _ = uvmap.locate(poses[:, :2])
+    speed = np.linalg.norm(np.einsum("nij,nj->ni", uvmap.face_jacobians[face], e), axis=1)
+    out = poses.copy()
+    out[:, :2] += e * (1e-3 * mm / np.maximum(speed, 1e-9))[:, None]
+    out[:, 2] += np.deg2rad(deg) * rng.choice([-1.0, 1.0], len(poses))
+    return out
+
+
 def press_contacts(name: str, quota: int, seed: int, cache: str,
-                   overrides: tuple[str, ...] = ()) -> dict:
+                   overrides: tuple[str, ...] = (), jitter: tuple[float, float] = ()) -> dict:
     """The first ``quota`` kept still presses of the calibration's pose sequence of ``name``
     with their masks, contact points (world, NaN-padded), handle positions, the task's hull
-    lift per pixel and the dropped count, with the config ``overrides`` on every press. Cached
-    in ``cache``; a larger ``quota`` extends the cached presses (the sequence's first poses do
-    not depend on its length)."""
+    lift per pixel and the dropped count, with the config ``overrides`` on every press and the
+    poses moved by ``jitter`` = (mm, degrees) (:func:`jittered`; ``index``: each kept press's
+    place in the sequence). Cached in ``cache``; a larger ``quota`` extends the cached presses
+    (the sequence's first poses do not depend on its length)."""
     cf.OVERRIDES[:] = overrides  # this may run in a worker process
     cfg = cf.compose_cfg(f"object={name}")
-    file = cache_file(cfg, name, seed, cache)
-    keys = ("poses", "masks", "contacts", "handle")
+    file = cache_file(cfg, name, seed, cache, jitter)
+    keys = ("poses", "masks", "contacts", "handle", "index")
     out, consumed, dropped, lift = {k: [] for k in keys}, 0, 0, None
-    if file.is_file():
+    if file.is_file() and "index" in np.load(file).files:  # (older caches lack the index)
         z = np.load(file)
         out = {k: list(z[k]) for k in keys}
         consumed, dropped, lift = int(z["consumed"]), int(z["dropped"]), z["hull_lift"]
@@ -101,6 +132,8 @@ def press_contacts(name: str, quota: int, seed: int, cache: str,
         geometry = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir,
                                   cfg.use_cache)
         cand = cf.candidate_poses(name, seed, cf.MAX_ATTEMPTS * quota)
+        if jitter:
+            cand = jittered(cand, geometry.uvmap, name, seed, *jitter)
         env = make_environment(cfg, geometry, start=cand[consumed])
         lift = env.task.hull_lift
         while len(out["poses"]) < quota and consumed < len(cand):
@@ -109,6 +142,7 @@ def press_contacts(name: str, quota: int, seed: int, cache: str,
             if failure:
                 dropped += 1
                 continue
+            out["index"].append(consumed - 1)
             pts = env.task.sponge_contacts(env.physics)[0][:MAX_CONTACTS]
             padded = np.full((MAX_CONTACTS, 3), np.nan)
             padded[:len(pts)] = pts
@@ -182,6 +216,29 @@ def learn_deepest(X: torch.Tensor, Y: torch.Tensor, fit: torch.Tensor, seed: int
         return net(Xn).squeeze(1) / 100
 
 
+def train_head(X: torch.Tensor, Y: torch.Tensor, rows: torch.Tensor, seed: int,
+               hidden: int = 64, steps: int = 3000, info: dict | None = None) -> DepthHead:
+    """A :class:`DepthHead` fitted to predict Y (P,) (m) from the footprint model's own
+    features X (P, F) (``FootprintContact.head_features``) on the rows ``rows`` (bool)."""
+    torch.manual_seed(seed)
+    Xf, Yc = X[rows].float(), 100 * Y[rows].float()  # cm for the loss
+    mu, sd = Xf.mean(0), Xf.std(0).clamp_min(1e-6)
+    net = torch.nn.Sequential(torch.nn.Linear(X.shape[1], hidden), torch.nn.Tanh(),
+                              torch.nn.Linear(hidden, 1))
+    opt = torch.optim.Adam(net.parameters(), 3e-3, weight_decay=1e-2)
+    for _ in tqdm(range(steps), desc="depth head", leave=False):
+        loss = torch.nn.functional.smooth_l1_loss(net((Xf - mu) / sd).squeeze(1), Yc, beta=0.2)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    w1, b1 = net[0].weight.detach().double(), net[0].bias.detach().double()
+    w2, b2 = net[2].weight.detach().double()[0] / 100, float(net[2].bias) / 100
+    tails = torch.tensor([0.001, 0.999], dtype=torch.float64)
+    low, high = (float(v) for v in torch.quantile(Y[rows].double(), tails))
+    return DepthHead(mu.double().numpy(), sd.double().numpy(), w1.T.numpy().copy(), b1.numpy(),
+                     w2.numpy(), b2, low, high, info or {})
+
+
 def heightfield(q: torch.Tensor, valid: torch.Tensor, lift: torch.Tensor, zb: torch.Tensor,
                 size) -> torch.Tensor:
     """(P, 3, 24, 16) images of the surface under the sponge (cells of about 4.4 x 4.1 mm over
@@ -250,6 +307,15 @@ def main(argv: list[str] | None = None) -> int:
                         "overrides added, and report how much the patches and the deepest "
                         "contact change (e.g. contact.settle_time=0.6)")
     p.add_argument("--against-poses", type=int, default=20)
+    p.add_argument("--save-head", default=None, metavar="NPZ",
+                   help="train the footprint model's depth head on every press of this run and "
+                        "write it here (cpp_rl/contact/depth_head.npz is the shipped one; train "
+                        "it on presses the calibration does not score, e.g. --seed 1)")
+    p.add_argument("--head", default=None, metavar="NPZ",
+                   help="also score the footprint model with this depth head (HEAD_PARAMS)")
+    p.add_argument("--jitter", nargs=2, type=float, default=[], metavar=("MM", "DEG"),
+                   help="also press the first --against-poses poses of each object moved by MM "
+                        "millimetres and turned by DEG degrees, and report the same")
     args = p.parse_args(argv)
     torch.set_num_threads(1)
     quota = args.poses // len(args.objects)
@@ -260,9 +326,14 @@ def main(argv: list[str] | None = None) -> int:
         if args.against:
             alt = [pool.submit(press_contacts, n, min(args.against_poses, quota), args.seed,
                                args.cache, base + tuple(args.against)) for n in args.objects]
+        if args.jitter:
+            jit = [pool.submit(press_contacts, n, min(args.against_poses, quota), args.seed,
+                               args.cache, base, tuple(args.jitter)) for n in args.objects]
         presses = [j.result() for j in tqdm(jobs, desc="objects pressed (or cached)")]
         if args.against:
             alt = [j.result() for j in tqdm(alt, desc="objects pressed again (--against)")]
+        if args.jitter:
+            jit = [j.result() for j in tqdm(jit, desc="objects pressed again (--jitter)")]
     cf.OVERRIDES[:] = base
     cfg = cf.compose_cfg(f"object={args.objects[0]}")
     size, band = tuple(cfg.sponge.size), cfg.contact.contact_band
@@ -308,6 +379,12 @@ def main(argv: list[str] | None = None) -> int:
     X = torch.cat([profile(q, valid, lift, zb, size), f["retreat"], f["down_x"]], 1)
     pred = zb + learn_deepest(X, deepest - zb, ~odd, args.seed)
     rules["learned_deepest"] = iou(slab_mask(q, valid, half, top, pred, band))
+    # What the footprint model itself can know: the mesh (no hulls), its own pressed bottom.
+    Xm = torch.cat([profile(q, valid, torch.zeros_like(lift), zm, size), f["retreat"],
+                    f["down_x"]], 1)
+    pred_m = zm + learn_deepest(Xm, deepest - zm, ~odd, args.seed)
+    rules["learned_deepest_model_features"] = iou(slab_mask(q, valid, half, zm - TOP, pred_m,
+                                                            band))
     extra = torch.cat([f["retreat"], f["down_x"]], 1)
     pred_cnn = zb + learn_deepest_cnn(heightfield(q, valid, lift, zb, size), extra,
                                       deepest - zb, ~odd, args.seed)
@@ -322,6 +399,30 @@ def main(argv: list[str] | None = None) -> int:
                       "held_out_iou": iou(slab_mask(q, valid, half, top, guess, band))["held_out"],
                       "held_out_abs_error_mm": 1e3 * float((guess - deepest)[odd].abs().mean())})
     rules["shipped"] = iou(footprint_mask(q, valid, half, params, f["down_x"], f["retreat"]))
+    # The footprint model with a depth head: trained on the fit half here (its held-out score),
+    # then, for --save-head, on every press; --head: a given head, scored on all.
+    hp = dataclasses.replace(HEAD_PARAMS, press_depth=params.press_depth,
+                             max_compression=params.max_compression)
+    model = FootprintContact([d["geometry"].raster for d in data],
+                             [d["geometry"].uvmap for d in data], size, hp,
+                             normal_radius=cfg.contact.normal_radius)
+    Xh = model.head_features(f["obj"], f["poses"])
+    Yh = deepest.double() - (hp.press_depth - Xh[:, -2])
+    heads = {"model_with_head": train_head(Xh, Yh, ~odd, args.seed)}
+    if args.head:
+        heads["model_with_given_head"] = DepthHead.load(args.head)
+    for key, head in heads.items():
+        model.head = head
+        rules[key] = iou(model.touched(f["obj"], f["poses"]).view(n, -1))
+    model.head = heads["model_with_head"]
+    err_h = (model.head.predict(Xh) - Yh)[odd].abs()
+    if args.save_head:
+        head = train_head(Xh, Yh, torch.ones(n, dtype=torch.bool), args.seed, info={
+            "presses": n, "seed": args.seed, "objects": list(args.objects),
+            "overrides": list(base), "held_out_abs_error_mm_half_fit": 1e3 * float(err_h.mean()),
+            "held_out_iou_half_fit": rules["model_with_head"]["held_out"]})
+        head.save(args.save_head)
+        print(f"depth head written to {args.save_head}", file=sys.stderr)
     err = (pred - deepest)[odd].abs()
     result = {"n_poses": n, "n_fit": int((~odd).sum()),
               "dropped": int(sum(int(d["dropped"]) for d in presses)),
@@ -330,12 +431,17 @@ def main(argv: list[str] | None = None) -> int:
               "constant_offset_mm": 1e3 * offset,
               "learned_deepest_abs_error_mm": {"mean": 1e3 * float(err.mean()),
                                                "median": 1e3 * float(err.median())},
+              "model_with_head_abs_error_mm": {"mean": 1e3 * float(err_h.mean()),
+                                               "median": 1e3 * float(err_h.median())},
               "learned_deepest_cnn_abs_error_mm": {"mean": 1e3 * float(err_cnn.mean()),
                                                    "median": 1e3 * float(err_cnn.median())},
               "mean_iou": rules, "oracle_deepest_shifted": shifted,
               "learned_deepest_by_fit_size": curve, "overrides": list(base)}
     if args.against:
         result["against"] = against(presses, alt, data, cfg, args.against)
+    if args.jitter:
+        result["jitter"] = against(presses, jit, data, cfg,
+                                   [f"moved {args.jitter[0]} mm", f"turned {args.jitter[1]} deg"])
     for k, v in rules.items():
         print(f"{k:32s} fit {v['fit']:.3f}  held out {v['held_out']:.3f}", file=sys.stderr)
     report_json(result, args.json)
@@ -345,22 +451,23 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def against(presses: list[dict], alt: list[dict], data: list[dict], cfg,
-            overrides: list[str]) -> dict:
-    """How much the patches and the deepest contact of the same poses change when pressed
-    with ``overrides`` added (``alt``) against the base presses."""
+            change: list[str]) -> dict:
+    """How much the patches and the deepest contact change when the same poses of the
+    sequence (matched by ``index``; a pose kept in only one run is left out) are pressed
+    again (``alt``: with more overrides, or jittered), against the base presses."""
     ious, moved = [], []
     for d, e, item in zip(presses, alt, data):
-        k, area = len(e["poses"]), item["geometry"].raster.area
-        if not np.allclose(d["poses"][:k], e["poses"]):
-            raise RuntimeError("--against dropped other poses than the base presses; compare "
-                               "with fewer --against-poses")
-        a, b = d["masks"][:k], e["masks"]
+        common, i, j = np.intersect1d(d["index"], e["index"], return_indices=True)
+        if len(common) == 0:
+            continue
+        area = item["geometry"].raster.area
+        a, b = d["masks"][i], e["masks"][j]
         ious += list((area * (a & b)).sum((1, 2)) / np.maximum((area * (a | b)).sum((1, 2)),
                                                                 1e-12))
-        moved += list(contact_depths(e, item["geometry"].uvmap, cfg)[0]
-                      - contact_depths(d, item["geometry"].uvmap, cfg)[0][:k])
+        moved += list(contact_depths(e, item["geometry"].uvmap, cfg)[0][j]
+                      - contact_depths(d, item["geometry"].uvmap, cfg)[0][i])
     moved = 1e3 * np.abs(np.array(moved))
-    return {"overrides": overrides, "n_poses": len(ious), "mask_iou_mean": float(np.mean(ious)),
+    return {"change": change, "n_poses": len(ious), "mask_iou_mean": float(np.mean(ious)),
             "mask_iou_median": float(np.median(ious)),
             "deepest_moved_mm": {"mean": float(moved.mean()), "median": float(np.median(moved)),
                                  "p90": float(np.percentile(moved, 90))}}

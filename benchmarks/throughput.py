@@ -129,12 +129,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rounds", type=int, default=3,
                    help="alternating kernels-on / kernels-off rounds at the --compare sizes")
     p.add_argument("--json", default=None)
+    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="config overrides (e.g. contact.depth_head=shipped: the footprint "
+                        "model with its learned depth head)")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
     torch.set_num_threads(args.threads)
     kernels.set_threads(args.kernel_threads)
     kernel_threads = kernels.threads()
-    cfg = compose_config([f"object={args.object}"])
+    cfg = compose_config([f"object={args.object}", *args.set])
     g = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
     backend = FootprintContact.from_config(cfg, [g], threads=args.threads)
     maps = {"n_scales": 4, "factor": 4.0, "size": 32}
@@ -150,11 +153,18 @@ def main(argv: list[str] | None = None) -> int:
               f"{phases[n]['maps_ms']:.2f} (+ transform overhead)", file=sys.stderr)
     # what the press limit costs: the same model without it (contact.max_compression = 0),
     # timed on the same random poses
-    unlimited = FootprintContact.from_config(compose_config([f"object={args.object}",
+    unlimited = FootprintContact.from_config(compose_config([f"object={args.object}", *args.set,
                                                              "contact.max_compression=0"]),
                                              [g], threads=args.threads)
+    # and what the learned depth head costs: the shipped head against the fitted curl
+    with_head = FootprintContact.from_config(compose_config([f"object={args.object}",
+                                                             "contact.depth_head=shipped"]),
+                                             [g], threads=args.threads)
+    curl = FootprintContact.from_config(compose_config([f"object={args.object}",
+                                                        "contact.depth_head=null"]),
+                                        [g], threads=args.threads)
     rng = torch.Generator().manual_seed(0)
-    limit_cost = {}
+    limit_cost, head_cost = {}, {}
     for n in args.sizes:
         k = torch.zeros(n, dtype=torch.long)
         poses = torch.cat([torch.rand(n, 2, generator=rng) * 1.4 - 0.7,
@@ -165,6 +175,13 @@ def main(argv: list[str] | None = None) -> int:
                          "without_limit_poses_per_s": n / t_free, "cost": t_lim / t_free}
         print(f"N = {n:4d}: contact model on random poses {n / t_lim:9.0f} poses/s with the "
               f"press limit, {n / t_free:9.0f} without ({t_lim / t_free:.2f}x)", file=sys.stderr)
+        t_head = timed(lambda: with_head.touched(k, poses), args.steps, args.repeats)
+        t_curl = timed(lambda: curl.touched(k, poses), args.steps, args.repeats)
+        head_cost[n] = {"with_head_poses_per_s": n / t_head, "curl_poses_per_s": n / t_curl,
+                        "cost": t_head / t_curl}
+        print(f"N = {n:4d}: contact model on random poses {n / t_head:9.0f} poses/s with the "
+              f"depth head, {n / t_curl:9.0f} with the curl ({t_head / t_curl:.2f}x)",
+              file=sys.stderr)
     plain_rate, plain_phases, torch_rate, torch_phases, kernel_rounds = {}, {}, {}, {}, {}
     dense = FootprintContact.from_config(cfg, [g], threads=args.threads, mode="dense")
     for n in args.compare:
@@ -227,7 +244,8 @@ def main(argv: list[str] | None = None) -> int:
               "plain_phases_ms": plain_phases, "torch_env_steps_per_s": torch_rate,
               "torch_phases_ms": torch_phases, "numba_kernels": kernels.ENABLED,
               "kernel_rounds": kernel_rounds,
-              "press_limit_cost": limit_cost,
+              "press_limit_cost": limit_cost, "depth_head_cost": head_cost,
+              "overrides": list(args.set),
               "load_average": os.getloadavg()[0]}
     print(f"MuJoCo backend: {mujoco_rate:.1f} control steps/s; N = 64 env / MuJoCo = "
           f"{result['ratio_env64_to_mujoco']:.0f}x (1-minute load average "

@@ -182,9 +182,16 @@ class ContactConfig:
     max_tracking_angle_deg: float = 30.0
     max_turn_per_control_deg: float = 15.0  # larger turns between poses: several control steps
     solver_iterations: int = 100
+    # footprint backend only: its learned depth of the deepest contact (cpp_rl/contact/
+    # depth_head.py): null (the fitted curl), "shipped" (cpp_rl/contact/depth_head.npz) or a path
+    depth_head: str | None = None
 
     def __post_init__(self) -> None:
         from cpp_rl.errors import ConfigError
+
+        if self.depth_head is not None and not isinstance(self.depth_head, str):
+            raise ConfigError(f"contact.depth_head must be null, 'shipped' or the path of a "
+                              f"head (.npz), got {self.depth_head!r}")
 
         # No upper bound on press_depth: an absurd press is the stability guard's to report.
         if not self.normal_radius >= 0:

@@ -62,6 +62,8 @@ import numpy as np
 import torch
 
 from cpp_rl import kernels
+from cpp_rl.contact.depth_head import GRID, SPAN, DepthHead, profile_reference
+from cpp_rl.contact.depth_head import SHIPPED as SHIPPED_HEAD
 from cpp_rl.errors import CppRLError
 from cpp_rl.geometry.raster import UVRaster, pixel_centers
 from cpp_rl.geometry.uv import UVMap
@@ -159,18 +161,20 @@ def half_extent(sponge_size: Sequence[float], params: FootprintParams) -> tuple[
             0.5 * float(sponge_size[1]) + params.margin_y)
 
 
-def reach(sponge_size: Sequence[float], params: FootprintParams) -> float:
-    """Largest 3D distance (m) from the contact point to a pixel the model can mark touched."""
+def reach(sponge_size: Sequence[float], params: FootprintParams, shift: float = 0.0) -> float:
+    """Largest 3D distance (m) from the contact point to a pixel the model can mark touched;
+    ``shift``: how far (m) a depth head can move the pressed bottom, either way."""
     hx, hy = half_extent(sponge_size, params)
     hx += abs(params.sag)
     # The press limit raises the bottom by at most the rise under the sponge (bounded here by
     # its long edge: steeper rises fold any sponge).
     back = float(sponge_size[0]) if params.max_compression > 0 else 0.0
+    back += abs(shift)
     z_max = 0.0
     for curl in (params.curl, params.curl + params.free_curl):  # the curl's extremes
         lift = curl * hx * hx  # the bottom's bend at the rectangle's ends
         z_max = max(z_max, abs(params.press_depth - back - params.band_above + min(-lift, 0.0)),
-                    abs(params.press_depth + params.band_below + max(-lift, 0.0)))
+                    abs(params.press_depth + abs(shift) + params.band_below + max(-lift, 0.0)))
     return math.sqrt(max(hx, 0.0) ** 2 + max(hy, 0.0) ** 2 + z_max ** 2)
 
 
@@ -348,6 +352,14 @@ def _threads(n: int | None) -> Iterator[None]:
         torch.set_num_threads(old)
 
 
+# The parameters that go with the shipped depth head (cpp_rl/contact/depth_head.npz):
+# the rectangle's margins and the height band about the predicted deepest contact, fitted by
+# benchmarks/calibrate_footprint.py --head (curl and free curl are the head's job).
+HEAD_PARAMS = FootprintParams(margin_x=0.005, margin_y=0.001, band_above=0.037, band_below=0.004,
+                              min_cos=-1.0, curl=0.0, free_curl=0.0)
+DEPTH_HEAD = SHIPPED_HEAD
+
+
 class FootprintContact:
     """The footprint model as a :class:`cpp_rl.contact.ContactBackend`.
 
@@ -375,6 +387,12 @@ class FootprintContact:
         simulation's seated tool, ``contact.normal_radius``; :func:`cpp_rl.export.tool_frames`),
         sampled at the pixel centres and interpolated like the point normal; 0: the point
         normal (the paper's pose).
+    head : DepthHead, optional
+        A learned depth of the deepest contact (:mod:`cpp_rl.contact.depth_head`): the pressed
+        bottom of each pose moves there from ``press_depth - retreat``, and the height band
+        (``band_above``, ``band_below``) is taken about it. It replaces the curl: ``params``
+        must have ``curl = free_curl = 0`` (:data:`HEAD_PARAMS` are calibrated for the
+        shipped head).
 
     Attributes
     ----------
@@ -388,7 +406,7 @@ class FootprintContact:
                  sponge_size: Sequence[float] = (0.105, 0.065, 0.02),
                  params: FootprintParams = FootprintParams(), device: str | torch.device = "cpu",
                  threads: int | None = 1, mode: str = "auto", chunk: int = 8,
-                 normal_radius: float = 0.0) -> None:
+                 normal_radius: float = 0.0, head: DepthHead | None = None) -> None:
         if len(rasters) == 0 or len(rasters) != len(uvmaps):
             raise CppRLError(f"FootprintContact needs one UV map per raster, got {len(rasters)} "
                              f"rasters and {len(uvmaps)} maps; pass matching non-empty lists")
@@ -401,6 +419,11 @@ class FootprintContact:
                              f"{list(sponge_size)}")
         if mode not in ("auto", "block", "dense", "window"):
             raise CppRLError(f"unknown footprint mode '{mode}'; use auto, block, dense or window")
+        if head is not None and (params.curl != 0 or params.free_curl != 0):
+            raise CppRLError(f"a depth head replaces the curl: pass FootprintParams with curl=0 "
+                             f"and free_curl=0 (got {params.curl}, {params.free_curl}), e.g. "
+                             f"HEAD_PARAMS")
+        self.head = head
         self.resolution = R = res.pop()
         self.num_objects = len(rasters)
         self.sponge_size = tuple(float(s) for s in sponge_size)
@@ -434,7 +457,8 @@ class FootprintContact:
         fast = np.hstack([np.where(valid[:, None], pos, _FAR), np.where(valid[:, None], nrm, 0)])
         self._feat = torch.as_tensor(fast, dtype=torch.float32, device=dev)  # (K*R*R, 6)
         self._featT = self._feat.view(self.num_objects, R * R, 6).transpose(1, 2).contiguous()
-        radius = reach(self.sponge_size, params)
+        shift = 0.0 if head is None else max(abs(head.low), abs(head.high))
+        radius = reach(self.sponge_size, params, shift)
         self.windows = torch.tensor([safe_window(r, radius) for r in rasters], dtype=torch.long)
         self._retreat_windows = (torch.tensor(
             [safe_window(r, _retreat_ball(self.sponge_size)) for r in rasters],
@@ -445,6 +469,11 @@ class FootprintContact:
                              f"{BLOCK}, got {R}; use mode=auto or another uv.resolution")
         if self.has_blocks:
             self._init_blocks(pos, valid)
+        # the depth head's profile pixels (even rows and columns) for the torch path
+        grid = np.arange(0, R, 2)
+        even = (grid[:, None] * R + grid[None, :]).ravel()
+        self._profile_idx = torch.as_tensor(
+            (np.arange(self.num_objects)[:, None] * R * R + even[None]).ravel(), device=dev)
 
     @classmethod
     def from_config(cls, cfg, geometries: Sequence, params: FootprintParams | None = None,
@@ -452,9 +481,16 @@ class FootprintContact:
         """The model that stands in for the simulation of record ``cfg.contact`` on
         ``geometries`` (objects with ``raster`` and ``uvmap``): its press depth, press limit
         (``max_compression``) and seated tool (``normal_radius``) on the calibrated
-        :class:`FootprintParams` (or ``params``'s other fields); ``kwargs`` go to the
-        constructor."""
-        base = FootprintParams() if params is None else params
+        :class:`FootprintParams` (or ``params``'s other fields); with ``contact.depth_head``
+        (``shipped`` or a path) the learned depth head on :data:`HEAD_PARAMS`; ``kwargs`` go to
+        the constructor."""
+        choice = getattr(cfg.contact, "depth_head", None)
+        if "head" not in kwargs and choice:
+            kwargs["head"] = DepthHead.load(DEPTH_HEAD if choice == "shipped" else choice)
+        if params is not None:
+            base = params
+        else:
+            base = HEAD_PARAMS if kwargs.get("head") is not None else FootprintParams()
         params = dataclasses.replace(base, press_depth=float(cfg.contact.press_depth),
                                      max_compression=float(cfg.contact.max_compression))
         kwargs.setdefault("normal_radius", float(cfg.contact.normal_radius))
@@ -559,6 +595,42 @@ class FootprintContact:
         """The model's contact points S (N, 3) (m) and tool frames T (N, 3, 3) (columns
         x, y, z in world coordinates), float64."""
         return self._frames(*self._check(object_index, poses))
+
+    def _head_inputs(self, k: torch.Tensor, s: torch.Tensor, T: torch.Tensor,
+                     retreat: torch.Tensor) -> torch.Tensor:
+        """The depth head's features (N, F) float64 (:mod:`cpp_rl.contact.depth_head`): the
+        surface profile about the model's pressed bottom, the back-off, gravity along x."""
+        bottom = self.params.press_depth - retreat.to(torch.float64)
+        half = (0.5 * self.sponge_size[0], 0.5 * self.sponge_size[1])
+        if self.kernel and self.has_blocks and kernels.available(s) and len(k):
+            prof = kernels.surface_profile(s, T, k, bottom, self._bcentre, self._bradius,
+                                           self._bvalid, self._featB, *half, SPAN, GRID)
+        else:
+            m = len(self._profile_idx) // self.num_objects
+            idx = self._profile_idx.view(self.num_objects, m)
+            parts = []
+            for i in range(0, len(k), 64):  # chunks bound the (64, M, 3) intermediates
+                rows = idx[k[i:i + 64]]
+                parts.append(profile_reference(self._feat[rows, :3], self._valid[rows],
+                                               s[i:i + 64], T[i:i + 64], bottom[i:i + 64], half))
+            prof = torch.cat(parts) if parts else torch.zeros(0, 2 * GRID[0] * GRID[1],
+                                                             dtype=torch.float64)
+        down_x = -T[:, 2, 0].to(torch.float64)
+        return torch.cat([prof.to(s.device), retreat.to(torch.float64)[:, None],
+                          down_x[:, None]], 1)
+
+    def head_features(self, object_index: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:
+        """The depth head's features of each pose (N, F) float64: what a head (this one's or
+        one to be trained, ``benchmarks/footprint_slab.py --save-head``) sees; column
+        ``F - 2`` is the press limit's back-off (m), so the model's pressed bottom is
+        ``press_depth - features[:, -2]``."""
+        with _threads(self.threads), torch.no_grad():
+            k, p = self._check(object_index, poses)
+            s, T = self._frames(k, p)
+            retreat = self._retreat(k, p, s, T)
+            if retreat is None:
+                retreat = torch.zeros(len(k), dtype=s.dtype, device=s.device)
+            return self._head_inputs(k, s, T, retreat)
 
     def _retreat(self, k: torch.Tensor, p: torch.Tensor, s: torch.Tensor, T: torch.Tensor
                  ) -> torch.Tensor | None:
@@ -665,6 +737,8 @@ class FootprintContact:
     def _curl_coeffs(self, retreat: torch.Tensor | None, n: int) -> torch.Tensor | None:
         """Per pose (n,) float32 the curl in normalised units, ``curl hx^2 / z_half`` (the curl
         depends on the press's back-off, :meth:`FootprintParams.curl_at`); None if 0."""
+        if self.params.curl == 0 and self.params.free_curl == 0:
+            return None
         curl = self.params.curl_at(0.0 if retreat is None else retreat.float())
         if not torch.is_tensor(curl):
             if curl == 0:
@@ -775,6 +849,13 @@ class FootprintContact:
                         ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
         """Each pose's frame, press-limit back-off, operators ``A``, ``b`` and curl ``ck``."""
         s, T = self._frames(k, p)
+        if self.head is not None:  # the bottom moves to the head's deepest contact
+            retreat = self._retreat(k, p, s, T)
+            if retreat is None:
+                retreat = torch.zeros(len(k), dtype=s.dtype, device=s.device)
+            shift = self.head.predict(self._head_inputs(k, s, T, retreat)).to(s.dtype)
+            A, b = self._operators(s, T, retreat - shift)
+            return A, b, None
         if (self.kernel and kernels.available(s) and self.has_blocks and len(k)
                 and self._retreat_windows is not None):
             # the same steps in two kernels: the press limit's rise, then the back-off, the
@@ -911,5 +992,9 @@ class FootprintContact:
         q, valid, down_x = self.tool_coordinates(object_index, poses)
         n = q.shape[0]
         retreat = press_retreat(q.view(n, -1, 4), valid.reshape(n, -1), self.sponge_size,
-                                self.params).view(-1, 1, 1)
-        return footprint_mask(q, valid, self.half, self.params, down_x, retreat)
+                                self.params)
+        if self.head is not None:
+            k, p = self._check(object_index, poses)
+            s, T = self._frames(k, p)
+            retreat = retreat - self.head.predict(self._head_inputs(k, s, T, retreat))
+        return footprint_mask(q, valid, self.half, self.params, down_x, retreat.view(-1, 1, 1))
