@@ -80,7 +80,7 @@ def profile_reference(pos: torch.Tensor, valid: torch.Tensor, s: torch.Tensor, T
     return torch.cat([deep[:, :cells], high[:, :cells]], 1)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # arrays: compared by identity
 class DepthHead:
     """The trained network (see the module). Arrays float64.
 
@@ -121,12 +121,17 @@ class DepthHead:
                                                                       self.high]]
         if not all(np.isfinite(a).all() for a in arrays) or not self.low <= self.high:
             raise CppRLError("DepthHead holds NaN, inf or an empty clamp; retrain the head")
+        # the layers as float64 tensors, per device (predict runs on every contact call)
+        object.__setattr__(self, "_tensors", {})
 
     def predict(self, features: torch.Tensor) -> torch.Tensor:
         """(N, F) -> (N,) float64: how far below the pressed bottom the deepest contact lies."""
         x = features.to(torch.float64)
-        t = {k: torch.as_tensor(getattr(self, k), dtype=torch.float64, device=x.device)
-             for k in ("mean", "scale", "w1", "b1", "w2")}
+        t = self._tensors.get(x.device)
+        if t is None:
+            t = self._tensors[x.device] = {
+                k: torch.as_tensor(np.asarray(getattr(self, k)), dtype=torch.float64,
+                                   device=x.device) for k in ("mean", "scale", "w1", "b1", "w2")}
         hidden = torch.tanh((x - t["mean"]) / t["scale"] @ t["w1"] + t["b1"])
         return (hidden @ t["w2"] + self.b2).clamp(self.low, self.high)
 

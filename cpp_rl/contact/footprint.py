@@ -19,6 +19,11 @@ the long edge, y along the motion, z into the surface, origin at the contact poi
 - faces the sponge: ``n_pixel . n_tool >= min_cos``;
 - is valid (in the UV domain).
 
+With a depth head (``head``, ``contact.depth_head``; :mod:`cpp_rl.contact.depth_head`) the
+pressed bottom moves, per pose, from ``press_depth - retreat`` to the deepest contact that a
+small network predicts from the surface under the sponge (the lower edge of the MuJoCo patch's
+depth slab, ``benchmarks/footprint_slab.py``), and the curl is off (:data:`HEAD_PARAMS`).
+
 The pose quantities are sampled on the raster itself: S and the normal bilinearly between pixel
 centres (the normal renormalised), the Jacobian dS/d(u, v) at the nearest pixel; the heading's
 3D direction is ``J (cos h, sin h)`` projected onto the tangent plane, as in ``tool_frames``.
