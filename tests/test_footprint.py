@@ -431,3 +431,27 @@ def test_depth_head_errors_name_the_fix(tmp_path):
     back = DepthHead.load(tmp_path / "h.npz")
     f = torch.randn(5, h.w1.shape[0], dtype=torch.float64) * 0.01
     assert torch.equal(back.predict(f), h.predict(f))
+
+
+def test_depth_head_from_config(tmp_path):
+    """contact.depth_head=shipped loads the shipped head with HEAD_PARAMS (press depth and
+    limit from the config); a path loads that head; a missing one is a clear error."""
+    from cpp_rl.contact.footprint import HEAD_PARAMS
+
+    g = geometry("plate")
+    cfg = compose_cfg("contact=footprint", "contact.depth_head=shipped")
+    fc = FootprintContact.from_config(cfg, [g])
+    assert fc.head is not None and fc.head.info.get("presses", 0) >= 1000
+    assert fc.params.margin_x == HEAD_PARAMS.margin_x and fc.params.curl == 0
+    assert fc.params.max_compression == cfg.contact.max_compression
+    # the flat plate pressed at its centre: the head's bottom lies on the plate, which is touched
+    mask = fc.touched(torch.zeros(1, dtype=torch.long), torch.zeros(1, 3))
+    assert mask.sum() > 0.5 * (0.105 * 0.065) / float(np.median(g.raster.area))
+    random_head().save(tmp_path / "h.npz")
+    other = FootprintContact.from_config(
+        compose_cfg("contact=footprint", f"contact.depth_head={tmp_path / 'h.npz'}"), [g])
+    assert other.head.w1.shape == random_head().w1.shape
+    assert FootprintContact.from_config(compose_cfg("contact=footprint"), [g]).head is None
+    with pytest.raises(CppRLError, match="no depth head at"):
+        FootprintContact.from_config(
+            compose_cfg("contact=footprint", f"contact.depth_head={tmp_path / 'no.npz'}"), [g])
