@@ -83,13 +83,13 @@ GRIDS = {
 FREE = ("free_curl", "free_curl_span")
 FIT_GRIDS = {k: v for k, v in GRIDS.items() if k not in FREE}
 FREE_GRIDS = {k: GRIDS[k] for k in FREE}
-# With a depth head (--head) the bottom is the head's deepest contact: no curl, no sag (the
-# head sees gravity), and the band below it in finer steps.
+# With a depth head (--head) the bottom is the head's deepest contact: no sag (the head sees
+# gravity), the band below it in finer steps; the free-end curl as without it (stage 2).
 HEAD_GRIDS = {"margin_x": GRIDS["margin_x"], "margin_y": GRIDS["margin_y"],
               "band_above": np.array([0.02, 0.025, 0.03, 0.034, 0.037, 0.04, 0.045, 0.05]),
               "band_below": np.round(np.arange(0.0, 0.0081, 0.0005), 4),
-              "min_cos": GRIDS["min_cos"]}
-HEAD_PREFER = {"min_cos": +1, "band_above": -1, "band_below": -1}
+              "min_cos": GRIDS["min_cos"], "curl": GRIDS["curl"]}
+HEAD_PREFER = {"min_cos": +1, "band_above": -1, "band_below": -1, "curl": -1}
 # After the descent, each of these moves to its most conservative grid value that costs at most
 # PREFER_TOL of the objective: +1 prefers larger values, -1 smaller.
 PREFER = {"min_cos": +1, "band_above": -1, "band_below": -1, "sag": -1, "curl": -1}
@@ -232,14 +232,17 @@ def objective(iou: torch.Tensor, ratio: torch.Tensor) -> float:
 def fit(q: torch.Tensor, valid: torch.Tensor, down_x: torch.Tensor, ref: torch.Tensor,
         area: torch.Tensor, size, start: FootprintParams, restarts: int = 3, rounds: int = 6,
         seed: int = 0, retreat: torch.Tensor | float = 0.0, grids: dict | None = None,
-        prefer: dict | None = None) -> tuple[FootprintParams, float]:
+        prefer: dict | None = None, shift: torch.Tensor | float = 0.0
+        ) -> tuple[FootprintParams, float]:
     """Coordinate descent of the objective over ``grids`` (default :data:`GRIDS`; fit poses
     only) from ``start`` and ``restarts`` random grid points, the best kept; then the
-    ``prefer`` step (default :data:`PREFER`)."""
+    ``prefer`` step (default :data:`PREFER`). ``shift``: a depth head's deepest contact below
+    the pressed bottom, per pose (m)."""
     grids = FIT_GRIDS if grids is None else grids
     prefer = PREFER if prefer is None else prefer
     def evaluate(params: FootprintParams) -> float:
-        pred = footprint_mask(q, valid, half_extent(size, params), params, down_x, retreat)
+        pred = footprint_mask(q, valid, half_extent(size, params), params, down_x, retreat,
+                              shift)
         s = scores(pred, ref, area)
         return objective(s["iou"], s["ratio"])
 
@@ -293,6 +296,7 @@ def features(data: list[dict], size, start: FootprintParams, normal_radius: floa
                          for d in data])[obj]
     return {"q": q, "valid": valid, "down_x": down_x,
             "retreat": press_retreat(q, valid, size, start).view(-1, 1),
+            "shift": torch.zeros(len(obj), 1),  # a depth head's, set by main()
             "ref": torch.as_tensor(np.concatenate([d["masks"] for d in data])).view(len(obj), M),
             "areas": areas, "obj": obj, "poses": poses,
             "rank": torch.cat([torch.arange(len(d["poses"])) for d in data])}
@@ -300,7 +304,7 @@ def features(data: list[dict], size, start: FootprintParams, normal_radius: floa
 
 def score_params(f: dict, size, params: FootprintParams) -> dict[str, np.ndarray]:
     pred = footprint_mask(f["q"], f["valid"], half_extent(size, params), params, f["down_x"],
-                          f["retreat"])
+                          f["retreat"], f["shift"])
     return {k: v.numpy().astype(np.float64) for k, v in scores(pred, f["ref"], f["areas"]).items()}
 
 
@@ -312,13 +316,15 @@ def misses_by_height(f: dict, size, params: FootprintParams, sel: torch.Tensor) 
     model not) and extra (model touched, MuJoCo not) area per pose (cm²) of the pixels inside
     the model's rectangle, by their height above the model's pressed bottom (mm; negative:
     below it), in :data:`HEIGHT_BINS_MM`."""
-    q, retreat = f["q"][sel], f["retreat"][sel]
+    q, retreat, shift = f["q"][sel], f["retreat"][sel], f["shift"][sel]
     ref, area, valid = f["ref"][sel], f["areas"][sel], f["valid"][sel]
-    pred = footprint_mask(q, valid, half_extent(size, params), params, f["down_x"][sel], retreat)
+    pred = footprint_mask(q, valid, half_extent(size, params), params, f["down_x"][sel], retreat,
+                          shift)
     x = q[..., 0] - params.sag * f["down_x"][sel]
     hx, hy = half_extent(size, params)
     rect = (x.abs() <= hx) & (q[..., 1].abs() <= hy) & valid
-    height = 1e3 * (params.press_depth - retreat - q[..., 2] - params.curl_at(retreat) * x * x)
+    height = 1e3 * (params.press_depth - retreat + shift - q[..., 2]
+                    - params.curl_at(retreat) * x * x)
     n, out = max(int(sel.sum()), 1), []
     for lo, hi in zip(HEIGHT_BINS_MM[:-1], HEIGHT_BINS_MM[1:]):
         b = rect & (height >= lo) & (height < hi)
@@ -422,46 +428,40 @@ def main(argv: list[str] | None = None) -> int:
                             min_cos=0.0, press_depth=float(cfg.contact.press_depth), sag=0.0,
                             curl=0.0, max_compression=float(limit), free_curl=0.0)
     f = features(data, size, start, cfg.contact.normal_radius)
+    fc = features(checks, size, start, cfg.contact.normal_radius) if checks else None
     if head is not None:  # the bottom moves to the head's deepest contact
         start = dataclasses.replace(HEAD_PARAMS, press_depth=start.press_depth,
                                     max_compression=start.max_compression)
-        model = FootprintContact([d["geometry"].raster for d in data],
-                                 [d["geometry"].uvmap for d in data], size, start,
-                                 normal_radius=cfg.contact.normal_radius, head=head)
-        shift = head.predict(model.head_features(f["obj"], f["poses"])).float()
-        f["retreat"] = f["retreat"] - shift[:, None]
-    q, valid, down_x, retreat = f["q"], f["valid"], f["down_x"], f["retreat"]
+        for part, items in ((f, data), (fc, checks)):
+            if part is not None:
+                model = FootprintContact([d["geometry"].raster for d in items],
+                                         [d["geometry"].uvmap for d in items], size, start,
+                                         normal_radius=cfg.contact.normal_radius, head=head)
+                part["shift"] = head.predict(model.head_features(part["obj"], part["poses"])
+                                             ).float()[:, None]
+    q, valid, down_x, retreat, shift = f["q"], f["valid"], f["down_x"], f["retreat"], f["shift"]
     ref, areas, obj, rank = f["ref"], f["areas"], f["obj"], f["rank"]
     fit_sel, held_sel = rank % 2 == 0, rank % 2 == 1
-    fc = features(checks, size, start, cfg.contact.normal_radius) if checks else None
 
     # 3. fit: stage 1 on the bowls, stage 2 (the free-end curl) on the check objects' even poses
     t_fit = time.perf_counter()
-    retreat = f["retreat"]
     params, _ = fit(q[fit_sel], valid[fit_sel], down_x[fit_sel], ref[fit_sel], areas[fit_sel],
-                    size, start, retreat=retreat[fit_sel],
+                    size, start, retreat=retreat[fit_sel], shift=shift[fit_sel],
                     **({} if head is None else {"grids": HEAD_GRIDS, "prefer": HEAD_PREFER}))
     check_fit = None
-    if fc is not None and head is not None:  # the check objects are scored, not fitted
-        fh = FootprintContact([d["geometry"].raster for d in checks],
-                              [d["geometry"].uvmap for d in checks], size, start,
-                              normal_radius=cfg.contact.normal_radius, head=head)
-        shift = head.predict(fh.head_features(fc["obj"], fc["poses"])).float()
-        fc["retreat"] = fc["retreat"] - shift[:, None]
-        check_fit = fc["rank"] % 2 == 0
-    elif fc is not None:
+    if fc is not None:
         check_fit = fc["rank"] % 2 == 0
         c = check_fit
         params, _ = fit(fc["q"][c], fc["valid"][c], fc["down_x"][c], fc["ref"][c],
                         fc["areas"][c], size, params, retreat=fc["retreat"][c],
-                        grids=FREE_GRIDS, prefer=FREE_PREFER)
+                        grids=FREE_GRIDS, prefer=FREE_PREFER, shift=fc["shift"][c])
     fit_s = time.perf_counter() - t_fit
     s = score_params(f, size, params)
     ablation = {}  # held-out mean IoU with one term switched off (others as fitted)
-    for term in (("sag", "curl", "free_curl") if head is None else ()):
+    for term in ("sag", "curl", "free_curl"):
         off = dataclasses.replace(params, **{term: 0.0})
-        iou = scores(footprint_mask(q, valid, half_extent(size, off), off, down_x, retreat), ref,
-                     areas)["iou"]
+        iou = scores(footprint_mask(q, valid, half_extent(size, off), off, down_x, retreat,
+                                    shift), ref, areas)["iou"]
         ablation[f"no_{term}"] = float(iou[held_sel].mean())
     shipped = dataclasses.replace(FootprintParams(), press_depth=start.press_depth,
                                   max_compression=start.max_compression)
@@ -526,8 +526,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {label} | {r['n_poses']} | {r['mean_iou']:.3f} | {r['median_iou']:.3f} | "
               f"{r['area_ratio_mean']:.3f} | {r['area_ratio_std']:.3f} |")
     for name, r in result["check"].items():
-        first = "fit half: free-end curl only" if head is None else "even half (not fitted)"
-        for label, part in ((first, r["fit_half"]),
+        for label, part in (("fit half: free-end curl only", r["fit_half"]),
                             ("held-out", r["held_out"])):
             print(f"| {name}, {label} | {part['n_poses']} | {part['mean_iou']:.3f} | "
                   f"{part['median_iou']:.3f} | {part['area_ratio_mean']:.3f} | "

@@ -417,8 +417,6 @@ def test_depth_head_moves_the_slab():
 def test_depth_head_errors_name_the_fix(tmp_path):
     from cpp_rl.contact.depth_head import DepthHead
 
-    with pytest.raises(CppRLError, match="depth head replaces the curl"):
-        backend("plate", params=FootprintParams(), head=random_head())
     with pytest.raises(CppRLError, match="no depth head at"):
         DepthHead.load(tmp_path / "missing.npz")
     (tmp_path / "bad.npz").write_bytes(b"not a zip")
@@ -442,7 +440,7 @@ def test_depth_head_from_config(tmp_path):
     cfg = compose_cfg("contact=footprint", "contact.depth_head=shipped")
     fc = FootprintContact.from_config(cfg, [g])
     assert fc.head is not None and fc.head.info.get("presses", 0) >= 1000
-    assert fc.params.margin_x == HEAD_PARAMS.margin_x and fc.params.curl == 0
+    assert fc.params.margin_x == HEAD_PARAMS.margin_x and fc.params.curl == HEAD_PARAMS.curl
     assert fc.params.max_compression == cfg.contact.max_compression
     # the flat plate pressed at its centre: the head's bottom lies on the plate, which is touched
     mask = fc.touched(torch.zeros(1, dtype=torch.long), torch.zeros(1, 3))

@@ -21,3 +21,5 @@ max_tracking_angle_deg: 30.0  # ... or turned farther than this fails the episod
 max_turn_per_control_deg: 15.0  # the MuJoCo backend splits a larger turn between two poses over
                                 # several control steps (the tool turns in place; same path)
 solver_iterations: 100
+depth_head: null          # footprint backend only: its learned depth of the deepest contact
+                          # (null: the fitted curl; shipped: cpp_rl/contact/depth_head.npz; a path)

@@ -22,7 +22,8 @@ the long edge, y along the motion, z into the surface, origin at the contact poi
 With a depth head (``head``, ``contact.depth_head``; :mod:`cpp_rl.contact.depth_head`) the
 pressed bottom moves, per pose, from ``press_depth - retreat`` to the deepest contact that a
 small network predicts from the surface under the sponge (the lower edge of the MuJoCo patch's
-depth slab, ``benchmarks/footprint_slab.py``), and the curl is off (:data:`HEAD_PARAMS`).
+depth slab, ``benchmarks/footprint_slab.py``); the curl and the rest apply as before, with
+their own calibrated values (:data:`HEAD_PARAMS`).
 
 The pose quantities are sampled on the raster itself: S and the normal bilinearly between pixel
 centres (the normal renormalised), the Jacobian dS/d(u, v) at the nearest pixel; the heading's
@@ -234,7 +235,8 @@ def press_retreat(q: torch.Tensor, valid: torch.Tensor, sponge_size: Sequence[fl
 
 def footprint_mask(q: torch.Tensor, valid: torch.Tensor, half: tuple[float, float],
                    params: FootprintParams, down_x: torch.Tensor | float = 0.0,
-                   retreat: torch.Tensor | float = 0.0) -> torch.Tensor:
+                   retreat: torch.Tensor | float = 0.0,
+                   shift: torch.Tensor | float = 0.0) -> torch.Tensor:
     """Classify pixels from their tool-frame coordinates (the model's definition).
 
     Parameters
@@ -250,13 +252,16 @@ def footprint_mask(q: torch.Tensor, valid: torch.Tensor, half: tuple[float, floa
         Gravity's direction (world -z) dotted with the tool x of each pose.
     retreat : float or tensor broadcastable to ``q[..., 0]``
         The press limit's back-off (:func:`press_retreat`), metres.
+    shift : float or tensor broadcastable to ``q[..., 0]``
+        How much deeper the bottom lies (m): a depth head's deepest contact below
+        ``press_depth - retreat`` (:class:`DepthHead`); the curl still follows ``retreat``.
 
     Returns
     -------
     (...) bool
     """
     x = q[..., 0] - params.sag * down_x
-    height = (params.press_depth - retreat - q[..., 2]
+    height = (params.press_depth - retreat + shift - q[..., 2]
               - params.curl_at(retreat) * x * x)  # above the pressed bottom
     return ((x.abs() <= half[0]) & (q[..., 1].abs() <= half[1])
             & (height <= params.band_above) & (height >= -params.band_below)
@@ -358,10 +363,10 @@ def _threads(n: int | None) -> Iterator[None]:
 
 
 # The parameters that go with the shipped depth head (cpp_rl/contact/depth_head.npz):
-# the rectangle's margins and the height band about the predicted deepest contact, fitted by
-# benchmarks/calibrate_footprint.py --head (curl and free curl are the head's job).
-HEAD_PARAMS = FootprintParams(margin_x=0.005, margin_y=0.001, band_above=0.037, band_below=0.004,
-                              min_cos=-1.0, curl=0.0, free_curl=0.0)
+# the rectangle's margins, the height band about the predicted deepest contact, the curl and
+# the free ends' lift, fitted by benchmarks/calibrate_footprint.py --head.
+HEAD_PARAMS = FootprintParams(margin_x=0.002, margin_y=0.001, band_above=0.025, band_below=0.004,
+                              min_cos=0.3, sag=0.0, curl=0.0, free_curl=3.0, free_curl_span=0.005)
 DEPTH_HEAD = SHIPPED_HEAD
 
 
@@ -395,9 +400,8 @@ class FootprintContact:
     head : DepthHead, optional
         A learned depth of the deepest contact (:mod:`cpp_rl.contact.depth_head`): the pressed
         bottom of each pose moves there from ``press_depth - retreat``, and the height band
-        (``band_above``, ``band_below``) is taken about it. It replaces the curl: ``params``
-        must have ``curl = free_curl = 0`` (:data:`HEAD_PARAMS` are calibrated for the
-        shipped head).
+        (``band_above``, ``band_below``) is taken about it; the curl (the free ends' lift)
+        applies as without it (:data:`HEAD_PARAMS` are calibrated for the shipped head).
 
     Attributes
     ----------
@@ -424,10 +428,6 @@ class FootprintContact:
                              f"{list(sponge_size)}")
         if mode not in ("auto", "block", "dense", "window"):
             raise CppRLError(f"unknown footprint mode '{mode}'; use auto, block, dense or window")
-        if head is not None and (params.curl != 0 or params.free_curl != 0):
-            raise CppRLError(f"a depth head replaces the curl: pass FootprintParams with curl=0 "
-                             f"and free_curl=0 (got {params.curl}, {params.free_curl}), e.g. "
-                             f"HEAD_PARAMS")
         self.head = head
         self.resolution = R = res.pop()
         self.num_objects = len(rasters)
@@ -860,7 +860,7 @@ class FootprintContact:
                 retreat = torch.zeros(len(k), dtype=s.dtype, device=s.device)
             shift = self.head.predict(self._head_inputs(k, s, T, retreat)).to(s.dtype)
             A, b = self._operators(s, T, retreat - shift)
-            return A, b, None
+            return A, b, self._curl_coeffs(retreat, len(k))
         if (self.kernel and kernels.available(s) and self.has_blocks and len(k)
                 and self._retreat_windows is not None):
             # the same steps in two kernels: the press limit's rise, then the back-off, the
@@ -998,8 +998,10 @@ class FootprintContact:
         n = q.shape[0]
         retreat = press_retreat(q.view(n, -1, 4), valid.reshape(n, -1), self.sponge_size,
                                 self.params)
+        shift = torch.zeros_like(retreat)
         if self.head is not None:
             k, p = self._check(object_index, poses)
             s, T = self._frames(k, p)
-            retreat = retreat - self.head.predict(self._head_inputs(k, s, T, retreat))
-        return footprint_mask(q, valid, self.half, self.params, down_x, retreat.view(-1, 1, 1))
+            shift = self.head.predict(self._head_inputs(k, s, T, retreat)).to(retreat.dtype)
+        return footprint_mask(q, valid, self.half, self.params, down_x, retreat.view(-1, 1, 1),
+                              shift.view(-1, 1, 1))
