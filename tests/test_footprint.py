@@ -143,12 +143,16 @@ def test_bad_input_is_a_one_line_error():
 
 
 @pytest.mark.slow
-def test_mujoco_still_press_on_the_plate_matches():
+@pytest.mark.parametrize("head", [False, True])
+def test_mujoco_still_press_on_the_plate_matches(head):
+    """The default model and the one with its learned depth head press a flat plate as MuJoCo
+    does (IoU >= 0.8 at five poses)."""
     from cpp_rl.sim.build import make_environment
 
     cfg = compose_cfg("object=plate")
     g = geometry("plate")
-    fc = backend("plate")
+    fc = FootprintContact.from_config(compose_cfg("object=plate", "contact.depth_head=shipped"),
+                                      [g]) if head else backend("plate")
     poses = np.array([[0.0, 0.0, 0.0], [0.3, -0.2, 0.7], [-0.4, 0.35, 2.0], [0.2, 0.4, -1.2],
                       [-0.25, -0.3, -2.8]])
     env = make_environment(cfg, g, start=poses[0])
