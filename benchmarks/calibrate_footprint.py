@@ -2,7 +2,7 @@
 
     python benchmarks/calibrate_footprint.py [--poses 200] [--objects bowl1 ... bowl10]
         [--json FILE] [--seed 0] [--cache DIR] [--check-objects plate ...] [--check-poses 10]
-        [--set KEY=VALUE ...]
+        [--set KEY=VALUE ...] [--head NPZ]
 
 1. Random poses over the objects (uv uniform in [-0.7, 0.7]^2, heading uniform; the same poses
    for the same seed), each pressed still in MuJoCo (reset at the pose, one control step);
@@ -28,6 +28,12 @@
    (by height above the model's pressed bottom); and the model's speed
    (``contact_steps_per_s``: poses per second of ``touched`` at N = 1, 16, 64, 256 on the
    procedural bowl, R = 128, one thread).
+
+``--head NPZ`` calibrates the model with a learned depth head (:mod:`cpp_rl.contact.depth_head`;
+``cpp_rl/contact/depth_head.npz`` is the shipped one): the pressed bottom of each pose moves to
+the head's deepest contact, and stage 1 fits the margins, the band about it, min_cos and the
+curl (:data:`HEAD_GRIDS`; no sag), stage 2 the free ends as above. The result is
+:data:`cpp_rl.contact.footprint.HEAD_PARAMS`.
 """
 
 from __future__ import annotations

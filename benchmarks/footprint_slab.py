@@ -2,7 +2,8 @@
 
     python benchmarks/footprint_slab.py [--poses 1000] [--cache DIR] [--workers 2]
         [--seed 0] [--json FILE] [--plot PNG] [--set KEY=VALUE ...]
-        [--against KEY=VALUE ... [--against-poses 20]]
+        [--against KEY=VALUE ... [--against-poses 20]] [--jitter MM DEG]
+        [--save-head NPZ] [--head NPZ]
 
 The simulation marks touched (``WipingTask.touched_pixels``) the pixels inside the outline of
 the contact points, in the tool's xy, whose depth along the tool z lies within
@@ -32,7 +33,12 @@ S(u, v), z into the surface) satisfies ``top - band < z < deepest + band`` (``ba
   from images of the surface under the sponge (24 x 16 cells over the rectangle + 8 mm: the
   deepest and the highest hull point of each cell, and whether it has one), the back-off and
   gravity;
-- ``shipped``: the shipped footprint model (:class:`FootprintParams` defaults), for reference.
+- ``shipped``: the shipped footprint model (:class:`FootprintParams` defaults), for reference;
+- ``model_with_head``: the footprint model itself with a depth head
+  (:mod:`cpp_rl.contact.depth_head`, :data:`HEAD_PARAMS`) trained on the fit poses
+  (:func:`train_head`); ``--save-head`` trains one on every press of the run and writes it
+  (how ``cpp_rl/contact/depth_head.npz`` was made: ``--poses 3000 --seed 1``), ``--head``
+  scores a given one (``model_with_given_head``).
 
 The area-weighted IoU is averaged per pose, as in the calibration. ``--set`` presses with config
 overrides (another sponge, say); ``--against`` presses the first poses of each object again with
