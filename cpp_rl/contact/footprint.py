@@ -68,8 +68,7 @@ import numpy as np
 import torch
 
 from cpp_rl import kernels
-from cpp_rl.contact.depth_head import GRID, SPAN, DepthHead, profile_reference
-from cpp_rl.contact.depth_head import SHIPPED as SHIPPED_HEAD
+from cpp_rl.contact.depth_head import GRID, SHIPPED, SPAN, DepthHead, profile_reference
 from cpp_rl.errors import CppRLError
 from cpp_rl.geometry.raster import UVRaster, pixel_centers
 from cpp_rl.geometry.uv import UVMap
@@ -367,7 +366,6 @@ def _threads(n: int | None) -> Iterator[None]:
 # the free ends' lift, fitted by benchmarks/calibrate_footprint.py --head.
 HEAD_PARAMS = FootprintParams(margin_x=0.002, margin_y=0.001, band_above=0.025, band_below=0.004,
                               min_cos=0.3, sag=0.0, curl=0.0, free_curl=3.0, free_curl_span=0.005)
-DEPTH_HEAD = SHIPPED_HEAD
 
 
 class FootprintContact:
@@ -491,7 +489,7 @@ class FootprintContact:
         the constructor."""
         choice = getattr(cfg.contact, "depth_head", None)
         if "head" not in kwargs and choice:
-            kwargs["head"] = DepthHead.load(DEPTH_HEAD if choice == "shipped" else choice)
+            kwargs["head"] = DepthHead.load(SHIPPED if choice == "shipped" else choice)
         if params is not None:
             base = params
         else:
@@ -632,10 +630,13 @@ class FootprintContact:
         with _threads(self.threads), torch.no_grad():
             k, p = self._check(object_index, poses)
             s, T = self._frames(k, p)
-            retreat = self._retreat(k, p, s, T)
-            if retreat is None:
-                retreat = torch.zeros(len(k), dtype=s.dtype, device=s.device)
-            return self._head_inputs(k, s, T, retreat)
+            return self._head_inputs(k, s, T, self._retreat_or_zero(k, p, s, T))
+
+    def _retreat_or_zero(self, k: torch.Tensor, p: torch.Tensor, s: torch.Tensor,
+                         T: torch.Tensor) -> torch.Tensor:
+        """:meth:`_retreat`, zeros (N,) where the press limit is off."""
+        retreat = self._retreat(k, p, s, T)
+        return torch.zeros(len(k), dtype=s.dtype, device=s.device) if retreat is None else retreat
 
     def _retreat(self, k: torch.Tensor, p: torch.Tensor, s: torch.Tensor, T: torch.Tensor
                  ) -> torch.Tensor | None:
@@ -855,9 +856,7 @@ class FootprintContact:
         """Each pose's frame, press-limit back-off, operators ``A``, ``b`` and curl ``ck``."""
         s, T = self._frames(k, p)
         if self.head is not None:  # the bottom moves to the head's deepest contact
-            retreat = self._retreat(k, p, s, T)
-            if retreat is None:
-                retreat = torch.zeros(len(k), dtype=s.dtype, device=s.device)
+            retreat = self._retreat_or_zero(k, p, s, T)
             shift = self.head.predict(self._head_inputs(k, s, T, retreat)).to(s.dtype)
             A, b = self._operators(s, T, retreat - shift)
             return A, b, self._curl_coeffs(retreat, len(k))
