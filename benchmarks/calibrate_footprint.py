@@ -393,7 +393,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--head", default=None, metavar="NPZ",
                    help="calibrate the model with this depth head (cpp_rl/contact/"
                         "depth_head.npz: the shipped one): the margins, the band about the "
-                        "head's deepest contact and min_cos (HEAD_PARAMS), no curl")
+                        "head's deepest contact, min_cos, the curl and the free ends "
+                        "(HEAD_PARAMS)")
     args = p.parse_args(argv)
     head = DepthHead.load(args.head) if args.head else None
     OVERRIDES[:] = args.set

@@ -27,8 +27,6 @@ S(u, v), z into the surface) satisfies ``top - band < z < deepest + band`` (``ba
   ``z_b``) in each cell of a 7 x 3 grid over the rectangle, the press limit's back-off and
   gravity along the tool x; trained on the fit poses, scored on the held-out ones (and
   trained on 1/2, 1/4, ... 1/16 of the fit poses: ``learned_deepest_by_fit_size``);
-- ``learned_deepest_model_features``: the same MLP on what the footprint model has: the mesh
-  surface (no hull lift) and its own pressed bottom ``press_depth - retreat`` for ``z_b``;
 - ``learned_deepest_cnn``: the same predicted by a small CNN (three 3 x 3 convolution layers)
   from images of the surface under the sponge (24 x 16 cells over the rectangle + 8 mm: the
   deepest and the highest hull point of each cell, and whether it has one), the back-off and
@@ -204,20 +202,29 @@ def profile(q: torch.Tensor, valid: torch.Tensor, lift: torch.Tensor, zb: torch.
     return torch.stack(out, 1)
 
 
+def fit_mlp(Xn: torch.Tensor, Yc: torch.Tensor, hidden: int, steps: int,
+            desc: str) -> torch.nn.Sequential:
+    """One hidden layer (tanh) fitted full-batch to standardised inputs Xn (P, F) and targets
+    Yc (P,) in cm (Adam, smooth L1): the network of :func:`learn_deepest` and
+    :func:`train_head` (seed the RNG first)."""
+    net = torch.nn.Sequential(torch.nn.Linear(Xn.shape[1], hidden), torch.nn.Tanh(),
+                              torch.nn.Linear(hidden, 1))
+    opt = torch.optim.Adam(net.parameters(), 3e-3, weight_decay=1e-2)
+    for _ in tqdm(range(steps), desc=desc, leave=False):
+        loss = torch.nn.functional.smooth_l1_loss(net(Xn).squeeze(1), Yc, beta=0.2)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    return net
+
+
 def learn_deepest(X: torch.Tensor, Y: torch.Tensor, fit: torch.Tensor, seed: int,
                   hidden: int = 64, steps: int = 2000) -> torch.Tensor:
     """Predict Y (P,) from X (P, F) with an MLP trained on the rows ``fit``; in cm."""
     torch.manual_seed(seed)
     mu, sd = X[fit].mean(0), X[fit].std(0) + 1e-6
     Xn, Yc = (X - mu) / sd, 100 * Y
-    net = torch.nn.Sequential(torch.nn.Linear(X.shape[1], hidden), torch.nn.Tanh(),
-                              torch.nn.Linear(hidden, 1))
-    opt = torch.optim.Adam(net.parameters(), 3e-3, weight_decay=1e-2)
-    for _ in tqdm(range(steps), desc="deepest-contact MLP", leave=False):
-        loss = torch.nn.functional.smooth_l1_loss(net(Xn[fit]).squeeze(1), Yc[fit], beta=0.2)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
+    net = fit_mlp(Xn[fit], Yc[fit], hidden, steps, "deepest-contact MLP")
     with torch.no_grad():
         return net(Xn).squeeze(1) / 100
 
@@ -229,14 +236,7 @@ def train_head(X: torch.Tensor, Y: torch.Tensor, rows: torch.Tensor, seed: int,
     torch.manual_seed(seed)
     Xf, Yc = X[rows].float(), 100 * Y[rows].float()  # cm for the loss
     mu, sd = Xf.mean(0), Xf.std(0).clamp_min(1e-6)
-    net = torch.nn.Sequential(torch.nn.Linear(X.shape[1], hidden), torch.nn.Tanh(),
-                              torch.nn.Linear(hidden, 1))
-    opt = torch.optim.Adam(net.parameters(), 3e-3, weight_decay=1e-2)
-    for _ in tqdm(range(steps), desc="depth head", leave=False):
-        loss = torch.nn.functional.smooth_l1_loss(net((Xf - mu) / sd).squeeze(1), Yc, beta=0.2)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
+    net = fit_mlp((Xf - mu) / sd, Yc, hidden, steps, "depth head")
     w1, b1 = net[0].weight.detach().double(), net[0].bias.detach().double()
     w2, b2 = net[2].weight.detach().double()[0] / 100, float(net[2].bias) / 100
     tails = torch.tensor([0.001, 0.999], dtype=torch.float64)
@@ -385,12 +385,6 @@ def main(argv: list[str] | None = None) -> int:
     X = torch.cat([profile(q, valid, lift, zb, size), f["retreat"], f["down_x"]], 1)
     pred = zb + learn_deepest(X, deepest - zb, ~odd, args.seed)
     rules["learned_deepest"] = iou(slab_mask(q, valid, half, top, pred, band))
-    # What the footprint model itself can know: the mesh (no hulls), its own pressed bottom.
-    Xm = torch.cat([profile(q, valid, torch.zeros_like(lift), zm, size), f["retreat"],
-                    f["down_x"]], 1)
-    pred_m = zm + learn_deepest(Xm, deepest - zm, ~odd, args.seed)
-    rules["learned_deepest_model_features"] = iou(slab_mask(q, valid, half, zm - TOP, pred_m,
-                                                            band))
     extra = torch.cat([f["retreat"], f["down_x"]], 1)
     pred_cnn = zb + learn_deepest_cnn(heightfield(q, valid, lift, zb, size), extra,
                                       deepest - zb, ~odd, args.seed)

@@ -157,12 +157,10 @@ def main(argv: list[str] | None = None) -> int:
                                                              "contact.max_compression=0"]),
                                              [g], threads=args.threads)
     # and what the learned depth head costs: the shipped head against the fitted curl
-    with_head = FootprintContact.from_config(compose_config([f"object={args.object}",
-                                                             "contact.depth_head=shipped"]),
-                                             [g], threads=args.threads)
-    curl = FootprintContact.from_config(compose_config([f"object={args.object}",
-                                                        "contact.depth_head=null"]),
-                                        [g], threads=args.threads)
+    head_cfg = {h: compose_config([f"object={args.object}", *args.set, f"contact.depth_head={h}"])
+                for h in ("shipped", "null")}
+    with_head = FootprintContact.from_config(head_cfg["shipped"], [g], threads=args.threads)
+    curl = FootprintContact.from_config(head_cfg["null"], [g], threads=args.threads)
     rng = torch.Generator().manual_seed(0)
     limit_cost, head_cost = {}, {}
     for n in args.sizes:

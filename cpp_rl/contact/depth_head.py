@@ -155,7 +155,8 @@ class DepthHead:
 
         path = Path(path)
         if not path.is_file():
-            raise CppRLError(f"no depth head at {path}; train one with python "
+            raise CppRLError(f"no depth head at {path}; use contact.depth_head=shipped for "
+                             f"the shipped one, train one with python "
                              f"benchmarks/footprint_slab.py --save-head {path}, or set "
                              f"contact.depth_head=null")
         try:
