@@ -2,7 +2,7 @@
 
     python benchmarks/calibrate_footprint.py [--poses 200] [--objects bowl1 ... bowl10]
         [--json FILE] [--seed 0] [--cache DIR] [--check-objects plate ...] [--check-poses 10]
-        [--set KEY=VALUE ...] [--head NPZ]
+        [--set KEY=VALUE ...] [--head NPZ] [--ratio-tol 0.03]
 
 1. Random poses over the objects (uv uniform in [-0.7, 0.7]^2, heading uniform; the same poses
    for the same seed), each pressed still in MuJoCo (reset at the pose, one control step);
@@ -14,8 +14,9 @@
    :class:`~cpp_rl.contact.footprint.FootprintParams` (margins, bands, min_cos, sag, curl,
    free_curl and its span) are fitted on the fit half by coordinate descent over grids (from
    the start point and 3 random ones), maximising the mean IoU with a penalty when the mean
-   area ratio leaves 1 +- 3 %; then each of min_cos, band_above, band_below, sag, curl,
-   free_curl moves to its most conservative value that costs at most 0.001 of the objective.
+   area ratio leaves 1 +- 3 % (``--ratio-tol``); then each of min_cos, band_above, band_below,
+   sag, curl, free_curl moves to its most conservative value that costs at most 0.001 of the
+   objective.
    Then the free-end curl (``free_curl``, ``free_curl_span``: the ends of a press that does
    not back off lift off) is fitted alone on the even poses of ``--check-objects`` (default:
    the flat plate, where no press backs off; the bowls rarely show it) and checked on the odd
@@ -101,7 +102,7 @@ HEAD_PREFER = {"min_cos": +1, "band_above": -1, "band_below": -1, "curl": -1}
 PREFER = {"min_cos": +1, "band_above": -1, "band_below": -1, "sag": -1, "curl": -1}
 FREE_PREFER = {"free_curl": -1}
 PREFER_TOL = 1e-3
-RATIO_TOL = 0.03  # no penalty while |mean area ratio - 1| <= this
+RATIO_TOL = 0.03  # no penalty while |mean area ratio - 1| <= this (--ratio-tol)
 RATIO_WEIGHT = 2.0
 
 
@@ -230,27 +231,28 @@ def scores(pred: torch.Tensor, ref: torch.Tensor, area: torch.Tensor) -> dict[st
             "ratio": (area * pred).sum(1) / a_ref.clamp_min(1e-12)}
 
 
-def objective(iou: torch.Tensor, ratio: torch.Tensor) -> float:
+def objective(iou: torch.Tensor, ratio: torch.Tensor, ratio_tol: float = RATIO_TOL) -> float:
+    """The mean IoU, less RATIO_WEIGHT times how far the mean area ratio leaves 1 +- ratio_tol."""
     dev = abs(float(ratio.mean()) - 1.0)
-    return float(iou.mean()) - RATIO_WEIGHT * max(0.0, dev - RATIO_TOL)
+    return float(iou.mean()) - RATIO_WEIGHT * max(0.0, dev - ratio_tol)
 
 
 def fit(q: torch.Tensor, valid: torch.Tensor, down_x: torch.Tensor, ref: torch.Tensor,
         area: torch.Tensor, size, start: FootprintParams, restarts: int = 3, rounds: int = 6,
         seed: int = 0, retreat: torch.Tensor | float = 0.0, grids: dict | None = None,
-        prefer: dict | None = None, shift: torch.Tensor | float = 0.0
-        ) -> tuple[FootprintParams, float]:
+        prefer: dict | None = None, shift: torch.Tensor | float = 0.0,
+        ratio_tol: float = RATIO_TOL) -> tuple[FootprintParams, float]:
     """Coordinate descent of the objective over ``grids`` (default :data:`GRIDS`; fit poses
     only) from ``start`` and ``restarts`` random grid points, the best kept; then the
     ``prefer`` step (default :data:`PREFER`). ``shift``: a depth head's deepest contact below
-    the pressed bottom, per pose (m)."""
+    the pressed bottom, per pose (m); ``ratio_tol``: of :func:`objective`."""
     grids = FIT_GRIDS if grids is None else grids
     prefer = PREFER if prefer is None else prefer
     def evaluate(params: FootprintParams) -> float:
         pred = footprint_mask(q, valid, half_extent(size, params), params, down_x, retreat,
                               shift)
         s = scores(pred, ref, area)
-        return objective(s["iou"], s["ratio"])
+        return objective(s["iou"], s["ratio"], ratio_tol)
 
     def replaced(params: FootprintParams, **kw) -> FootprintParams | None:
         try:
@@ -395,6 +397,9 @@ def main(argv: list[str] | None = None) -> int:
                         "depth_head.npz: the shipped one): the margins, the band about the "
                         "head's deepest contact, min_cos, the curl and the free ends "
                         "(HEAD_PARAMS)")
+    p.add_argument("--ratio-tol", type=float, default=RATIO_TOL,
+                   help="the fit's objective penalises a mean area ratio (footprint / MuJoCo) "
+                        "outside 1 +- this (default %(default)s; the issue's bound is 0.1)")
     args = p.parse_args(argv)
     head = DepthHead.load(args.head) if args.head else None
     OVERRIDES[:] = args.set
@@ -454,6 +459,7 @@ def main(argv: list[str] | None = None) -> int:
     t_fit = time.perf_counter()
     params, _ = fit(q[fit_sel], valid[fit_sel], down_x[fit_sel], ref[fit_sel], areas[fit_sel],
                     size, start, retreat=retreat[fit_sel], shift=shift[fit_sel],
+                    ratio_tol=args.ratio_tol,
                     **({} if head is None else {"grids": HEAD_GRIDS, "prefer": HEAD_PREFER}))
     check_fit = None
     if fc is not None:
@@ -461,7 +467,8 @@ def main(argv: list[str] | None = None) -> int:
         c = check_fit
         params, _ = fit(fc["q"][c], fc["valid"][c], fc["down_x"][c], fc["ref"][c],
                         fc["areas"][c], size, params, retreat=fc["retreat"][c],
-                        grids=FREE_GRIDS, prefer=FREE_PREFER, shift=fc["shift"][c])
+                        grids=FREE_GRIDS, prefer=FREE_PREFER, shift=fc["shift"][c],
+                        ratio_tol=args.ratio_tol)
     fit_s = time.perf_counter() - t_fit
     s = score_params(f, size, params)
     ablation = {}  # held-out mean IoU with one term switched off (others as fitted)
@@ -496,6 +503,7 @@ def main(argv: list[str] | None = None) -> int:
                     for n, v in dropped.items()},
         "iou_weighting": "raster.area",
         "seed": args.seed,
+        "ratio_tol": args.ratio_tol,
         "overrides": args.set,
         "sim_version": sim_version(),
         "objects": args.objects,
