@@ -363,9 +363,11 @@ def _threads(n: int | None) -> Iterator[None]:
 
 # The parameters that go with the shipped depth head (cpp_rl/contact/depth_head.npz):
 # the rectangle's margins, the height band about the predicted deepest contact, the curl and
-# the free ends' lift, fitted by benchmarks/calibrate_footprint.py --head.
-HEAD_PARAMS = FootprintParams(margin_x=0.002, margin_y=0.001, band_above=0.025, band_below=0.004,
-                              min_cos=0.3, sag=0.0, curl=0.0, free_curl=3.0, free_curl_span=0.005)
+# the free ends' lift, fitted by benchmarks/calibrate_footprint.py --head with --ratio-tol 0.07
+# (a mean area ratio within 7 % costs nothing; at the default 3 %: margin_x 2 mm, band above
+# 25 mm, min_cos 0.3, held-out IoU 0.715 against 0.746).
+HEAD_PARAMS = FootprintParams(margin_x=0.004, margin_y=0.001, band_above=0.03, band_below=0.004,
+                              min_cos=0.2, sag=0.0, curl=0.0, free_curl=3.0, free_curl_span=0.005)
 
 
 class FootprintContact:
