@@ -401,6 +401,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="the fit's objective penalises a mean area ratio (footprint / MuJoCo) "
                         "outside 1 +- this (default %(default)s; the issue's bound is 0.1)")
     args = p.parse_args(argv)
+    if not 0.0 <= args.ratio_tol < 1.0:
+        p.error(f"--ratio-tol must be in [0, 1), got {args.ratio_tol}")
     head = DepthHead.load(args.head) if args.head else None
     OVERRIDES[:] = args.set
     logging.basicConfig(level=logging.ERROR)
