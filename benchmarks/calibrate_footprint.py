@@ -33,7 +33,8 @@
 ``--head NPZ`` calibrates the model with a learned depth head (:mod:`cpp_rl.contact.depth_head`;
 ``cpp_rl/contact/depth_head.npz`` is the shipped one): the pressed bottom of each pose moves to
 the head's deepest contact, and stage 1 fits the margins, the band about it, min_cos and the
-curl (:data:`HEAD_GRIDS`; no sag), stage 2 the free ends as above. The result is
+curl (:data:`HEAD_GRIDS`; no sag), stage 2 the free ends as above. With ``--ratio-tol 0.07``
+(a mean area ratio within 7 % costs nothing) the result is
 :data:`cpp_rl.contact.footprint.HEAD_PARAMS`.
 """
 
