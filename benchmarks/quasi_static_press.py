@@ -1,8 +1,9 @@
 """Score the quasi-static sponge (:mod:`cpp_rl.contact.quasistatic`) against the MuJoCo presses.
 
     python benchmarks/quasi_static_press.py [--poses 200] [--objects bowl1 ... bowl10]
-        [--stiffness 1000 3000] [--margins 1.5 2 2.5 3 3.5] [--seed 0] [--cache DIR]
-        [--workers 2] [--json FILE]
+        [--law penalty|mujoco] [--stiffness 1000 3000] [--margins 1.5 2 2.5 3 3.5]
+        [--engage MM] [--friction 0] [--smooth 0] [--seed 0] [--cache DIR] [--workers 2]
+        [--time-mujoco 2] [--ceiling] [--ratio-tol 0.07] [--json FILE]
 
 The calibration's still presses (``calibrate_footprint.py``: the same pose sequence, the same
 cached MuJoCo masks) are solved again with the quasi-static model: the flex sponge held at the
@@ -10,9 +11,15 @@ task's handle target (:meth:`~cpp_rl.sim.wiping.WipingTask.mocap_target`), press
 ``contact.approach_height`` above against the object's coacd hulls, its contact points (the
 sampled bottom face within a margin of the hulls) turned into pixels by the task's own rule
 (:func:`~cpp_rl.contact.quasistatic.task_patch`). The two constants (contact stiffness, margin)
-are chosen on the fit half of the poses (even, per object) by the calibration's objective and
-scored on the held-out half (odd). Reported: mean / median IoU (area-weighted), area ratio
-(model / MuJoCo), per object, for every (stiffness, margin), and the solve's seconds a press.
+are chosen on the fit half of the poses (even, per object) by the calibration's objective
+(mean IoU, penalised when the mean area ratio leaves 1 +- ``--ratio-tol``) and scored on the
+held-out half (odd). ``--law mujoco`` replaces the penalty stiffness by MuJoCo's soft-contact
+law per vertex, and ``--stiffness`` then lists its multiplicities. Reported: mean / median IoU
+(area-weighted), area ratio (model / MuJoCo), per object, for every (stiffness, margin); the
+solve's seconds a press, the force left after it (median, p90) and, timed in the same run,
+MuJoCo's still press on the first ``--time-mujoco`` poses of each object. ``--ceiling``
+presses every pose in MuJoCo again and scores the same contact rule on MuJoCo's own sponge
+state: what a perfect solve would reach with this rule.
 """
 
 from __future__ import annotations
@@ -42,7 +49,9 @@ GRAVITY = np.array([0.0, 0.0, -9.81])  # the arena's (MuJoCo's default)
 
 
 def solve_object(name: str, quota: int, seed: int, cache: str, stiffness: list[float],
-                 margins: list[float]) -> dict:
+                 margins: list[float], friction: float | None = 0.0, smooth: float = 0.0,
+                 engage: float | None = None, law: str = "penalty", time_mujoco: int = 2,
+                 ceiling: bool = False) -> dict:
     """IoU and area ratio (stiffness, margin, pose) of the quasi-static model on ``name``."""
     from cpp_rl.sim.build import make_task, object_hulls
 
@@ -54,10 +63,14 @@ def solve_object(name: str, quota: int, seed: int, cache: str, stiffness: list[f
     parts = object_hulls(cfg)[0].parts
     surface = HullSurface.from_hulls(parts)
     reach = float(np.linalg.norm(cfg.sponge.size)) + cfg.contact.approach_height + 0.01
-    models = [QuasiStaticSponge(cfg.sponge, k) for k in stiffness]
+    # law "penalty": the values are stiffnesses (N/m); "mujoco": contact multiplicities
+    models = [QuasiStaticSponge(cfg.sponge, k if law == "penalty" else 1000.0,
+                                friction=friction, smooth=smooth, engage=engage, law=law,
+                                multiplicity=1.0 if law == "penalty" else k)
+              for k in stiffness]
     area = geometry.raster.area
     iou = np.zeros((len(stiffness), len(margins), len(d["poses"])))
-    ratio, seconds = np.zeros_like(iou), []
+    ratio, seconds, residual = np.zeros_like(iou), [], []
     for p, (pose, ref) in enumerate(zip(d["poses"], d["masks"])):
         pos, quat = task.mocap_target(pose)
         rot = Rotation.from_quat([*quat[1:], quat[0]]).as_matrix()
@@ -66,33 +79,70 @@ def solve_object(name: str, quota: int, seed: int, cache: str, stiffness: list[f
             t = time.perf_counter()
             state = model.press(local, rot.T @ GRAVITY, approach=cfg.contact.approach_height)
             seconds.append(time.perf_counter() - t)
+            residual.append(state.residual)
             for j, margin in enumerate(margins):
                 pts = model.contacts(state, local, margin)
                 mask = task_patch(task, pos + pts @ rot.T, pos, rot)
                 union = (area * (mask | ref)).sum()
                 iou[i, j, p] = (area * (mask & ref)).sum() / max(union, 1e-12)
                 ratio[i, j, p] = (area * mask).sum() / max((area * ref).sum(), 1e-12)
-    return dict(name=name, iou=iou, ratio=ratio, seconds=seconds)
+    mujoco_seconds, ceiling_iou = [], np.full((len(margins), len(d["poses"])), np.nan)
+    if time_mujoco > 0 or ceiling:
+        from cpp_rl.sim.build import make_environment, still_press
+
+        env = make_environment(cfg, geometry, start=d["poses"][0])
+        count = len(d["poses"]) if ceiling else time_mujoco
+        for p, (pose, ref) in enumerate(zip(d["poses"][:count], d["masks"])):
+            t = time.perf_counter()
+            still_press(env, pose)
+            mujoco_seconds.append(time.perf_counter() - t)
+            if ceiling:  # the contact rule on MuJoCo's own sponge state
+                b = env.physics.bind(env.task._handle)
+                pos, rot = np.asarray(b.xpos), np.asarray(b.xmat).reshape(3, 3)
+                local = surface.near(pos, reach).transformed(pos, rot)
+                state = models[0].state_of(env.physics, pos, rot, local)
+                for j, margin in enumerate(margins):
+                    pts = models[0].contacts(state, local, margin)
+                    mask = task_patch(task, pos + pts @ rot.T, pos, rot)
+                    ceiling_iou[j, p] = ((area * (mask & ref)).sum()
+                                         / max((area * (mask | ref)).sum(), 1e-12))
+    return dict(name=name, iou=iou, ratio=ratio, seconds=seconds, residual=residual,
+                mujoco_seconds=mujoco_seconds, ceiling_iou=ceiling_iou)
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--poses", type=int, default=200, help="presses in all (split over objects)")
     ap.add_argument("--objects", nargs="+", default=cf.SPONGE_OBJECTS)
+    ap.add_argument("--law", choices=["penalty", "mujoco"], default="penalty",
+                    help="contact law (QuasiStaticSponge.contact_force)")
     ap.add_argument("--stiffness", type=float, nargs="+", default=[1000.0, 3000.0],
-                    help="contact penalty stiffnesses to try (N/m)")
+                    help="penalty stiffnesses to try (N/m); with --law mujoco: multiplicities")
     ap.add_argument("--margins", type=float, nargs="+", default=[1.5, 2.0, 2.5, 3.0, 3.5],
                     help="contact margins to try (mm)")
+    ap.add_argument("--friction", type=float, default=0.0,
+                    help="Coulomb coefficient of the press (default 0: none)")
+    ap.add_argument("--smooth", type=float, default=0.0,
+                    help="rounding of the hulls' distance (mm; 0: exact planes)")
+    ap.add_argument("--engage", type=float, default=None,
+                    help="gap (mm) below which contacts push (default: sponge.touch_margin)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--cache", default="/tmp/cpp_rl_footprint",
                     help="MuJoCo masks (shared with calibrate_footprint.py)")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--ceiling", action="store_true",
+                    help="also press every pose in MuJoCo and score the contact rule on its "
+                         "own sponge state")
+    ap.add_argument("--time-mujoco", type=int, default=2,
+                    help="MuJoCo still presses timed per object, for the speed ratio (0: none)")
     ap.add_argument("--ratio-tol", type=float, default=0.07)
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
     if args.poses < 2 * len(args.objects):
         ap.error(f"--poses {args.poses}: need at least 2 per object (a fit and a held-out one)")
+    if args.time_mujoco < 0:
+        ap.error("--time-mujoco must be >= 0")
     if min(args.stiffness) <= 0 or min(args.margins) <= 0:
         ap.error("--stiffness and --margins must be positive")
     quota = args.poses // len(args.objects)
@@ -100,7 +150,10 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max(1, args.workers)) as pool:
         jobs = [pool.submit(solve_object, name, quota, args.seed, args.cache, args.stiffness,
-                            margins) for name in args.objects]
+                            margins, args.friction, args.smooth * 1e-3,
+                            None if args.engage is None else args.engage * 1e-3, args.law,
+                            args.time_mujoco, args.ceiling)
+                for name in args.objects]
         runs = [j.result() for j in tqdm(jobs, desc="objects", unit="object")]
     iou = np.concatenate([r["iou"] for r in runs], axis=2)
     ratio = np.concatenate([r["ratio"] for r in runs], axis=2)
@@ -120,19 +173,36 @@ def main(argv: list[str] | None = None) -> int:
     i, j = best
     result = dict(
         n_poses=int(iou.shape[2]), objects=args.objects, seed=args.seed,
+        law=args.law, friction=args.friction, smooth_mm=args.smooth,
+        engage_mm=(cf.compose_cfg().sponge.touch_margin * 1e3 if args.engage is None
+                   else args.engage),
         stiffness=args.stiffness[i], margin_mm=args.margins[j], ratio_tol=args.ratio_tol,
         mean_iou=float(iou[i, j, held].mean()), median_iou=float(np.median(iou[i, j, held])),
         fit_mean_iou=float(iou[i, j, fit].mean()), all_mean_iou=float(iou[i, j].mean()),
         area_ratio_mean=float(ratio[i, j].mean()), area_ratio_std=float(ratio[i, j].std()),
         per_object={n: float(iou[i, j, held & (obj == n)].mean()) for n in args.objects},
         grid=grid, iou_weighting="raster.area",
+        ceiling_mean_iou=({f"{m:g}": float(np.mean(np.concatenate(
+            [r["ceiling_iou"][j] for r in runs]))) for j, m in enumerate(args.margins)}
+            if args.ceiling else None),
         seconds_per_press=float(np.mean(np.concatenate([r["seconds"] for r in runs]))),
+        mujoco_seconds_per_press=(float(np.mean(np.concatenate([r["mujoco_seconds"]
+                                                                for r in runs])))
+                                  if args.time_mujoco > 0 else None),
+        # the largest force (N) left on a free node after the final solve, over all solves
+        residual_median=float(np.median(np.concatenate([r["residual"] for r in runs]))),
+        residual_p90=float(np.percentile(np.concatenate([r["residual"] for r in runs]), 90)),
         seconds=time.perf_counter() - t0)
     print(f"quasi-static sponge, {result['n_poses']} presses: held-out mean IoU "
           f"{result['mean_iou']:.3f} (median {result['median_iou']:.3f}, fit "
           f"{result['fit_mean_iou']:.3f}), area ratio {result['area_ratio_mean']:.3f}; "
-          f"stiffness {result['stiffness']:g} N/m, margin {result['margin_mm']:g} mm; "
-          f"{result['seconds_per_press']:.1f} s a press")
+          f"stiffness {result['stiffness']:g} N/m, margin {result['margin_mm']:g} mm, friction "
+          f"{result['friction']:g}; "
+          f"{result['seconds_per_press']:.1f} s a press (one stiffness; MuJoCo's still press: "
+          f"{result['mujoco_seconds_per_press'] or float('nan'):.1f} s)")
+    if args.ceiling:
+        print("  the contact rule on MuJoCo's own sponge state (all presses): "
+              + ", ".join(f"{m} mm {v:.3f}" for m, v in result["ceiling_mean_iou"].items()))
     for key, g in grid.items():
         print(f"  {key:>12}: fit {g['fit_mean_iou']:.3f}  held out {g['held_out_mean_iou']:.3f}"
               f"  area ratio {g['area_ratio_mean']:.3f}")

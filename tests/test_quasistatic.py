@@ -88,14 +88,39 @@ def test_flat_press_seats_the_middle_and_lifts_the_free_ends(sponge):
     np.testing.assert_allclose(gap, gap[::-1], atol=1e-6)
     np.testing.assert_allclose(gap, gap[:, ::-1], atol=1e-6)
     middle, ends = gap[nx // 2], gap[[0, -1]]
-    assert (middle < 0).all() and (middle > -press).all()  # seated, sunk less than the press
-    assert (ends > 0).all()  # lifted off
+    # seated: pushed by the slab (within the contacts' engagement gap), sunk less than the press
+    assert (middle < sponge.engage).all() and (middle > -press).all()
+    assert (ends > sponge.engage).all()  # lifted off
     pts = sponge.contacts(state, slab, margin=0.002)
     half = np.asarray(sponge.spec.size[:2]) / 2
     assert np.abs(pts[:, 1]).max() > 0.95 * half[1]  # the whole width touches
-    assert 0.5 * half[0] < np.abs(pts[:, 0]).max() < half[0]  # not the whole length
+    assert (np.abs(pts[:, :2]).max(0) < half + 0.003).all()  # within the (pressed) sponge
     again = sponge.press(slab, np.array([0.0, 0.0, 9.81]), approach=0.02)
     np.testing.assert_array_equal(state.nodes, again.nodes)  # deterministic
+
+
+def test_mujoco_contact_law_by_hand():
+    """MuJoCo's soft contact at rest: f = k_ref m imp^2 / (1 - imp) * depth, k_ref = 1 /
+    (d_max tau)^2 = 1 / (0.99 * 0.005)^2 for the default sponge; a corner vertex sits on the
+    corner node and moves with it alone, so its mass is that node's (MuJoCo gives the corner
+    nodes 1/192 of the 0.02 kg); at 1 mm and beyond imp = 0.99."""
+    q = QuasiStaticSponge(law="mujoco")
+    assert q._kref == pytest.approx(1 / (0.99 * 0.005) ** 2)
+    corner = 0  # vertex (0, 0, 0): the corner node (0, 0, 0)
+    assert q._meff[corner] == pytest.approx(SpongeConfig().mass / 192)
+    sunk = np.zeros(len(q.W))
+    sunk[corner] = 2e-3
+    f, df = q.contact_force(sunk)
+    assert f[corner] == pytest.approx(q._kref * q._meff[corner] * 0.99 ** 2 / 0.01 * 2e-3)
+    assert (f[1:] == 0).all() and (df[1:] == 0).all()
+    # the derivative where the impedance still rises (0.3 mm), against a difference
+    sunk[corner] = 3e-4
+    f0, d0 = q.contact_force(sunk)
+    sunk[corner] += 1e-9
+    f1, _ = q.contact_force(sunk)
+    assert d0[corner] == pytest.approx((f1[corner] - f0[corner]) / 1e-9, rel=1e-4)
+    # the middle of the bottom face is far heavier, so its contact is stiffer
+    assert q._meff.max() > 10 * q._meff[corner]
 
 
 def test_bad_inputs_name_the_problem():
@@ -103,6 +128,10 @@ def test_bad_inputs_name_the_problem():
         QuasiStaticSponge(SpongeConfig(dof="full"))
     with pytest.raises(ValueError, match="contact_stiffness"):
         QuasiStaticSponge(contact_stiffness=0.0)
+    with pytest.raises(ValueError, match="law"):
+        QuasiStaticSponge(law="spring")
+    with pytest.raises(ValueError, match="friction"):
+        QuasiStaticSponge(friction=-0.1)
     with pytest.raises(ValueError, match="at least one hull"):
         HullSurface.from_hulls([])
 

@@ -113,25 +113,44 @@ class HullSurface:
         p[:, 3] -= p[:, 2] * dz
         return HullSurface(p, self.starts, self.centres + [0.0, 0.0, dz], self.radii)
 
-    def distance(self, points: np.ndarray, reach: float = 0.01
+    def distance(self, points: np.ndarray, reach: float = 0.01, smooth: float = 0.0
                  ) -> tuple[np.ndarray, np.ndarray]:
-        """Signed distance (k,) of ``points`` (k, 3) to the union and the outward normal (k, 3)
-        of the plane that gives it. Only hulls whose bounding sphere lies within ``reach`` of
-        some point are searched: a point farther than that from every hull gets ``reach``."""
+        """Signed distance (k,) of ``points`` (k, 3) to the union and its outward normal (k, 3).
+        Only hulls whose bounding sphere lies within ``reach`` of some point are searched: a
+        point farther than that from every hull gets ``reach``.
+
+        ``smooth`` = 0: the max over each hull's planes and the min over the hulls (the normal:
+        the plane that gives it). ``smooth`` > 0 (m): both by log-sum-exp at that scale, so
+        the distance and normal vary smoothly across the hulls' edges and between hulls (the
+        Newton solve then does not chatter between faces); it rounds edges by about that."""
         gap = np.linalg.norm(points[:, None] - self.centres[None], axis=2) - self.radii
         hulls = np.flatnonzero((gap < reach).any(0))
         k = np.arange(len(points))
         if len(hulls) == 0:
             return np.full(len(points), reach), np.tile([0.0, 0.0, -1.0], (len(points), 1))
         surf = self.subset(hulls) if len(hulls) < len(self.starts) else self
+        far = ~(gap < reach).any(1)
         d = points @ surf.planes[:, :3].T + surf.planes[:, 3]  # (k, P)
         per_hull = np.maximum.reduceat(d, surf.starts, axis=1)  # (k, H)
+        if smooth > 0:
+            # softmax over each hull's planes, softmin over hulls (stable: shifted by the max)
+            e = np.exp((d - per_hull[:, surf._hull_of]) / smooth)
+            z = np.add.reduceat(e, surf.starts, axis=1)  # (k, H)
+            soft_hull = per_hull + smooth * np.log(z)
+            nrm_hull = np.stack([np.add.reduceat(e * surf.planes[:, c], surf.starts, axis=1)
+                                 for c in range(3)], -1) / z[..., None]  # (k, H, 3)
+            lo = soft_hull.min(1)
+            w = np.exp(-(soft_hull - lo[:, None]) / smooth)
+            sd = lo - smooth * np.log(w.sum(1))
+            normal = np.einsum("kh,khc->kc", w, nrm_hull) / w.sum(1)[:, None]
+            normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+            return np.where(far, reach, sd), normal
         h = per_hull.argmin(1)
         # the plane that gives each point's distance: the largest of its hull's planes
         lo, hi = surf.starts[h], np.r_[surf.starts[1:], len(surf.planes)][h]
         cols = np.arange(d.shape[1])
         plane = np.where((cols >= lo[:, None]) & (cols < hi[:, None]), d, -np.inf).argmax(1)
-        sd = np.minimum(per_hull[k, h], np.where((gap < reach).any(1), np.inf, reach))
+        sd = np.minimum(per_hull[k, h], np.where(far, reach, np.inf))
         return sd, surf.planes[plane, :3]
 
 
@@ -164,10 +183,30 @@ class QuasiStaticSponge:
         Penalty stiffness (N/m) per vertex sunk into the hulls.
     onset : float
         Depth (m) over which the penalty's stiffness rises from 0 (:meth:`contact_force`).
+    friction : float, optional
+        Coulomb coefficient between the sponge and the hulls during the press (None: the
+        sponge's ``friction``, as in the simulation; default 0, frictionless, which matched
+        the MuJoCo patches better in ``benchmarks/quasi_static_press.py``).
+    smooth : float
+        Rounding (m) of the hulls' distance (:meth:`HullSurface.distance`); 0: exact planes.
+    law : str
+        ``penalty`` (``contact_stiffness``, ``onset``) or ``mujoco`` (MuJoCo's soft-contact
+        steady state per vertex, scaled by ``multiplicity``): :meth:`contact_force`.
+    multiplicity : float
+        Contacts per vertex of the ``mujoco`` law.
+    engage : float, optional
+        Gap (m) between a vertex's sphere and the hulls below which the contact pushes
+        (default the sponge's ``touch_margin``). The simulation sets its contacts' ``gap`` to
+        the margin so that they would push only once the spheres touch, but MuJoCo's flex
+        contacts push within the whole margin (in a throwaway check of the 200 calibration
+        presses' contacts, nearly all those 0-2 mm apart carried force, none farther apart;
+        contacts are reported out to twice the margin).
     """
 
     def __init__(self, sponge: SpongeConfig | None = None, contact_stiffness: float = 1000.0,
-                 onset: float = 5e-4) -> None:
+                 onset: float = 5e-4, friction: float | None = 0.0, smooth: float = 0.0,
+                 engage: float | None = None, law: str = "penalty", multiplicity: float = 1.0
+                 ) -> None:
         import mujoco
         from dm_control import mjcf
 
@@ -182,6 +221,16 @@ class QuasiStaticSponge:
         if onset <= 0:
             raise ValueError(f"onset={onset}: must be > 0 (m)")
         self.contact_stiffness, self.onset = float(contact_stiffness), float(onset)
+        self.friction = float(self.spec.friction if friction is None else friction)
+        self.smooth = float(smooth)
+        self.engage = float(self.spec.touch_margin if engage is None else engage)
+        if law not in ("penalty", "mujoco"):
+            raise ValueError(f"law={law!r}: expected 'penalty' or 'mujoco'")
+        if multiplicity <= 0:
+            raise ValueError(f"multiplicity={multiplicity}: must be > 0")
+        self.law, self.multiplicity = law, float(multiplicity)
+        if self.friction < 0:
+            raise ValueError(f"friction={self.friction}: must be >= 0")
         self._mujoco = mujoco
         entity = Sponge(self.spec)
         arena = mjcf.RootElement(model="sponge_only")
@@ -198,13 +247,7 @@ class QuasiStaticSponge:
         # flexcomp lays them out (checked against the model below).
         s = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
         self.rest = (s - [0.5, 0.5, 0.0]) * size
-        bodies = [m.body(b).name for b in range(m.nbody)]
-        node_body = {}
-        for b, name in enumerate(bodies):
-            tail = name.rsplit("_", 3)
-            if len(tail) == 4 and tail[0].endswith("sponge") and all(t.isdigit() for t in tail[1:]):
-                ix, iy, iz = map(int, tail[1:])
-                node_body[(ix * g + iy) * g + iz] = b
+        node_body = self.node_bodies(m, g)
         self.free = np.array(sorted(node_body), np.int64)
         self.pinned = np.setdiff1d(np.arange(g ** 3), self.free)
         got = np.array([m.body_pos[node_body[i]] for i in self.free])
@@ -216,7 +259,41 @@ class QuasiStaticSponge:
         bx, by, bz = (lagrange(np.linspace(0, 1, c), order) for c in (nx, ny, nz))
         self.W = np.einsum("ia,jb,kc->ijkabc", bx, by, bz).reshape(nx * ny * nz, g ** 3)
         self.grid = (nx, ny, nz)
+        # MuJoCo's soft-contact constants of the flex (law="mujoco"): solimp, the reference
+        # stiffness of its solref, and each vertex's effective mass (pinned nodes: immovable).
+        fid = 0
+        self._solimp = np.asarray(m.flex_solimp[fid], np.float64)
+        tau, zeta = (float(v) for v in m.flex_solref[fid])
+        self._kref = 1.0 / (self._solimp[1] * tau * zeta) ** 2
+        inv = np.full(g ** 3, 1.0 / self.spec.handle_mass)  # the pinned nodes move with it
+        inv[self.free] = 1.0 / self.mass
+        self._meff = 1.0 / (self.W ** 2 @ inv)
         self._dofs = np.stack([3 * self.free, 3 * self.free + 1, 3 * self.free + 2], 1).ravel()
+
+    @staticmethod
+    def node_bodies(model, g: int) -> dict[int, int]:
+        """The flexcomp's free node bodies (named ``..sponge_ix_iy_iz``) of a MuJoCo model:
+        node id ``(ix * g + iy) * g + iz`` -> body id."""
+        out = {}
+        for b in range(model.nbody):
+            tail = model.body(b).name.rsplit("_", 3)
+            if len(tail) == 4 and tail[0].endswith("sponge") and all(t.isdigit() for t in tail[1:]):
+                ix, iy, iz = map(int, tail[1:])
+                out[(ix * g + iy) * g + iz] = b
+        return out
+
+    def state_of(self, physics, origin: np.ndarray, rot: np.ndarray, surface: HullSurface
+                 ) -> PressState:
+        """The simulation's own sponge (a ``physics`` holding the same flex) as a
+        :class:`PressState` in the handle frame (``origin``, ``rot``; ``surface`` in that
+        frame): to score the contact rule on MuJoCo's state instead of the solved one."""
+        g = INTERP_ORDER[self.spec.dof] + 1
+        ids = self.node_bodies(physics.model, g)
+        x = self.rest.copy()
+        x[self.free] = (np.asarray(physics.data.xpos)[[ids[i] for i in self.free]] - origin) @ rot
+        v = self.W @ x
+        sd, n = surface.distance(v, smooth=self.smooth)
+        return PressState(x, v, sd - self.spec.radius, n, 0, float("nan"))
 
     def bottom(self, nodes: np.ndarray, samples: tuple[int, int] = (25, 17)) -> np.ndarray:
         """(sx * sy, 3) points of the sponge's bottom face (z = height at rest) on a regular
@@ -236,7 +313,7 @@ class QuasiStaticSponge:
         the patch too coarsely (IoU 0.72 with MuJoCo's own vertex positions, against 0.87 for
         the sampled face, on the first 30 calibration presses)."""
         pts = self.bottom(state.nodes, samples)
-        sd, n = surface.distance(pts)
+        sd, n = surface.distance(pts, smooth=self.smooth)
         gap = sd - self.spec.radius
         near = gap < margin
         return pts[near] - n[near] * (self.spec.radius + gap[near, None] / 2)
@@ -265,45 +342,106 @@ class QuasiStaticSponge:
         return jac
 
     def contact_force(self, sunk: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Penalty force (k,) of vertices sunk ``sunk`` (m) into the hulls and its derivative:
-        quadratic over the first :attr:`onset` (as MuJoCo's contact impedance rises over its
-        ``solimp`` width), then linear with slope ``contact_stiffness``; 0 outside."""
-        w, k = self.onset, self.contact_stiffness
-        p = np.maximum(sunk, 0.0)
-        f = np.where(p < w, k * p * p / (2 * w), k * (p - w / 2))
-        df = np.where(p < w, k * p / w, k)
-        return f, df
+        """Contact force (V,) of the vertices sunk ``sunk`` (V,, m) past the engagement gap
+        and its derivative; 0 outside.
 
-    def _residual(self, x: np.ndarray, surface: HullSurface, fg: np.ndarray):
-        """Force on every node (n, 3), the elastic part, the vertex distances and normals, and
-        the contact force's slope per vertex."""
+        ``law="penalty"``: quadratic over the first :attr:`onset`, then linear with slope
+        ``contact_stiffness``. ``law="mujoco"``: the steady state of MuJoCo's soft contact,
+        ``f = c k_ref m_i imp^2 / (1 - imp) * sunk`` with the sponge's ``solref`` (k_ref =
+        1 / (d_max tau zeta)^2), the impedance ``imp`` rising over its ``solimp`` width, the
+        vertex's effective mass ``m_i = 1 / sum_j W_ij^2 / m_j`` (light corner nodes give
+        soft contacts) and ``c = multiplicity`` (MuJoCo reports a contact per touching
+        element, several per vertex)."""
+        p = np.maximum(sunk, 0.0)
+        if self.law == "penalty":
+            w, k = self.onset, self.contact_stiffness
+            f = np.where(p < w, k * p * p / (2 * w), k * (p - w / 2))
+            df = np.where(p < w, k * p / w, k)
+            return np.where(sunk > 0, f, 0.0), np.where(sunk > 0, df, 0.0)
+        d0, dmax, width, mid, power = self._solimp
+        x = np.clip(p / width, 0.0, 1.0)
+        low = x <= mid
+        y = np.where(low, x ** power / mid ** (power - 1),
+                     1 - (1 - x) ** power / (1 - mid) ** (power - 1))
+        dy = np.where(low, power * x ** (power - 1) / mid ** (power - 1),
+                      power * (1 - x) ** (power - 1) / (1 - mid) ** (power - 1))
+        dy = np.where(p / width < 1.0, dy, 0.0) / width
+        imp = d0 + y * (dmax - d0)
+        dimp = dy * (dmax - d0)
+        scale = self.multiplicity * self._kref * self._meff
+        h = imp * imp / (1 - imp)
+        f = scale * h * p
+        df = scale * (h + p * dimp * imp * (2 - imp) / (1 - imp) ** 2)
+        return np.where(sunk > 0, f, 0.0), np.where(sunk > 0, df, 0.0)
+
+    def _residual(self, x: np.ndarray, surface: HullSurface, fg: np.ndarray,
+                  anchors: np.ndarray | None = None):
+        """Force on every node (n, 3), the elastic part, the vertex distances and normals, the
+        contact force's slope per vertex and the friction's (V,) secant stiffness."""
         v = self.W @ x
-        sd, n = surface.distance(v)
-        fc, dfc = self.contact_force(self.spec.radius - sd)
+        sd, n = surface.distance(v, smooth=self.smooth)
+        fc, dfc = self.contact_force(self.spec.radius + self.engage - sd)
         fel = self.elastic(x)
-        force = fel + fg + self.W.T @ (fc[:, None] * n)
-        return force, fel, sd, n, v, dfc
+        fv = fc[:, None] * n
+        kt = np.zeros(len(v))
+        if anchors is not None and self.friction > 0:
+            ft, kt = self._friction(v, n, fc, anchors)
+            fv = fv + ft
+        force = fel + fg + self.W.T @ fv
+        return force, fel, sd, n, v, dfc, kt
+
+    def _friction(self, v, n, fc, anchors):
+        """Coulomb friction of the anchored vertices in contact: a tangential spring of
+        stiffness ``contact_stiffness`` back to the vertex's anchor on the surface, at most
+        ``friction`` times the normal force (then it slides). Returns the forces (V, 3) and
+        each vertex's secant stiffness (V,)."""
+        u = v - anchors
+        ut = u - np.einsum("vc,vc->v", u, n)[:, None] * n
+        norm = np.linalg.norm(ut, axis=1)
+        held = np.isfinite(norm) & (fc > 0)
+        k = self.contact_stiffness
+        cap = self.friction * fc
+        kt = np.where(held, np.minimum(k, cap / np.maximum(norm, 1e-12)), 0.0)
+        return -np.where(held[:, None], kt[:, None] * np.nan_to_num(ut), 0.0), kt
+
+    def _update_anchors(self, state: PressState, anchors: np.ndarray, fc: np.ndarray
+                        ) -> np.ndarray:
+        """After a solved step: a vertex that touched gets an anchor where it is, one that
+        slid beyond the friction cone drags its anchor along, one that left loses it."""
+        a = anchors.copy()
+        touch = fc > 0
+        new = touch & ~np.isfinite(a[:, 0])
+        a[new] = state.vertices[new]
+        u = state.vertices - a
+        ut = u - np.einsum("vc,vc->v", u, state.normal)[:, None] * state.normal
+        norm = np.linalg.norm(ut, axis=1)
+        cap = self.friction * fc / self.contact_stiffness
+        slide = touch & np.isfinite(norm) & (norm > cap)
+        a[slide] = state.vertices[slide] - ut[slide] * (cap[slide] / norm[slide])[:, None]
+        a[~touch] = np.nan
+        return a
 
     # ------------------------------------------------------------------ solve
     def equilibrium(self, surface: HullSurface, gravity: np.ndarray, nodes: np.ndarray | None
                     = None, iterations: int = 40, force_tol: float = 1e-4,
-                    max_step: float = 2e-3, refresh: int = 5) -> PressState:
+                    max_step: float = 2e-3, refresh: int = 5,
+                    anchors: np.ndarray | None = None) -> PressState:
         """Static equilibrium from ``nodes`` (default: the rest shape) against ``surface`` (in
         the handle frame) under ``gravity`` (3,, the handle frame).
 
         Newton's method on the free nodes' force balance: the elastic Jacobian by differences
         of MuJoCo's force (every ``refresh`` iterations), the contact's from the active
-        vertices' normals (every iteration); each step clipped to
-        ``max_step`` (m) per coordinate and halved until the force shrinks (a contact switching
-        on or off makes the balance non-smooth). Stops when no free node carries more than
-        ``force_tol`` (N) or after ``iterations``."""
+        vertices' normals (every iteration); each step clipped to ``max_step`` (m) per
+        coordinate and damped (Levenberg-Marquardt) until the force's norm shrinks (a contact
+        switching on or off makes the balance non-smooth). Stops when no free node carries
+        more than ``force_tol`` (N), when no damping helps, or after ``iterations``."""
         x = (self.rest if nodes is None else nodes).copy()
         fg = np.zeros_like(x)
         fg[self.free] = self.mass[:, None] * np.asarray(gravity, np.float64)[None]
         r, idx = self.spec.radius, self._dofs
-        force, fel, sd, n, v, dfc = self._residual(x, surface, fg)
+        force, fel, sd, n, v, dfc, kt = self._residual(x, surface, fg, anchors)
         norm = float(np.linalg.norm(force.ravel()[idx]))
-        jac, it = None, 0
+        jac, it, lam = None, 0, 1e-6
         for it in range(1, iterations + 1):
             if np.abs(force.ravel()[idx]).max() < force_tol:
                 break
@@ -312,34 +450,50 @@ class QuasiStaticSponge:
             act = dfc > 0
             b = (self.W[act, :, None] * n[act, None, :]).reshape(int(act.sum()), 3 * len(x))[:, idx]
             hess = -jac + (b * dfc[act, None]).T @ b + 1e-3 * np.eye(len(idx))
-            dx = np.linalg.solve(hess, force.ravel()[idx])
-            step = float(np.abs(dx).max())
-            if step > max_step:
-                dx *= max_step / step
-            alpha = 1.0
-            for _ in range(4):  # backtracking on the force's norm
+            if kt.any():  # the friction springs: sum_i kt_i (W_i W_i^T) x (I - n_i n_i^T)
+                proj = np.eye(3)[None] - n[:, :, None] * n[:, None, :]
+                ww = np.einsum("v,va,vb,vpq->apbq", kt, self.W, self.W, proj)
+                hess += ww.reshape(3 * len(x), 3 * len(x))[np.ix_(idx, idx)]
+            rhs = force.ravel()[idx]
+            scale = np.abs(np.diag(hess))
+            for _ in range(12):  # Levenberg-Marquardt: damp until the force shrinks
+                dx = np.linalg.solve(hess + lam * np.diag(scale), rhs)
+                step = float(np.abs(dx).max())
+                if step > max_step:
+                    dx *= max_step / step
                 trial = x.copy()
-                trial.ravel()[idx] += alpha * dx
-                got = self._residual(trial, surface, fg)
+                trial.ravel()[idx] += dx
+                got = self._residual(trial, surface, fg, anchors)
                 got_norm = float(np.linalg.norm(got[0].ravel()[idx]))
                 if got_norm < norm:
+                    lam = max(lam / 3, 1e-9)
                     break
-                alpha /= 2
-            x, (force, fel, sd, n, v, dfc), norm = trial, got, got_norm
+                lam *= 4
+            else:
+                break  # no damping reduces the force: as close as this solve gets
+            x, (force, fel, sd, n, v, dfc, kt), norm = trial, got, got_norm
         return PressState(x, v, sd - r, n, it, float(np.abs(force[self.free]).max()))
 
     def press(self, surface: HullSurface, gravity: np.ndarray, approach: float = 0.02,
               steps: int = 20, iterations: int = 10) -> PressState:
         """The task's press: from ``approach`` (m) above, down to the pose in ``steps``
-        increments, each solved from the last, then solved to convergence at the pose."""
+        increments, each solved from the last (with :attr:`friction`, the touching vertices
+        keep their anchors from step to step), then solved to convergence at the pose."""
         if steps < 1:
             raise ValueError(f"steps={steps}: the approach needs at least one increment")
-        state = None
-        for i in range(steps):
+        state, anchors = None, np.full((len(self.W), 3), np.nan)
+        for i in range(steps + 1):
             lift = approach * (1 - i / steps)
+            final = i == steps
             state = self.equilibrium(surface.shifted(lift), gravity,
-                                     None if state is None else state.nodes, iterations)
-        return self.equilibrium(surface, gravity, state.nodes, 4 * iterations)
+                                     None if state is None else state.nodes,
+                                     4 * iterations if final else iterations,
+                                     anchors=anchors if self.friction > 0 else None)
+            if self.friction > 0 and not final:
+                fc, _ = self.contact_force(self.engage - state.gap)
+                anchors = self._update_anchors(state, anchors, fc)
+                anchors[:, 2] -= approach / steps  # the surface (and the anchors on it) rise
+        return state
 
 
 def task_patch(task, points: np.ndarray, origin: np.ndarray, rot: np.ndarray) -> np.ndarray:
