@@ -1,7 +1,7 @@
 """Score the quasi-static sponge (:mod:`cpp_rl.contact.quasistatic`) against the MuJoCo presses.
 
     python benchmarks/quasi_static_press.py [--poses 200] [--objects bowl1 ... bowl10]
-        [--law penalty|mujoco] [--stiffness 1000 3000] [--margins 1.5 2 2.5 3 3.5]
+        [--law penalty|mujoco] [--stiffness 200 300 500] [--margins 2.75 3 3.25 3.5]
         [--engage MM] [--friction 0] [--smooth 0] [--seed 0] [--cache DIR] [--workers 2]
         [--time-mujoco 2] [--ceiling] [--ratio-tol 0.07] [--json FILE]
 
@@ -116,9 +116,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--objects", nargs="+", default=cf.SPONGE_OBJECTS)
     ap.add_argument("--law", choices=["penalty", "mujoco"], default="penalty",
                     help="contact law (QuasiStaticSponge.contact_force)")
-    ap.add_argument("--stiffness", type=float, nargs="+", default=[1000.0, 3000.0],
+    ap.add_argument("--stiffness", type=float, nargs="+", default=[200.0, 300.0, 500.0],
                     help="penalty stiffnesses to try (N/m); with --law mujoco: multiplicities")
-    ap.add_argument("--margins", type=float, nargs="+", default=[1.5, 2.0, 2.5, 3.0, 3.5],
+    ap.add_argument("--margins", type=float, nargs="+", default=[2.75, 3.0, 3.25, 3.5],
                     help="contact margins to try (mm)")
     ap.add_argument("--friction", type=float, default=0.0,
                     help="Coulomb coefficient of the press (default 0: none)")

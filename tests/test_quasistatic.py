@@ -18,7 +18,7 @@ def cube(lo, hi) -> tuple[np.ndarray, np.ndarray]:
 
 @pytest.fixture(scope="module")
 def sponge() -> QuasiStaticSponge:
-    return QuasiStaticSponge(SpongeConfig(), contact_stiffness=1000.0)
+    return QuasiStaticSponge(SpongeConfig())  # the calibrated stiffness
 
 
 def test_lagrange_basis_by_hand():
@@ -138,8 +138,9 @@ def test_bad_inputs_name_the_problem():
 
 @pytest.mark.slow
 def test_quasi_static_patch_matches_mujoco_on_the_plate(sponge):
-    """Meaning test: the quasi-static press's patch (the task's own pixel rule) against the
-    MuJoCo still press at the same pose on the flat plate."""
+    """Meaning test: the quasi-static press's patch (the task's own pixel rule, the constants
+    calibrated on the bowls) against the MuJoCo still press at the same pose on the flat plate,
+    which the calibration never saw (0.86 when written)."""
     from scipy.spatial.transform import Rotation
 
     from cpp_rl.contact.quasistatic import task_patch
@@ -157,7 +158,7 @@ def test_quasi_static_patch_matches_mujoco_on_the_plate(sponge):
     local = surface.transformed(pos, rot)
     state = sponge.press(local, rot.T @ np.array([0, 0, -9.81]),
                          approach=cfg.contact.approach_height)
-    mask = task_patch(task, pos + sponge.contacts(state, local, 0.002) @ rot.T, pos, rot)
+    mask = task_patch(task, pos + sponge.contacts(state, local) @ rot.T, pos, rot)
     area = task.raster.area
     iou = (area * (mask & ref)).sum() / (area * (mask | ref)).sum()
     assert iou > 0.8, iou

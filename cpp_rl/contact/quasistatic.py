@@ -39,6 +39,9 @@ from cpp_rl.config import SpongeConfig
 
 # Interpolation nodes per axis of MuJoCo's interpolated flex dofs.
 INTERP_ORDER = {"trilinear": 1, "quadratic": 2}
+# The penalty stiffness (N/m) and the contact points' margin (m) chosen on the fit half of the
+# calibration's presses (benchmarks/quasi_static_press.py, benchmarks/quasi_static_press.json).
+STIFFNESS, MARGIN = 300.0, 0.003
 
 
 def lagrange(s: np.ndarray, order: int) -> np.ndarray:
@@ -203,7 +206,7 @@ class QuasiStaticSponge:
         contacts are reported out to twice the margin).
     """
 
-    def __init__(self, sponge: SpongeConfig | None = None, contact_stiffness: float = 1000.0,
+    def __init__(self, sponge: SpongeConfig | None = None, contact_stiffness: float = STIFFNESS,
                  onset: float = 5e-4, friction: float | None = 0.0, smooth: float = 0.0,
                  engage: float | None = None, law: str = "penalty", multiplicity: float = 1.0
                  ) -> None:
@@ -304,7 +307,7 @@ class QuasiStaticSponge:
         w = np.einsum("ia,jb,kc->ijkabc", bx, by, bz).reshape(samples[0] * samples[1], -1)
         return w @ nodes
 
-    def contacts(self, state: PressState, surface: HullSurface, margin: float,
+    def contacts(self, state: PressState, surface: HullSurface, margin: float = MARGIN,
                  samples: tuple[int, int] = (25, 17)) -> np.ndarray:
         """(k, 3) contact points (handle frame) as the simulation reports them: the points of
         the bottom face (:meth:`bottom`) whose sphere of ``sponge.radius`` comes within
