@@ -19,7 +19,8 @@ law per vertex, and ``--stiffness`` then lists its multiplicities. Reported: mea
 solve's seconds a press, the force left after it (median, p90) and, timed in the same run,
 MuJoCo's still press on the first ``--time-mujoco`` poses of each object. ``--ceiling``
 presses every pose in MuJoCo again and scores the same contact rule on MuJoCo's own sponge
-state: what a perfect solve would reach with this rule.
+state: what a perfect solve would reach with this rule; and the chosen model's deepest contact
+point against MuJoCo's (mean absolute error, mm: the depth head's figure is about 1.2 mm).
 """
 
 from __future__ import annotations
@@ -71,6 +72,7 @@ def solve_object(name: str, quota: int, seed: int, cache: str, stiffness: list[f
     area = geometry.raster.area
     iou = np.zeros((len(stiffness), len(margins), len(d["poses"])))
     ratio, seconds, residual = np.zeros_like(iou), [], []
+    deepest = np.full_like(iou, np.nan)  # the model's deepest contact (handle frame z, m)
     for p, (pose, ref) in enumerate(zip(d["poses"], d["masks"])):
         pos, quat = task.mocap_target(pose)
         rot = Rotation.from_quat([*quat[1:], quat[0]]).as_matrix()
@@ -82,11 +84,14 @@ def solve_object(name: str, quota: int, seed: int, cache: str, stiffness: list[f
             residual.append(state.residual)
             for j, margin in enumerate(margins):
                 pts = model.contacts(state, local, margin)
+                if len(pts):
+                    deepest[i, j, p] = pts[:, 2].max()
                 mask = task_patch(task, pos + pts @ rot.T, pos, rot)
                 union = (area * (mask | ref)).sum()
                 iou[i, j, p] = (area * (mask & ref)).sum() / max(union, 1e-12)
                 ratio[i, j, p] = (area * mask).sum() / max((area * ref).sum(), 1e-12)
     mujoco_seconds, ceiling_iou = [], np.full((len(margins), len(d["poses"])), np.nan)
+    mujoco_deepest = np.full(len(d["poses"]), np.nan)
     if time_mujoco > 0 or ceiling:
         from cpp_rl.sim.build import make_environment, still_press
 
@@ -101,13 +106,27 @@ def solve_object(name: str, quota: int, seed: int, cache: str, stiffness: list[f
                 pos, rot = np.asarray(b.xpos), np.asarray(b.xmat).reshape(3, 3)
                 local = surface.near(pos, reach).transformed(pos, rot)
                 state = models[0].state_of(env.physics, pos, rot, local)
+                mj_pts = env.task.sponge_contacts(env.physics)[0]
+                if len(mj_pts):
+                    mujoco_deepest[p] = ((mj_pts - pos) @ rot)[:, 2].max()
                 for j, margin in enumerate(margins):
                     pts = models[0].contacts(state, local, margin)
                     mask = task_patch(task, pos + pts @ rot.T, pos, rot)
                     ceiling_iou[j, p] = ((area * (mask & ref)).sum()
                                          / max((area * (mask | ref)).sum(), 1e-12))
     return dict(name=name, iou=iou, ratio=ratio, seconds=seconds, residual=residual,
-                mujoco_seconds=mujoco_seconds, ceiling_iou=ceiling_iou)
+                mujoco_seconds=mujoco_seconds, ceiling_iou=ceiling_iou, deepest=deepest,
+                mujoco_deepest=mujoco_deepest)
+
+
+def deepest_error(runs: list[dict], i: int, j: int, held: np.ndarray) -> dict:
+    """Mean / median absolute and mean signed error (mm) of the chosen model's deepest contact
+    point against MuJoCo's, on the held-out presses."""
+    err = 1e3 * (np.concatenate([r["deepest"][i, j] for r in runs])
+                 - np.concatenate([r["mujoco_deepest"] for r in runs]))[held]
+    err = err[np.isfinite(err)]
+    return dict(mean_abs=float(np.abs(err).mean()), median_abs=float(np.median(np.abs(err))),
+                bias=float(err.mean()), n=int(len(err)))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -182,6 +201,8 @@ def main(argv: list[str] | None = None) -> int:
         area_ratio_mean=float(ratio[i, j].mean()), area_ratio_std=float(ratio[i, j].std()),
         per_object={n: float(iou[i, j, held & (obj == n)].mean()) for n in args.objects},
         grid=grid, iou_weighting="raster.area",
+        # the deepest contact point, model against MuJoCo's (the same press, --ceiling), mm
+        deepest_error_mm=(deepest_error(runs, i, j, held) if args.ceiling else None),
         ceiling_mean_iou=({f"{m:g}": float(np.mean(np.concatenate(
             [r["ceiling_iou"][j] for r in runs]))) for j, m in enumerate(args.margins)}
             if args.ceiling else None),
@@ -201,6 +222,9 @@ def main(argv: list[str] | None = None) -> int:
           f"{result['seconds_per_press']:.1f} s a press (one stiffness; MuJoCo's still press: "
           f"{result['mujoco_seconds_per_press'] or float('nan'):.1f} s)")
     if args.ceiling:
+        e = result["deepest_error_mm"]
+        print(f"  deepest contact against MuJoCo's (held out): {e['mean_abs']:.2f} mm mean abs "
+              f"(median {e['median_abs']:.2f}, bias {e['bias']:+.2f})")
         print("  the contact rule on MuJoCo's own sponge state (all presses): "
               + ", ".join(f"{m} mm {v:.3f}" for m, v in result["ceiling_mean_iou"].items()))
     for key, g in grid.items():

@@ -12,10 +12,12 @@ at the task's handle pose, in static equilibrium between
   corotational elasticity of the interpolated flex, exactly as the simulation computes it),
 - gravity on its nodes, and
 - a penalty contact between its vertices (spheres of ``sponge.radius``) and the object's coacd
-  hulls (the simulation's collision geometry): a vertex whose sphere sinks ``p`` into the union
-  of the hulls is pushed out along the hull's face normal with ``contact_stiffness * p``.
-  MuJoCo's soft contacts on the flex's elements are stiffer where they sink deeper and couple
-  through its friction cones; this penalty is the model's one fitted constant.
+  hulls (the simulation's collision geometry): a vertex whose sphere comes ``p`` closer than
+  the sponge's ``touch_margin`` to the union of the hulls (MuJoCo's flex contacts push within
+  their margin) is pushed out along the hull's face normal with about ``contact_stiffness *
+  p``. Its stiffness and the contact points' margin (:data:`STIFFNESS`, :data:`MARGIN`) are the
+  model's fitted constants; MuJoCo's own soft-contact law per vertex and Coulomb friction are
+  options that matched the MuJoCo patches worse.
 
 The handle is taken at its target (the weld holds it within about 5 um in the simulation). The
 press follows the task's: the sponge starts ``contact.approach_height`` above the pose and
@@ -24,9 +26,12 @@ matters: in a bowl the sponge's ends meet the walls first and stay curled up (an
 of MuJoCo's flex as well), which a solve from the sponge's rest shape at the final pose misses
 (6-7 mm off on the bowls in the throwaway check that found it).
 
-Friction is not modelled and the solve is sequential (MuJoCo's passive force per iteration), so
-this is a reference model (``benchmarks/quasi_static_press.py`` scores it against the MuJoCo
-presses), not a training backend.
+The contact points are the sampled bottom face within :data:`MARGIN` of the hulls, and
+:func:`task_patch` turns them into pixels by the task's own rule. The solve is sequential
+(MuJoCo's passive force per iteration, hull planes per distance) and slower than the MuJoCo
+press itself, so this is a reference model (``benchmarks/quasi_static_press.py`` scores it
+against the MuJoCo presses: held-out IoU 0.798 on the calibration's presses), not a training
+backend.
 """
 
 from __future__ import annotations
@@ -172,7 +177,6 @@ class PressState:
     normal: np.ndarray
     iterations: int
     residual: float
-
 
 
 class QuasiStaticSponge:
