@@ -1,7 +1,8 @@
 """Score the quasi-static sponge (:mod:`cpp_rl.contact.quasistatic`) against the MuJoCo presses.
 
     python benchmarks/quasi_static_press.py [--poses 200] [--objects bowl1 ... bowl10]
-        [--law penalty|mujoco] [--stiffness 200 300 500] [--margins 2.75 3 3.25 3.5]
+        [--law penalty|mujoco] [--rule vertices|face] [--stiffness 200 300 500]
+        [--margins 3.5 4 4.5]
         [--engage MM] [--friction 0] [--smooth 0] [--seed 0] [--cache DIR] [--workers 2]
         [--time-mujoco 2] [--ceiling] [--ratio-tol 0.07] [--json FILE]
 
@@ -9,7 +10,8 @@ The calibration's still presses (``calibrate_footprint.py``: the same pose seque
 cached MuJoCo masks) are solved again with the quasi-static model: the flex sponge held at the
 task's handle target (:meth:`~cpp_rl.sim.wiping.WipingTask.mocap_target`), pressed from
 ``contact.approach_height`` above against the object's coacd hulls, its contact points (the
-sampled bottom face within a margin of the hulls) turned into pixels by the task's own rule
+vertices, or the sampled bottom face, within a margin of the hulls) turned into pixels by the
+task's own rule
 (:func:`~cpp_rl.contact.quasistatic.task_patch`). The two constants (contact stiffness, margin)
 are chosen on the fit half of the poses (even, per object) by the calibration's objective
 (mean IoU, penalised when the mean area ratio leaves 1 +- ``--ratio-tol``) and scored on the
@@ -52,7 +54,7 @@ GRAVITY = np.array([0.0, 0.0, -9.81])  # the arena's (MuJoCo's default)
 def solve_object(name: str, quota: int, seed: int, cache: str, stiffness: list[float],
                  margins: list[float], friction: float | None = 0.0, smooth: float = 0.0,
                  engage: float | None = None, law: str = "penalty", time_mujoco: int = 2,
-                 ceiling: bool = False) -> dict:
+                 ceiling: bool = False, rule: str = "vertices") -> dict:
     """IoU and area ratio (stiffness, margin, pose) of the quasi-static model on ``name``."""
     from cpp_rl.sim.build import make_task, object_hulls
 
@@ -83,7 +85,7 @@ def solve_object(name: str, quota: int, seed: int, cache: str, stiffness: list[f
             seconds.append(time.perf_counter() - t)
             residual.append(state.residual)
             for j, margin in enumerate(margins):
-                pts = model.contacts(state, local, margin)
+                pts = model.contacts(state, local, margin, rule)
                 if len(pts):
                     deepest[i, j, p] = pts[:, 2].max()
                 mask = task_patch(task, pos + pts @ rot.T, pos, rot)
@@ -110,7 +112,7 @@ def solve_object(name: str, quota: int, seed: int, cache: str, stiffness: list[f
                 if len(mj_pts):
                     mujoco_deepest[p] = ((mj_pts - pos) @ rot)[:, 2].max()
                 for j, margin in enumerate(margins):
-                    pts = models[0].contacts(state, local, margin)
+                    pts = models[0].contacts(state, local, margin, rule)
                     mask = task_patch(task, pos + pts @ rot.T, pos, rot)
                     ceiling_iou[j, p] = ((area * (mask & ref)).sum()
                                          / max((area * (mask | ref)).sum(), 1e-12))
@@ -137,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="contact law (QuasiStaticSponge.contact_force)")
     ap.add_argument("--stiffness", type=float, nargs="+", default=[200.0, 300.0, 500.0],
                     help="penalty stiffnesses to try (N/m); with --law mujoco: multiplicities")
-    ap.add_argument("--margins", type=float, nargs="+", default=[2.75, 3.0, 3.25, 3.5],
+    ap.add_argument("--margins", type=float, nargs="+", default=[3.5, 4.0, 4.5],
                     help="contact margins to try (mm)")
     ap.add_argument("--friction", type=float, default=0.0,
                     help="Coulomb coefficient of the press (default 0: none)")
@@ -149,6 +151,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cache", default="/tmp/cpp_rl_footprint",
                     help="MuJoCo masks (shared with calibrate_footprint.py)")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--rule", choices=["vertices", "face"], default="vertices",
+                    help="contact points: the vertices, or the sampled bottom face")
     ap.add_argument("--ceiling", action="store_true",
                     help="also press every pose in MuJoCo and score the contact rule on its "
                          "own sponge state")
@@ -171,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
         jobs = [pool.submit(solve_object, name, quota, args.seed, args.cache, args.stiffness,
                             margins, args.friction, args.smooth * 1e-3,
                             None if args.engage is None else args.engage * 1e-3, args.law,
-                            args.time_mujoco, args.ceiling)
+                            args.time_mujoco, args.ceiling, args.rule)
                 for name in args.objects]
         runs = [j.result() for j in tqdm(jobs, desc="objects", unit="object")]
     iou = np.concatenate([r["iou"] for r in runs], axis=2)
@@ -192,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     i, j = best
     result = dict(
         n_poses=int(iou.shape[2]), objects=args.objects, seed=args.seed,
-        law=args.law, friction=args.friction, smooth_mm=args.smooth,
+        law=args.law, rule=args.rule, friction=args.friction, smooth_mm=args.smooth,
         engage_mm=(cf.compose_cfg().sponge.touch_margin * 1e3 if args.engage is None
                    else args.engage),
         stiffness=args.stiffness[i], margin_mm=args.margins[j], ratio_tol=args.ratio_tol,

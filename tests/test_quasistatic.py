@@ -91,10 +91,18 @@ def test_flat_press_seats_the_middle_and_lifts_the_free_ends(sponge):
     # seated: pushed by the slab (within the contacts' engagement gap), sunk less than the press
     assert (middle < sponge.engage).all() and (middle > -press).all()
     assert (ends > sponge.engage).all()  # lifted off
-    pts = sponge.contacts(state, slab, margin=0.002)
+    pts = sponge.contacts(state, slab, margin=0.002, rule="face")
     half = np.asarray(sponge.spec.size[:2]) / 2
     assert np.abs(pts[:, 1]).max() > 0.95 * half[1]  # the whole width touches
     assert (np.abs(pts[:, :2]).max(0) < half + 0.003).all()  # within the (pressed) sponge
+    # the vertex rule: one point per vertex within the margin, half the gap towards the slab
+    near = state.gap < 0.002
+    at = sponge.contacts(state, slab, margin=0.002, rule="vertices")
+    assert len(at) == near.sum() > 0
+    np.testing.assert_allclose(at[:, 2], state.vertices[near, 2] + sponge.spec.radius
+                               + state.gap[near] / 2, atol=1e-12)  # the slab's normal is -z
+    with pytest.raises(ValueError, match="rule"):
+        sponge.contacts(state, slab, rule="edges")
     again = sponge.press(slab, np.array([0.0, 0.0, 9.81]), approach=0.02)
     np.testing.assert_array_equal(state.nodes, again.nodes)  # deterministic
 
@@ -140,7 +148,7 @@ def test_bad_inputs_name_the_problem():
 def test_quasi_static_patch_matches_mujoco_on_the_plate(sponge):
     """Meaning test: the quasi-static press's patch (the task's own pixel rule, the constants
     calibrated on the bowls) against the MuJoCo still press at the same pose on the flat plate,
-    which the calibration never saw (0.86 when written)."""
+    which the calibration never saw (0.89 when written)."""
     from scipy.spatial.transform import Rotation
 
     from cpp_rl.contact.quasistatic import task_patch

@@ -26,12 +26,12 @@ matters: in a bowl the sponge's ends meet the walls first and stay curled up (an
 of MuJoCo's flex as well), which a solve from the sponge's rest shape at the final pose misses
 (6-7 mm off on the bowls in the throwaway check that found it).
 
-The contact points are the sampled bottom face within :data:`MARGIN` of the hulls, and
-:func:`task_patch` turns them into pixels by the task's own rule. The solve is sequential
-(MuJoCo's passive force per iteration, hull planes per distance) and slower than the MuJoCo
-press itself, so this is a reference model (``benchmarks/quasi_static_press.py`` scores it
-against the MuJoCo presses: held-out IoU 0.798 on the calibration's presses), not a training
-backend.
+The contact points are the vertices within :data:`MARGIN` of the hulls (as MuJoCo reports its
+flex contacts), and :func:`task_patch` turns them into pixels by the task's own rule. The
+solve is sequential (MuJoCo's passive force per iteration, hull planes per distance) and
+slower than the MuJoCo press itself, so this is a reference model
+(``benchmarks/quasi_static_press.py`` scores it against the MuJoCo presses: held-out IoU 0.840
+on the calibration's presses), not a training backend.
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ from cpp_rl.config import SpongeConfig
 INTERP_ORDER = {"trilinear": 1, "quadratic": 2}
 # The penalty stiffness (N/m) and the contact points' margin (m) chosen on the fit half of the
 # calibration's presses (benchmarks/quasi_static_press.py, benchmarks/quasi_static_press.json).
-STIFFNESS, MARGIN = 300.0, 0.003
+STIFFNESS, MARGIN, RULE = 300.0, 0.0045, "vertices"
 
 
 def lagrange(s: np.ndarray, order: int) -> np.ndarray:
@@ -312,16 +312,22 @@ class QuasiStaticSponge:
         return w @ nodes
 
     def contacts(self, state: PressState, surface: HullSurface, margin: float = MARGIN,
-                 samples: tuple[int, int] = (25, 17)) -> np.ndarray:
-        """(k, 3) contact points (handle frame) as the simulation reports them: the points of
-        the bottom face (:meth:`bottom`) whose sphere of ``sponge.radius`` comes within
-        ``margin`` of the hulls, each at the middle of the gap. MuJoCo collides the flex's
-        elements, so its contacts lie between the vertices: the 7 x 5 vertices alone outline
-        the patch too coarsely (IoU 0.72 with MuJoCo's own vertex positions, against 0.87 for
-        the sampled face, on the first 30 calibration presses)."""
-        pts = self.bottom(state.nodes, samples)
-        sd, n = surface.distance(pts, smooth=self.smooth)
-        gap = sd - self.spec.radius
+                 rule: str = RULE, samples: tuple[int, int] = (25, 17)) -> np.ndarray:
+        """(k, 3) contact points (handle frame) as the simulation reports them, each at the
+        middle of the gap between a sphere of ``sponge.radius`` and the hulls, for the points
+        within ``margin`` of the hulls: ``rule="vertices"``, the flex's vertices (MuJoCo
+        collides the flex's elements and reports a contact at their nearest vertex, out to
+        twice the sponge's ``touch_margin``: with MuJoCo's own sponge state, the vertices within
+        4 mm give IoU 0.92 on the calibration's presses); ``rule="face"``, the bottom face
+        sampled on a ``samples`` grid (:meth:`bottom`; 0.86 there at 3 mm)."""
+        if rule == "vertices":
+            pts, gap, n = state.vertices, state.gap, state.normal
+        elif rule == "face":
+            pts = self.bottom(state.nodes, samples)
+            sd, n = surface.distance(pts, smooth=self.smooth)
+            gap = sd - self.spec.radius
+        else:
+            raise ValueError(f"rule={rule!r}: expected 'vertices' or 'face'")
         near = gap < margin
         return pts[near] - n[near] * (self.spec.radius + gap[near, None] / 2)
 
