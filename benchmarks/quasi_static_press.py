@@ -3,7 +3,7 @@
     python benchmarks/quasi_static_press.py [--poses 200] [--objects bowl1 ... bowl10]
         [--law penalty|mujoco] [--rule vertices|face] [--stiffness 200 300 500]
         [--margins 3.5 4 4.5]
-        [--engage MM] [--friction 0] [--smooth 0] [--seed 0] [--cache DIR] [--workers 2]
+        [--engage MM] [--seed 0] [--cache DIR] [--workers 2]
         [--time-mujoco 2] [--ceiling] [--ratio-tol 0.07] [--json FILE]
 
 The calibration's still presses (``calibrate_footprint.py``: the same pose sequence, the same
@@ -52,8 +52,8 @@ GRAVITY = np.array([0.0, 0.0, -9.81])  # the arena's (MuJoCo's default)
 
 
 def solve_object(name: str, quota: int, seed: int, cache: str, stiffness: list[float],
-                 margins: list[float], friction: float | None = 0.0, smooth: float = 0.0,
-                 engage: float | None = None, law: str = "penalty", time_mujoco: int = 2,
+                 margins: list[float], engage: float | None = None, law: str = "penalty",
+                 time_mujoco: int = 2,
                  ceiling: bool = False, rule: str = "vertices") -> dict:
     """IoU and area ratio (stiffness, margin, pose) of the quasi-static model on ``name``."""
     from cpp_rl.sim.build import make_task, object_hulls
@@ -67,9 +67,8 @@ def solve_object(name: str, quota: int, seed: int, cache: str, stiffness: list[f
     surface = HullSurface.from_hulls(parts)
     reach = float(np.linalg.norm(cfg.sponge.size)) + cfg.contact.approach_height + 0.01
     # law "penalty": the values are stiffnesses (N/m); "mujoco": contact multiplicities
-    models = [QuasiStaticSponge(cfg.sponge, k if law == "penalty" else 1000.0,
-                                friction=friction, smooth=smooth, engage=engage, law=law,
-                                multiplicity=1.0 if law == "penalty" else k)
+    models = [QuasiStaticSponge(cfg.sponge, k if law == "penalty" else 1000.0, engage=engage,
+                                law=law, multiplicity=1.0 if law == "penalty" else k)
               for k in stiffness]
     area = geometry.raster.area
     iou = np.zeros((len(stiffness), len(margins), len(d["poses"])))
@@ -141,10 +140,6 @@ def main(argv: list[str] | None = None) -> int:
                     help="penalty stiffnesses to try (N/m); with --law mujoco: multiplicities")
     ap.add_argument("--margins", type=float, nargs="+", default=[3.5, 4.0, 4.5],
                     help="contact margins to try (mm)")
-    ap.add_argument("--friction", type=float, default=0.0,
-                    help="Coulomb coefficient of the press (default 0: none)")
-    ap.add_argument("--smooth", type=float, default=0.0,
-                    help="rounding of the hulls' distance (mm; 0: exact planes)")
     ap.add_argument("--engage", type=float, default=None,
                     help="gap (mm) below which contacts push (default: sponge.touch_margin)")
     ap.add_argument("--seed", type=int, default=0)
@@ -173,8 +168,8 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max(1, args.workers)) as pool:
         jobs = [pool.submit(solve_object, name, quota, args.seed, args.cache, args.stiffness,
-                            margins, args.friction, args.smooth * 1e-3,
-                            None if args.engage is None else args.engage * 1e-3, args.law,
+                            margins, None if args.engage is None else args.engage * 1e-3,
+                            args.law,
                             args.time_mujoco, args.ceiling, args.rule)
                 for name in args.objects]
         runs = [j.result() for j in tqdm(jobs, desc="objects", unit="object")]
@@ -196,7 +191,7 @@ def main(argv: list[str] | None = None) -> int:
     i, j = best
     result = dict(
         n_poses=int(iou.shape[2]), objects=args.objects, seed=args.seed,
-        law=args.law, rule=args.rule, friction=args.friction, smooth_mm=args.smooth,
+        law=args.law, rule=args.rule,
         engage_mm=(cf.compose_cfg().sponge.touch_margin * 1e3 if args.engage is None
                    else args.engage),
         stiffness=args.stiffness[i], margin_mm=args.margins[j], ratio_tol=args.ratio_tol,
@@ -221,8 +216,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"quasi-static sponge, {result['n_poses']} presses: held-out mean IoU "
           f"{result['mean_iou']:.3f} (median {result['median_iou']:.3f}, fit "
           f"{result['fit_mean_iou']:.3f}), area ratio {result['area_ratio_mean']:.3f}; "
-          f"stiffness {result['stiffness']:g} N/m, margin {result['margin_mm']:g} mm, friction "
-          f"{result['friction']:g}; "
+          f"stiffness {result['stiffness']:g} N/m, margin {result['margin_mm']:g} mm; "
           f"{result['seconds_per_press']:.1f} s a press (one stiffness; MuJoCo's still press: "
           f"{result['mujoco_seconds_per_press'] or float('nan'):.1f} s)")
     if args.ceiling:

@@ -138,8 +138,6 @@ def test_bad_inputs_name_the_problem():
         QuasiStaticSponge(contact_stiffness=0.0)
     with pytest.raises(ValueError, match="law"):
         QuasiStaticSponge(law="spring")
-    with pytest.raises(ValueError, match="friction"):
-        QuasiStaticSponge(friction=-0.1)
     with pytest.raises(ValueError, match="at least one hull"):
         HullSurface.from_hulls([])
 

@@ -16,8 +16,9 @@ at the task's handle pose, in static equilibrium between
   the sponge's ``touch_margin`` to the union of the hulls (MuJoCo's flex contacts push within
   their margin) is pushed out along the hull's face normal with about ``contact_stiffness *
   p``. Its stiffness and the contact points' margin (:data:`STIFFNESS`, :data:`MARGIN`) are the
-  model's fitted constants; MuJoCo's own soft-contact law per vertex and Coulomb friction are
-  options that matched the MuJoCo patches worse.
+  model's fitted constants; MuJoCo's own soft-contact law per vertex is an option that matched
+  the MuJoCo patches worse (frictionless: Coulomb friction along the approach matched worse
+  too, and was dropped).
 
 The handle is taken at its target (the weld holds it within about 5 um in the simulation). The
 press follows the task's: the sponge starts ``contact.approach_height`` above the pose and
@@ -121,16 +122,12 @@ class HullSurface:
         p[:, 3] -= p[:, 2] * dz
         return HullSurface(p, self.starts, self.centres + [0.0, 0.0, dz], self.radii)
 
-    def distance(self, points: np.ndarray, reach: float = 0.01, smooth: float = 0.0
+    def distance(self, points: np.ndarray, reach: float = 0.01
                  ) -> tuple[np.ndarray, np.ndarray]:
-        """Signed distance (k,) of ``points`` (k, 3) to the union and its outward normal (k, 3).
+        """Signed distance (k,) of ``points`` (k, 3) to the union and the outward normal (k, 3)
+        of the plane that gives it: the max over each hull's planes, the min over the hulls.
         Only hulls whose bounding sphere lies within ``reach`` of some point are searched: a
-        point farther than that from every hull gets ``reach``.
-
-        ``smooth`` = 0: the max over each hull's planes and the min over the hulls (the normal:
-        the plane that gives it). ``smooth`` > 0 (m): both by log-sum-exp at that scale, so
-        the distance and normal vary smoothly across the hulls' edges and between hulls (the
-        Newton solve then does not chatter between faces); it rounds edges by about that."""
+        point farther than that from every hull gets ``reach``."""
         gap = np.linalg.norm(points[:, None] - self.centres[None], axis=2) - self.radii
         hulls = np.flatnonzero((gap < reach).any(0))
         k = np.arange(len(points))
@@ -140,19 +137,6 @@ class HullSurface:
         far = ~(gap < reach).any(1)
         d = points @ surf.planes[:, :3].T + surf.planes[:, 3]  # (k, P)
         per_hull = np.maximum.reduceat(d, surf.starts, axis=1)  # (k, H)
-        if smooth > 0:
-            # softmax over each hull's planes, softmin over hulls (stable: shifted by the max)
-            e = np.exp((d - per_hull[:, surf._hull_of]) / smooth)
-            z = np.add.reduceat(e, surf.starts, axis=1)  # (k, H)
-            soft_hull = per_hull + smooth * np.log(z)
-            nrm_hull = np.stack([np.add.reduceat(e * surf.planes[:, c], surf.starts, axis=1)
-                                 for c in range(3)], -1) / z[..., None]  # (k, H, 3)
-            lo = soft_hull.min(1)
-            w = np.exp(-(soft_hull - lo[:, None]) / smooth)
-            sd = lo - smooth * np.log(w.sum(1))
-            normal = np.einsum("kh,khc->kc", w, nrm_hull) / w.sum(1)[:, None]
-            normal /= np.linalg.norm(normal, axis=1, keepdims=True)
-            return np.where(far, reach, sd), normal
         h = per_hull.argmin(1)
         # the plane that gives each point's distance: the largest of its hull's planes
         lo, hi = surf.starts[h], np.r_[surf.starts[1:], len(surf.planes)][h]
@@ -187,15 +171,9 @@ class QuasiStaticSponge:
     sponge : SpongeConfig
         The sponge of the simulation (``dof`` quadratic or trilinear).
     contact_stiffness : float
-        Penalty stiffness (N/m) per vertex sunk into the hulls.
+        Penalty stiffness (N/m) of a vertex closer than ``engage`` to the hulls.
     onset : float
         Depth (m) over which the penalty's stiffness rises from 0 (:meth:`contact_force`).
-    friction : float, optional
-        Coulomb coefficient between the sponge and the hulls during the press (None: the
-        sponge's ``friction``, as in the simulation; default 0, frictionless, which matched
-        the MuJoCo patches better in ``benchmarks/quasi_static_press.py``).
-    smooth : float
-        Rounding (m) of the hulls' distance (:meth:`HullSurface.distance`); 0: exact planes.
     law : str
         ``penalty`` (``contact_stiffness``, ``onset``) or ``mujoco`` (MuJoCo's soft-contact
         steady state per vertex, scaled by ``multiplicity``): :meth:`contact_force`.
@@ -211,9 +189,8 @@ class QuasiStaticSponge:
     """
 
     def __init__(self, sponge: SpongeConfig | None = None, contact_stiffness: float = STIFFNESS,
-                 onset: float = 5e-4, friction: float | None = 0.0, smooth: float = 0.0,
-                 engage: float | None = None, law: str = "penalty", multiplicity: float = 1.0
-                 ) -> None:
+                 onset: float = 5e-4, engage: float | None = None, law: str = "penalty",
+                 multiplicity: float = 1.0) -> None:
         import mujoco
         from dm_control import mjcf
 
@@ -228,16 +205,12 @@ class QuasiStaticSponge:
         if onset <= 0:
             raise ValueError(f"onset={onset}: must be > 0 (m)")
         self.contact_stiffness, self.onset = float(contact_stiffness), float(onset)
-        self.friction = float(self.spec.friction if friction is None else friction)
-        self.smooth = float(smooth)
         self.engage = float(self.spec.touch_margin if engage is None else engage)
         if law not in ("penalty", "mujoco"):
             raise ValueError(f"law={law!r}: expected 'penalty' or 'mujoco'")
         if multiplicity <= 0:
             raise ValueError(f"multiplicity={multiplicity}: must be > 0")
         self.law, self.multiplicity = law, float(multiplicity)
-        if self.friction < 0:
-            raise ValueError(f"friction={self.friction}: must be >= 0")
         self._mujoco = mujoco
         entity = Sponge(self.spec)
         arena = mjcf.RootElement(model="sponge_only")
@@ -299,7 +272,7 @@ class QuasiStaticSponge:
         x = self.rest.copy()
         x[self.free] = (np.asarray(physics.data.xpos)[[ids[i] for i in self.free]] - origin) @ rot
         v = self.W @ x
-        sd, n = surface.distance(v, smooth=self.smooth)
+        sd, n = surface.distance(v)
         return PressState(x, v, sd - self.spec.radius, n, 0, float("nan"))
 
     def bottom(self, nodes: np.ndarray, samples: tuple[int, int] = (25, 17)) -> np.ndarray:
@@ -324,7 +297,7 @@ class QuasiStaticSponge:
             pts, gap, n = state.vertices, state.gap, state.normal
         elif rule == "face":
             pts = self.bottom(state.nodes, samples)
-            sd, n = surface.distance(pts, smooth=self.smooth)
+            sd, n = surface.distance(pts)
             gap = sd - self.spec.radius
         else:
             raise ValueError(f"rule={rule!r}: expected 'vertices' or 'face'")
@@ -387,58 +360,21 @@ class QuasiStaticSponge:
         df = scale * (h + p * dimp * imp * (2 - imp) / (1 - imp) ** 2)
         return np.where(sunk > 0, f, 0.0), np.where(sunk > 0, df, 0.0)
 
-    def _residual(self, x: np.ndarray, surface: HullSurface, fg: np.ndarray,
-                  anchors: np.ndarray | None = None):
-        """Force on every node (n, 3), the elastic part, the vertex distances and normals, the
-        contact force's slope per vertex and the friction's (V,) secant stiffness."""
+    def _residual(self, x: np.ndarray, surface: HullSurface, fg: np.ndarray):
+        """Force on every node (n, 3), the elastic part, the vertex distances and normals and
+        the contact force's slope per vertex."""
         v = self.W @ x
-        sd, n = surface.distance(v, smooth=self.smooth)
+        sd, n = surface.distance(v)
         fc, dfc = self.contact_force(self.spec.radius + self.engage - sd)
         fel = self.elastic(x)
         fv = fc[:, None] * n
-        kt = np.zeros(len(v))
-        if anchors is not None and self.friction > 0:
-            ft, kt = self._friction(v, n, fc, anchors)
-            fv = fv + ft
         force = fel + fg + self.W.T @ fv
-        return force, fel, sd, n, v, dfc, kt
-
-    def _friction(self, v, n, fc, anchors):
-        """Coulomb friction of the anchored vertices in contact: a tangential spring of
-        stiffness ``contact_stiffness`` back to the vertex's anchor on the surface, at most
-        ``friction`` times the normal force (then it slides). Returns the forces (V, 3) and
-        each vertex's secant stiffness (V,)."""
-        u = v - anchors
-        ut = u - np.einsum("vc,vc->v", u, n)[:, None] * n
-        norm = np.linalg.norm(ut, axis=1)
-        held = np.isfinite(norm) & (fc > 0)
-        k = self.contact_stiffness
-        cap = self.friction * fc
-        kt = np.where(held, np.minimum(k, cap / np.maximum(norm, 1e-12)), 0.0)
-        return -np.where(held[:, None], kt[:, None] * np.nan_to_num(ut), 0.0), kt
-
-    def _update_anchors(self, state: PressState, anchors: np.ndarray, fc: np.ndarray
-                        ) -> np.ndarray:
-        """After a solved step: a vertex that touched gets an anchor where it is, one that
-        slid beyond the friction cone drags its anchor along, one that left loses it."""
-        a = anchors.copy()
-        touch = fc > 0
-        new = touch & ~np.isfinite(a[:, 0])
-        a[new] = state.vertices[new]
-        u = state.vertices - a
-        ut = u - np.einsum("vc,vc->v", u, state.normal)[:, None] * state.normal
-        norm = np.linalg.norm(ut, axis=1)
-        cap = self.friction * fc / self.contact_stiffness
-        slide = touch & np.isfinite(norm) & (norm > cap)
-        a[slide] = state.vertices[slide] - ut[slide] * (cap[slide] / norm[slide])[:, None]
-        a[~touch] = np.nan
-        return a
+        return force, fel, sd, n, v, dfc
 
     # ------------------------------------------------------------------ solve
     def equilibrium(self, surface: HullSurface, gravity: np.ndarray, nodes: np.ndarray | None
                     = None, iterations: int = 40, force_tol: float = 1e-4,
-                    max_step: float = 2e-3, refresh: int = 5,
-                    anchors: np.ndarray | None = None) -> PressState:
+                    max_step: float = 2e-3, refresh: int = 5) -> PressState:
         """Static equilibrium from ``nodes`` (default: the rest shape) against ``surface`` (in
         the handle frame) under ``gravity`` (3,, the handle frame).
 
@@ -452,7 +388,7 @@ class QuasiStaticSponge:
         fg = np.zeros_like(x)
         fg[self.free] = self.mass[:, None] * np.asarray(gravity, np.float64)[None]
         r, idx = self.spec.radius, self._dofs
-        force, fel, sd, n, v, dfc, kt = self._residual(x, surface, fg, anchors)
+        force, fel, sd, n, v, dfc = self._residual(x, surface, fg)
         norm = float(np.linalg.norm(force.ravel()[idx]))
         jac, it, lam = None, 0, 1e-6
         for it in range(1, iterations + 1):
@@ -463,10 +399,6 @@ class QuasiStaticSponge:
             act = dfc > 0
             b = (self.W[act, :, None] * n[act, None, :]).reshape(int(act.sum()), 3 * len(x))[:, idx]
             hess = -jac + (b * dfc[act, None]).T @ b + 1e-3 * np.eye(len(idx))
-            if kt.any():  # the friction springs: sum_i kt_i (W_i W_i^T) x (I - n_i n_i^T)
-                proj = np.eye(3)[None] - n[:, :, None] * n[:, None, :]
-                ww = np.einsum("v,va,vb,vpq->apbq", kt, self.W, self.W, proj)
-                hess += ww.reshape(3 * len(x), 3 * len(x))[np.ix_(idx, idx)]
             rhs = force.ravel()[idx]
             scale = np.abs(np.diag(hess))
             for _ in range(12):  # Levenberg-Marquardt: damp until the force shrinks
@@ -476,7 +408,7 @@ class QuasiStaticSponge:
                     dx *= max_step / step
                 trial = x.copy()
                 trial.ravel()[idx] += dx
-                got = self._residual(trial, surface, fg, anchors)
+                got = self._residual(trial, surface, fg)
                 got_norm = float(np.linalg.norm(got[0].ravel()[idx]))
                 if got_norm < norm:
                     lam = max(lam / 3, 1e-9)
@@ -484,28 +416,21 @@ class QuasiStaticSponge:
                 lam *= 4
             else:
                 break  # no damping reduces the force: as close as this solve gets
-            x, (force, fel, sd, n, v, dfc, kt), norm = trial, got, got_norm
+            x, (force, fel, sd, n, v, dfc), norm = trial, got, got_norm
         return PressState(x, v, sd - r, n, it, float(np.abs(force[self.free]).max()))
 
     def press(self, surface: HullSurface, gravity: np.ndarray, approach: float = 0.02,
               steps: int = 20, iterations: int = 10) -> PressState:
         """The task's press: from ``approach`` (m) above, down to the pose in ``steps``
-        increments, each solved from the last (with :attr:`friction`, the touching vertices
-        keep their anchors from step to step), then solved to convergence at the pose."""
+        increments, each solved from the last, then solved to convergence at the pose."""
         if steps < 1:
             raise ValueError(f"steps={steps}: the approach needs at least one increment")
-        state, anchors = None, np.full((len(self.W), 3), np.nan)
+        state = None
         for i in range(steps + 1):
-            lift = approach * (1 - i / steps)
             final = i == steps
-            state = self.equilibrium(surface.shifted(lift), gravity,
+            state = self.equilibrium(surface.shifted(approach * (1 - i / steps)), gravity,
                                      None if state is None else state.nodes,
-                                     4 * iterations if final else iterations,
-                                     anchors=anchors if self.friction > 0 else None)
-            if self.friction > 0 and not final:
-                fc, _ = self.contact_force(self.engage - state.gap)
-                anchors = self._update_anchors(state, anchors, fc)
-                anchors[:, 2] -= approach / steps  # the surface (and the anchors on it) rise
+                                     4 * iterations if final else iterations)
         return state
 
 
