@@ -46,9 +46,19 @@ sys.path.insert(0, str(Path(__file__).parent))
 import calibrate_footprint as cf  # noqa: E402
 from _common import report_json  # noqa: E402
 
-from cpp_rl.contact.quasistatic import HullSurface, QuasiStaticSponge, task_patch  # noqa: E402
+from cpp_rl.contact.quasistatic import (  # noqa: E402
+    REACH,
+    HullSurface,
+    QuasiStaticSponge,
+    task_patch,
+)
 
 GRAVITY = np.array([0.0, 0.0, -9.81])  # the arena's (MuJoCo's default)
+
+
+def iou_of(mask: np.ndarray, ref: np.ndarray, area: np.ndarray) -> float:
+    """Area-weighted IoU of two (R, R) masks."""
+    return float((area * (mask & ref)).sum() / max((area * (mask | ref)).sum(), 1e-12))
 
 
 def solve_object(name: str, quota: int, seed: int, cache: str, stiffness: list[float],
@@ -88,8 +98,7 @@ def solve_object(name: str, quota: int, seed: int, cache: str, stiffness: list[f
                 if len(pts):
                     deepest[i, j, p] = pts[:, 2].max()
                 mask = task_patch(task, pos + pts @ rot.T, pos, rot)
-                union = (area * (mask | ref)).sum()
-                iou[i, j, p] = (area * (mask & ref)).sum() / max(union, 1e-12)
+                iou[i, j, p] = iou_of(mask, ref, area)
                 ratio[i, j, p] = (area * mask).sum() / max((area * ref).sum(), 1e-12)
     mujoco_seconds, ceiling_iou = [], np.full((len(margins), len(d["poses"])), np.nan)
     mujoco_deepest = np.full(len(d["poses"]), np.nan)
@@ -103,8 +112,9 @@ def solve_object(name: str, quota: int, seed: int, cache: str, stiffness: list[f
             still_press(env, pose)
             mujoco_seconds.append(time.perf_counter() - t)
             if ceiling:  # the contact rule on MuJoCo's own sponge state
-                b = env.physics.bind(env.task._handle)
-                pos, rot = np.asarray(b.xpos), np.asarray(b.xmat).reshape(3, 3)
+                held = env.task.tool_pose(env.physics)  # the handle's actual pose
+                pos = held[:3].astype(np.float64)
+                rot = Rotation.from_quat([*held[4:], held[3]]).as_matrix()
                 local = surface.near(pos, reach).transformed(pos, rot)
                 state = models[0].state_of(env.physics, pos, rot, local)
                 mj_pts = env.task.sponge_contacts(env.physics)[0]
@@ -113,8 +123,7 @@ def solve_object(name: str, quota: int, seed: int, cache: str, stiffness: list[f
                 for j, margin in enumerate(margins):
                     pts = models[0].contacts(state, local, margin, rule)
                     mask = task_patch(task, pos + pts @ rot.T, pos, rot)
-                    ceiling_iou[j, p] = ((area * (mask & ref)).sum()
-                                         / max((area * (mask | ref)).sum(), 1e-12))
+                    ceiling_iou[j, p] = iou_of(mask, ref, area)
     return dict(name=name, iou=iou, ratio=ratio, seconds=seconds, residual=residual,
                 mujoco_seconds=mujoco_seconds, ceiling_iou=ceiling_iou, deepest=deepest,
                 mujoco_deepest=mujoco_deepest)
@@ -161,6 +170,10 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--poses {args.poses}: need at least 2 per object (a fit and a held-out one)")
     if args.time_mujoco < 0:
         ap.error("--time-mujoco must be >= 0")
+    limit = 1e3 * (REACH - cf.compose_cfg().sponge.radius)
+    if max(args.margins) >= limit:
+        ap.error(f"--margins must stay below {limit:g} mm (the hull distances reach "
+                 f"{REACH * 1e3:g} mm)")
     if min(args.stiffness) <= 0 or min(args.margins) <= 0:
         ap.error("--stiffness and --margins must be positive")
     quota = args.poses // len(args.objects)

@@ -103,6 +103,8 @@ def test_flat_press_seats_the_middle_and_lifts_the_free_ends(sponge):
                                + state.gap[near] / 2, atol=1e-12)  # the slab's normal is -z
     with pytest.raises(ValueError, match="rule"):
         sponge.contacts(state, slab, rule="edges")
+    with pytest.raises(ValueError, match="margin"):  # beyond what the distances search
+        sponge.contacts(state, slab, margin=0.02)
     again = sponge.press(slab, np.array([0.0, 0.0, 9.81]), approach=0.02)
     np.testing.assert_array_equal(state.nodes, again.nodes)  # deterministic
 
@@ -138,6 +140,8 @@ def test_bad_inputs_name_the_problem():
         QuasiStaticSponge(contact_stiffness=0.0)
     with pytest.raises(ValueError, match="law"):
         QuasiStaticSponge(law="spring")
+    with pytest.raises(ValueError, match="engage"):
+        QuasiStaticSponge(engage=-0.001)
     with pytest.raises(ValueError, match="at least one hull"):
         HullSurface.from_hulls([])
 

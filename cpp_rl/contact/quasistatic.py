@@ -48,6 +48,7 @@ INTERP_ORDER = {"trilinear": 1, "quadratic": 2}
 # The penalty stiffness (N/m) and the contact points' margin (m) chosen on the fit half of the
 # calibration's presses (benchmarks/quasi_static_press.py, benchmarks/quasi_static_press.json).
 STIFFNESS, MARGIN, RULE = 300.0, 0.0045, "vertices"
+REACH = 0.01  # HullSurface.distance searches this far (m): margins and engagement stay inside
 
 
 def lagrange(s: np.ndarray, order: int) -> np.ndarray:
@@ -58,6 +59,14 @@ def lagrange(s: np.ndarray, order: int) -> np.ndarray:
     if order == 2:
         return np.stack([2 * (s - 0.5) * (s - 1), -4 * s * (s - 1), 2 * s * (s - 0.5)], -1)
     raise ValueError(f"interpolation order {order}: expected 1 (trilinear) or 2 (quadratic)")
+
+
+def tensor_basis(sx, sy, sz, order: int) -> np.ndarray:
+    """(len(sx) * len(sy) * len(sz), (order + 1)^3) weights of the grid nodes at the points
+    (sx_i, sy_j, sz_k) of the unit cube, point (i, j, k) at row (i * len(sy) + j) * len(sz) + k
+    and node (a, b, c) at column (a * g + b) * g + c: the flex's interpolation."""
+    bx, by, bz = (lagrange(c, order) for c in (sx, sy, sz))
+    return np.einsum("ia,jb,kc->ijkabc", bx, by, bz).reshape(len(bx) * len(by) * len(bz), -1)
 
 
 @dataclass
@@ -122,7 +131,7 @@ class HullSurface:
         p[:, 3] -= p[:, 2] * dz
         return HullSurface(p, self.starts, self.centres + [0.0, 0.0, dz], self.radii)
 
-    def distance(self, points: np.ndarray, reach: float = 0.01
+    def distance(self, points: np.ndarray, reach: float = REACH
                  ) -> tuple[np.ndarray, np.ndarray]:
         """Signed distance (k,) of ``points`` (k, 3) to the union and the outward normal (k, 3)
         of the plane that gives it: the max over each hull's planes, the min over the hulls.
@@ -206,6 +215,9 @@ class QuasiStaticSponge:
             raise ValueError(f"onset={onset}: must be > 0 (m)")
         self.contact_stiffness, self.onset = float(contact_stiffness), float(onset)
         self.engage = float(self.spec.touch_margin if engage is None else engage)
+        if not 0 <= self.engage < REACH - self.spec.radius:
+            raise ValueError(f"engage={self.engage}: must lie in [0, {REACH - self.spec.radius}) "
+                             f"m (the hull distances are searched {REACH} m out)")
         if law not in ("penalty", "mujoco"):
             raise ValueError(f"law={law!r}: expected 'penalty' or 'mujoco'")
         if multiplicity <= 0:
@@ -235,10 +247,8 @@ class QuasiStaticSponge:
             raise RuntimeError("the flexcomp's node layout differs from the quasi-static model's")
         self.mass = np.array([m.body_mass[node_body[i]] for i in self.free])
         # Vertices from nodes: the tensor-product Lagrange basis of the grid's vertices.
-        nx, ny, nz = (int(c) for c in self.spec.count)
-        bx, by, bz = (lagrange(np.linspace(0, 1, c), order) for c in (nx, ny, nz))
-        self.W = np.einsum("ia,jb,kc->ijkabc", bx, by, bz).reshape(nx * ny * nz, g ** 3)
-        self.grid = (nx, ny, nz)
+        self.grid = tuple(int(c) for c in self.spec.count)
+        self.W = tensor_basis(*(np.linspace(0, 1, c) for c in self.grid), order)
         # MuJoCo's soft-contact constants of the flex (law="mujoco"): solimp, the reference
         # stiffness of its solref, and each vertex's effective mass (pinned nodes: immovable).
         fid = 0
@@ -278,11 +288,8 @@ class QuasiStaticSponge:
     def bottom(self, nodes: np.ndarray, samples: tuple[int, int] = (25, 17)) -> np.ndarray:
         """(sx * sy, 3) points of the sponge's bottom face (z = height at rest) on a regular
         ``samples`` grid of its rest rectangle, through the flex's interpolation."""
-        order = INTERP_ORDER[self.spec.dof]
-        bx, by = (lagrange(np.linspace(0, 1, c), order) for c in samples)
-        bz = lagrange(np.ones(1), order)
-        w = np.einsum("ia,jb,kc->ijkabc", bx, by, bz).reshape(samples[0] * samples[1], -1)
-        return w @ nodes
+        sx, sy = (np.linspace(0, 1, c) for c in samples)
+        return tensor_basis(sx, sy, np.ones(1), INTERP_ORDER[self.spec.dof]) @ nodes
 
     def contacts(self, state: PressState, surface: HullSurface, margin: float = MARGIN,
                  rule: str = RULE, samples: tuple[int, int] = (25, 17)) -> np.ndarray:
@@ -293,6 +300,9 @@ class QuasiStaticSponge:
         twice the sponge's ``touch_margin``: with MuJoCo's own sponge state, the vertices within
         4 mm give IoU 0.92 on the calibration's presses); ``rule="face"``, the bottom face
         sampled on a ``samples`` grid (:meth:`bottom`; 0.86 there at 3 mm)."""
+        if not 0 < margin < REACH - self.spec.radius:
+            raise ValueError(f"margin={margin}: must lie in (0, {REACH - self.spec.radius}) m "
+                             f"(the hull distances are searched {REACH} m out)")
         if rule == "vertices":
             pts, gap, n = state.vertices, state.gap, state.normal
         elif rule == "face":
