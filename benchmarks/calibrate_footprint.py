@@ -116,7 +116,7 @@ def compose_cfg(*overrides: str):
         return OmegaConf.to_object(compose(config_name="config", overrides=list(overrides)))
 
 
-MODEL_ONLY = ("depth_head",)  # contact keys the simulation does not read
+MODEL_ONLY = ("depth_head", "sponge_basis", "sponge_iterations")  # not read by the sim
 
 
 def sim_contact(cfg) -> dict:

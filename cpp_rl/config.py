@@ -185,6 +185,11 @@ class ContactConfig:
     # footprint backend only: its learned depth of the deepest contact (cpp_rl/contact/
     # depth_head.py): null (the fitted curl), "shipped" (cpp_rl/contact/depth_head.npz) or a path
     depth_head: str | None = None
+    # sponge backend only (cpp_rl/contact/sponge.py): the reduced basis of its quasi-static
+    # solve ("shipped": cpp_rl/contact/sponge_basis.npz, a path, or null: the full torch solve)
+    # and its Newton steps per control step from the last state
+    sponge_basis: str | None = "shipped"
+    sponge_iterations: int = 3
 
     def __post_init__(self) -> None:
         from cpp_rl.errors import ConfigError
@@ -192,6 +197,12 @@ class ContactConfig:
         if self.depth_head is not None and not isinstance(self.depth_head, str):
             raise ConfigError(f"contact.depth_head must be null, 'shipped' or the path of a "
                               f"head (.npz), got {self.depth_head!r}")
+        if self.sponge_basis is not None and not isinstance(self.sponge_basis, str):
+            raise ConfigError(f"contact.sponge_basis must be null, 'shipped' or the path of a "
+                              f"basis (.npz), got {self.sponge_basis!r}")
+        if not (isinstance(self.sponge_iterations, int) and self.sponge_iterations >= 1):
+            raise ConfigError(f"contact.sponge_iterations must be an integer >= 1 (Newton steps "
+                              f"a control step), got {self.sponge_iterations!r}")
 
         # No upper bound on press_depth: an absurd press is the stability guard's to report.
         if not self.normal_radius >= 0:

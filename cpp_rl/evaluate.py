@@ -103,8 +103,8 @@ class Episode:
 
 
 def make_backend(cfg, geometry, device: str = "cpu"):
-    """The contact backend ``cfg.contact.backend`` (``footprint`` | ``mujoco``) for one object,
-    as the training env builds it (:func:`cpp_rl.envs.coverage.make_backend`)."""
+    """The contact backend ``cfg.contact.backend`` (``footprint`` | ``sponge`` | ``mujoco``)
+    for one object, as the training env builds it (:func:`cpp_rl.envs.coverage.make_backend`)."""
     from cpp_rl.envs.coverage import make_backend as env_backend
 
     return env_backend(cfg, [geometry], [0], device)

@@ -23,3 +23,6 @@ max_turn_per_control_deg: 15.0  # the MuJoCo backend splits a larger turn betwee
 solver_iterations: 100
 depth_head: null          # footprint backend only: its learned depth of the deepest contact
                           # (null: the fitted curl; shipped: cpp_rl/contact/depth_head.npz; a path)
+sponge_basis: shipped      # sponge backend only: reduced basis of its quasi-static solve
+                          # (shipped: cpp_rl/contact/sponge_basis.npz; a path; null: full solve)
+sponge_iterations: 3      # sponge backend only: Newton steps a control step from the last state

@@ -279,6 +279,7 @@ class BatchedSponge:
         self.mass = as_t(ref.mass)
         self.W = as_t(ref.W)
         self.basis: torch.Tensor | None = None  # (3 n_free, m) orthonormal: a reduced solve
+        self.rest_jacobian = False  # reduced solve: the elastic Jacobian of the rest shape
 
     def contact_force(self, sunk: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The reference model's penalty law (quadratic over ``onset``, then linear) and its
@@ -320,6 +321,10 @@ class BatchedSponge:
         free, dofs = self.free, self.dofs
         nd = len(dofs)
         P = self.basis
+        if P is not None and self.rest_jacobian and getattr(self, "_Jq0_of", None) is not P:
+            R0 = torch.eye(3, dtype=dt)[None]
+            self._Jq0 = P.T @ self.elastic.jacobian(self.rest[None], R0, dofs)[0] @ P
+            self._Jq0_of = P
         x = (self.rest.expand(B, -1, -1) if nodes is None else nodes).clone()
         if P is not None:  # onto the basis: the displacement's least-squares coordinates
             q = (x[:, free] - self.rest[free]).reshape(B, nd) @ P
@@ -336,9 +341,12 @@ class BatchedSponge:
         norm = rhs.norm(dim=1)
         for _ in range(iterations):
             Bm = (Wf[None, :, :, None] * nrm[:, :, None, :]).reshape(B, -1, nd)
-            Jel = self.elastic.jacobian(x, R, dofs)
-            if P is not None:
-                Bm, Jel = Bm @ P, P.T @ Jel @ P
+            if P is not None and self.rest_jacobian:
+                Bm, Jel = Bm @ P, self._Jq0
+            else:
+                Jel = self.elastic.jacobian(x, R, dofs)
+                if P is not None:
+                    Bm, Jel = Bm @ P, P.T @ Jel @ P
             hess = -Jel + Bm.transpose(1, 2) @ (dfc[..., None] * Bm) + 1e-3 * eye
             scale = torch.diagonal(hess, dim1=1, dim2=2).abs()
             dq = torch.linalg.solve(hess + torch.diag_embed(lam[:, None] * scale), rhs)
@@ -366,6 +374,15 @@ class BatchedSponge:
             norm = torch.where(ok, norm_t, norm)
         residual = (force[:, free].reshape(B, nd) if P is None else rhs).abs().amax(1)
         return BatchState(x, v, sd - self.spec.radius, nrm, residual), lam
+
+    def state(self, grid: HullGrid, origin: torch.Tensor, rot: torch.Tensor,
+              nodes: torch.Tensor) -> BatchState:
+        """The presses' vertices, gaps and normals at ``nodes`` (B, n, 3), without a solve
+        (``residual`` NaN)."""
+        v = torch.einsum("vn,bnd->bvd", self.W, nodes)
+        sd, grad = grid.lookup(origin[:, None] + v @ rot.transpose(1, 2))
+        return BatchState(nodes, v, sd - self.spec.radius, grad @ rot,
+                          torch.full((len(nodes),), float("nan"), dtype=self.dtype))
 
     def press(self, grid: HullGrid, origin: torch.Tensor, rot: torch.Tensor,
               gravity: torch.Tensor, approach: float = 0.02, steps: int = 20,

@@ -451,7 +451,8 @@ def make_coverage_env(cfg, geometries=None, device="cpu") -> CoverageEnv:
 def make_backend(cfg, geometries, object_index=None, device="cpu"):
     """The contact backend ``cfg.contact.backend`` for ``geometries`` (a list; one object per
     env slot ``object_index``, default one slot on the first): the footprint model
-    (``footprint``) or the MuJoCo simulation of record (``mujoco``, one object)."""
+    (``footprint``), the batched quasi-static sponge (``sponge``) or the MuJoCo simulation of
+    record (``mujoco``, one object)."""
     index = [0] if object_index is None else list(object_index)
     if cfg.contact.backend == "footprint":
         from cpp_rl.contact.footprint import FootprintContact
@@ -464,5 +465,9 @@ def make_backend(cfg, geometries, object_index=None, device="cpu"):
             raise ConfigError("the MuJoCo backend takes one object per env; build one env per "
                               "object or use contact=footprint")
         return MujocoContact([cfg], geometries, index)
-    raise ConfigError(f"unknown contact.backend '{cfg.contact.backend}'; use footprint or "
-                      f"mujoco")
+    if cfg.contact.backend == "sponge":
+        from cpp_rl.contact.sponge import make_sponge_contact
+
+        return make_sponge_contact(cfg, geometries, index)
+    raise ConfigError(f"unknown contact.backend '{cfg.contact.backend}'; use footprint, sponge "
+                      f"or mujoco")

@@ -1,0 +1,170 @@
+"""Score the sponge backend (``contact.backend: sponge``) against the MuJoCo presses.
+
+    python benchmarks/calibrate_sponge.py [--poses 200] [--objects bowl1 ... bowl10]
+        [--check-objects plate] [--stiffness 200 300 500] [--margins 4 4.5]
+        [--basis shipped|PATH|none] [--seed 0] [--cache DIR] [--time-mujoco 2]
+        [--ratio-tol 0.07] [--json FILE]
+
+The calibration's still presses (``calibrate_footprint.py``: the same pose sequence, the same
+cached MuJoCo masks) pressed again by :class:`~cpp_rl.contact.sponge.SpongeContact`, built as
+the environments build it (its raster-sampled handle targets, the reduced compiled solve with
+the shipped basis, the batched pixel rule). The two constants of the contact (penalty
+stiffness, contact margin) are chosen on the fit half (even poses of each object) by the
+calibration's objective (mean IoU, penalised when the mean area ratio leaves 1 +-
+``--ratio-tol``) and scored on the held-out half (odd); the check objects (flat, never used
+for a choice) are scored whole. Reported: mean / median IoU (area-weighted) and area ratio
+(model / MuJoCo) for every grid point, per object; the backend's seconds a still press
+(batched, per object) against MuJoCo's still press timed in the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from tqdm import tqdm  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).parent))
+import calibrate_footprint as cf  # noqa: E402
+from _common import report_json  # noqa: E402
+from quasi_static_press import iou_of  # noqa: E402
+
+from cpp_rl.contact.sponge import SpongeContact, load_basis  # noqa: E402
+from cpp_rl.contact.sponge_kernel import ReducedKernel  # noqa: E402
+
+
+def score_object(name: str, quota: int, seed: int, cache: Path, basis, stiffness: list[float],
+                 margins: list[float], time_mujoco: int) -> dict:
+    """IoU and area ratio (stiffness, margin, pose) of the sponge backend on ``name``."""
+    cfg = cf.compose_cfg(f"object={name}", "contact=sponge")
+    with tqdm(total=0, disable=True) as bar:
+        d = cf.collect(name, quota, seed, cache, bar)
+    geometry, poses = d["geometry"], torch.as_tensor(d["poses"])
+    sc = SpongeContact([cfg], [geometry], [0] * len(poses), basis=basis)
+    obj = torch.zeros(len(poses), dtype=torch.long)
+    area = geometry.raster.area
+    iou = np.zeros((len(stiffness), len(margins), len(poses)))
+    ratio, seconds = np.zeros_like(iou), []
+    for i, k in enumerate(stiffness):
+        sc.model.contact_stiffness = float(k)
+        if sc.kernel is not None:
+            sc.kernel = ReducedKernel(sc.model, sc.grids)
+        for j, m in enumerate(margins):
+            sc.margin = float(m)
+            sc.press(obj[:1], poses[:1])  # compiled and warm
+            t = time.perf_counter()
+            masks = sc.press(obj, poses).numpy()
+            seconds.append((time.perf_counter() - t) / len(poses))
+            for p, (mask, ref) in enumerate(zip(masks, d["masks"])):
+                iou[i, j, p] = iou_of(mask, ref, area)
+                ratio[i, j, p] = (area * mask).sum() / max((area * ref).sum(), 1e-12)
+    mujoco_seconds = []
+    if time_mujoco > 0:
+        from cpp_rl.sim.build import make_environment, still_press
+
+        env = make_environment(cf.compose_cfg(f"object={name}"), geometry, start=d["poses"][0])
+        for pose in d["poses"][:time_mujoco]:
+            t = time.perf_counter()
+            still_press(env, pose)
+            mujoco_seconds.append(time.perf_counter() - t)
+    return dict(name=name, iou=iou, ratio=ratio, seconds=seconds, mujoco_seconds=mujoco_seconds)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--poses", type=int, default=200, help="presses in all (split over objects)")
+    ap.add_argument("--objects", nargs="+", default=cf.SPONGE_OBJECTS)
+    ap.add_argument("--check-objects", nargs="*", default=["plate"],
+                    help="objects scored whole, never used for the choice")
+    ap.add_argument("--check-poses", type=int, default=20)
+    ap.add_argument("--stiffness", type=float, nargs="+", default=[200.0, 300.0, 500.0],
+                    help="penalty stiffnesses to try (N/m)")
+    ap.add_argument("--margins", type=float, nargs="+", default=[4.0, 4.5],
+                    help="contact margins to try (mm)")
+    ap.add_argument("--basis", default="shipped",
+                    help="reduced basis: shipped, a path, or none (the full torch solve)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--cache", default="/tmp/cpp_rl_footprint",
+                    help="MuJoCo masks (shared with calibrate_footprint.py)")
+    ap.add_argument("--time-mujoco", type=int, default=2,
+                    help="MuJoCo still presses timed per object (0: none)")
+    ap.add_argument("--ratio-tol", type=float, default=0.07)
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING)
+    if args.poses < 2 * len(args.objects):
+        ap.error(f"--poses {args.poses}: need at least 2 per object (a fit and a held-out one)")
+    if min(args.stiffness) <= 0 or min(args.margins) <= 0:
+        ap.error("--stiffness and --margins must be positive")
+    torch.set_num_threads(1)
+    basis = None if args.basis == "none" else load_basis(args.basis)
+    margins = [m * 1e-3 for m in args.margins]
+    quota = args.poses // len(args.objects)
+    cache = Path(args.cache)
+    t0 = time.perf_counter()
+    runs = [score_object(n, quota, args.seed, cache, basis, args.stiffness, margins,
+                         args.time_mujoco)
+            for n in tqdm(args.objects, desc="objects", unit="object")]
+    checks = [score_object(n, args.check_poses, args.seed, cache, basis, args.stiffness, margins,
+                           0) for n in args.check_objects]
+    iou = np.concatenate([r["iou"] for r in runs], axis=2)
+    ratio = np.concatenate([r["ratio"] for r in runs], axis=2)
+    obj = np.concatenate([[r["name"]] * r["iou"].shape[2] for r in runs])
+    fit = np.concatenate([np.arange(r["iou"].shape[2]) % 2 == 0 for r in runs])
+    held = ~fit
+    grid, best, best_score = {}, None, -np.inf
+    for i, k in enumerate(args.stiffness):
+        for j, m in enumerate(args.margins):
+            score = cf.objective(torch.as_tensor(iou[i, j, fit]),
+                                 torch.as_tensor(ratio[i, j, fit]), args.ratio_tol)
+            grid[f"{k:g}/{m:g}"] = dict(fit_mean_iou=float(iou[i, j, fit].mean()),
+                                        held_out_mean_iou=float(iou[i, j, held].mean()),
+                                        area_ratio_mean=float(ratio[i, j].mean()))
+            if score > best_score:
+                best, best_score = (i, j), score
+    i, j = best
+    mujoco = np.concatenate([r["mujoco_seconds"] for r in runs]) if args.time_mujoco else []
+    result = dict(
+        backend="sponge", basis=args.basis, n_poses=int(iou.shape[2]), objects=args.objects,
+        seed=args.seed, stiffness=args.stiffness[i], margin_mm=args.margins[j],
+        ratio_tol=args.ratio_tol,
+        mean_iou=float(iou[i, j, held].mean()), median_iou=float(np.median(iou[i, j, held])),
+        fit_mean_iou=float(iou[i, j, fit].mean()), all_mean_iou=float(iou[i, j].mean()),
+        area_ratio_mean=float(ratio[i, j].mean()), area_ratio_std=float(ratio[i, j].std()),
+        area_ratio_held_out=float(ratio[i, j, held].mean()),
+        per_object={n: float(iou[i, j, held & (obj == n)].mean()) for n in args.objects},
+        checks={r["name"]: dict(mean_iou=float(r["iou"][i, j].mean()),
+                                area_ratio_mean=float(r["ratio"][i, j].mean()))
+                for r in checks},
+        grid=grid, iou_weighting="raster.area",
+        seconds_per_press=float(np.mean(np.concatenate([r["seconds"] for r in runs]))),
+        mujoco_seconds_per_press=float(np.mean(mujoco)) if len(mujoco) else None,
+        seconds=time.perf_counter() - t0)
+    print(f"sponge backend ({args.basis} basis), {result['n_poses']} presses: held-out mean "
+          f"IoU {result['mean_iou']:.3f} (median {result['median_iou']:.3f}, fit "
+          f"{result['fit_mean_iou']:.3f}), area ratio {result['area_ratio_mean']:.3f} +- "
+          f"{result['area_ratio_std']:.3f}; stiffness {result['stiffness']:g} N/m, margin "
+          f"{result['margin_mm']:g} mm; {result['seconds_per_press'] * 1e3:.1f} ms a still "
+          f"press (MuJoCo: {(result['mujoco_seconds_per_press'] or float('nan')):.2f} s)")
+    print("  per object (held out): " + ", ".join(f"{n} {v:.2f}"
+                                                  for n, v in result["per_object"].items()))
+    for n, c in result["checks"].items():
+        print(f"  check {n}: IoU {c['mean_iou']:.3f}, area ratio {c['area_ratio_mean']:.3f}")
+    for key, g in grid.items():
+        print(f"  {key:>10}: fit {g['fit_mean_iou']:.3f}  held out {g['held_out_mean_iou']:.3f}"
+              f"  area ratio {g['area_ratio_mean']:.3f}")
+    report_json(result, args.json)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

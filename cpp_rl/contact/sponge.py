@@ -1,0 +1,484 @@
+"""The batched quasi-static sponge as a contact backend (``contact.backend: sponge``).
+
+Each pose is pressed the way the simulation of record presses it, without MuJoCo:
+
+1. the handle goes to the task's own target (:func:`handle_targets`: the seated tool frame, the
+   hulls' lift at S, the press limit's back-off; equal to
+   :meth:`~cpp_rl.sim.wiping.WipingTask.mocap_target`, batched);
+2. the flex sponge held there is solved for static equilibrium against the object's coacd
+   hulls (:class:`~cpp_rl.contact.sponge_solve.BatchedSponge` on a
+   :class:`~cpp_rl.contact.sponge_solve.HullGrid`): a reset presses along the task's approach,
+   a step starts from the slot's last state (the sponge moves with the handle) and takes
+   ``step_iterations`` Newton steps;
+3. the vertices within the contact margin are the contacts (as MuJoCo reports its flex
+   contacts), and the pixels they mark follow the task's own rule (:func:`patch_pixels`:
+   inside their outline in the tool plane, within ``contact.contact_band`` of their depth, or
+   within a pixel of one of them), batched in one compiled loop.
+
+The backend keeps each slot's sponge state, like the MuJoCo backend (``reset`` presses,
+``touched`` moves on); :meth:`SpongeContact.press` is the stateless still press of a batch of
+poses that the calibration scores (``benchmarks/calibrate_footprint.py --backend sponge``).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from cpp_rl.contact.quasistatic import MARGIN, HullSurface
+from cpp_rl.contact.sponge_kernel import ReducedKernel
+from cpp_rl.contact.sponge_solve import SHIPPED_BASIS, BatchedSponge, BatchState, HullGrid
+from cpp_rl.errors import ConfigError, CppRLError
+from cpp_rl.geometry.raster import uv_to_pixel
+
+log = logging.getLogger(__name__)
+prange = range  # numba's prange where the kernels are compiled (below)
+
+GRAVITY = np.array([0.0, 0.0, -9.81])  # the arena's (MuJoCo's default)
+GRID_VERSION = 1  # bump to rebuild the cached hull grids after a change of HullGrid
+
+
+def handle_targets(task, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Handle positions (N, 3) and axes (N, 3, 3, columns) that ``task`` (a
+    :class:`~cpp_rl.sim.wiping.WipingTask`) would press at the UV ``poses`` (N, 3): its
+    :meth:`~cpp_rl.sim.wiping.WipingTask.mocap_target`, the frames and points batched."""
+    from cpp_rl.export import tool_frames
+
+    poses = np.asarray(poses, np.float64).reshape(-1, 3)
+    rot = tool_frames(task.uvmap, poses[:, :2], poses[:, 2], task.sim.normal_radius)
+    contact = task.uvmap.point(poses[:, :2])
+    ij = uv_to_pixel(poses[:, :2], task.raster.resolution)
+    lift = task.hull_lift[ij[:, 0], ij[:, 1]]
+    retreat = np.array([task.press_retreat(c, r, a) for c, r, a in zip(contact, rot, lift)])
+    depth = task.sim.press_depth - lift - retreat
+    return contact + rot[:, :, 2] * (depth - task.sponge_spec.thickness)[:, None], rot
+
+
+def _patch_loop(pts, on, origin, rot, S, reach, bcentre, bradius, obj, pos, valid, band, pitch,
+                out):
+    """:func:`patch_pixels`, env by env: the contacts' convex outline in the tool plane
+    (Andrew's monotone chain), then the valid pixels (of the 8 x 8 blocks that come within
+    ``reach`` of S) inside it or within ``pitch`` of a contact, and within ``band`` of the
+    contacts' depth range."""
+    n, V = on.shape
+    R = valid.shape[1]
+    nb = bradius.shape[1]
+    for e in prange(n):
+        k = obj[e]
+        m = 0
+        xs = np.empty(V)
+        ys = np.empty(V)
+        zlo, zhi = 1e300, -1e300
+        for v in range(V):
+            if on[e, v]:
+                # rounded to 10 um as the task rounds them (np.round(local, 5))
+                xs[m] = np.rint(pts[e, v, 0] * 1e5) / 1e5
+                ys[m] = np.rint(pts[e, v, 1] * 1e5) / 1e5
+                zlo, zhi = min(zlo, pts[e, v, 2]), max(zhi, pts[e, v, 2])
+                m += 1
+        if m == 0:
+            continue
+        order = np.argsort(xs[:m] + 1e-9 * ys[:m])  # by x, then y (ties within 1e-9 m)
+        hx, hy = np.empty(2 * m), np.empty(2 * m)
+        h = 0
+        for step in range(2):  # lower hull, then upper hull
+            start = h
+            for t in range(m):
+                i = order[t] if step == 0 else order[m - 1 - t]
+                while h >= start + 2 and ((hx[h - 1] - hx[h - 2]) * (ys[i] - hy[h - 2])
+                                          - (hy[h - 1] - hy[h - 2]) * (xs[i] - hx[h - 2])) <= 0:
+                    h -= 1
+                hx[h], hy[h] = xs[i], ys[i]
+                h += 1
+            h -= 1  # the last point starts the other chain
+        area2 = 0.0
+        for a in range(h):
+            b = (a + 1) % h
+            area2 += hx[a] * hy[b] - hx[b] * hy[a]
+        solid = h >= 3 and area2 > 1e-14  # collinear contacts: no outline (Delaunay fails)
+        lo_x, hi_x = xs[:m].min() - pitch[k], xs[:m].max() + pitch[k]
+        lo_y, hi_y = ys[:m].min() - pitch[k], ys[:m].max() + pitch[k]
+        for bi in range(nb):
+            for bj in range(nb):
+                g = 0.0
+                for a in range(3):
+                    g += (bcentre[k, bi, bj, a] - S[e, a]) ** 2
+                rad = bradius[k, bi, bj]
+                if np.sqrt(g) > reach + rad:
+                    continue
+                # the block's centre in the tool frame: its sphere must meet the contacts' box
+                dx = bcentre[k, bi, bj, 0] - origin[e, 0]
+                dy = bcentre[k, bi, bj, 1] - origin[e, 1]
+                dz = bcentre[k, bi, bj, 2] - origin[e, 2]
+                bx = dx * rot[e, 0, 0] + dy * rot[e, 1, 0] + dz * rot[e, 2, 0]
+                by = dx * rot[e, 0, 1] + dy * rot[e, 1, 1] + dz * rot[e, 2, 1]
+                bz = dx * rot[e, 0, 2] + dy * rot[e, 1, 2] + dz * rot[e, 2, 2]
+                if (bx < lo_x - rad or bx > hi_x + rad or by < lo_y - rad or by > hi_y + rad
+                        or bz < zlo - band - rad or bz > zhi + band + rad):
+                    continue
+                _patch_block(e, k, bi, bj, R, xs, ys, m, hx, hy, h, solid, zlo, zhi, lo_x, hi_x,
+                             lo_y, hi_y, origin, rot, pos, valid, band, pitch, out)
+
+
+def _patch_block(e, k, bi, bj, R, xs, ys, m, hx, hy, h, solid, zlo, zhi, lo_x, hi_x, lo_y, hi_y,
+                 origin, rot, pos, valid, band, pitch, out):
+    """The pixels of block (bi, bj) for :func:`_patch_loop`."""
+    for r in range(8 * bi, min(8 * bi + 8, R)):
+        for c in range(8 * bj, min(8 * bj + 8, R)):
+            if not valid[k, r, c]:
+                continue
+            dx = pos[k, r, c, 0] - origin[e, 0]
+            dy = pos[k, r, c, 1] - origin[e, 1]
+            dz = pos[k, r, c, 2] - origin[e, 2]
+            pz = dx * rot[e, 0, 2] + dy * rot[e, 1, 2] + dz * rot[e, 2, 2]
+            if not (zlo - band < pz < zhi + band):
+                continue
+            px = dx * rot[e, 0, 0] + dy * rot[e, 1, 0] + dz * rot[e, 2, 0]
+            py = dx * rot[e, 0, 1] + dy * rot[e, 1, 1] + dz * rot[e, 2, 1]
+            if not (lo_x <= px <= hi_x and lo_y <= py <= hi_y):
+                continue
+            hit = solid
+            if solid:
+                for a in range(h):
+                    b = (a + 1) % h
+                    if ((hx[b] - hx[a]) * (py - hy[a])
+                            - (hy[b] - hy[a]) * (px - hx[a])) < -1e-12:
+                        hit = False
+                        break
+            if not hit:
+                p2 = pitch[k] * pitch[k]
+                for v in range(m):
+                    if (xs[v] - px) ** 2 + (ys[v] - py) ** 2 <= p2:
+                        hit = True
+                        break
+            if hit:
+                out[e, r, c] = True
+
+
+def _retreat_loop(contact, rot, lift, bcentre, bradius, obj, pos, hull, valid, half, ball,
+                  press_depth, limit, out):
+    """:meth:`~cpp_rl.sim.wiping.WipingTask.press_retreat`, pose by pose: the pixels within
+    ``ball`` of S (their mesh points, as the task's pixel tree; only the 8 x 8 blocks that
+    come that close) inside the sponge's rectangle (their hull-surface points in the tool
+    frame); the highest rise above the hulls at S pressed at most ``limit``, never backing
+    off more than the rise."""
+    R = valid.shape[1]
+    nb = bradius.shape[1]
+    for e in prange(contact.shape[0]):
+        k = obj[e]
+        best, found = -1e300, False
+        for bi in range(nb):
+            for bj in range(nb):
+                g = 0.0
+                for a in range(3):
+                    g += (bcentre[k, bi, bj, a] - contact[e, a]) ** 2
+                rad = bradius[k, bi, bj]
+                if np.sqrt(g) > ball + rad:
+                    continue
+                bx = by = 0.0  # the block's centre in the tool frame: near the rectangle?
+                for a in range(3):
+                    d = bcentre[k, bi, bj, a] - contact[e, a]
+                    bx += d * rot[e, a, 0]
+                    by += d * rot[e, a, 1]
+                # (the hull points stand at most about a centimetre off the mesh points)
+                if abs(bx) > half[0] + rad + 0.01 or abs(by) > half[1] + rad + 0.01:
+                    continue
+                for r in range(8 * bi, min(8 * bi + 8, R)):
+                    for c in range(8 * bj, min(8 * bj + 8, R)):
+                        if not valid[k, r, c]:
+                            continue
+                        d2 = 0.0
+                        for a in range(3):
+                            d2 += (pos[k, r, c, a] - contact[e, a]) ** 2
+                        if d2 > ball * ball:
+                            continue
+                        lx = ly = lz = 0.0
+                        for a in range(3):
+                            d = hull[k, r, c, a] - contact[e, a]
+                            lx += d * rot[e, a, 0]
+                            ly += d * rot[e, a, 1]
+                            lz += d * rot[e, a, 2]
+                        if abs(lx) <= half[0] and abs(ly) <= half[1]:
+                            found = True
+                            best = max(best, -lz)
+        if limit <= 0 or not found:
+            out[e] = 0.0
+        else:
+            rise = max(0.0, best - lift[e])
+            out[e] = min(max(rise + press_depth - limit, 0.0), rise)
+
+
+def block_spheres(pos: np.ndarray, valid: np.ndarray, size: int = 8
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Bounding spheres of the valid pixels of each ``size`` x ``size`` block of rasters
+    ``pos`` (K, R, R, 3), ``valid`` (K, R, R): centres (K, nb, nb, 3) and radii (K, nb, nb)
+    (-inf where a block holds no valid pixel: never reached)."""
+    K, R = valid.shape[:2]
+    nb = -(-R // size)
+    centre = np.zeros((K, nb, nb, 3))
+    radius = np.full((K, nb, nb), -np.inf)
+    for bi in range(nb):
+        for bj in range(nb):
+            p = pos[:, size * bi:size * bi + size, size * bj:size * bj + size].reshape(K, -1, 3)
+            w = valid[:, size * bi:size * bi + size, size * bj:size * bj + size].reshape(K, -1)
+            for k in np.flatnonzero(w.any(1)):
+                c = p[k, w[k]].mean(0)
+                centre[k, bi, bj] = c
+                radius[k, bi, bj] = np.linalg.norm(p[k, w[k]] - c, axis=1).max()
+    return centre, radius
+
+
+try:
+    from numba import njit
+
+    from cpp_rl import kernels
+
+    prange = kernels.prange  # noqa: F811  (the loops read it when they are compiled)
+    if kernels.ENABLED:
+        _par = dict(cache=True, error_model="numpy", parallel=kernels.PARALLEL)
+        _patch_block = njit(cache=True, error_model="numpy")(_patch_block)  # called jitted
+        _patch_kernel = njit(**_par)(_patch_loop)
+        _retreat_kernel = njit(**_par)(_retreat_loop)
+    else:
+        _patch_kernel, _retreat_kernel = _patch_loop, _retreat_loop
+except ImportError:  # pragma: no cover - numba is a dependency
+    _patch_kernel, _retreat_kernel = _patch_loop, _retreat_loop
+
+
+def patch_pixels(points: np.ndarray, on: np.ndarray, origin: np.ndarray, rot: np.ndarray,
+                 S: np.ndarray, reach: float, blocks: tuple[np.ndarray, np.ndarray],
+                 obj: np.ndarray, pos: np.ndarray, valid: np.ndarray, band: float,
+                 pitch: np.ndarray) -> np.ndarray:
+    """(N, R, R) bool: the pixels the task marks for contact ``points`` (N, V, 3, each press's
+    handle frame) where ``on`` (N, V), handles at ``origin`` (N, 3) with axes ``rot``
+    (N, 3, 3): :meth:`~cpp_rl.sim.wiping.WipingTask.touched_pixels`, batched. Only the pixel
+    blocks (``blocks``: :func:`block_spheres`) within ``reach`` of the contact points ``S``
+    (N, 3) are searched (the task searches a ball around the contacts' mean that holds
+    them); ``pos`` (K, R, R, 3), ``valid`` (K, R, R) and ``pitch`` (K,) are the objects' pixel
+    points, domains and pixel sizes."""
+    n, R = len(points), valid.shape[1]
+    out = np.zeros((n, R, R), bool)
+    if n:
+        f64 = lambda a: np.ascontiguousarray(a, np.float64)  # noqa: E731
+        _patch_kernel(f64(points), np.ascontiguousarray(on), f64(origin), f64(rot), f64(S),
+                      float(reach), blocks[0], blocks[1], np.ascontiguousarray(obj, np.int64),
+                      pos, valid, float(band), f64(pitch), out)
+    return out
+
+
+def hull_grid(cfg, parts, h: float) -> HullGrid:
+    """The :class:`HullGrid` of the hulls ``parts`` of ``cfg.object`` at spacing ``h``, cached
+    on disk (a few seconds to half a minute per object to build)."""
+    from cpp_rl.io import cache_root, digest, save_npz_atomic
+
+    key = digest(GRID_VERSION, float(h), *[np.asarray(v, np.float64) for v, _ in parts])
+    path = cache_root(cfg.cache_dir) / "hullgrid" / f"grid-{key}.npz"
+    if cfg.use_cache and path.is_file():
+        z = np.load(path)
+        return HullGrid(torch.as_tensor(z["values"]), torch.as_tensor(z["origin"]),
+                        float(z["h"]), float(z["reach"]))
+    grid = HullGrid.from_surface(HullSurface.from_hulls(parts), h)
+    if cfg.use_cache:
+        save_npz_atomic(path, values=grid.values.numpy(), origin=grid.origin.numpy(),
+                        h=grid.h, reach=grid.reach)
+    return grid
+
+
+def load_basis(choice: str | None) -> torch.Tensor | None:
+    """The reduced basis (3 n_free, m) of ``contact.sponge_basis``: ``shipped`` (the file
+    ``benchmarks/sponge_basis.py`` writes), a path, or None (the full solve)."""
+    if not choice:
+        return None
+    path = SHIPPED_BASIS if choice == "shipped" else Path(choice)
+    if not path.is_file():
+        raise ConfigError(f"contact.sponge_basis: no basis file {path}; build one with "
+                          f"`python benchmarks/sponge_basis.py --out {path}` or use 'shipped'")
+    return torch.as_tensor(np.load(path)["basis"], dtype=torch.float64)
+
+
+class SpongeContact:
+    """Contact backend: the batched quasi-static flex sponge (module docstring).
+
+    Args:
+        cfgs: one config per object (its ``object``, ``sponge`` and ``contact`` groups).
+        geometries: the objects' geometry, same order.
+        object_index: the object of each env slot.
+        basis: the reduced basis (:func:`load_basis`); None solves all 72 node coordinates
+            in torch (slow: the reference), else the compiled reduced solve.
+        step_iterations: Newton steps per env step, from the slot's last state.
+        grid_spacing: the hull grid's spacing (m).
+        margin: vertices this close (m) to the hulls are contacts.
+    """
+
+    def __init__(self, cfgs: Sequence, geometries: Sequence, object_index: Sequence[int],
+                 basis: torch.Tensor | None = None, step_iterations: int = 3,
+                 grid_spacing: float = 0.002, margin: float = MARGIN) -> None:
+        from cpp_rl.contact.footprint import FootprintContact
+        from cpp_rl.sim.build import make_task, object_hulls
+
+        if len(cfgs) != len(geometries) or not cfgs:
+            raise ConfigError("SpongeContact needs one config per geometry (and at least one)")
+        if step_iterations < 1:
+            raise ConfigError(f"contact.sponge_iterations={step_iterations}: at least one "
+                              f"Newton step a control step")
+        spec, contact = cfgs[0].sponge, cfgs[0].contact
+        if any(c.sponge != spec or c.contact != contact for c in cfgs):
+            raise ConfigError("the sponge backend presses one sponge the same way on every "
+                              "object: give the objects the same sponge and contact configs")
+        self.resolution = geometries[0].raster.resolution
+        if any(g.raster.resolution != self.resolution for g in geometries):
+            raise ConfigError("all objects of a batch need the same raster resolution")
+        self.object_index = torch.as_tensor(list(object_index), dtype=torch.long)
+        self.step_iterations, self.margin = int(step_iterations), float(margin)
+        self.spec, self.contact = spec, contact
+        self.tasks, self.grids = [], []
+        for cfg, geometry in zip(cfgs, geometries):
+            parts = object_hulls(cfg)[0].parts
+            self.tasks.append(make_task(cfg, geometry))
+            self.grids.append(hull_grid(cfg, parts, grid_spacing))
+        self.model = BatchedSponge(spec)
+        self.model.basis = basis
+        self.model.rest_jacobian = basis is not None
+        self.kernel = ReducedKernel(self.model, self.grids) if basis is not None else None
+        # the seated tool frames, sampled on the raster as the footprint model samples them
+        self.frames = FootprintContact.from_config(cfgs[0], geometries)
+        self.pos = np.stack([np.asarray(g.raster.position, np.float64) for g in geometries])
+        self.valid = np.stack([np.asarray(g.raster.valid) for g in geometries])
+        self.hull = np.stack([t.raster.position + t.raster.normal * t.hull_lift[..., None]
+                              for t in self.tasks]).astype(np.float64)
+        self.lift = np.stack([t.hull_lift for t in self.tasks]).astype(np.float64)
+        self.pitch = np.array([t._pitch for t in self.tasks])
+        self.half = np.asarray(spec.size[:2], np.float64) / 2
+        self.ball = float(np.linalg.norm(self.half)) + 1e-3  # the task's press-limit ball
+        # every pixel the patch can reach lies within the sponge's half diagonal (grown by its
+        # deformation, a vertex radius and the depth band) of the contact point S
+        self.reach = 0.5 * float(np.linalg.norm(spec.size)) + 0.01 + float(contact.contact_band)
+        self.blocks = block_spheres(self.pos, self.valid)
+        n = len(self.object_index)
+        self.nodes = self.model.rest.expand(n, -1, -1).clone()
+        if self.kernel is not None:
+            self.q = np.zeros((n, self.kernel.m))
+            self.lam = np.full(n, 1e-6)
+
+    # ------------------------------------------------------------------ poses
+    def targets(self, obj: np.ndarray, poses: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Handle positions (N, 3), axes (N, 3, 3) and contact points S (N, 3): the task's
+        :meth:`~cpp_rl.sim.wiping.WipingTask.mocap_target` with the frames sampled on the
+        raster (:func:`handle_targets` is the task's own, pose by pose)."""
+        S, T = (t.numpy() for t in self.frames.tool_frames(torch.as_tensor(obj),
+                                                           torch.as_tensor(poses)))
+        ij = uv_to_pixel(poses[:, :2], self.resolution)
+        lift = self.lift[obj, ij[:, 0], ij[:, 1]]
+        retreat = np.zeros(len(obj))
+        _retreat_kernel(S, T, lift, self.blocks[0], self.blocks[1], obj, self.pos, self.hull,
+                        self.valid, self.half, self.ball, float(self.contact.press_depth),
+                        float(self.contact.max_compression), retreat)
+        depth = self.contact.press_depth - lift - retreat
+        return S + T[:, :, 2] * (depth - self.spec.thickness)[:, None], T, S
+
+    # ------------------------------------------------------------------ solve
+    def _solve(self, obj, origin, rot, slots: np.ndarray | None):
+        """Contact points (N, V, 3, handle frame) and which count (N, V): pressed along the
+        approach (``slots`` None: a still press), or the slots' last states moved on."""
+        grav = np.einsum("bji,j->bi", rot, GRAVITY)
+        if self.kernel is None:
+            return self._solve_torch(obj, origin, rot, grav, slots)
+        n, k = len(obj), self.kernel
+        if slots is None:
+            q, lam = np.zeros((n, k.m)), np.full(n, 1e-6)
+            steps = 20
+            for i in range(steps + 1):
+                lift = np.full(n, self.contact.approach_height * (1 - i / steps))
+                out = k.solve(q, lam, origin, rot, grav, lift, 40 if i == steps else 10, obj)
+        else:
+            q, lam = self.q[slots], self.lam[slots]
+            out = k.solve(q, lam, origin, rot, grav, np.zeros(n), self.step_iterations, obj)
+        _, X, v, sd, nh = out
+        state = BatchState(torch.as_tensor(X), torch.as_tensor(v),
+                           torch.as_tensor(sd) - self.spec.radius, torch.as_tensor(nh),
+                           torch.as_tensor(out[0]))
+        pts, on = self.model.contacts(state, self.margin)
+        return pts.numpy(), on.numpy(), (q, lam, X)
+
+    def _solve_torch(self, obj, origin, rot, grav, slots):
+        nodes = torch.empty(len(obj), *self.model.rest.shape, dtype=self.model.dtype)
+        pts = torch.empty(len(obj), len(self.model.W), 3, dtype=self.model.dtype)
+        on = torch.empty(len(obj), len(self.model.W), dtype=torch.bool)
+        o, rt, g = torch.as_tensor(origin), torch.as_tensor(rot), torch.as_tensor(grav)
+        for k in np.unique(obj):
+            sel = torch.as_tensor(obj == k)
+            if slots is None:
+                st = self.model.press(self.grids[k], o[sel], rt[sel], g[sel],
+                                      approach=self.contact.approach_height)
+            else:
+                st, _ = self.model.solve(self.grids[k], o[sel], rt[sel], g[sel],
+                                         self.nodes[torch.as_tensor(slots)][sel],
+                                         iterations=self.step_iterations)
+            nodes[sel] = st.nodes
+            pts[sel], on[sel] = self.model.contacts(st, self.margin)
+        return pts.numpy(), on.numpy(), (None, None, nodes.numpy())
+
+    def _keep(self, slots: np.ndarray, kept) -> None:
+        q, lam, X = kept
+        self.nodes[torch.as_tensor(slots)] = torch.as_tensor(X)
+        if self.kernel is not None:
+            self.q[slots], self.lam[slots] = q, lam
+
+    def _patches(self, obj, S, origin, rot, pts, on) -> torch.Tensor:
+        return torch.as_tensor(patch_pixels(pts, on, origin, rot, S, self.reach, self.blocks,
+                                            obj, self.pos, self.valid,
+                                            float(self.contact.contact_band), self.pitch))
+
+    def _check(self, object_index, poses) -> tuple[np.ndarray, np.ndarray]:
+        obj = torch.as_tensor(object_index).long().cpu().numpy().reshape(-1)
+        p = torch.as_tensor(poses).detach().cpu().to(torch.float64).numpy().reshape(-1, 3)
+        if len(obj) != len(p):
+            raise CppRLError(f"{len(obj)} object indices for {len(p)} poses")
+        if not np.isfinite(p).all():
+            raise CppRLError("poses contain NaN or inf; pass finite (u, v, heading) poses")
+        if len(obj) and (obj.min() < 0 or obj.max() >= len(self.tasks)):
+            raise CppRLError(f"object index out of range 0..{len(self.tasks) - 1}")
+        return obj, p
+
+    # ------------------------------------------------------------------ backend interface
+    def press(self, object_index: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:
+        """Still presses of a batch of poses, no state kept: (N, R, R) bool."""
+        obj, p = self._check(object_index, poses)
+        origin, rot, S = self.targets(obj, p)
+        pts, on, _ = self._solve(obj, origin, rot, None)
+        return self._patches(obj, S, origin, rot, pts, on)
+
+    def reset(self, env_ids: torch.Tensor, object_index: torch.Tensor, poses: torch.Tensor
+              ) -> torch.Tensor:
+        """Press the sponge of slots ``env_ids`` (M,) at ``poses`` (M, 3). (M, R, R) bool."""
+        obj, p = self._check(object_index, poses)
+        origin, rot, S = self.targets(obj, p)
+        pts, on, kept = self._solve(obj, origin, rot, None)
+        self._keep(torch.as_tensor(env_ids).long().cpu().numpy(), kept)
+        return self._patches(obj, S, origin, rot, pts, on)
+
+    def touched(self, object_index: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:
+        """Move every slot's sponge to its pose (N, 3) from its last state. (N, R, R) bool."""
+        obj, p = self._check(object_index, poses)
+        origin, rot, S = self.targets(obj, p)
+        slots = np.arange(len(obj))
+        pts, on, kept = self._solve(obj, origin, rot, slots)
+        self._keep(slots, kept)
+        return self._patches(obj, S, origin, rot, pts, on)
+
+
+def make_sponge_contact(cfg, geometries, object_index) -> SpongeContact:
+    """The backend of ``contact.backend: sponge`` for ``geometries`` (one config for all):
+    ``contact.sponge_basis`` and ``contact.sponge_iterations``."""
+    return SpongeContact([cfg] * len(geometries), geometries, object_index,
+                         basis=load_basis(cfg.contact.sponge_basis),
+                         step_iterations=int(cfg.contact.sponge_iterations))
+
+
+__all__ = ["SpongeContact", "handle_targets", "hull_grid", "load_basis", "make_sponge_contact",
+           "patch_pixels"]

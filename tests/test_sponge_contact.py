@@ -1,0 +1,198 @@
+"""The sponge backend: the task's handle targets and pixel rule batched, the compiled reduced
+solve equal to the torch one, a still press on the plate, the coverage env on top."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from scipy.spatial.transform import Rotation
+
+from cpp_rl import kernels
+from cpp_rl.contact.quasistatic import HullSurface, task_patch
+from cpp_rl.contact.sponge import (
+    SpongeContact,
+    block_spheres,
+    handle_targets,
+    load_basis,
+    patch_pixels,
+)
+from cpp_rl.contact.sponge_kernel import ReducedKernel
+from cpp_rl.contact.sponge_solve import BatchedSponge, HullGrid
+from cpp_rl.errors import ConfigError
+from tests.conftest import compose_cfg
+from tests.test_quasistatic import cube
+
+POSES = np.array([[0.0, 0.0, 0.0], [0.3, -0.2, 0.7], [-0.5, 0.4, 2.5], [0.6, 0.6, -1.2]])
+
+
+@pytest.fixture(scope="module")
+def plate():
+    from cpp_rl.geometry.objects import build_geometry
+
+    cfg = compose_cfg("object=plate", "contact=sponge")
+    geometry = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
+    return cfg, geometry, SpongeContact([cfg], [geometry], [0] * len(POSES),
+                                        basis=load_basis("shipped"))
+
+
+def test_handle_targets_are_the_tasks(plate):
+    cfg, geometry, sc = plate
+    task = sc.tasks[0]
+    origin, rot = handle_targets(task, POSES)
+    for p, o, r in zip(POSES, origin, rot):
+        pos, quat = task.mocap_target(p)
+        np.testing.assert_allclose(o, pos, atol=1e-12)
+        np.testing.assert_allclose(r, Rotation.from_quat([*quat[1:], quat[0]]).as_matrix(),
+                                   atol=1e-12)
+    # the backend's own: frames sampled on the raster (within a fraction of a millimetre on
+    # the flat plate)
+    fast, frot, S = sc.targets(np.zeros(len(POSES), np.int64), POSES)
+    np.testing.assert_allclose(fast, origin, atol=5e-4)
+    np.testing.assert_allclose(frot, rot, atol=1e-2)
+    np.testing.assert_allclose(S, task.uvmap.point(POSES[:, :2]), atol=5e-4)
+
+
+def test_patch_rule_is_the_tasks(plate):
+    """The batched pixel rule marks exactly what the task marks for the same contacts: an
+    outline, a thin line (collinear contacts: only the pixels next to them), a single point."""
+    cfg, geometry, sc = plate
+    task = sc.tasks[0]
+    origin, rot = handle_targets(task, POSES[:1])
+    S = task.uvmap.point(POSES[:1, :2])
+    rng = np.random.default_rng(3)
+    depth = float(((S[0] - origin[0]) @ rot[0])[2])  # the surface at S, in the handle frame
+    cases = [np.c_[rng.uniform(-0.05, 0.05, (30, 1)), rng.uniform(-0.03, 0.03, (30, 1)),
+                   depth + rng.uniform(-1e-3, 1e-3, (30, 1))],
+             np.c_[np.linspace(-0.04, 0.04, 9), np.zeros(9), np.full(9, depth)],
+             np.array([[0.01, -0.005, depth]])]
+    for pts in cases:
+        want = task_patch(task, origin[0] + pts @ rot[0].T, origin[0], rot[0])
+        got = patch_pixels(pts[None], np.ones((1, len(pts)), bool), origin, rot, S, sc.reach,
+                           sc.blocks, np.zeros(1, np.int64), sc.pos, sc.valid,
+                           cfg.contact.contact_band, sc.pitch)[0]
+        assert want.sum() > 0
+        np.testing.assert_array_equal(got, want)
+    # no contacts: nothing
+    none = patch_pixels(cases[0][None], np.zeros((1, 30), bool), origin, rot, S, sc.reach,
+                        sc.blocks, np.zeros(1, np.int64), sc.pos, sc.valid, 0.004, sc.pitch)
+    assert not none.any()
+
+
+def test_block_spheres_by_hand():
+    pos = np.zeros((1, 16, 16, 3))
+    pos[0, :, :, 0] = np.arange(16)[None]  # x = column
+    valid = np.zeros((1, 16, 16), bool)
+    valid[0, :8, :8] = True  # block (0, 0) whole
+    valid[0, 0, 8] = True  # one valid pixel in block (0, 1)
+    centre, radius = block_spheres(pos, valid)
+    np.testing.assert_allclose(centre[0, 0, :, 0], [3.5, 8.0])
+    np.testing.assert_allclose(radius[0, 0], [3.5, 0.0])
+    assert (radius[0, 1] == -np.inf).all()  # no valid pixel: never reached
+
+
+def test_compiled_reduced_solve_equals_torch():
+    top = 0.019
+    surface = HullSurface.from_hulls([cube([-0.2, -0.2, top], [0.2, 0.2, top + 0.05]),
+                                      cube([0.03, -0.2, top - 0.01], [0.2, 0.2, top + 0.05])])
+    grid = HullGrid.from_surface(surface, h=0.002)
+    model = BatchedSponge()
+    model.basis, model.rest_jacobian = load_basis("shipped"), True
+    rng = np.random.default_rng(0)
+    B = 5
+    rot = Rotation.from_rotvec(rng.normal(scale=0.15, size=(B, 3))).as_matrix()
+    origin = rng.normal(scale=0.01, size=(B, 3))
+    grav = np.einsum("bji,j->bi", rot, [0.0, 0.0, 9.81])
+    want, lam = model.solve(grid, torch.as_tensor(origin), torch.as_tensor(rot),
+                            torch.as_tensor(grav), lift=0.004, iterations=6)
+    k = ReducedKernel(model, [grid])
+    q, lk = np.zeros((B, k.m)), np.full(B, 1e-6)
+    res, X, V, SD, NH = k.solve(q, lk, origin, rot, grav, np.full(B, 0.004), 6,
+                                np.zeros(B, np.int64))
+    np.testing.assert_allclose(X, want.nodes.numpy(), atol=1e-12)
+    np.testing.assert_allclose(SD - model.spec.radius, want.gap.numpy(), atol=1e-12)
+    np.testing.assert_allclose(res, want.residual.numpy(), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(lk, lam.numpy())
+
+
+def test_still_press_on_the_plate_covers_about_the_footprint(plate):
+    """Meaning test: pressed flat, the sponge's patch is a rectangle about its size (its free
+    ends lift a little), centred on S; the same presses again give the same pixels."""
+    cfg, geometry, sc = plate
+    obj = torch.zeros(1, dtype=torch.long)
+    mask = sc.press(obj, torch.as_tensor(POSES[:1])).numpy()[0]
+    area = float(geometry.raster.area[mask].sum())
+    L, W = cfg.sponge.size[:2]
+    assert 0.6 * L * W < area < 1.2 * L * W, area / (L * W)
+    S = sc.tasks[0].uvmap.point(POSES[:1, :2])[0]
+    centre = (geometry.raster.position[mask] * geometry.raster.area[mask, None]).sum(0) / area
+    assert np.linalg.norm(centre - S) < 0.005
+    again = sc.press(obj, torch.as_tensor(POSES[:1])).numpy()[0]
+    np.testing.assert_array_equal(mask, again)
+
+
+def test_reset_then_still_steps_keep_the_patch(plate):
+    cfg, geometry, sc = plate
+    n = len(POSES)
+    obj = torch.zeros(n, dtype=torch.long)
+    first = sc.reset(torch.arange(n), obj, torch.as_tensor(POSES))
+    assert torch.equal(first, sc.press(obj, torch.as_tensor(POSES)))
+    again = sc.touched(obj, torch.as_tensor(POSES))  # warm start at the same poses
+    assert float((again == first).float().mean()) > 0.999
+    with pytest.raises(Exception, match="finite"):
+        sc.touched(obj, torch.full((n, 3), float("nan")))
+
+
+def test_bad_configs_name_the_problem(tmp_path):
+    with pytest.raises(ConfigError, match="sponge_basis"):
+        load_basis(str(tmp_path / "missing.npz"))
+    with pytest.raises(ConfigError, match="sponge_iterations"):
+        compose_cfg("contact=sponge", "contact.sponge_iterations=0")
+
+
+def test_coverage_env_on_the_sponge_backend():
+    """The env's contract with the sponge backend: the footprint env's specs, a rollout that
+    covers, and the same trajectory from the same seed."""
+    from torchrl.envs.utils import check_env_specs
+
+    from cpp_rl.envs.coverage import make_coverage_env
+
+    env = make_coverage_env(compose_cfg("object=plate", "contact=sponge", "env.num_envs=2"))
+    assert type(env.backend).__name__ == "SpongeContact"
+    ref = make_coverage_env(compose_cfg("object=plate", "contact=footprint", "env.num_envs=2"))
+    assert env.observation_spec == ref.observation_spec and env.action_spec == ref.action_spec
+    check_env_specs(env)
+    runs = []
+    for _ in range(2):
+        env.set_seed(7)
+        torch.manual_seed(0)
+        runs.append(env.rollout(4))
+    assert torch.equal(runs[0]["next", "coverage"], runs[1]["next", "coverage"])
+    ratio = runs[0]["next", "coverage_ratio"]
+    assert bool((ratio[:, -1] > ratio[:, 0]).all())
+
+
+@pytest.mark.skipif(not kernels.ENABLED, reason="numba kernels off")
+def test_kernels_are_compiled():
+    from cpp_rl.contact import sponge
+
+    assert hasattr(sponge._patch_kernel, "py_func") and hasattr(sponge._retreat_kernel,
+                                                                "py_func")
+
+
+@pytest.mark.slow
+def test_sponge_patch_matches_mujoco_on_the_plate(plate):
+    """Meaning test against the simulation of record: the still press at two poses of the
+    flat plate (never used to build the basis or choose the constants)."""
+    from cpp_rl.sim.build import make_environment, still_press
+
+    cfg, geometry, sc = plate
+    env = make_environment(cfg, geometry, start=POSES[1])
+    area = geometry.raster.area
+    for pose in POSES[1:3]:
+        ref, failure = still_press(env, pose)
+        assert not failure
+        mask = sc.press(torch.zeros(1, dtype=torch.long), torch.as_tensor(pose[None]))[0]
+        mask = mask.numpy()
+        iou = (area * (mask & ref)).sum() / (area * (mask | ref)).sum()
+        assert iou > 0.8, iou
