@@ -53,6 +53,29 @@ def test_handle_targets_are_the_tasks(plate):
     np.testing.assert_allclose(S, task.uvmap.point(POSES[:, :2]), atol=5e-4)
 
 
+def test_press_limit_is_the_tasks():
+    """The batched press-limit back-off equals the task's where it acts (the procedural
+    bowl's walls rise under the sponge) and where it does not."""
+    from cpp_rl.export import tool_frames
+    from cpp_rl.geometry.objects import build_geometry
+    from cpp_rl.geometry.raster import uv_to_pixel
+
+    cfg = compose_cfg("object=bowl_procedural", "contact=sponge")
+    geometry = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
+    sc = SpongeContact([cfg], [geometry], [0], basis=load_basis("shipped"))
+    task = sc.tasks[0]
+    rng = np.random.default_rng(0)
+    poses = np.c_[rng.uniform(-0.9, 0.9, (40, 2)), rng.uniform(-np.pi, np.pi, 40)]
+    S = task.uvmap.point(poses[:, :2])
+    T = tool_frames(task.uvmap, poses[:, :2], poses[:, 2], cfg.contact.normal_radius)
+    ij = uv_to_pixel(poses[:, :2], geometry.raster.resolution)
+    lift = task.hull_lift[ij[:, 0], ij[:, 1]]
+    want = np.array([task.press_retreat(c, r, a) for c, r, a in zip(S, T, lift)])
+    got = sc.retreat(np.zeros(len(poses), np.int64), S, T, lift)
+    assert (want > 0).sum() >= 3  # the limit acts (on the plate it never does)
+    np.testing.assert_allclose(got, want, atol=1e-12)
+
+
 def test_patch_rule_is_the_tasks(plate):
     """The batched pixel rule marks exactly what the task marks for the same contacts: an
     outline, a thin line (collinear contacts: only the pixels next to them), a single point."""

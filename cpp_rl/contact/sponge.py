@@ -29,9 +29,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from cpp_rl.contact.quasistatic import MARGIN, HullSurface
+from cpp_rl.contact.quasistatic import HullSurface
 from cpp_rl.contact.sponge_kernel import ReducedKernel
-from cpp_rl.contact.sponge_solve import SHIPPED_BASIS, BatchedSponge, BatchState, HullGrid
+from cpp_rl.contact.sponge_solve import SHIPPED_BASIS, BatchedSponge, HullGrid
 from cpp_rl.errors import ConfigError, CppRLError
 from cpp_rl.geometry.raster import uv_to_pixel
 
@@ -39,6 +39,10 @@ log = logging.getLogger(__name__)
 prange = range  # numba's prange where the kernels are compiled (below)
 
 GRAVITY = np.array([0.0, 0.0, -9.81])  # the arena's (MuJoCo's default)
+# The contact's penalty stiffness (N/m) and margin (m), chosen on the fit half of the
+# calibration's presses with this backend as the environments build it
+# (benchmarks/calibrate_sponge.py, benchmarks/calibrate_sponge.json: held-out IoU 0.835).
+STIFFNESS, MARGIN = 200.0, 0.0045
 GRID_VERSION = 1  # bump to rebuild the cached hull grids after a change of HullGrid
 
 
@@ -120,6 +124,22 @@ def _patch_loop(pts, on, origin, rot, S, reach, bcentre, bradius, obj, pos, vali
                 if (bx < lo_x - rad or bx > hi_x + rad or by < lo_y - rad or by > hi_y + rad
                         or bz < zlo - band - rad or bz > zhi + band + rad):
                     continue
+                if solid and zlo - band < bz - rad and bz + rad < zhi + band:
+                    # the whole sphere inside the outline and the band: every valid pixel is
+                    inner = True  # touched without testing it
+                    for a in range(h):
+                        b = (a + 1) % h
+                        ex, ey = hx[b] - hx[a], hy[b] - hy[a]
+                        if (ex * (by - hy[a]) - ey * (bx - hx[a])) < (rad + 1e-9) * np.sqrt(
+                                ex * ex + ey * ey):
+                            inner = False
+                            break
+                    if inner:
+                        for r in range(8 * bi, min(8 * bi + 8, R)):
+                            for c in range(8 * bj, min(8 * bj + 8, R)):
+                                if valid[k, r, c]:
+                                    out[e, r, c] = True
+                        continue
                 _patch_block(e, k, bi, bj, R, xs, ys, m, hx, hy, h, solid, zlo, zhi, lo_x, hi_x,
                              lo_y, hi_y, origin, rot, pos, valid, band, pitch, out)
 
@@ -159,13 +179,13 @@ def _patch_block(e, k, bi, bj, R, xs, ys, m, hx, hy, h, solid, zlo, zhi, lo_x, h
                 out[e, r, c] = True
 
 
-def _retreat_loop(contact, rot, lift, bcentre, bradius, obj, pos, hull, valid, half, ball,
-                  press_depth, limit, out):
+def _retreat_loop(contact, rot, lift, bcentre, bradius, obj, pos, hull, lmax, valid, half,
+                  ball, press_depth, limit, out):
     """:meth:`~cpp_rl.sim.wiping.WipingTask.press_retreat`, pose by pose: the pixels within
     ``ball`` of S (their mesh points, as the task's pixel tree; only the 8 x 8 blocks that
     come that close) inside the sponge's rectangle (their hull-surface points in the tool
-    frame); the highest rise above the hulls at S pressed at most ``limit``, never backing
-    off more than the rise."""
+    frame; they stand at most ``lmax[k]`` off the mesh points); the highest rise above the
+    hulls at S pressed at most ``limit``, never backing off more than the rise."""
     R = valid.shape[1]
     nb = bradius.shape[1]
     for e in prange(contact.shape[0]):
@@ -184,9 +204,14 @@ def _retreat_loop(contact, rot, lift, bcentre, bradius, obj, pos, hull, valid, h
                     d = bcentre[k, bi, bj, a] - contact[e, a]
                     bx += d * rot[e, a, 0]
                     by += d * rot[e, a, 1]
-                # (the hull points stand at most about a centimetre off the mesh points)
-                if abs(bx) > half[0] + rad + 0.01 or abs(by) > half[1] + rad + 0.01:
+                slack = rad + lmax[k]
+                if abs(bx) > half[0] + slack or abs(by) > half[1] + slack:
                     continue
+                bz = 0.0
+                for a in range(3):
+                    bz += (bcentre[k, bi, bj, a] - contact[e, a]) * rot[e, a, 2]
+                if found and -bz + slack <= best:
+                    continue  # no pixel of the block can rise higher
                 for r in range(8 * bi, min(8 * bi + 8, R)):
                     for c in range(8 * bj, min(8 * bj + 8, R)):
                         if not valid[k, r, c]:
@@ -312,11 +337,13 @@ class SpongeContact:
         step_iterations: Newton steps per env step, from the slot's last state.
         grid_spacing: the hull grid's spacing (m).
         margin: vertices this close (m) to the hulls are contacts.
+        stiffness: the contact's penalty stiffness (N/m).
     """
 
     def __init__(self, cfgs: Sequence, geometries: Sequence, object_index: Sequence[int],
                  basis: torch.Tensor | None = None, step_iterations: int = 3,
-                 grid_spacing: float = 0.002, margin: float = MARGIN) -> None:
+                 grid_spacing: float = 0.002, margin: float = MARGIN,
+                 stiffness: float = STIFFNESS) -> None:
         from cpp_rl.contact.footprint import FootprintContact
         from cpp_rl.sim.build import make_task, object_hulls
 
@@ -340,7 +367,7 @@ class SpongeContact:
             parts = object_hulls(cfg)[0].parts
             self.tasks.append(make_task(cfg, geometry))
             self.grids.append(hull_grid(cfg, parts, grid_spacing))
-        self.model = BatchedSponge(spec)
+        self.model = BatchedSponge(spec, contact_stiffness=stiffness)
         self.model.basis = basis
         self.model.rest_jacobian = basis is not None
         self.kernel = ReducedKernel(self.model, self.grids) if basis is not None else None
@@ -358,6 +385,7 @@ class SpongeContact:
         # deformation, a vertex radius and the depth band) of the contact point S
         self.reach = 0.5 * float(np.linalg.norm(spec.size)) + 0.01 + float(contact.contact_band)
         self.blocks = block_spheres(self.pos, self.valid)
+        self.lmax = self.lift.reshape(len(self.lift), -1).max(1)  # hull points off the mesh
         n = len(self.object_index)
         self.nodes = self.model.rest.expand(n, -1, -1).clone()
         if self.kernel is not None:
@@ -374,12 +402,22 @@ class SpongeContact:
                                                            torch.as_tensor(poses)))
         ij = uv_to_pixel(poses[:, :2], self.resolution)
         lift = self.lift[obj, ij[:, 0], ij[:, 1]]
-        retreat = np.zeros(len(obj))
-        _retreat_kernel(S, T, lift, self.blocks[0], self.blocks[1], obj, self.pos, self.hull,
-                        self.valid, self.half, self.ball, float(self.contact.press_depth),
-                        float(self.contact.max_compression), retreat)
+        retreat = self.retreat(obj, S, T, lift)
         depth = self.contact.press_depth - lift - retreat
         return S + T[:, :, 2] * (depth - self.spec.thickness)[:, None], T, S
+
+    def retreat(self, obj: np.ndarray, S: np.ndarray, T: np.ndarray, lift: np.ndarray
+                ) -> np.ndarray:
+        """The press limit's back-off (N,) at contact points ``S`` (N, 3) with tool frames
+        ``T`` (N, 3, 3) and hull lifts ``lift`` (N,) there: the task's
+        :meth:`~cpp_rl.sim.wiping.WipingTask.press_retreat`, batched."""
+        out = np.zeros(len(obj))
+        _retreat_kernel(np.ascontiguousarray(S, np.float64), np.ascontiguousarray(T, np.float64),
+                        np.ascontiguousarray(lift, np.float64), self.blocks[0], self.blocks[1],
+                        np.ascontiguousarray(obj, np.int64), self.pos, self.hull, self.lmax,
+                        self.valid, self.half, self.ball, float(self.contact.press_depth),
+                        float(self.contact.max_compression), out)
+        return out
 
     # ------------------------------------------------------------------ solve
     def _solve(self, obj, origin, rot, slots: np.ndarray | None):
@@ -399,11 +437,10 @@ class SpongeContact:
             q, lam = self.q[slots], self.lam[slots]
             out = k.solve(q, lam, origin, rot, grav, np.zeros(n), self.step_iterations, obj)
         _, X, v, sd, nh = out
-        state = BatchState(torch.as_tensor(X), torch.as_tensor(v),
-                           torch.as_tensor(sd) - self.spec.radius, torch.as_tensor(nh),
-                           torch.as_tensor(out[0]))
-        pts, on = self.model.contacts(state, self.margin)
-        return pts.numpy(), on.numpy(), (q, lam, X)
+        gap = sd - self.spec.radius  # as BatchedSponge.contacts, in numpy
+        n = nh / np.maximum(np.linalg.norm(nh, axis=-1, keepdims=True), 1e-12)
+        pts = v - n * (self.spec.radius + gap[..., None] / 2)
+        return pts, gap < self.margin, (q, lam, X)
 
     def _solve_torch(self, obj, origin, rot, grav, slots):
         nodes = torch.empty(len(obj), *self.model.rest.shape, dtype=self.model.dtype)
@@ -425,7 +462,7 @@ class SpongeContact:
 
     def _keep(self, slots: np.ndarray, kept) -> None:
         q, lam, X = kept
-        self.nodes[torch.as_tensor(slots)] = torch.as_tensor(X)
+        self.nodes[torch.as_tensor(slots)] = torch.from_numpy(np.asarray(X))
         if self.kernel is not None:
             self.q[slots], self.lam[slots] = q, lam
 

@@ -1,0 +1,137 @@
+"""Throughput of the coverage environment on the sponge backend (``contact=sponge``).
+
+    python benchmarks/throughput_sponge.py [--object bowl_procedural] [--sizes 1 16 64 256]
+        [--iterations 3] [--kernel-threads 0] [--json FILE]
+
+Measures, in one process, as ``throughput.py`` does for the footprint backend: env steps/s
+(N environments x steps / wall time) with full observations (egocentric maps, 4 scales of
+32 x 32, factor 4, R = 128) at each N; the sponge backend alone (``touched``: poses/s) and its
+phases (handle targets, the reduced solve, the pixel rule); a reset's still press (the
+approach); the footprint backend's env at the same N, and the MuJoCo backend's control steps/s
+on the same object (one env, a straight stroke), so that the ratios hold on a shared machine.
+Each figure is the median of ``--repeats`` timed blocks of ``--steps`` steps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+import time
+
+import numpy as np
+import torch
+from _common import compose_config, report_json
+from throughput import BEST, timed
+from torchrl.envs import TransformedEnv
+
+from cpp_rl import kernels
+from cpp_rl.contact.footprint import FootprintContact
+from cpp_rl.contact.sponge import make_sponge_contact
+from cpp_rl.envs.coverage import CoverageEnv
+from cpp_rl.geometry.objects import build_geometry
+from cpp_rl.transforms import EgocentricMaps
+
+
+def env_rate(cfg, g, backend, maps, steps, repeats) -> tuple[float, float, CoverageEnv]:
+    """Env steps/s with maps (median and fastest block) and the env (its state moved on)."""
+    n = cfg.env.num_envs
+    base = CoverageEnv([g.raster], backend, cfg.env, cfg.reward)
+    env = TransformedEnv(base, EgocentricMaps(**maps))
+    td = env.reset()
+    action = torch.zeros(n, 1)
+
+    def step():
+        nonlocal td
+        td = env.step(td.set("action", action.uniform_(-0.3, 0.3)))["next"]
+        if bool(td["done"].any()):
+            td = env.reset(td.select().set("_reset", td["done"].clone()))
+
+    rate = n / timed(step, steps, repeats)
+    return rate, n / BEST["last"], base
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--object", default="bowl_procedural")
+    p.add_argument("--sizes", type=int, nargs="*", default=[1, 16, 64, 256])
+    p.add_argument("--iterations", type=int, default=None,
+                   help="Newton steps a control step (default: contact.sponge_iterations)")
+    p.add_argument("--kernel-threads", type=int, default=0,
+                   help="threads of the numba kernels (0: every core)")
+    p.add_argument("--steps", type=int, default=20, help="steps per timed block")
+    p.add_argument("--repeats", type=int, default=5, help="timed blocks per figure")
+    p.add_argument("--mujoco-steps", type=int, default=40)
+    p.add_argument("--json", default=None)
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING)
+    torch.set_num_threads(1)
+    kernels.set_threads(args.kernel_threads)
+    over = [f"object={args.object}", "contact=sponge"]
+    if args.iterations is not None:
+        over.append(f"contact.sponge_iterations={args.iterations}")
+    cfg = compose_config(over)
+    g = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
+    fcfg = compose_config([f"object={args.object}", "contact=footprint"])
+    footprint = FootprintContact.from_config(fcfg, [g])
+    maps = {"n_scales": 4, "factor": 4.0, "size": 32}
+    rates, best, contact, phases, fp_rates = {}, {}, {}, {}, {}
+    for n in args.sizes:
+        cfg.env.num_envs = fcfg.env.num_envs = n
+        backend = make_sponge_contact(cfg, [g], [0] * n)
+        rates[n], best[n], base = env_rate(cfg, g, backend, maps, args.steps, args.repeats)
+        poses = torch.cat([base.uv, base.heading.unsqueeze(-1)], 1).double().numpy()
+        obj = np.zeros(n, np.int64)
+        t_touch = timed(lambda: backend.touched(torch.as_tensor(obj), torch.as_tensor(poses)),
+                        args.steps, args.repeats)
+        origin, rot, S = backend.targets(obj, poses)
+        slots = np.arange(n)
+        pts, on, _ = backend._solve(obj, origin, rot, slots)
+        ph = {"targets_ms": 1e3 * timed(lambda: backend.targets(obj, poses), args.steps,
+                                        args.repeats),
+              "solve_ms": 1e3 * timed(lambda: backend._solve(obj, origin, rot, slots),
+                                      args.steps, args.repeats),
+              "patches_ms": 1e3 * timed(lambda: backend._patches(obj, S, origin, rot, pts, on),
+                                        args.steps, args.repeats),
+              "still_press_ms": 1e3 * timed(lambda: backend._solve(obj, origin, rot, None), 1,
+                                            max(1, args.repeats // 2)) / n,
+              "step_ms": 1e3 * n / rates[n]}
+        contact[n], phases[n] = n / t_touch, ph
+        fp_rates[n] = env_rate(fcfg, g, footprint, maps, args.steps, args.repeats)[0]
+        print(f"N = {n:4d}: env {rates[n]:8.0f} steps/s (fastest block {best[n]:.0f}; footprint "
+              f"env {fp_rates[n]:.0f}), backend alone {contact[n]:8.0f} poses/s = targets "
+              f"{ph['targets_ms']:.2f} + solve {ph['solve_ms']:.2f} + pixels "
+              f"{ph['patches_ms']:.2f} ms; a still press (reset) {ph['still_press_ms']:.2f} ms "
+              f"a pose", file=sys.stderr)
+    from cpp_rl.sim.build import make_environment
+    from cpp_rl.sim.paths import stroke
+
+    path = stroke((-0.5, 0.0), (0.5, 0.0))
+    menv = make_environment(cfg, g, start=path[0])
+    menv.reset()
+    t0 = time.perf_counter()
+    k = 0
+    for pose in path[: args.mujoco_steps]:
+        menv.step(pose)
+        k += 1
+    mujoco_rate = k / (time.perf_counter() - t0)
+    result = {"object": args.object, "backend": "sponge",
+              "sponge_iterations": int(cfg.contact.sponge_iterations),
+              "sponge_basis": cfg.contact.sponge_basis, "kernel_threads": kernels.threads(),
+              "kernels_parallel": kernels.PARALLEL, "resolution": g.raster.resolution,
+              "maps": maps, "env_steps_per_s": rates, "best_block_steps_per_s": best,
+              "contact_steps_per_s": contact, "phases_ms": phases,
+              "footprint_env_steps_per_s": fp_rates,
+              "mujoco_control_steps_per_s": mujoco_rate,
+              "ratio_env64_to_mujoco": rates.get(64, float("nan")) / mujoco_rate,
+              "load_average": os.getloadavg()[0]}
+    print(f"MuJoCo backend: {mujoco_rate:.1f} control steps/s; N = 64 sponge env / MuJoCo = "
+          f"{result['ratio_env64_to_mujoco']:.0f}x (1-minute load average "
+          f"{result['load_average']:.1f} on {os.cpu_count()} cores)")
+    report_json(result, args.json)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
