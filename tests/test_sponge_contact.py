@@ -93,13 +93,13 @@ def test_patch_rule_is_the_tasks(plate):
         want = task_patch(task, origin[0] + pts @ rot[0].T, origin[0], rot[0])
         got = patch_pixels(pts[None], np.ones((1, len(pts)), bool), origin, rot, S, sc.reach,
                            sc.blocks, np.zeros(1, np.int64), sc.pos, sc.valid,
-                           cfg.contact.contact_band, sc.pitch)[0]
+                           cfg.contact.contact_band, sc.pitch)[0][0]
         assert want.sum() > 0
         np.testing.assert_array_equal(got, want)
     # no contacts: nothing
     none = patch_pixels(cases[0][None], np.zeros((1, 30), bool), origin, rot, S, sc.reach,
                         sc.blocks, np.zeros(1, np.int64), sc.pos, sc.valid, 0.004, sc.pitch)
-    assert not none.any()
+    assert not none[0].any() and not none[1].any()
 
 
 def test_block_spheres_by_hand():
@@ -219,3 +219,22 @@ def test_sponge_patch_matches_mujoco_on_the_plate(plate):
         mask = mask.numpy()
         iou = (area * (mask & ref)).sum() / (area * (mask | ref)).sum()
         assert iou > 0.8, iou
+
+
+def test_blocks_equal_the_full_masks(plate):
+    """touched_blocks gives the touched mask cut into 8 x 8 blocks (skipped blocks left out),
+    so the env's incremental update sees what the full mask holds."""
+    cfg, geometry, sc = plate
+    n, nb = len(POSES), sc.resolution // 8
+    obj = torch.zeros(n, dtype=torch.long)
+    poses = torch.as_tensor(POSES)
+    sc.reset(torch.arange(n), obj, poses)
+    full = sc.touched(obj, poses)
+    skip = torch.zeros(n, nb * nb, dtype=torch.bool)
+    skip[:, ::3] = True
+    env, block, hit = sc.touched_blocks(obj, poses, skip=skip)
+    rebuilt = torch.zeros(n, nb, nb, 64, dtype=torch.bool)
+    rebuilt[env, block // nb, block % nb] = hit
+    rebuilt = rebuilt.view(n, nb, nb, 8, 8).permute(0, 1, 3, 2, 4).reshape(full.shape)
+    keep = ~skip.view(n, nb, 1, nb, 1).expand(n, nb, 8, nb, 8).reshape(full.shape)
+    assert torch.equal(rebuilt, full & keep) and bool(hit.any(1).all())

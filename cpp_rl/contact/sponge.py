@@ -63,11 +63,11 @@ def handle_targets(task, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _patch_loop(pts, on, origin, rot, S, reach, bcentre, bradius, obj, pos, valid, band, pitch,
-                out):
+                skip, out, flags):
     """:func:`patch_pixels`, env by env: the contacts' convex outline in the tool plane
     (Andrew's monotone chain), then the valid pixels (of the 8 x 8 blocks that come within
-    ``reach`` of S) inside it or within ``pitch`` of a contact, and within ``band`` of the
-    contacts' depth range."""
+    ``reach`` of S, less the ``skip`` ones) inside it or within ``pitch`` of a contact, and
+    within ``band`` of the contacts' depth range; ``flags`` marks the blocks touched."""
     n, V = on.shape
     R = valid.shape[1]
     nb = bradius.shape[1]
@@ -108,6 +108,8 @@ def _patch_loop(pts, on, origin, rot, S, reach, bcentre, bradius, obj, pos, vali
         lo_y, hi_y = ys[:m].min() - pitch[k], ys[:m].max() + pitch[k]
         for bi in range(nb):
             for bj in range(nb):
+                if skip[e, bi, bj]:
+                    continue
                 g = 0.0
                 for a in range(3):
                     g += (bcentre[k, bi, bj, a] - S[e, a]) ** 2
@@ -139,14 +141,17 @@ def _patch_loop(pts, on, origin, rot, S, reach, bcentre, bradius, obj, pos, vali
                             for c in range(8 * bj, min(8 * bj + 8, R)):
                                 if valid[k, r, c]:
                                     out[e, r, c] = True
+                        flags[e, bi, bj] = True
                         continue
-                _patch_block(e, k, bi, bj, R, xs, ys, m, hx, hy, h, solid, zlo, zhi, lo_x, hi_x,
-                             lo_y, hi_y, origin, rot, pos, valid, band, pitch, out)
+                flags[e, bi, bj] = _patch_block(e, k, bi, bj, R, xs, ys, m, hx, hy, h, solid,
+                                                zlo, zhi, lo_x, hi_x, lo_y, hi_y, origin, rot,
+                                                pos, valid, band, pitch, out)
 
 
 def _patch_block(e, k, bi, bj, R, xs, ys, m, hx, hy, h, solid, zlo, zhi, lo_x, hi_x, lo_y, hi_y,
                  origin, rot, pos, valid, band, pitch, out):
-    """The pixels of block (bi, bj) for :func:`_patch_loop`."""
+    """The pixels of block (bi, bj) for :func:`_patch_loop`; whether any is touched."""
+    any_hit = False
     for r in range(8 * bi, min(8 * bi + 8, R)):
         for c in range(8 * bj, min(8 * bj + 8, R)):
             if not valid[k, r, c]:
@@ -177,6 +182,8 @@ def _patch_block(e, k, bi, bj, R, xs, ys, m, hx, hy, h, solid, zlo, zhi, lo_x, h
                         break
             if hit:
                 out[e, r, c] = True
+                any_hit = True
+    return any_hit
 
 
 def _retreat_loop(contact, rot, lift, bcentre, bradius, obj, pos, hull, lmax, valid, half,
@@ -277,22 +284,29 @@ except ImportError:  # pragma: no cover - numba is a dependency
 def patch_pixels(points: np.ndarray, on: np.ndarray, origin: np.ndarray, rot: np.ndarray,
                  S: np.ndarray, reach: float, blocks: tuple[np.ndarray, np.ndarray],
                  obj: np.ndarray, pos: np.ndarray, valid: np.ndarray, band: float,
-                 pitch: np.ndarray) -> np.ndarray:
+                 pitch: np.ndarray, skip: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """(N, R, R) bool: the pixels the task marks for contact ``points`` (N, V, 3, each press's
     handle frame) where ``on`` (N, V), handles at ``origin`` (N, 3) with axes ``rot``
-    (N, 3, 3): :meth:`~cpp_rl.sim.wiping.WipingTask.touched_pixels`, batched. Only the pixel
-    blocks (``blocks``: :func:`block_spheres`) within ``reach`` of the contact points ``S``
-    (N, 3) are searched (the task searches a ball around the contacts' mean that holds
-    them); ``pos`` (K, R, R, 3), ``valid`` (K, R, R) and ``pitch`` (K,) are the objects' pixel
-    points, domains and pixel sizes."""
+    (N, 3, 3): :meth:`~cpp_rl.sim.wiping.WipingTask.touched_pixels`, batched; and (N, nb, nb)
+    bool, the 8 x 8 blocks that hold a touched pixel. Only the pixel blocks (``blocks``:
+    :func:`block_spheres`) within ``reach`` of the contact points ``S`` (N, 3) are searched
+    (the task searches a ball around the contacts' mean that holds them), less those that
+    ``skip`` (N, nb, nb) marks; ``pos`` (K, R, R, 3), ``valid`` (K, R, R) and ``pitch`` (K,)
+    are the objects' pixel points, domains and pixel sizes."""
     n, R = len(points), valid.shape[1]
+    nb = blocks[1].shape[1]
     out = np.zeros((n, R, R), bool)
+    flags = np.zeros((n, nb, nb), bool)
+    if skip is None:
+        skip = flags.copy()
     if n:
         f64 = lambda a: np.ascontiguousarray(a, np.float64)  # noqa: E731
         _patch_kernel(f64(points), np.ascontiguousarray(on), f64(origin), f64(rot), f64(S),
                       float(reach), blocks[0], blocks[1], np.ascontiguousarray(obj, np.int64),
-                      pos, valid, float(band), f64(pitch), out)
-    return out
+                      pos, valid, float(band), f64(pitch), np.ascontiguousarray(skip), out,
+                      flags)
+    return out, flags
 
 
 def hull_grid(cfg, parts, h: float) -> HullGrid:
@@ -466,10 +480,11 @@ class SpongeContact:
         if self.kernel is not None:
             self.q[slots], self.lam[slots] = q, lam
 
-    def _patches(self, obj, S, origin, rot, pts, on) -> torch.Tensor:
-        return torch.as_tensor(patch_pixels(pts, on, origin, rot, S, self.reach, self.blocks,
-                                            obj, self.pos, self.valid,
-                                            float(self.contact.contact_band), self.pitch))
+    def _patches(self, obj, S, origin, rot, pts, on, skip=None):
+        out, flags = patch_pixels(pts, on, origin, rot, S, self.reach, self.blocks, obj,
+                                  self.pos, self.valid, float(self.contact.contact_band),
+                                  self.pitch, skip)
+        return torch.from_numpy(out), torch.from_numpy(flags)
 
     def _check(self, object_index, poses) -> tuple[np.ndarray, np.ndarray]:
         obj = torch.as_tensor(object_index).long().cpu().numpy().reshape(-1)
@@ -488,7 +503,7 @@ class SpongeContact:
         obj, p = self._check(object_index, poses)
         origin, rot, S = self.targets(obj, p)
         pts, on, _ = self._solve(obj, origin, rot, None)
-        return self._patches(obj, S, origin, rot, pts, on)
+        return self._patches(obj, S, origin, rot, pts, on)[0]
 
     def reset(self, env_ids: torch.Tensor, object_index: torch.Tensor, poses: torch.Tensor
               ) -> torch.Tensor:
@@ -497,7 +512,7 @@ class SpongeContact:
         origin, rot, S = self.targets(obj, p)
         pts, on, kept = self._solve(obj, origin, rot, None)
         self._keep(torch.as_tensor(env_ids).long().cpu().numpy(), kept)
-        return self._patches(obj, S, origin, rot, pts, on)
+        return self._patches(obj, S, origin, rot, pts, on)[0]
 
     def touched(self, object_index: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:
         """Move every slot's sponge to its pose (N, 3) from its last state. (N, R, R) bool."""
@@ -506,7 +521,32 @@ class SpongeContact:
         slots = np.arange(len(obj))
         pts, on, kept = self._solve(obj, origin, rot, slots)
         self._keep(slots, kept)
-        return self._patches(obj, S, origin, rot, pts, on)
+        return self._patches(obj, S, origin, rot, pts, on)[0]
+
+
+    @property
+    def has_blocks(self) -> bool:
+        """Whether :meth:`touched_blocks` serves the coverage env (R a multiple of 8)."""
+        return self.resolution % 8 == 0
+
+    def touched_blocks(self, object_index: torch.Tensor, poses: torch.Tensor,
+                       skip: torch.Tensor | None = None
+                       ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """:meth:`touched` as 8 x 8 blocks, as
+        :meth:`~cpp_rl.contact.footprint.FootprintContact.touched_blocks` returns them (env
+        (P,), block (P,), hit (P, 64) bool), ``skip`` (N, NB) bool blocks left out (the
+        coverage env's finished ones). The sponge moves on as in :meth:`touched`."""
+        obj, p = self._check(object_index, poses)
+        origin, rot, S = self.targets(obj, p)
+        slots = np.arange(len(obj))
+        pts, on, kept = self._solve(obj, origin, rot, slots)
+        self._keep(slots, kept)
+        nb = self.resolution // 8
+        sk = None if skip is None else torch.as_tensor(skip).cpu().numpy().reshape(-1, nb, nb)
+        out, flags = self._patches(obj, S, origin, rot, pts, on, sk)
+        env, bi, bj = torch.nonzero(flags, as_tuple=True)
+        hit = out.view(len(obj), nb, 8, nb, 8)[env, bi, :, bj, :].reshape(-1, 64)
+        return env, bi * nb + bj, hit
 
 
 def make_sponge_contact(cfg, geometries, object_index) -> SpongeContact:
