@@ -36,7 +36,7 @@ from tqdm import tqdm  # noqa: E402
 sys.path.insert(0, str(Path(__file__).parent))
 import calibrate_footprint as cf  # noqa: E402
 from _common import report_json  # noqa: E402
-from quasi_static_press import iou_of  # noqa: E402
+from quasi_static_press import choose, iou_of, print_grid  # noqa: E402
 
 from cpp_rl.contact.sponge import SpongeContact, load_basis  # noqa: E402
 from cpp_rl.contact.sponge_kernel import ReducedKernel  # noqa: E402
@@ -121,17 +121,7 @@ def main(argv: list[str] | None = None) -> int:
     obj = np.concatenate([[r["name"]] * r["iou"].shape[2] for r in runs])
     fit = np.concatenate([np.arange(r["iou"].shape[2]) % 2 == 0 for r in runs])
     held = ~fit
-    grid, best, best_score = {}, None, -np.inf
-    for i, k in enumerate(args.stiffness):
-        for j, m in enumerate(args.margins):
-            score = cf.objective(torch.as_tensor(iou[i, j, fit]),
-                                 torch.as_tensor(ratio[i, j, fit]), args.ratio_tol)
-            grid[f"{k:g}/{m:g}"] = dict(fit_mean_iou=float(iou[i, j, fit].mean()),
-                                        held_out_mean_iou=float(iou[i, j, held].mean()),
-                                        area_ratio_mean=float(ratio[i, j].mean()))
-            if score > best_score:
-                best, best_score = (i, j), score
-    i, j = best
+    grid, (i, j) = choose(iou, ratio, fit, args.stiffness, args.margins, args.ratio_tol)
     mujoco = np.concatenate([r["mujoco_seconds"] for r in runs]) if args.time_mujoco else []
     result = dict(
         backend="sponge", basis=args.basis, n_poses=int(iou.shape[2]), objects=args.objects,
@@ -159,9 +149,7 @@ def main(argv: list[str] | None = None) -> int:
                                                   for n, v in result["per_object"].items()))
     for n, c in result["checks"].items():
         print(f"  check {n}: IoU {c['mean_iou']:.3f}, area ratio {c['area_ratio_mean']:.3f}")
-    for key, g in grid.items():
-        print(f"  {key:>10}: fit {g['fit_mean_iou']:.3f}  held out {g['held_out_mean_iou']:.3f}"
-              f"  area ratio {g['area_ratio_mean']:.3f}")
+    print_grid(grid)
     report_json(result, args.json)
     return 0
 

@@ -129,6 +129,29 @@ def solve_object(name: str, quota: int, seed: int, cache: str, stiffness: list[f
                 mujoco_deepest=mujoco_deepest)
 
 
+def choose(iou: np.ndarray, ratio: np.ndarray, fit: np.ndarray, stiffness: list[float],
+           margins: list[float], ratio_tol: float) -> tuple[dict, tuple[int, int]]:
+    """The grid's figures per (stiffness, margin) of ``iou`` and ``ratio`` (S, M, poses) and
+    the point the calibration's objective picks on the ``fit`` poses (the rest held out)."""
+    grid, best, best_score = {}, (0, 0), -np.inf
+    for i, k in enumerate(stiffness):
+        for j, m in enumerate(margins):
+            score = cf.objective(iou[i, j, fit], ratio[i, j, fit], ratio_tol)
+            grid[f"{k:g}/{m:g}"] = dict(fit_mean_iou=float(iou[i, j, fit].mean()),
+                                        held_out_mean_iou=float(iou[i, j, ~fit].mean()),
+                                        area_ratio_mean=float(ratio[i, j].mean()))
+            if score > best_score:
+                best, best_score = (i, j), score
+    return grid, best
+
+
+def print_grid(grid: dict) -> None:
+    """One line per grid point: fit and held-out mean IoU, mean area ratio."""
+    for key, g in grid.items():
+        print(f"  {key:>12}: fit {g['fit_mean_iou']:.3f}  held out {g['held_out_mean_iou']:.3f}"
+              f"  area ratio {g['area_ratio_mean']:.3f}")
+
+
 def deepest_error(runs: list[dict], i: int, j: int, held: np.ndarray) -> dict:
     """Mean / median absolute and mean signed error (mm) of the chosen model's deepest contact
     point against MuJoCo's, on the held-out presses."""
@@ -191,17 +214,7 @@ def main(argv: list[str] | None = None) -> int:
     obj = np.concatenate([[r["name"]] * r["iou"].shape[2] for r in runs])
     fit = np.concatenate([np.arange(r["iou"].shape[2]) % 2 == 0 for r in runs])
     held = ~fit
-    grid = {}
-    best, best_score = None, -np.inf
-    for i, k in enumerate(args.stiffness):
-        for j, m in enumerate(args.margins):
-            score = cf.objective(iou[i, j, fit], ratio[i, j, fit], args.ratio_tol)
-            grid[f"{k:g}/{m:g}"] = dict(fit_mean_iou=float(iou[i, j, fit].mean()),
-                                        held_out_mean_iou=float(iou[i, j, held].mean()),
-                                        area_ratio_mean=float(ratio[i, j].mean()))
-            if score > best_score:
-                best, best_score = (i, j), score
-    i, j = best
+    grid, (i, j) = choose(iou, ratio, fit, args.stiffness, args.margins, args.ratio_tol)
     result = dict(
         n_poses=int(iou.shape[2]), objects=args.objects, seed=args.seed,
         law=args.law, rule=args.rule,
@@ -238,9 +251,7 @@ def main(argv: list[str] | None = None) -> int:
               f"(median {e['median_abs']:.2f}, bias {e['bias']:+.2f})")
         print("  the contact rule on MuJoCo's own sponge state (all presses): "
               + ", ".join(f"{m} mm {v:.3f}" for m, v in result["ceiling_mean_iou"].items()))
-    for key, g in grid.items():
-        print(f"  {key:>12}: fit {g['fit_mean_iou']:.3f}  held out {g['held_out_mean_iou']:.3f}"
-              f"  area ratio {g['area_ratio_mean']:.3f}")
+    print_grid(grid)
     report_json(result, args.json)
     return 0
 

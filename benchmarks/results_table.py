@@ -2,7 +2,7 @@
 numbers.
 
     python benchmarks/results_table.py [--objects bowl1 ...] [--methods zigzag spiral ...]
-        [--contact mujoco|footprint] [--checkpoint SAC_CKPT] [--out DIR] [--json FILE]
+        [--contact mujoco|footprint|sponge] [--checkpoint SAC_CKPT] [--out DIR] [--json FILE]
         [--resume] [--set KEY=VALUE ...]
 
 Each (object, method) cell is one episode of :func:`cpp_rl.evaluate.evaluate` (the same loop
@@ -360,7 +360,7 @@ def main(argv=None) -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--objects", nargs="+", default=OBJECTS)
     p.add_argument("--methods", nargs="+", default=METHODS, choices=METHODS)
-    p.add_argument("--contact", default="mujoco", choices=("mujoco", "footprint"))
+    p.add_argument("--contact", default="mujoco", choices=("mujoco", "footprint", "sponge"))
     p.add_argument("--checkpoint", default=None, help="SAC checkpoint for the RL row")
     p.add_argument("--out", default=None, help="output folder (benchmarks/results/<contact>)")
     p.add_argument("--json", default=None, help="also write results.json here")

@@ -61,6 +61,23 @@ def timed(fn, steps: int, repeats: int) -> float:
     return statistics.median(blocks)
 
 
+def mujoco_control_rate(cfg, g, steps: int) -> float:
+    """The MuJoCo backend's control steps/s on ``g``: one env, a straight stroke across the
+    UV square, ``steps`` control steps after the reset's press."""
+    from cpp_rl.sim.build import make_environment
+    from cpp_rl.sim.paths import stroke
+
+    path = stroke((-0.5, 0.0), (0.5, 0.0))
+    menv = make_environment(cfg, g, start=path[0])
+    menv.reset()
+    t0 = time.perf_counter()
+    k = 0
+    for pose in path[:steps]:
+        menv.step(pose)
+        k += 1
+    return k / (time.perf_counter() - t0)
+
+
 def measure(cfg, g, backend: FootprintContact, maps: dict, steps: int, repeats: int,
             plain: bool = False, kernel: bool = kernels.ENABLED
             ) -> tuple[float, float, dict[str, float]]:
@@ -220,18 +237,7 @@ def main(argv: list[str] | None = None) -> int:
               f"steps/s; step {plain_phases[n]['step_ms']:.2f} ms = env "
               f"{plain_phases[n]['env_step_without_maps_ms']:.2f} + maps "
               f"{plain_phases[n]['maps_ms']:.2f}", file=sys.stderr)
-    from cpp_rl.sim.build import make_environment
-    from cpp_rl.sim.paths import stroke
-
-    path = stroke((-0.5, 0.0), (0.5, 0.0))
-    menv = make_environment(cfg, g, start=path[0])
-    menv.reset()
-    t0 = time.perf_counter()
-    k = 0
-    for pose in path[: args.mujoco_steps]:
-        menv.step(pose)
-        k += 1
-    mujoco_rate = k / (time.perf_counter() - t0)
+    mujoco_rate = mujoco_control_rate(cfg, g, args.mujoco_steps)
     result = {"object": args.object, "threads": args.threads,
               "kernel_threads": kernels.threads(), "kernels_parallel": kernels.PARALLEL,
               "resolution": g.raster.resolution,

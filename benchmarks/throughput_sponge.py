@@ -18,12 +18,11 @@ import argparse
 import logging
 import os
 import sys
-import time
 
 import numpy as np
 import torch
 from _common import compose_config, report_json
-from throughput import BEST, timed
+from throughput import BEST, mujoco_control_rate, timed
 from torchrl.envs import TransformedEnv
 
 from cpp_rl import kernels
@@ -104,18 +103,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{ph['targets_ms']:.2f} + solve {ph['solve_ms']:.2f} + pixels "
               f"{ph['patches_ms']:.2f} ms; a still press (reset) {ph['still_press_ms']:.2f} ms "
               f"a pose", file=sys.stderr)
-    from cpp_rl.sim.build import make_environment
-    from cpp_rl.sim.paths import stroke
-
-    path = stroke((-0.5, 0.0), (0.5, 0.0))
-    menv = make_environment(cfg, g, start=path[0])
-    menv.reset()
-    t0 = time.perf_counter()
-    k = 0
-    for pose in path[: args.mujoco_steps]:
-        menv.step(pose)
-        k += 1
-    mujoco_rate = k / (time.perf_counter() - t0)
+    mujoco_rate = mujoco_control_rate(cfg, g, args.mujoco_steps)
     result = {"object": args.object, "backend": "sponge",
               "sponge_iterations": int(cfg.contact.sponge_iterations),
               "sponge_basis": cfg.contact.sponge_basis, "kernel_threads": kernels.threads(),

@@ -1,7 +1,10 @@
 """Contact backends: which raster pixels a pressed sponge touches at a batch of UV poses.
 
-Two backends share :class:`ContactBackend`: the MuJoCo simulation of record and the batched
-geometric footprint model (:mod:`cpp_rl.contact.footprint`), calibrated against it.
+Three backends share :class:`ContactBackend`: the MuJoCo simulation of record, the batched
+geometric footprint model (:mod:`cpp_rl.contact.footprint`, the fastest) and the batched
+quasi-static flex sponge (:mod:`cpp_rl.contact.sponge`, the one within the calibration's
+bounds), both calibrated against it. The stateful ones (MuJoCo, sponge) also have
+``reset(env_ids, object_index, poses)``, which presses a slot's sponge at its start pose.
 """
 
 from __future__ import annotations
