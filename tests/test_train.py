@@ -68,6 +68,14 @@ def test_train_defaults_to_footprint_and_mujoco_stays_selectable():
     assert smoke.algo.total_frames == 2048 and smoke.model.name == "cpu32"
 
 
+def test_training_runs_on_the_sponge_backend(tmp_path):
+    """The calibrated sponge backend behind the same trainer: collection, updates, eval."""
+    out = run(tmp_path, "contact=sponge")
+    assert out["frames"] == 96 and out["updates"] > 0
+    assert 0.0 < out["eval/coverage"] <= 1.0
+    assert load(tmp_path)["config"]["contact"]["backend"] == "sponge"
+
+
 def test_device_auto():
     from cpp_rl.train import resolve_device
 
