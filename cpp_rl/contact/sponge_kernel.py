@@ -34,9 +34,10 @@ def _jit(**kw):
 
 
 @_jit(inline="always")
-def _lookup(values, gx, gy, gz, shape, origin, h, reach, p, out):
+def _lookup(grid, shape, origin, h, reach, p, out):
     """Trilinear signed distance and blended unit normal of one grid at point ``p`` (3,):
-    ``out`` = (sd, nx, ny, nz); :meth:`HullGrid.lookup`."""
+    ``out`` = (sd, nx, ny, nz); :meth:`HullGrid.lookup`. ``grid`` (X Y Z, 4) holds the
+    distance and its central-difference gradient side by side: a corner is one read."""
     ux = (p[0] - origin[0]) / h
     uy = (p[1] - origin[1]) / h
     uz = (p[2] - origin[2]) / h
@@ -57,10 +58,10 @@ def _lookup(values, gx, gy, gz, shape, origin, h, reach, p, out):
             for d in range(2):
                 w = wa * wb * (tz if d else 1.0 - tz)
                 j = base + a * sy + b * sz + d
-                sd += w * values[j]
-                nx += w * gx[j]
-                ny += w * gy[j]
-                nz += w * gz[j]
+                sd += w * grid[j, 0]
+                nx += w * grid[j, 1]
+                ny += w * grid[j, 2]
+                nz += w * grid[j, 3]
     norm = max(np.sqrt(nx * nx + ny * ny + nz * nz), 1e-12)
     out[0], out[1], out[2], out[3] = sd, nx / norm, ny / norm, nz / norm
 
@@ -112,7 +113,7 @@ def _polar(F):
 
 
 @_jit()
-def _evaluate(q, origin, rot, grav, lift, k, c, vals, grads, shapes, origins, hs, offs,
+def _evaluate(q, origin, rot, grav, lift, k, c, grid4, shapes, origins, hs, offs,
               x, v, sd, nh, fc, dfc, r):
     """Reduced force ``r`` (m,) at modal coordinates ``q`` and what the step needs: nodes
     ``x`` (n, 3), vertices ``v`` (V, 3), distances ``sd``, handle-frame normals ``nh``,
@@ -138,9 +139,7 @@ def _evaluate(q, origin, rot, grav, lift, k, c, vals, grads, shapes, origins, hs
     # contacts
     pw = np.empty(3)
     out = np.empty(4)
-    lo, hi = offs[k], offs[k + 1]
-    values = vals[lo:hi]
-    gx, gy, gz = grads[0, lo:hi], grads[1, lo:hi], grads[2, lo:hi]
+    grid = grid4[offs[k]:offs[k + 1]]
     for vi in range(V0.shape[0]):
         for d in range(3):
             s = V0[vi, d]
@@ -150,7 +149,7 @@ def _evaluate(q, origin, rot, grav, lift, k, c, vals, grads, shapes, origins, hs
         lz = v[vi, 2] - lift
         for d in range(3):
             pw[d] = origin[d] + rot[d, 0] * v[vi, 0] + rot[d, 1] * v[vi, 1] + rot[d, 2] * lz
-        _lookup(values, gx, gy, gz, shapes[k], origins[k], hs[k], reach, pw, out)
+        _lookup(grid, shapes[k], origins[k], hs[k], reach, pw, out)
         sd[vi] = out[0]
         for d in range(3):
             nh[vi, d] = rot[0, d] * out[1] + rot[1, d] * out[2] + rot[2, d] * out[3]
@@ -193,14 +192,14 @@ def _evaluate(q, origin, rot, grav, lift, k, c, vals, grads, shapes, origins, hs
 
 
 @_jit()
-def _solve_one(q, lam, origin, rot, grav, lift, iters, k, c, vals, grads, shapes, origins,
+def _solve_one(q, lam, origin, rot, grav, lift, iters, k, c, grid4, shapes, origins,
                hs, offs, H0, max_step, x, v, sd, nh, fc, dfc):
     """``iters`` Levenberg-Marquardt steps of one press from ``q``; returns (lam, |r|_inf)."""
     m = q.shape[0]
     phin, A = c[1], c[2]
     nf = phin.shape[0]
     r = np.empty(m)
-    _evaluate(q, origin, rot, grav, lift, k, c, vals, grads, shapes, origins, hs, offs,
+    _evaluate(q, origin, rot, grav, lift, k, c, grid4, shapes, origins, hs, offs,
               x, v, sd, nh, fc, dfc, r)
     norm = np.sqrt(np.sum(r * r))
     qt, rt = np.empty(m), np.empty(m)
@@ -233,7 +232,7 @@ def _solve_one(q, lam, origin, rot, grav, lift, iters, k, c, vals, grads, shapes
         scale = max_step / big if big > max_step else 1.0
         for j in range(m):
             qt[j] = q[j] + dq[j] * scale
-        _evaluate(qt, origin, rot, grav, lift, k, c, vals, grads, shapes, origins, hs, offs,
+        _evaluate(qt, origin, rot, grav, lift, k, c, grid4, shapes, origins, hs, offs,
                   xt, vt, sdt, nht, fct, dfct, rt)
         nt = np.sqrt(np.sum(rt * rt))
         if nt < norm:
@@ -253,14 +252,14 @@ def _solve_one(q, lam, origin, rot, grav, lift, iters, k, c, vals, grads, shapes
 
 
 @_jit(parallel=kernels.PARALLEL)
-def _solve_all(q, lam, res, origin, rot, grav, lift, iters, obj, c, vals, grads, shapes,
+def _solve_all(q, lam, res, origin, rot, grav, lift, iters, obj, c, grid4, shapes,
                origins, hs, offs, H0, max_step, X, Vv, SD, NH):
     n = q.shape[0]
     for e in prange(n):
         fc = np.empty(Vv.shape[1])
         dfc = np.empty(Vv.shape[1])
         lam[e], res[e] = _solve_one(q[e], lam[e], origin[e], rot[e], grav[e], lift[e], iters,
-                                    obj[e], c, vals, grads, shapes, origins, hs, offs, H0,
+                                    obj[e], c, grid4, shapes, origins, hs, offs, H0,
                                     max_step, X[e], Vv[e], SD[e], NH[e], fc, dfc)
 
 
@@ -291,9 +290,9 @@ class ReducedKernel:
         self.H0 = np.ascontiguousarray(-P.T @ J0 @ P)
         sizes = [g.values.numel() for g in grids]
         self.offs = np.cumsum([0, *sizes]).astype(np.int64)
-        self.vals = np.concatenate([g.values.reshape(-1).numpy() for g in grids])
-        self.grads = np.stack([np.concatenate([g._gflat[d].numpy() for g in grids])
-                               for d in range(3)])
+        self.grid4 = np.ascontiguousarray(np.concatenate(
+            [np.stack([g.values.reshape(-1).numpy(), *[c.numpy() for c in g._gflat]], 1)
+             for g in grids]), np.float64)
         self.shapes = np.array([g.values.shape for g in grids], np.int64)
         self.origins = np.stack([g.origin.numpy() for g in grids]).astype(np.float64)
         self.hs = np.array([g.h for g in grids], np.float64)
@@ -318,7 +317,6 @@ class ReducedKernel:
         _solve_all(q, lam, res, np.ascontiguousarray(origin, np.float64),
                    np.ascontiguousarray(rot, np.float64), np.ascontiguousarray(grav, np.float64),
                    np.ascontiguousarray(lift, np.float64), int(iters),
-                   np.ascontiguousarray(obj, np.int64), self.c, self.vals, self.grads,
-                   self.shapes, self.origins, self.hs, self.offs, self.H0, float(max_step), X,
-                   Vv, SD, NH)
+                   np.ascontiguousarray(obj, np.int64), self.c, self.grid4, self.shapes,
+                   self.origins, self.hs, self.offs, self.H0, float(max_step), X, Vv, SD, NH)
         return res, X, Vv, SD, NH
