@@ -238,3 +238,16 @@ def test_blocks_equal_the_full_masks(plate):
     rebuilt = rebuilt.view(n, nb, nb, 8, 8).permute(0, 1, 3, 2, 4).reshape(full.shape)
     keep = ~skip.view(n, nb, 1, nb, 1).expand(n, nb, 8, nb, 8).reshape(full.shape)
     assert torch.equal(rebuilt, full & keep) and bool(hit.any(1).all())
+
+
+def test_the_full_torch_solve_agrees_with_the_reduced_one(plate):
+    """``contact.sponge_basis=null``: all 72 node coordinates, solved in torch (the reference
+    of the compiled reduced solve), on the same still press and a warm step."""
+    cfg, geometry, sc = plate
+    full = SpongeContact([cfg], [geometry], [0], basis=None)
+    obj, pose = torch.zeros(1, dtype=torch.long), torch.as_tensor(POSES[1:2])
+    a, b = full.press(obj, pose)[0], sc.press(obj, pose)[0]
+    area = torch.as_tensor(geometry.raster.area)
+    assert float((area * (a & b)).sum() / (area * (a | b)).sum()) > 0.95
+    full.reset(torch.zeros(1, dtype=torch.long), obj, pose)
+    assert float((full.touched(obj, pose) == a).float().mean()) > 0.999

@@ -2,9 +2,10 @@
 
 Each pose is pressed the way the simulation of record presses it, without MuJoCo:
 
-1. the handle goes to the task's own target (:func:`handle_targets`: the seated tool frame, the
-   hulls' lift at S, the press limit's back-off; equal to
-   :meth:`~cpp_rl.sim.wiping.WipingTask.mocap_target`, batched);
+1. the handle goes to the task's target (:meth:`SpongeContact.targets`: the seated tool frame
+   sampled on the raster as the footprint model samples it, the hulls' lift at S, the press
+   limit's back-off, batched; :func:`handle_targets` is the task's own
+   :meth:`~cpp_rl.sim.wiping.WipingTask.mocap_target`, pose by pose, for the tests);
 2. the flex sponge held there is solved for static equilibrium against the object's coacd
    hulls (:class:`~cpp_rl.contact.sponge_solve.BatchedSponge` on a
    :class:`~cpp_rl.contact.sponge_solve.HullGrid`): a reset presses along the task's approach,
@@ -17,12 +18,11 @@ Each pose is pressed the way the simulation of record presses it, without MuJoCo
 
 The backend keeps each slot's sponge state, like the MuJoCo backend (``reset`` presses,
 ``touched`` moves on); :meth:`SpongeContact.press` is the stateless still press of a batch of
-poses that the calibration scores (``benchmarks/calibrate_footprint.py --backend sponge``).
+poses that the calibration scores (``benchmarks/calibrate_sponge.py``).
 """
 
 from __future__ import annotations
 
-import logging
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -35,7 +35,6 @@ from cpp_rl.contact.sponge_solve import SHIPPED_BASIS, BatchedSponge, HullGrid
 from cpp_rl.errors import ConfigError, CppRLError
 from cpp_rl.geometry.raster import uv_to_pixel
 
-log = logging.getLogger(__name__)
 prange = range  # numba's prange where the kernels are compiled (below)
 
 GRAVITY = np.array([0.0, 0.0, -9.81])  # the arena's (MuJoCo's default)
