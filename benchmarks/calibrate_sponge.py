@@ -3,7 +3,7 @@
     python benchmarks/calibrate_sponge.py [--poses 200] [--objects bowl1 ... bowl10]
         [--check-objects plate] [--stiffness 200 300 500] [--margins 4 4.5]
         [--basis shipped|PATH|none] [--seed 0] [--cache DIR] [--time-mujoco 2]
-        [--ratio-tol 0.07] [--json FILE]
+        [--ratio-tol 0.07] [--json FILE] [--plot PNG]
 
 The calibration's still presses (``calibrate_footprint.py``: the same pose sequence, the same
 cached MuJoCo masks) pressed again by :class:`~cpp_rl.contact.sponge.SpongeContact`, built as
@@ -54,6 +54,7 @@ def score_object(name: str, quota: int, seed: int, cache: Path, basis, stiffness
     area = geometry.raster.area
     iou = np.zeros((len(stiffness), len(margins), len(poses)))
     ratio, seconds = np.zeros_like(iou), []
+    example = np.zeros((len(stiffness), len(margins), *d["masks"][0].shape), bool)
     for i, k in enumerate(stiffness):
         sc.model.contact_stiffness = float(k)
         if sc.kernel is not None:
@@ -67,6 +68,7 @@ def score_object(name: str, quota: int, seed: int, cache: Path, basis, stiffness
             for p, (mask, ref) in enumerate(zip(masks, d["masks"])):
                 iou[i, j, p] = iou_of(mask, ref, area)
                 ratio[i, j, p] = (area * mask).sum() / max((area * ref).sum(), 1e-12)
+            example[i, j] = masks[1]  # the first held-out press, for the plot
     mujoco_seconds = []
     if time_mujoco > 0:
         from cpp_rl.sim.build import make_environment, still_press
@@ -76,7 +78,51 @@ def score_object(name: str, quota: int, seed: int, cache: Path, basis, stiffness
             t = time.perf_counter()
             still_press(env, pose)
             mujoco_seconds.append(time.perf_counter() - t)
-    return dict(name=name, iou=iou, ratio=ratio, seconds=seconds, mujoco_seconds=mujoco_seconds)
+    return dict(name=name, iou=iou, ratio=ratio, seconds=seconds, mujoco_seconds=mujoco_seconds,
+                example=example, example_ref=d["masks"][1], valid=geometry.raster.valid)
+
+
+def plot(runs: list[dict], i: int, j: int, result: dict, path: str,
+         shown=("bowl1", "bowl4", "bowl6", "bowl9")) -> None:
+    """Top: the held-out presses' IoU (histogram, the bound) and the mean per object; bottom:
+    the first held-out press of some objects in UV, MuJoCo's patch against the backend's."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    shown = [r for r in runs if r["name"] in shown] or runs[:4]
+    fig = plt.figure(figsize=(11, 6.2))
+    a = fig.add_subplot(2, 2, 1)
+    held = np.concatenate([r["iou"][i, j, 1::2] for r in runs])
+    a.hist(held, bins=np.linspace(0, 1, 26), color="tab:blue")
+    a.axvline(0.8, color="r", lw=1, label="issue bound 0.8 (on the mean)")
+    a.axvline(held.mean(), color="k", ls="--", label=f"mean {held.mean():.3f}")
+    a.set(xlabel="IoU with MuJoCo's patch", ylabel="held-out presses",
+          title="sponge backend, held-out presses")
+    a.legend(fontsize=7)
+    b = fig.add_subplot(2, 2, 2)
+    names = list(result["per_object"])
+    b.bar(range(len(names)), [result["per_object"][n] for n in names], color="tab:blue")
+    b.axhline(0.8, color="r", lw=1)
+    b.set_xticks(range(len(names)), names, rotation=45, fontsize=7)
+    b.set(ylim=(0, 1), ylabel="held-out mean IoU", title="per object")
+    for c, r in enumerate(shown[:4]):
+        ax = fig.add_subplot(2, 4, 5 + c)
+        ref, got = r["example_ref"], r["example"][i, j]
+        img = np.zeros((*ref.shape, 3))
+        img[r["valid"]] = 0.4
+        img[ref & got] = (0.9, 0.9, 0.9)
+        img[ref & ~got] = (0.85, 0.2, 0.2)
+        img[got & ~ref] = (0.2, 0.4, 0.95)
+        ax.imshow(img, origin="lower", extent=(-1, 1, -1, 1))
+        ax.set(title=f"{r['name']}: IoU {r['iou'][i, j, 1]:.2f}", xticks=[], yticks=[])
+        ax.title.set_fontsize(8)
+    fig.text(0.5, 0.01, "UV patches: both (white), MuJoCo only (red), sponge backend only "
+             "(blue), rest of the domain (grey)", ha="center", fontsize=8)
+    fig.tight_layout(rect=(0, 0.03, 1, 1))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -99,6 +145,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="MuJoCo still presses timed per object (0: none)")
     ap.add_argument("--ratio-tol", type=float, default=0.07)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--plot", default=None, metavar="PNG",
+                    help="draw the held-out IoU and example patches here")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
     if args.poses < 2 * len(args.objects):
@@ -150,6 +198,8 @@ def main(argv: list[str] | None = None) -> int:
     for n, c in result["checks"].items():
         print(f"  check {n}: IoU {c['mean_iou']:.3f}, area ratio {c['area_ratio_mean']:.3f}")
     print_grid(grid)
+    if args.plot:
+        plot(runs, i, j, result, args.plot)
     report_json(result, args.json)
     return 0
 
