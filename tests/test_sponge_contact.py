@@ -251,3 +251,42 @@ def test_the_full_torch_solve_agrees_with_the_reduced_one(plate):
     assert float((area * (a & b)).sum() / (area * (a | b)).sum()) > 0.95
     full.reset(torch.zeros(1, dtype=torch.long), obj, pose)
     assert float((full.touched(obj, pose) == a).float().mean()) > 0.999
+
+
+def test_two_objects_in_one_batch_press_as_each_alone(plate):
+    """Envs on different objects share one backend (the grids packed one after the other):
+    each press equals the same press on a backend of its object alone."""
+    from cpp_rl.geometry.objects import build_geometry
+
+    cfg, geometry, sc = plate
+    bcfg = compose_cfg("object=bowl_procedural", "contact=sponge")
+    bowl = build_geometry(bcfg.object, bcfg.uv, bcfg.data_dir, bcfg.cache_dir, bcfg.use_cache)
+    both = SpongeContact([cfg, bcfg], [geometry, bowl], [0, 1, 1, 0], basis=load_basis("shipped"))
+    alone = SpongeContact([bcfg], [bowl], [0, 0], basis=load_basis("shipped"))
+    obj = torch.tensor([0, 1, 1, 0])
+    got = both.press(obj, torch.as_tensor(POSES))
+    assert torch.equal(got[[0, 3]], sc.press(torch.zeros(2, dtype=torch.long),
+                                             torch.as_tensor(POSES[[0, 3]])))
+    assert torch.equal(got[[1, 2]], alone.press(torch.zeros(2, dtype=torch.long),
+                                                torch.as_tensor(POSES[[1, 2]])))
+    with pytest.raises(Exception, match="out of range"):
+        both.press(torch.tensor([2]), torch.as_tensor(POSES[:1]))
+
+
+def test_a_raster_side_that_is_not_a_multiple_of_8():
+    """Partial pixel blocks at the raster's edge: the pixel rule still equals the task's, and
+    the backend offers no block interface (the env then takes its full masks)."""
+    from cpp_rl.geometry.objects import build_geometry
+
+    cfg = compose_cfg("object=plate", "contact=sponge", "uv.resolution=100")
+    geometry = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
+    sc = SpongeContact([cfg], [geometry], [0], basis=load_basis("shipped"))
+    assert not sc.has_blocks
+    pose = np.array([[0.85, -0.8, 0.4]])  # near a corner: the edge blocks are partial
+    obj = np.zeros(1, np.int64)
+    origin, rot, S = sc.targets(obj, pose)
+    pts, on, _ = sc._solve(obj, origin, rot, None)
+    got = sc._patches(obj, S, origin, rot, pts, on)[0][0].numpy()
+    want = task_patch(sc.tasks[0], origin[0] + pts[0][on[0]] @ rot[0].T, origin[0], rot[0])
+    assert want.sum() > 0
+    np.testing.assert_array_equal(got, want)
