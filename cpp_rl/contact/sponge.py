@@ -358,7 +358,8 @@ class SpongeContact:
                  grid_spacing: float = 0.002, margin: float = MARGIN,
                  stiffness: float = STIFFNESS) -> None:
         from cpp_rl.contact.footprint import FootprintContact
-        from cpp_rl.sim.build import make_task, object_hulls
+        from cpp_rl.sim.build import object_hulls
+        from cpp_rl.sim.wiping import WipingTask
 
         if len(cfgs) != len(geometries) or not cfgs:
             raise ConfigError("SpongeContact needs one config per geometry (and at least one)")
@@ -378,7 +379,7 @@ class SpongeContact:
         self.tasks, self.grids = [], []
         for cfg, geometry in zip(cfgs, geometries):
             parts = object_hulls(cfg)[0].parts
-            self.tasks.append(make_task(cfg, geometry))
+            self.tasks.append(WipingTask(geometry, parts, cfg.sponge, cfg.contact))
             self.grids.append(hull_grid(cfg, parts, grid_spacing))
         self.model = BatchedSponge(spec, contact_stiffness=stiffness)
         self.model.basis = basis
