@@ -36,7 +36,7 @@ from tqdm import tqdm  # noqa: E402
 sys.path.insert(0, str(Path(__file__).parent))
 import calibrate_footprint as cf  # noqa: E402
 from _common import report_json  # noqa: E402
-from quasi_static_press import choose, iou_of, print_grid  # noqa: E402
+from quasi_static_press import choose, gather, iou_of, print_grid  # noqa: E402
 
 from cpp_rl.contact.sponge import SpongeContact, load_basis  # noqa: E402
 from cpp_rl.contact.sponge_kernel import ReducedKernel  # noqa: E402
@@ -164,10 +164,7 @@ def main(argv: list[str] | None = None) -> int:
             for n in tqdm(args.objects, desc="objects", unit="object")]
     checks = [score_object(n, args.check_poses, args.seed, cache, basis, args.stiffness, margins,
                            0) for n in args.check_objects]
-    iou = np.concatenate([r["iou"] for r in runs], axis=2)
-    ratio = np.concatenate([r["ratio"] for r in runs], axis=2)
-    obj = np.concatenate([[r["name"]] * r["iou"].shape[2] for r in runs])
-    fit = np.concatenate([np.arange(r["iou"].shape[2]) % 2 == 0 for r in runs])
+    iou, ratio, obj, fit = gather(runs)
     held = ~fit
     grid, (i, j) = choose(iou, ratio, fit, args.stiffness, args.margins, args.ratio_tol)
     mujoco = np.concatenate([r["mujoco_seconds"] for r in runs]) if args.time_mujoco else []

@@ -129,6 +129,16 @@ def solve_object(name: str, quota: int, seed: int, cache: str, stiffness: list[f
                 mujoco_deepest=mujoco_deepest)
 
 
+def gather(runs: list[dict]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The objects' runs as one: IoU and area ratio (S, M, poses), each pose's object, and
+    the fit half (the even poses of each object; the odd ones are held out)."""
+    iou = np.concatenate([r["iou"] for r in runs], axis=2)
+    ratio = np.concatenate([r["ratio"] for r in runs], axis=2)
+    obj = np.concatenate([[r["name"]] * r["iou"].shape[2] for r in runs])
+    fit = np.concatenate([np.arange(r["iou"].shape[2]) % 2 == 0 for r in runs])
+    return iou, ratio, obj, fit
+
+
 def choose(iou: np.ndarray, ratio: np.ndarray, fit: np.ndarray, stiffness: list[float],
            margins: list[float], ratio_tol: float) -> tuple[dict, tuple[int, int]]:
     """The grid's figures per (stiffness, margin) of ``iou`` and ``ratio`` (S, M, poses) and
@@ -209,10 +219,7 @@ def main(argv: list[str] | None = None) -> int:
                             args.time_mujoco, args.ceiling, args.rule)
                 for name in args.objects]
         runs = [j.result() for j in tqdm(jobs, desc="objects", unit="object")]
-    iou = np.concatenate([r["iou"] for r in runs], axis=2)
-    ratio = np.concatenate([r["ratio"] for r in runs], axis=2)
-    obj = np.concatenate([[r["name"]] * r["iou"].shape[2] for r in runs])
-    fit = np.concatenate([np.arange(r["iou"].shape[2]) % 2 == 0 for r in runs])
+    iou, ratio, obj, fit = gather(runs)
     held = ~fit
     grid, (i, j) = choose(iou, ratio, fit, args.stiffness, args.margins, args.ratio_tol)
     result = dict(
