@@ -24,8 +24,10 @@ that make it cheap, none of which changes the physics:
   ``steps`` increments down from ``approach_height`` (:meth:`BatchedSponge.press`); a moving
   tool can warm-start from the last state instead (:meth:`BatchedSponge.solve`).
 
-The penalty contact and the contact points are the reference model's (``STIFFNESS``,
-``MARGIN``, vertices within the margin, at the middle of the gap).
+The penalty contact and the contact points are the reference model's (vertices within the
+margin, at the middle of the gap; its ``STIFFNESS`` and ``MARGIN`` by default). The sponge
+backend (:mod:`cpp_rl.contact.sponge`) sets its own constants, calibrated with it, and runs
+the reduced solve compiled (:mod:`cpp_rl.contact.sponge_kernel`).
 """
 
 from __future__ import annotations
