@@ -2,7 +2,8 @@
 #   object/  what to wipe: SPONGE objects bowl1..bowl10, procedural shapes, or object=mesh
 #   uv/      the harmonic UV map (square | disk) and its raster resolution
 #   sponge/  the deformable sponge (size, flex grid, elasticity, mass, friction)
-#   contact/ the contact backend: mujoco (the simulation of record) | footprint (fast model)
+#   contact/ the contact backend: mujoco (the simulation of record) | footprint (fast model) |
+#            sponge (the flex sponge solved quasi-statically: within the calibration bounds)
 #   env/     the batched coverage environment: speed, turn bound, termination, start poses
 #   reward/  reward weights: paper | coverage_only | area
 #   model/   SGCNN layout and its input maps: cpu32 | paper64
