@@ -290,3 +290,18 @@ def test_a_raster_side_that_is_not_a_multiple_of_8():
     want = task_patch(sc.tasks[0], origin[0] + pts[0][on[0]] @ rot[0].T, origin[0], rot[0])
     assert want.sum() > 0
     np.testing.assert_array_equal(got, want)
+
+
+def test_the_cached_hull_grid_is_the_built_one(plate):
+    from cpp_rl.contact.sponge import hull_grid
+    from cpp_rl.sim.build import object_hulls
+
+    cfg, geometry, sc = plate
+    parts = object_hulls(cfg)[0].parts
+    cached = hull_grid(cfg, parts, 0.002)  # the fixture built and stored it
+    built = HullGrid.from_surface(HullSurface.from_hulls(parts), 0.002)
+    assert torch.equal(cached.values, built.values) and torch.equal(cached.origin, built.origin)
+    assert cached.h == built.h and cached.reach == built.reach
+    p = built.origin + torch.tensor([0.05, 0.05, 0.01], dtype=torch.float64)
+    for a, b in zip(cached.lookup(p[None]), built.lookup(p[None])):
+        assert torch.equal(a, b)
