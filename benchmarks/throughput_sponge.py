@@ -86,15 +86,16 @@ def main(argv: list[str] | None = None) -> int:
                         args.steps, args.repeats)
         origin, rot, S = backend.targets(obj, poses)
         slots = np.arange(n)
-        pts, on, _ = backend._solve(obj, origin, rot, slots)
+        pts, on = backend._solve(obj, origin, rot, slots, warm=True)
         ph = {"targets_ms": 1e3 * timed(lambda: backend.targets(obj, poses), args.steps,
                                         args.repeats),
-              "solve_ms": 1e3 * timed(lambda: backend._solve(obj, origin, rot, slots),
+              "solve_ms": 1e3 * timed(lambda: backend._solve(obj, origin, rot, slots, True),
                                       args.steps, args.repeats),
               "patches_ms": 1e3 * timed(lambda: backend._patches(obj, S, origin, rot, pts, on),
                                         args.steps, args.repeats),
-              "still_press_ms": 1e3 * timed(lambda: backend._solve(obj, origin, rot, None), 1,
-                                            max(1, args.repeats // 2)) / n,
+              "still_press_ms": 1e3 * timed(lambda: backend._solve(obj, origin, rot, None,
+                                                                   False),
+                                            1, max(1, args.repeats // 2)) / n,
               "step_ms": 1e3 * n / rates[n]}
         contact[n], phases[n] = n / t_touch, ph
         fp_rates[n] = env_rate(fcfg, g, footprint, maps, args.steps, args.repeats)[0]

@@ -285,7 +285,7 @@ def test_a_raster_side_that_is_not_a_multiple_of_8():
     pose = np.array([[0.85, -0.8, 0.4]])  # near a corner: the edge blocks are partial
     obj = np.zeros(1, np.int64)
     origin, rot, S = sc.targets(obj, pose)
-    pts, on, _ = sc._solve(obj, origin, rot, None)
+    pts, on = sc._solve(obj, origin, rot, None, warm=False)
     got = sc._patches(obj, S, origin, rot, pts, on)[0][0].numpy()
     want = task_patch(sc.tasks[0], origin[0] + pts[0][on[0]] @ rot[0].T, origin[0], rot[0])
     assert want.sum() > 0

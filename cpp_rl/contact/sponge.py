@@ -29,9 +29,16 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from cpp_rl.contact.quasistatic import HullSurface
+from cpp_rl.contact.quasistatic import INTERP_ORDER, HullSurface
 from cpp_rl.contact.sponge_kernel import ReducedKernel
-from cpp_rl.contact.sponge_solve import SHIPPED_BASIS, BatchedSponge, HullGrid
+from cpp_rl.contact.sponge_solve import (
+    APPROACH_STEPS,
+    FINAL_ITERATIONS,
+    SHIPPED_BASIS,
+    STEP_ITERATIONS,
+    BatchedSponge,
+    HullGrid,
+)
 from cpp_rl.errors import ConfigError, CppRLError
 from cpp_rl.geometry.raster import uv_to_pixel
 
@@ -205,17 +212,15 @@ def _retreat_loop(contact, rot, lift, bcentre, bradius, obj, pos, hull, lmax, va
                 rad = bradius[k, bi, bj]
                 if np.sqrt(g) > ball + rad:
                     continue
-                bx = by = 0.0  # the block's centre in the tool frame: near the rectangle?
+                bx = by = bz = 0.0  # the block's centre in the tool frame
                 for a in range(3):
                     d = bcentre[k, bi, bj, a] - contact[e, a]
                     bx += d * rot[e, a, 0]
                     by += d * rot[e, a, 1]
+                    bz += d * rot[e, a, 2]
                 slack = rad + lmax[k]
                 if abs(bx) > half[0] + slack or abs(by) > half[1] + slack:
-                    continue
-                bz = 0.0
-                for a in range(3):
-                    bz += (bcentre[k, bi, bj, a] - contact[e, a]) * rot[e, a, 2]
+                    continue  # no pixel of the block under the rectangle
                 if found and -bz + slack <= best:
                     continue  # no pixel of the block can rise higher
                 for r in range(8 * bi, min(8 * bi + 8, R)):
@@ -367,6 +372,9 @@ class SpongeContact:
             raise ConfigError(f"contact.sponge_iterations={step_iterations}: at least one "
                               f"Newton step a control step")
         spec, contact = cfgs[0].sponge, cfgs[0].contact
+        if spec.dof not in INTERP_ORDER:
+            raise ConfigError(f"sponge.dof={spec.dof!r}: the sponge backend solves MuJoCo's "
+                              f"interpolated flex; use sponge.dof=quadratic or trilinear")
         if any(c.sponge != spec or c.contact != contact for c in cfgs):
             raise ConfigError("the sponge backend presses one sponge the same way on every "
                               "object: give the objects the same sponge and contact configs")
@@ -382,6 +390,10 @@ class SpongeContact:
             self.tasks.append(WipingTask(geometry, parts, cfg.sponge, cfg.contact))
             self.grids.append(hull_grid(cfg, parts, grid_spacing))
         self.model = BatchedSponge(spec, contact_stiffness=stiffness)
+        if basis is not None and (basis.ndim != 2 or basis.shape[0] != len(self.model.dofs)):
+            raise ConfigError(f"contact.sponge_basis: a basis of shape {tuple(basis.shape)} does "
+                              f"not fit this sponge ({len(self.model.dofs)} free node "
+                              f"coordinates); rebuild it with benchmarks/sponge_basis.py")
         self.model.basis = basis
         self.model.rest_jacobian = basis is not None
         self.kernel = ReducedKernel(self.model, self.grids) if basis is not None else None
@@ -401,10 +413,11 @@ class SpongeContact:
         self.blocks = block_spheres(self.pos, self.valid)
         self.lmax = self.lift.reshape(len(self.lift), -1).max(1)  # hull points off the mesh
         n = len(self.object_index)
-        self.nodes = self.model.rest.expand(n, -1, -1).clone()
+        # each slot's state: its modal coordinates and damping (compiled solve) or its nodes
         if self.kernel is not None:
-            self.q = np.zeros((n, self.kernel.m))
-            self.lam = np.full(n, 1e-6)
+            self.q, self.lam = np.zeros((n, self.kernel.m)), np.full(n, 1e-6)
+        else:
+            self.nodes = self.model.rest.expand(n, -1, -1).clone()
 
     # ------------------------------------------------------------------ poses
     def targets(self, obj: np.ndarray, poses: np.ndarray
@@ -434,51 +447,56 @@ class SpongeContact:
         return out
 
     # ------------------------------------------------------------------ solve
-    def _solve(self, obj, origin, rot, slots: np.ndarray | None):
+    def _solve(self, obj, origin, rot, slots: np.ndarray | None, warm: bool):
         """Contact points (N, V, 3, handle frame) and which count (N, V): pressed along the
-        approach (``slots`` None: a still press), or the slots' last states moved on."""
+        approach, or (``warm``) moved on from the last states of the slots ``slots`` (N,),
+        which then keep their new states (``slots`` None: a still press, nothing kept)."""
         grav = np.einsum("bji,j->bi", rot, GRAVITY)
         if self.kernel is None:
-            return self._solve_torch(obj, origin, rot, grav, slots)
+            return self._solve_torch(obj, origin, rot, grav, slots, warm)
         n, k = len(obj), self.kernel
-        if slots is None:
-            q, lam = np.zeros((n, k.m)), np.full(n, 1e-6)
-            steps = 20
-            for i in range(steps + 1):
-                lift = np.full(n, self.contact.approach_height * (1 - i / steps))
-                out = k.solve(q, lam, origin, rot, grav, lift, 40 if i == steps else 10, obj)
-        else:
+        if warm:
             q, lam = self.q[slots], self.lam[slots]
             out = k.solve(q, lam, origin, rot, grav, np.zeros(n), self.step_iterations, obj)
-        _, X, v, sd, nh = out
+        else:
+            q, lam = np.zeros((n, k.m)), np.full(n, 1e-6)
+            for i in range(APPROACH_STEPS + 1):
+                lift = np.full(n, self.contact.approach_height * (1 - i / APPROACH_STEPS))
+                out = k.solve(q, lam, origin, rot, grav, lift,
+                              FINAL_ITERATIONS if i == APPROACH_STEPS else STEP_ITERATIONS, obj)
+        if slots is not None:
+            self.q[slots], self.lam[slots] = q, lam
+        _, _, v, sd, nh = out
         gap = sd - self.spec.radius  # as BatchedSponge.contacts, in numpy
-        n = nh / np.maximum(np.linalg.norm(nh, axis=-1, keepdims=True), 1e-12)
-        pts = v - n * (self.spec.radius + gap[..., None] / 2)
-        return pts, gap < self.margin, (q, lam, X)
+        unit = nh / np.maximum(np.linalg.norm(nh, axis=-1, keepdims=True), 1e-12)
+        return v - unit * (self.spec.radius + gap[..., None] / 2), gap < self.margin
 
-    def _solve_torch(self, obj, origin, rot, grav, slots):
-        nodes = torch.empty(len(obj), *self.model.rest.shape, dtype=self.model.dtype)
+    def _solve_torch(self, obj, origin, rot, grav, slots, warm):
         pts = torch.empty(len(obj), len(self.model.W), 3, dtype=self.model.dtype)
         on = torch.empty(len(obj), len(self.model.W), dtype=torch.bool)
         o, rt, g = torch.as_tensor(origin), torch.as_tensor(rot), torch.as_tensor(grav)
         for k in np.unique(obj):
-            sel = torch.as_tensor(obj == k)
-            if slots is None:
-                st = self.model.press(self.grids[k], o[sel], rt[sel], g[sel],
-                                      approach=self.contact.approach_height)
-            else:
-                st, _ = self.model.solve(self.grids[k], o[sel], rt[sel], g[sel],
-                                         self.nodes[torch.as_tensor(slots)][sel],
+            sel = obj == k
+            t = torch.as_tensor(sel)
+            if warm:
+                st, _ = self.model.solve(self.grids[k], o[t], rt[t], g[t],
+                                         self.nodes[slots[sel]],
                                          iterations=self.step_iterations)
-            nodes[sel] = st.nodes
-            pts[sel], on[sel] = self.model.contacts(st, self.margin)
-        return pts.numpy(), on.numpy(), (None, None, nodes.numpy())
+            else:
+                st = self.model.press(self.grids[k], o[t], rt[t], g[t],
+                                      approach=self.contact.approach_height)
+            if slots is not None:
+                self.nodes[slots[sel]] = st.nodes
+            pts[t], on[t] = self.model.contacts(st, self.margin)
+        return pts.numpy(), on.numpy()
 
-    def _keep(self, slots: np.ndarray, kept) -> None:
-        q, lam, X = kept
-        self.nodes[torch.as_tensor(slots)] = torch.from_numpy(np.asarray(X))
-        if self.kernel is not None:
-            self.q[slots], self.lam[slots] = q, lam
+    def _press(self, object_index, poses, slots: np.ndarray | None, warm: bool):
+        """Targets, solve and contacts of ``poses`` (:meth:`_solve`): (obj, S, origin, rot,
+        pts, on), everything :meth:`_patches` needs."""
+        obj, p = self._check(object_index, poses)
+        origin, rot, S = self.targets(obj, p)
+        pts, on = self._solve(obj, origin, rot, slots, warm)
+        return obj, S, origin, rot, pts, on
 
     def _patches(self, obj, S, origin, rot, pts, on, skip=None):
         out, flags = patch_pixels(pts, on, origin, rot, S, self.reach, self.blocks, obj,
@@ -497,32 +515,27 @@ class SpongeContact:
             raise CppRLError(f"object index out of range 0..{len(self.tasks) - 1}")
         return obj, p
 
+    def _slots(self, poses) -> np.ndarray:
+        """The slots a step of ``poses`` (N, 3) moves: the first N."""
+        n = len(torch.as_tensor(poses).reshape(-1, 3))
+        if n > len(self.object_index):
+            raise CppRLError(f"{n} poses for {len(self.object_index)} env slots")
+        return np.arange(n)
+
     # ------------------------------------------------------------------ backend interface
     def press(self, object_index: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:
-        """Still presses of a batch of poses, no state kept: (N, R, R) bool."""
-        obj, p = self._check(object_index, poses)
-        origin, rot, S = self.targets(obj, p)
-        pts, on, _ = self._solve(obj, origin, rot, None)
-        return self._patches(obj, S, origin, rot, pts, on)[0]
+        """Still presses of a batch of poses, no slot's state touched: (N, R, R) bool."""
+        return self._patches(*self._press(object_index, poses, None, warm=False))[0]
 
     def reset(self, env_ids: torch.Tensor, object_index: torch.Tensor, poses: torch.Tensor
               ) -> torch.Tensor:
         """Press the sponge of slots ``env_ids`` (M,) at ``poses`` (M, 3). (M, R, R) bool."""
-        obj, p = self._check(object_index, poses)
-        origin, rot, S = self.targets(obj, p)
-        pts, on, kept = self._solve(obj, origin, rot, None)
-        self._keep(torch.as_tensor(env_ids).long().cpu().numpy(), kept)
-        return self._patches(obj, S, origin, rot, pts, on)[0]
+        slots = torch.as_tensor(env_ids).long().cpu().numpy().reshape(-1)
+        return self._patches(*self._press(object_index, poses, slots, warm=False))[0]
 
     def touched(self, object_index: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:
         """Move every slot's sponge to its pose (N, 3) from its last state. (N, R, R) bool."""
-        obj, p = self._check(object_index, poses)
-        origin, rot, S = self.targets(obj, p)
-        slots = np.arange(len(obj))
-        pts, on, kept = self._solve(obj, origin, rot, slots)
-        self._keep(slots, kept)
-        return self._patches(obj, S, origin, rot, pts, on)[0]
-
+        return self._patches(*self._press(object_index, poses, self._slots(poses), warm=True))[0]
 
     @property
     def has_blocks(self) -> bool:
@@ -536,16 +549,12 @@ class SpongeContact:
         :meth:`~cpp_rl.contact.footprint.FootprintContact.touched_blocks` returns them (env
         (P,), block (P,), hit (P, 64) bool), ``skip`` (N, NB) bool blocks left out (the
         coverage env's finished ones). The sponge moves on as in :meth:`touched`."""
-        obj, p = self._check(object_index, poses)
-        origin, rot, S = self.targets(obj, p)
-        slots = np.arange(len(obj))
-        pts, on, kept = self._solve(obj, origin, rot, slots)
-        self._keep(slots, kept)
         nb = self.resolution // 8
         sk = None if skip is None else torch.as_tensor(skip).cpu().numpy().reshape(-1, nb, nb)
-        out, flags = self._patches(obj, S, origin, rot, pts, on, sk)
+        pressed = self._press(object_index, poses, self._slots(poses), warm=True)
+        out, flags = self._patches(*pressed, skip=sk)
         env, bi, bj = torch.nonzero(flags, as_tuple=True)
-        hit = out.view(len(obj), nb, 8, nb, 8)[env, bi, :, bj, :].reshape(-1, 64)
+        hit = out.view(len(out), nb, 8, nb, 8)[env, bi, :, bj, :].reshape(-1, 64)
         return env, bi * nb + bj, hit
 
 

@@ -6,10 +6,10 @@ displacement from rest is ``basis @ q``); in torch that is still a few hundred s
 operations an iteration, whose fixed costs dominate at the env's batch sizes. This kernel runs
 the same arithmetic press by press (in parallel over the presses): the hull grid's trilinear
 distance and blended normal at the 105 vertices, the penalty contact, MuJoCo's corotational
-elastic force in closed form, the Levenberg-Marquardt step on the ``m x m`` reduced system,
-and then the task's pixel rule (:func:`cpp_rl.contact.sponge._patch_loop`). Hand-written
-because no library fuses a tiny per-press nonlinear solve; the torch path stays the reference
-(the tests check that both give the same presses).
+elastic force in closed form and the Levenberg-Marquardt step on the ``m x m`` reduced
+system (the pixel rule that follows is :func:`cpp_rl.contact.sponge.patch_pixels`).
+Hand-written because no library fuses a tiny per-press nonlinear solve; the torch path stays
+the reference (the tests check that both give the same presses).
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from cpp_rl import kernels
+from cpp_rl.contact.sponge_solve import MAX_STEP
 
 try:
     from numba import njit
@@ -132,8 +133,6 @@ def _evaluate(q, origin, rot, grav, lift, k, c, grid4, shapes, origins, hs, offs
             for j in range(m):
                 s += phin[f, d, j] * q[j]
             x[i, d] += s
-    for j in range(m):
-        r[j] = 0.0
     for j in range(m):
         r[j] = Mg[j, 0] * grav[0] + Mg[j, 1] * grav[1] + Mg[j, 2] * grav[2]
     # contacts
@@ -285,9 +284,7 @@ class ReducedKernel:
         self.c = (rest, phin, A, W @ rest, el.K.numpy().astype(np.float64),
                   el.grads.numpy().astype(np.float64), el.rest_centre.numpy().astype(np.float64),
                   np.ascontiguousarray(Mg), params, free.astype(np.int64))
-        R0 = torch.eye(3, dtype=torch.float64)[None]
-        J0 = el.jacobian(model.rest[None].to(torch.float64), R0, model.dofs)[0].numpy()
-        self.H0 = np.ascontiguousarray(-P.T @ J0 @ P)
+        self.H0 = np.ascontiguousarray(model.rest_stiffness().to(torch.float64).numpy())
         sizes = [g.values.numel() for g in grids]
         self.offs = np.cumsum([0, *sizes]).astype(np.int64)
         self.grid4 = np.ascontiguousarray(np.concatenate(
@@ -300,11 +297,7 @@ class ReducedKernel:
         self.V = W.shape[0]
         self.n = rest.shape[0]
 
-    def project(self, nodes: np.ndarray, rest: np.ndarray, free: np.ndarray) -> np.ndarray:
-        """Modal coordinates (B, m) of nodes (B, n, 3) (least squares)."""
-        return (nodes[:, free] - rest[free]).reshape(len(nodes), -1) @ self.basis
-
-    def solve(self, q, lam, origin, rot, grav, lift, iters, obj, max_step=2e-3):
+    def solve(self, q, lam, origin, rot, grav, lift, iters, obj, max_step=MAX_STEP):
         """``iters`` steps of every press in place on ``q`` (B, m) and ``lam`` (B,); returns
         the residuals (B,), nodes (B, n, 3), vertices (B, V, 3), distances (B, V) and
         handle-frame normals (B, V, 3)."""

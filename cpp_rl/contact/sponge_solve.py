@@ -16,13 +16,15 @@ that make it cheap, none of which changes the physics:
 - **The hulls as a signed-distance grid** (:class:`HullGrid`): the union of the coacd hulls'
   plane distances (:class:`~cpp_rl.contact.quasistatic.HullSurface`, exact inside, the face
   plane's distance outside) sampled once per object on a regular grid near the surface,
-  looked up trilinearly with its analytic gradient as the contact normal.
+  looked up trilinearly; the contact normal is the grid's central-difference gradient,
+  blended the same way (continuous, so the solve does not stall where hulls meet).
 - **Batched damped Newton**: every press of the batch takes the same number of iterations of
-  a Levenberg-Marquardt step on its own force balance (the elastic Jacobian as ``R K R^T``, the
-  rotation's own derivative left out; per-press damping that grows when a step does not lower
-  the force, so a press that has converged just stays put). The approach follows the task's:
-  ``steps`` increments down from ``approach_height`` (:meth:`BatchedSponge.press`); a moving
-  tool can warm-start from the last state instead (:meth:`BatchedSponge.solve`).
+  a Levenberg-Marquardt step on its own force balance (the elastic force's exact Jacobian, or
+  in a reduced basis optionally the rest shape's; per-press damping that grows when a step
+  does not lower the force, so a press that has converged just stays put). The approach
+  follows the task's: ``steps`` increments down from ``approach_height``
+  (:meth:`BatchedSponge.press`); a moving tool can warm-start from the last state instead
+  (:meth:`BatchedSponge.solve`).
 
 The penalty contact and the contact points are the reference model's (vertices within the
 margin, at the middle of the gap; its ``STIFFNESS`` and ``MARGIN`` by default). The sponge
@@ -48,10 +50,13 @@ from cpp_rl.contact.quasistatic import (
     HullSurface,
     QuasiStaticSponge,
     lagrange,
-    tensor_basis,
 )
 
 SHIPPED_BASIS = Path(__file__).with_name("sponge_basis.npz")  # benchmarks/sponge_basis.py
+# The task's press, solved: the approach in APPROACH_STEPS increments of STEP_ITERATIONS
+# Newton steps, FINAL_ITERATIONS at the pose; no node coordinate moves more than MAX_STEP (m)
+# in one step.
+APPROACH_STEPS, STEP_ITERATIONS, FINAL_ITERATIONS, MAX_STEP = 20, 10, 40, 2e-3
 
 
 def lagrange_slope(s: np.ndarray, order: int) -> np.ndarray:
@@ -247,7 +252,7 @@ class BatchState:
     """Solved presses, in each press's handle frame (z into the surface).
 
     ``nodes`` (B, n, 3), ``vertices`` (B, V, 3), ``gap`` (B, V) each vertex sphere's distance
-    to the hulls, ``normal`` (B, V, 3) the distance's gradient (handle frame), ``residual``
+    to the hulls, ``normal`` (B, V, 3) the hulls' unit normal there (handle frame), ``residual``
     (B,) the largest force (N) left on a free node."""
 
     nodes: torch.Tensor
@@ -310,8 +315,9 @@ class BatchedSponge:
 
     def solve(self, grid: HullGrid, origin: torch.Tensor, rot: torch.Tensor,
               gravity: torch.Tensor, nodes: torch.Tensor | None = None,
-              lift: torch.Tensor | float = 0.0, iterations: int = 10, max_step: float = 2e-3,
-              lam: torch.Tensor | None = None) -> tuple[BatchState, torch.Tensor]:
+              lift: torch.Tensor | float = 0.0, iterations: int = STEP_ITERATIONS,
+              max_step: float = MAX_STEP, lam: torch.Tensor | None = None
+              ) -> tuple[BatchState, torch.Tensor]:
         """``iterations`` damped Newton steps of every press from ``nodes`` (B, n, 3; default
         the rest shape), the handles at ``origin`` (B, 3) with axes ``rot`` (B, 3, 3, columns),
         ``gravity`` (B, 3, handle frame), the surface raised ``lift`` (m, along the tool z:
@@ -323,10 +329,6 @@ class BatchedSponge:
         free, dofs = self.free, self.dofs
         nd = len(dofs)
         P = self.basis
-        if P is not None and self.rest_jacobian and getattr(self, "_Jq0_of", None) is not P:
-            R0 = torch.eye(3, dtype=dt)[None]
-            self._Jq0 = P.T @ self.elastic.jacobian(self.rest[None], R0, dofs)[0] @ P
-            self._Jq0_of = P
         x = (self.rest.expand(B, -1, -1) if nodes is None else nodes).clone()
         if P is not None:  # onto the basis: the displacement's least-squares coordinates
             q = (x[:, free] - self.rest[free]).reshape(B, nd) @ P
@@ -344,7 +346,7 @@ class BatchedSponge:
         for _ in range(iterations):
             Bm = (Wf[None, :, :, None] * nrm[:, :, None, :]).reshape(B, -1, nd)
             if P is not None and self.rest_jacobian:
-                Bm, Jel = Bm @ P, self._Jq0
+                Bm, Jel = Bm @ P, -self.rest_stiffness()
             else:
                 Jel = self.elastic.jacobian(x, R, dofs)
                 if P is not None:
@@ -377,18 +379,19 @@ class BatchedSponge:
         residual = (force[:, free].reshape(B, nd) if P is None else rhs).abs().amax(1)
         return BatchState(x, v, sd - self.spec.radius, nrm, residual), lam
 
-    def state(self, grid: HullGrid, origin: torch.Tensor, rot: torch.Tensor,
-              nodes: torch.Tensor) -> BatchState:
-        """The presses' vertices, gaps and normals at ``nodes`` (B, n, 3), without a solve
-        (``residual`` NaN)."""
-        v = torch.einsum("vn,bnd->bvd", self.W, nodes)
-        sd, grad = grid.lookup(origin[:, None] + v @ rot.transpose(1, 2))
-        return BatchState(nodes, v, sd - self.spec.radius, grad @ rot,
-                          torch.full((len(nodes),), float("nan"), dtype=self.dtype))
+    def rest_stiffness(self) -> torch.Tensor:
+        """(m, m) the elastic stiffness of the rest shape in the :attr:`basis`, ``-P^T J P``
+        (the reduced solve's Jacobian with :attr:`rest_jacobian`), cached per basis."""
+        P = self.basis
+        if getattr(self, "_H0_of", None) is not P:
+            R0 = torch.eye(3, dtype=self.dtype)[None]
+            self._H0 = -P.T @ self.elastic.jacobian(self.rest[None], R0, self.dofs)[0] @ P
+            self._H0_of = P
+        return self._H0
 
     def press(self, grid: HullGrid, origin: torch.Tensor, rot: torch.Tensor,
-              gravity: torch.Tensor, approach: float = 0.02, steps: int = 20,
-              iterations: int = 10, final_iterations: int = 40,
+              gravity: torch.Tensor, approach: float = 0.02, steps: int = APPROACH_STEPS,
+              iterations: int = STEP_ITERATIONS, final_iterations: int = FINAL_ITERATIONS,
               trace: list | None = None) -> BatchState:
         """The task's press for every pose: from ``approach`` (m) above down to the pose in
         ``steps`` increments of ``iterations`` steps each, then ``final_iterations`` at it.
@@ -416,4 +419,4 @@ class BatchedSponge:
 
 
 __all__ = ["BatchState", "BatchedSponge", "FlexElasticity", "HullGrid", "centre_gradients",
-           "polar_rotation", "tensor_basis"]
+           "polar_rotation"]
