@@ -166,6 +166,17 @@ def test_reset_then_still_steps_keep_the_patch(plate):
         sc.touched(obj, torch.full((n, 3), float("nan")))
 
 
+def test_bad_backend_inputs_name_the_problem(plate):
+    cfg, geometry, sc = plate
+    full = compose_cfg("object=plate", "contact=sponge", "sponge.dof=full")
+    with pytest.raises(ConfigError, match="sponge.dof"):
+        SpongeContact([full], [geometry], [0])
+    with pytest.raises(ConfigError, match="does not fit this sponge"):
+        SpongeContact([cfg], [geometry], [0], basis=torch.zeros(10, 4, dtype=torch.float64))
+    with pytest.raises(Exception, match="env slots"):
+        sc.touched(torch.zeros(5, dtype=torch.long), torch.zeros(5, 3))
+
+
 def test_bad_configs_name_the_problem(tmp_path):
     with pytest.raises(ConfigError, match="sponge_basis"):
         load_basis(str(tmp_path / "missing.npz"))
