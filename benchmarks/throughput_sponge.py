@@ -1,7 +1,7 @@
 """Throughput of the coverage environment on the sponge backend (``contact=sponge``).
 
     python benchmarks/throughput_sponge.py [--object bowl_procedural] [--sizes 1 16 64 256]
-        [--iterations 3] [--kernel-threads 0] [--json FILE]
+        [--iterations 3] [--kernel-threads 0] [--warm-check] [--json FILE]
 
 Measures, in one process, as ``throughput.py`` does for the footprint backend: env steps/s
 (N environments x steps / wall time) with full observations (egocentric maps, 4 scales of
@@ -9,6 +9,8 @@ Measures, in one process, as ``throughput.py`` does for the footprint backend: e
 phases (handle targets, the reduced solve, the pixel rule); a reset's still press (the
 approach); the footprint backend's env at the same N, and the MuJoCo backend's control steps/s
 on the same object (one env, a straight stroke), so that the ratios hold on a shared machine.
+``--warm-check`` also scores the warm start: the patches of sponges moved on with 1 / 2 / 3 /
+12 Newton steps a control step against fresh still presses at the same poses.
 Each figure is the median of ``--repeats`` timed blocks of ``--steps`` steps.
 """
 
@@ -51,6 +53,36 @@ def env_rate(cfg, g, backend, maps, steps, repeats) -> tuple[float, float, Cover
     return rate, n / BEST["last"], base
 
 
+def warm_agreement(cfg, g, n: int = 16, steps: int = 40, iterations=(1, 2, 3, 12),
+                   seed: int = 0) -> dict[int, float]:
+    """Mean IoU between the patch of a sponge moved on with k Newton steps a control step
+    and a fresh still press at the same pose, over ``n`` random walks of ``steps`` steps
+    (0.03 UV a step, the heading turning up to 0.4 rad): what the warm start costs."""
+    from cpp_rl.contact.sponge import SpongeContact, load_basis
+
+    basis = load_basis(cfg.contact.sponge_basis)
+    models = {k: SpongeContact([cfg], [g], [0] * n, basis=basis, step_iterations=k)
+              for k in iterations}
+    rng = np.random.default_rng(seed)
+    uv, h = rng.uniform(-0.5, 0.5, (n, 2)), rng.uniform(-np.pi, np.pi, n)
+    obj = torch.zeros(n, dtype=torch.long)
+    for m in models.values():
+        m.reset(torch.arange(n), obj, torch.as_tensor(np.c_[uv, h]))
+    area = torch.as_tensor(g.raster.area)
+    ious = {k: [] for k in models}
+    for _ in range(steps):
+        h = h + rng.uniform(-0.4, 0.4, n)
+        uv = np.clip(uv + 0.03 * np.c_[np.cos(h), np.sin(h)], -0.85, 0.85)
+        poses = torch.as_tensor(np.c_[uv, h])
+        fresh = models[max(iterations)].press(obj, poses)
+        for k, m in models.items():
+            got = m.touched(obj, poses)
+            inter = (area * (got & fresh)).sum((1, 2))
+            union = (area * (got | fresh)).sum((1, 2)).clamp(min=1e-12)
+            ious[k].append(float((inter / union).mean()))
+    return {k: float(np.mean(v)) for k, v in ious.items()}
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--object", default="bowl_procedural")
@@ -62,6 +94,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=20, help="steps per timed block")
     p.add_argument("--repeats", type=int, default=5, help="timed blocks per figure")
     p.add_argument("--mujoco-steps", type=int, default=40)
+    p.add_argument("--warm-check", action="store_true",
+                   help="also measure how far the warm-started patches stray from fresh still "
+                        "presses with 1, 2, 3 and 12 Newton steps a control step")
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
@@ -104,6 +139,10 @@ def main(argv: list[str] | None = None) -> int:
               f"{ph['targets_ms']:.2f} + solve {ph['solve_ms']:.2f} + pixels "
               f"{ph['patches_ms']:.2f} ms; a still press (reset) {ph['still_press_ms']:.2f} ms "
               f"a pose", file=sys.stderr)
+    warm = warm_agreement(cfg, g) if args.warm_check else None
+    if warm:
+        print("warm start against fresh still presses (mean IoU): " + ", ".join(
+            f"{k} steps {v:.3f}" for k, v in warm.items()), file=sys.stderr)
     mujoco_rate = mujoco_control_rate(cfg, g, args.mujoco_steps)
     result = {"object": args.object, "backend": "sponge",
               "sponge_iterations": int(cfg.contact.sponge_iterations),
@@ -111,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
               "kernels_parallel": kernels.PARALLEL, "resolution": g.raster.resolution,
               "maps": maps, "env_steps_per_s": rates, "best_block_steps_per_s": best,
               "contact_steps_per_s": contact, "phases_ms": phases,
-              "footprint_env_steps_per_s": fp_rates,
+              "footprint_env_steps_per_s": fp_rates, "warm_start_iou": warm,
               "mujoco_control_steps_per_s": mujoco_rate,
               "ratio_env64_to_mujoco": rates.get(64, float("nan")) / mujoco_rate,
               "load_average": os.getloadavg()[0]}
