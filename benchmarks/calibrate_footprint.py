@@ -116,7 +116,8 @@ def compose_cfg(*overrides: str):
         return OmegaConf.to_object(compose(config_name="config", overrides=list(overrides)))
 
 
-MODEL_ONLY = ("depth_head", "sponge_basis", "sponge_iterations")  # not read by the sim
+MODEL_ONLY = ("depth_head", "sponge_basis", "sponge_iterations", "sponge_table",
+              "sponge_table_stride", "sponge_table_headings")  # not read by the sim
 
 
 def sim_contact(cfg) -> dict:

@@ -187,9 +187,14 @@ class ContactConfig:
     depth_head: str | None = None
     # sponge backend only (cpp_rl/contact/sponge.py): the reduced basis of its quasi-static
     # solve ("shipped": cpp_rl/contact/sponge_basis.npz, a path, or null: the full torch solve)
-    # and its Newton steps per control step from the last state
+    # and its Newton steps per control step from the last state; or its presses read from
+    # tables of solved presses (cpp_rl/contact/sponge_table.py) on a lattice of every
+    # sponge_table_stride-th pixel and sponge_table_headings headings
     sponge_basis: str | None = "shipped"
     sponge_iterations: int = 3
+    sponge_table: bool = False
+    sponge_table_stride: int = 4
+    sponge_table_headings: int = 48
 
     def __post_init__(self) -> None:
         from cpp_rl.errors import ConfigError
@@ -203,6 +208,15 @@ class ContactConfig:
         if not (isinstance(self.sponge_iterations, int) and self.sponge_iterations >= 1):
             raise ConfigError(f"contact.sponge_iterations must be an integer >= 1 (Newton steps "
                               f"a control step), got {self.sponge_iterations!r}")
+        if not (isinstance(self.sponge_table_stride, int) and self.sponge_table_stride >= 1):
+            raise ConfigError(f"contact.sponge_table_stride must be an integer >= 1 (pixels "
+                              f"between press-table points), got {self.sponge_table_stride!r}")
+        if not (isinstance(self.sponge_table_headings, int) and self.sponge_table_headings >= 4):
+            raise ConfigError(f"contact.sponge_table_headings must be an integer >= 4, got "
+                              f"{self.sponge_table_headings!r}")
+        if self.sponge_table and self.sponge_basis is None:
+            raise ConfigError("contact.sponge_table needs the reduced solve: set "
+                              "contact.sponge_basis (e.g. 'shipped') or sponge_table=false")
 
         # No upper bound on press_depth: an absurd press is the stability guard's to report.
         if not self.normal_radius >= 0:

@@ -26,3 +26,7 @@ depth_head: null          # footprint backend only: its learned depth of the dee
 sponge_basis: shipped      # sponge backend only: reduced basis of its quasi-static solve
                           # (shipped: cpp_rl/contact/sponge_basis.npz; a path; null: full solve)
 sponge_iterations: 3      # sponge backend only: Newton steps a control step from the last state
+sponge_table: false       # sponge backend only: read the presses from tables of solved presses
+                          # (cpp_rl/contact/sponge_table.py, built once per object and cached)
+sponge_table_stride: 4    # ... on every 4th pixel centre in u and v
+sponge_table_headings: 48 # ... and 48 headings, interpolated trilinearly

@@ -110,6 +110,10 @@ def _patch_loop(pts, on, origin, rot, S, reach, bcentre, bradius, obj, pos, vali
             b = (a + 1) % h
             area2 += hx[a] * hy[b] - hx[b] * hy[a]
         solid = h >= 3 and area2 > 1e-14  # collinear contacts: no outline (Delaunay fails)
+        hl = np.empty(max(h, 1))  # the outline's edge lengths
+        for a in range(h):
+            b = (a + 1) % h
+            hl[a] = np.sqrt((hx[b] - hx[a]) ** 2 + (hy[b] - hy[a]) ** 2)
         lo_x, hi_x = xs[:m].min() - pitch[k], xs[:m].max() + pitch[k]
         lo_y, hi_y = ys[:m].min() - pitch[k], ys[:m].max() + pitch[k]
         for bi in range(nb):
@@ -149,13 +153,13 @@ def _patch_loop(pts, on, origin, rot, S, reach, bcentre, bradius, obj, pos, vali
                                     out[e, r, c] = True
                         flags[e, bi, bj] = True
                         continue
-                flags[e, bi, bj] = _patch_block(e, k, bi, bj, R, xs, ys, m, hx, hy, h, solid,
-                                                zlo, zhi, lo_x, hi_x, lo_y, hi_y, origin, rot,
-                                                pos, valid, band, pitch, out)
+                flags[e, bi, bj] = _patch_block(e, k, bi, bj, R, xs, ys, m, hx, hy, hl, h,
+                                                solid, zlo, zhi, lo_x, hi_x, lo_y, hi_y, origin,
+                                                rot, pos, valid, band, pitch, out)
 
 
-def _patch_block(e, k, bi, bj, R, xs, ys, m, hx, hy, h, solid, zlo, zhi, lo_x, hi_x, lo_y, hi_y,
-                 origin, rot, pos, valid, band, pitch, out):
+def _patch_block(e, k, bi, bj, R, xs, ys, m, hx, hy, hl, h, solid, zlo, zhi, lo_x, hi_x, lo_y,
+                 hi_y, origin, rot, pos, valid, band, pitch, out):
     """The pixels of block (bi, bj) for :func:`_patch_loop`; whether any is touched."""
     any_hit = False
     for r in range(8 * bi, min(8 * bi + 8, R)):
@@ -172,15 +176,19 @@ def _patch_block(e, k, bi, bj, R, xs, ys, m, hx, hy, h, solid, zlo, zhi, lo_x, h
             py = dx * rot[e, 0, 1] + dy * rot[e, 1, 1] + dz * rot[e, 2, 1]
             if not (lo_x <= px <= hi_x and lo_y <= py <= hi_y):
                 continue
-            hit = solid
+            hit, near = solid, True
             if solid:
                 for a in range(h):
                     b = (a + 1) % h
-                    if ((hx[b] - hx[a]) * (py - hy[a])
-                            - (hy[b] - hy[a]) * (px - hx[a])) < -1e-12:
+                    cross = (hx[b] - hx[a]) * (py - hy[a]) - (hy[b] - hy[a]) * (px - hx[a])
+                    if cross < -1e-12:
                         hit = False
-                        break
-            if not hit:
+                        # farther than a pitch outside this edge: from the outline, so from
+                        # every contact (they lie in it)
+                        if cross < -pitch[k] * hl[a]:
+                            near = False
+                            break
+            if not hit and near:
                 p2 = pitch[k] * pitch[k]
                 for v in range(m):
                     if (xs[v] - px) ** 2 + (ys[v] - py) ** 2 <= p2:
@@ -204,6 +212,9 @@ def _retreat_loop(contact, rot, lift, bcentre, bradius, obj, pos, hull, lmax, va
     for e in prange(contact.shape[0]):
         k = obj[e]
         best, found = -1e300, False
+        cand = np.empty(nb * nb, np.int64)  # the blocks that can hold a pixel under the
+        bound = np.empty(nb * nb)  # rectangle, and the highest rise a pixel of each can have
+        nc = 0
         for bi in range(nb):
             for bj in range(nb):
                 g = 0.0
@@ -221,26 +232,33 @@ def _retreat_loop(contact, rot, lift, bcentre, bradius, obj, pos, hull, lmax, va
                 slack = rad + lmax[k]
                 if abs(bx) > half[0] + slack or abs(by) > half[1] + slack:
                     continue  # no pixel of the block under the rectangle
-                if found and -bz + slack <= best:
-                    continue  # no pixel of the block can rise higher
-                for r in range(8 * bi, min(8 * bi + 8, R)):
-                    for c in range(8 * bj, min(8 * bj + 8, R)):
-                        if not valid[k, r, c]:
-                            continue
-                        d2 = 0.0
-                        for a in range(3):
-                            d2 += (pos[k, r, c, a] - contact[e, a]) ** 2
-                        if d2 > ball * ball:
-                            continue
-                        lx = ly = lz = 0.0
-                        for a in range(3):
-                            d = hull[k, r, c, a] - contact[e, a]
-                            lx += d * rot[e, a, 0]
-                            ly += d * rot[e, a, 1]
-                            lz += d * rot[e, a, 2]
-                        if abs(lx) <= half[0] and abs(ly) <= half[1]:
-                            found = True
-                            best = max(best, -lz)
+                cand[nc], bound[nc] = bi * nb + bj, -bz + slack
+                nc += 1
+        # the highest bound first: once a block's bound is reached, no later block can rise
+        # higher (the same maximum as scanning every candidate)
+        order = np.argsort(-bound[:nc])
+        for t in range(nc):
+            if found and bound[order[t]] <= best:
+                break
+            bi, bj = cand[order[t]] // nb, cand[order[t]] % nb
+            for r in range(8 * bi, min(8 * bi + 8, R)):
+                for c in range(8 * bj, min(8 * bj + 8, R)):
+                    if not valid[k, r, c]:
+                        continue
+                    d2 = 0.0
+                    for a in range(3):
+                        d2 += (pos[k, r, c, a] - contact[e, a]) ** 2
+                    if d2 > ball * ball:
+                        continue
+                    lx = ly = lz = 0.0
+                    for a in range(3):
+                        d = hull[k, r, c, a] - contact[e, a]
+                        lx += d * rot[e, a, 0]
+                        ly += d * rot[e, a, 1]
+                        lz += d * rot[e, a, 2]
+                    if abs(lx) <= half[0] and abs(ly) <= half[1]:
+                        found = True
+                        best = max(best, -lz)
         if limit <= 0 or not found:
             out[e] = 0.0
         else:
@@ -356,12 +374,15 @@ class SpongeContact:
         grid_spacing: the hull grid's spacing (m).
         margin: vertices this close (m) to the hulls are contacts.
         stiffness: the contact's penalty stiffness (N/m).
+        table: (stride, headings): read the presses from press tables on that lattice
+            (:mod:`cpp_rl.contact.sponge_table`, built or loaded here; needs ``basis``)
+            instead of solving them; None solves.
     """
 
     def __init__(self, cfgs: Sequence, geometries: Sequence, object_index: Sequence[int],
                  basis: torch.Tensor | None = None, step_iterations: int = 3,
                  grid_spacing: float = 0.002, margin: float = MARGIN,
-                 stiffness: float = STIFFNESS) -> None:
+                 stiffness: float = STIFFNESS, table: tuple[int, int] | None = None) -> None:
         from cpp_rl.contact.footprint import FootprintContact
         from cpp_rl.sim.build import object_hulls
         from cpp_rl.sim.wiping import WipingTask
@@ -418,6 +439,21 @@ class SpongeContact:
             self.q, self.lam = np.zeros((n, self.kernel.m)), np.full(n, 1e-6)
         else:
             self.nodes = self.model.rest.expand(n, -1, -1).clone()
+        self.tables, self.table_stride = None, 0
+        if table is not None:
+            self.set_table(cfgs, *table)
+
+    def set_table(self, cfgs: Sequence, stride: int, headings: int) -> None:
+        """Read the presses from the objects' press tables on a lattice of every ``stride``-th
+        pixel and ``headings`` headings (built, or loaded from the cache of ``cfgs``)."""
+        from cpp_rl.contact.sponge_table import press_table
+
+        if self.kernel is None:
+            raise ConfigError("contact.sponge_table needs the reduced solve: set "
+                              "contact.sponge_basis (e.g. 'shipped')")
+        self.tables = np.ascontiguousarray(np.stack(
+            [press_table(cfg, self, k, stride, headings) for k, cfg in enumerate(cfgs)]))
+        self.table_stride = int(stride)
 
     # ------------------------------------------------------------------ poses
     def targets(self, obj: np.ndarray, poses: np.ndarray
@@ -459,14 +495,34 @@ class SpongeContact:
             q, lam = self.q[slots], self.lam[slots]
             out = k.solve(q, lam, origin, rot, grav, np.zeros(n), self.step_iterations, obj)
         else:
-            q, lam = np.zeros((n, k.m)), np.full(n, 1e-6)
-            for i in range(APPROACH_STEPS + 1):
-                lift = np.full(n, self.contact.approach_height * (1 - i / APPROACH_STEPS))
-                out = k.solve(q, lam, origin, rot, grav, lift,
-                              FINAL_ITERATIONS if i == APPROACH_STEPS else STEP_ITERATIONS, obj)
+            q, lam, out = self._approach(obj, origin, rot, grav)
         if slots is not None:
             self.q[slots], self.lam[slots] = q, lam
-        _, _, v, sd, nh = out
+        return self._contacts(*out[2:])
+
+    def _approach(self, obj, origin, rot, grav):
+        """The compiled still press along the task's approach: modal coordinates (N, m),
+        damping (N,) and the last solve's output (:meth:`ReducedKernel.solve`)."""
+        n, k = len(obj), self.kernel
+        q, lam = np.zeros((n, k.m)), np.full(n, 1e-6)
+        for i in range(APPROACH_STEPS + 1):
+            lift = np.full(n, self.contact.approach_height * (1 - i / APPROACH_STEPS))
+            out = k.solve(q, lam, origin, rot, grav, lift,
+                          FINAL_ITERATIONS if i == APPROACH_STEPS else STEP_ITERATIONS, obj)
+        return q, lam, out
+
+    def approach(self, obj: np.ndarray, origin: np.ndarray, rot: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """Still presses of handles at ``origin`` (N, 3) with axes ``rot`` (N, 3, 3) on
+        objects ``obj`` (N,), solved along the approach: their modal coordinates (N, m) and
+        Levenberg-Marquardt damping (N,), to go on from (:meth:`ReducedKernel.solve`)."""
+        grav = np.einsum("bji,j->bi", rot, GRAVITY)
+        q, lam, _ = self._approach(obj, origin, rot, grav)
+        return q, lam
+
+    def _contacts(self, v, sd, nh):
+        """Contact points (N, V, 3) and which count (N, V) of vertices ``v`` (handle frame)
+        at hull distances ``sd`` with handle-frame normals ``nh``."""
         gap = sd - self.spec.radius  # as BatchedSponge.contacts, in numpy
         unit = nh / np.maximum(np.linalg.norm(nh, axis=-1, keepdims=True), 1e-12)
         return v - unit * (self.spec.radius + gap[..., None] / 2), gap < self.margin
@@ -495,7 +551,12 @@ class SpongeContact:
         pts, on), everything :meth:`_patches` needs."""
         obj, p = self._check(object_index, poses)
         origin, rot, S = self.targets(obj, p)
-        pts, on = self._solve(obj, origin, rot, slots, warm)
+        if self.tables is not None:  # read from the press tables: no solve, no state
+            pts, on = self._contacts(*self.kernel.from_table(
+                self.tables, self.table_stride, self.resolution, p, obj, origin, rot,
+                near=self.spec.radius + self.margin)[1:])
+        else:
+            pts, on = self._solve(obj, origin, rot, slots, warm)
         return obj, S, origin, rot, pts, on
 
     def _patches(self, obj, S, origin, rot, pts, on, skip=None):
@@ -561,9 +622,12 @@ class SpongeContact:
 def make_sponge_contact(cfg, geometries, object_index) -> SpongeContact:
     """The backend of ``contact.backend: sponge`` for ``geometries`` (one config for all):
     ``contact.sponge_basis`` and ``contact.sponge_iterations``."""
+    c = cfg.contact
+    table = (int(c.sponge_table_stride), int(c.sponge_table_headings)) if c.sponge_table \
+        else None
     return SpongeContact([cfg] * len(geometries), geometries, object_index,
-                         basis=load_basis(cfg.contact.sponge_basis),
-                         step_iterations=int(cfg.contact.sponge_iterations))
+                         basis=load_basis(c.sponge_basis),
+                         step_iterations=int(c.sponge_iterations), table=table)
 
 
 __all__ = ["SpongeContact", "handle_targets", "hull_grid", "load_basis", "make_sponge_contact",

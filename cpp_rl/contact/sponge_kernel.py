@@ -68,6 +68,26 @@ def _lookup(grid, shape, origin, h, reach, p, out):
 
 
 @_jit(inline="always")
+def _vertex(vi, q, origin, rot, lift, A, V0, grid, shape, gorigin, h, reach, v, sd, nh, pw,
+            out):
+    """Vertex ``vi`` at modal coordinates ``q``: its handle-frame position ``v[vi]`` (the
+    handle ``lift`` above its target ``origin``, axes ``rot``), the hull grid's distance
+    ``sd[vi]`` and handle-frame normal ``nh[vi]`` there (``out``: the world-frame lookup)."""
+    for d in range(3):
+        s = V0[vi, d]
+        for j in range(q.shape[0]):
+            s += A[vi, d, j] * q[j]
+        v[vi, d] = s
+    lz = v[vi, 2] - lift
+    for d in range(3):
+        pw[d] = origin[d] + rot[d, 0] * v[vi, 0] + rot[d, 1] * v[vi, 1] + rot[d, 2] * lz
+    _lookup(grid, shape, gorigin, h, reach, pw, out)
+    sd[vi] = out[0]
+    for d in range(3):
+        nh[vi, d] = rot[0, d] * out[1] + rot[1, d] * out[2] + rot[2, d] * out[3]
+
+
+@_jit(inline="always")
 def _inv3(X, out):
     """out = X^-1 (3 x 3, cofactors); returns det X."""
     c00 = X[1, 1] * X[2, 2] - X[1, 2] * X[2, 1]
@@ -140,18 +160,8 @@ def _evaluate(q, origin, rot, grav, lift, k, c, grid4, shapes, origins, hs, offs
     out = np.empty(4)
     grid = grid4[offs[k]:offs[k + 1]]
     for vi in range(V0.shape[0]):
-        for d in range(3):
-            s = V0[vi, d]
-            for j in range(m):
-                s += A[vi, d, j] * q[j]
-            v[vi, d] = s
-        lz = v[vi, 2] - lift
-        for d in range(3):
-            pw[d] = origin[d] + rot[d, 0] * v[vi, 0] + rot[d, 1] * v[vi, 1] + rot[d, 2] * lz
-        _lookup(grid, shapes[k], origins[k], hs[k], reach, pw, out)
-        sd[vi] = out[0]
-        for d in range(3):
-            nh[vi, d] = rot[0, d] * out[1] + rot[1, d] * out[2] + rot[2, d] * out[3]
+        _vertex(vi, q, origin, rot, lift, A, V0, grid, shapes[k], origins[k], hs[k], reach,
+                v, sd, nh, pw, out)
         sunk = radius + engage - out[0]
         if sunk > 0:
             if sunk < onset:
@@ -262,6 +272,90 @@ def _solve_all(q, lam, res, origin, rot, grav, lift, iters, obj, c, grid4, shape
                                     max_step, X[e], Vv[e], SD[e], NH[e], fc, dfc)
 
 
+@_jit(inline="always")
+def _table_q(table, stride, R, pose, q):
+    """``q`` (m,): the modal coordinates of ``pose`` (u, v, heading) interpolated in one
+    object's press table ``table`` (L, L, H, m) (:mod:`cpp_rl.contact.sponge_table`):
+    trilinear over the lattice (every ``stride``-th pixel centre of an R x R raster, clamped
+    at its edges) and the H headings (periodic)."""
+    L, H, m = table.shape[0], table.shape[2], table.shape[3]
+    a0, b0 = 0, 0
+    ta, tb = 0.0, 0.0
+    for axis in range(2):
+        f = ((pose[axis] + 1.0) * 0.5 * R - 0.5) / stride
+        f = min(max(f, 0.0), L - 1.0)
+        i = min(int(f), L - 2)
+        if axis == 0:
+            a0, ta = i, f - i
+        else:
+            b0, tb = i, f - i
+    fh = (pose[2] + np.pi) / (2.0 * np.pi) * H
+    hf = np.floor(fh)
+    th = fh - hf
+    h0 = ((int(hf) % H) + H) % H
+    h1 = (h0 + 1) % H
+    for j in range(m):
+        q[j] = 0.0
+    for a in range(2):
+        wa = ta if a else 1.0 - ta
+        for b in range(2):
+            wb = tb if b else 1.0 - tb
+            for c in range(2):
+                w = wa * wb * (th if c else 1.0 - th)
+                if w == 0.0:
+                    continue
+                row = table[a0 + a, b0 + b, h1 if c else h0]
+                for j in range(m):
+                    q[j] += w * row[j]
+
+
+@_jit(inline="always")
+def _far(grid, shape, origin, h, p, bound):
+    """Whether the trilinear distance at ``p`` (3,) surely exceeds ``bound``: the grid's
+    node nearest to ``p`` (one read) exceeds it by more than 1.5 h. The grid samples a
+    1-Lipschitz distance, so each axis slope of the interpolant is at most 1 and the value at
+    ``p`` is within the L1 distance to that node (at most 3 h / 2) of the node's. Outside the
+    grid: not far (the caller's full lookup handles it)."""
+    ix = int(np.floor((p[0] - origin[0]) / h + 0.5))
+    iy = int(np.floor((p[1] - origin[1]) / h + 0.5))
+    iz = int(np.floor((p[2] - origin[2]) / h + 0.5))
+    if not (0 <= ix < shape[0] and 0 <= iy < shape[1] and 0 <= iz < shape[2]):
+        return False
+    return grid[(ix * shape[1] + iy) * shape[2] + iz, 0] > bound + 1.5 * h
+
+
+@_jit(parallel=kernels.PARALLEL)
+def _table_all(tables, stride, R, poses, obj, origin, rot, c, grid4, shapes, origins, hs,
+               offs, near, Q, Vv, SD, NH):
+    """Every press's modal coordinates from its object's table (:func:`_table_q`), then its
+    vertices, distances and normals (:func:`_vertex`), the handle at its target. A vertex
+    surely farther than ``near`` from the hulls (:func:`_far`) skips the full lookup: its
+    distance is left at ``near`` + 1 and its normal at zero (it is no contact)."""
+    A, V0, reach = c[2], c[3], c[8][4]
+    for e in prange(poses.shape[0]):
+        k = obj[e]
+        q, v, sd, nh = Q[e], Vv[e], SD[e], NH[e]
+        _table_q(tables[k], stride, R, poses[e], q)
+        pw = np.empty(3)
+        out = np.empty(4)
+        grid = grid4[offs[k]:offs[k + 1]]
+        for vi in range(V0.shape[0]):
+            for d in range(3):
+                s = V0[vi, d]
+                for j in range(q.shape[0]):
+                    s += A[vi, d, j] * q[j]
+                v[vi, d] = s
+            for d in range(3):
+                pw[d] = (origin[e, d] + rot[e, d, 0] * v[vi, 0] + rot[e, d, 1] * v[vi, 1]
+                         + rot[e, d, 2] * v[vi, 2])
+            if _far(grid, shapes[k], origins[k], hs[k], pw, near):
+                sd[vi] = near + 1.0
+                nh[vi, 0] = nh[vi, 1] = nh[vi, 2] = 0.0
+                continue
+            _vertex(vi, q, origin[e], rot[e], 0.0, A, V0, grid, shapes[k], origins[k],
+                    hs[k], reach, v, sd, nh, pw, out)
+
+
 class ReducedKernel:
     """The packed constants of a reduced :class:`BatchedSponge` and its hull grids, and the
     compiled solve over a batch (:meth:`solve`; the same steps as ``BatchedSponge.solve``
@@ -313,3 +407,18 @@ class ReducedKernel:
                    np.ascontiguousarray(obj, np.int64), self.c, self.grid4, self.shapes,
                    self.origins, self.hs, self.offs, self.H0, float(max_step), X, Vv, SD, NH)
         return res, X, Vv, SD, NH
+
+    def from_table(self, tables, stride, R, poses, obj, origin, rot, near=np.inf):
+        """The presses of ``poses`` (B, 3) read from the objects' press tables ``tables``
+        (K, L, L, H, m) float32 (:func:`_table_q`) instead of solved: modal coordinates
+        (B, m), vertices (B, V, 3), distances (B, V), handle-frame normals (B, V, 3); the
+        vertices surely farther than ``near`` (m) from the hulls are only marked so
+        (distance ``near`` + 1, :func:`_table_all`)."""
+        B = len(poses)
+        Q = np.empty((B, self.m))
+        Vv, SD, NH = np.empty((B, self.V, 3)), np.empty((B, self.V)), np.empty((B, self.V, 3))
+        _table_all(tables, int(stride), int(R), np.ascontiguousarray(poses, np.float64),
+                   np.ascontiguousarray(obj, np.int64), np.ascontiguousarray(origin, np.float64),
+                   np.ascontiguousarray(rot, np.float64), self.c, self.grid4, self.shapes,
+                   self.origins, self.hs, self.offs, float(near), Q, Vv, SD, NH)
+        return Q, Vv, SD, NH

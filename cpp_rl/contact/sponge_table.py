@@ -1,0 +1,140 @@
+"""Press tables: the sponge backend's equilibria tabulated over the poses of an object.
+
+A press of the sponge backend is a function of its pose (u, v, heading) alone: the handle's
+target, and the sponge's static equilibrium there in the reduced basis, ``m`` modal
+coordinates ``q``. The table holds ``q`` on a lattice of poses: every ``stride``-th pixel
+centre of the raster in u and v, and ``headings`` evenly spaced headings. A step of the env
+then reads ``q`` at its pose by trilinear interpolation
+(:func:`cpp_rl.contact.sponge_kernel._table_q`), places the sponge's vertices at the pose's own
+handle target, looks up their distances to the hulls and applies the pixel rule: the
+Newton steps of a control step become one interpolation (``contact.sponge_table: true``).
+
+Building (:func:`build_table`): every entry is a still press along the task's approach, as
+:meth:`~cpp_rl.contact.sponge.SpongeContact.press` presses it (turning one press on to the
+next heading with a few Newton steps would be 30 times cheaper, but it follows another
+equilibrium: 0.94 IoU with the still presses on the procedural bowl). Lattice points off the
+valid domain take the nearest valid point's presses (the env's poses lie on valid pixels, but
+their interpolation cell may reach outside). The
+tables are cached on disk, keyed by everything a press reads (:func:`table_key`).
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from cpp_rl.contact.sponge_solve import APPROACH_STEPS, FINAL_ITERATIONS, MAX_STEP, STEP_ITERATIONS
+from cpp_rl.errors import ConfigError
+
+TABLE_VERSION = 1  # bump to rebuild cached tables after a change of the build
+CHUNK = 4096  # presses solved together while building
+APPROACH = (APPROACH_STEPS, STEP_ITERATIONS, FINAL_ITERATIONS, MAX_STEP)  # in the tables' keys
+
+log = logging.getLogger(__name__)
+
+
+def lattice(resolution: int, stride: int) -> tuple[np.ndarray, int]:
+    """The lattice's UV coordinates along one axis (L,) (pixel centres 0, stride, 2 stride,
+    ... of an R-pixel axis) and L."""
+    if not (isinstance(stride, int) and stride >= 1):
+        raise ConfigError(f"contact.sponge_table_stride must be an integer >= 1 (pixels between "
+                          f"table points), got {stride!r}")
+    n = (resolution - 1) // stride + 1
+    if n < 2:
+        raise ConfigError(f"contact.sponge_table_stride={stride} leaves fewer than 2 table "
+                          f"points across the {resolution}-pixel raster; use a smaller stride")
+    return (stride * np.arange(n) + 0.5) / resolution * 2.0 - 1.0, n
+
+
+def headings_of(count: int) -> np.ndarray:
+    """The table's headings (H,): -pi + 2 pi b / H."""
+    if not (isinstance(count, int) and count >= 4):
+        raise ConfigError(f"contact.sponge_table_headings must be an integer >= 4, got "
+                          f"{count!r}")
+    return -np.pi + 2.0 * np.pi * np.arange(count) / count
+
+
+def table_key(contact, k: int, stride: int, headings: int) -> str:
+    """What a table of object ``k`` of ``contact`` (a
+    :class:`~cpp_rl.contact.sponge.SpongeContact`) depends on, hashed: the handle targets of
+    its lattice at two headings (they read the raster, the seated frames, the hull lift and
+    the press limit), the solve's constants and grid, and the source of the code that solves
+    the presses (not the code that reads the table, so that editing it keeps the caches)."""
+    import inspect
+
+    from cpp_rl.contact import sponge_kernel as sk
+    from cpp_rl.contact.sponge import SpongeContact
+    from cpp_rl.io import digest
+
+    uv, n = lattice(contact.resolution, stride)
+    U, V = np.meshgrid(uv, uv, indexing="ij")
+    probe = np.c_[U.ravel(), V.ravel()]
+    obj = np.full(len(probe), k, np.int64)
+    targets = [contact.targets(obj, np.c_[probe, np.full(len(probe), h)])[:2]
+               for h in (0.0, np.pi / 2)]
+    kern = contact.kernel
+    grid = kern.grid4[kern.offs[k]:kern.offs[k + 1]]
+    code = [inspect.getsource(getattr(f, "py_func", f)) for f in (
+        sk._lookup, sk._vertex, sk._inv3, sk._polar, sk._evaluate, sk._solve_one, sk._solve_all,
+        sk.ReducedKernel.solve, SpongeContact._approach, build_table)]
+    return digest(TABLE_VERSION, int(stride), int(headings), APPROACH,
+                  float(contact.contact.approach_height), *[a for t in targets for a in t],
+                  *kern.c, kern.H0, grid, kern.shapes[k], kern.origins[k], float(kern.hs[k]),
+                  contact.valid[k], *code)
+
+
+def build_table(contact, k: int, stride: int, headings: int, progress: bool = False
+                ) -> np.ndarray:
+    """The press table (L, L, H, m) float32 of object ``k`` of ``contact`` (module
+    docstring): entry [a, b, h] is the equilibrium at u = lattice[a], v = lattice[b],
+    heading h."""
+    from scipy.ndimage import distance_transform_edt
+    from tqdm import tqdm
+
+    if contact.kernel is None:
+        raise ConfigError("contact.sponge_table needs the reduced solve: set "
+                          "contact.sponge_basis (e.g. 'shipped')")
+    R, kern = contact.resolution, contact.kernel
+    uv, n = lattice(R, stride)
+    hs = headings_of(headings)
+    pix = stride * np.arange(n)
+    valid = contact.valid[k][np.ix_(pix, pix)].T  # [a (u, column), b (v, row)]
+    if not valid.any():
+        raise ConfigError(f"contact.sponge_table_stride={stride}: no table point falls on a "
+                          f"valid pixel of object {k}; use a smaller stride")
+    U, V = np.meshgrid(uv, uv, indexing="ij")
+    poses = np.c_[np.repeat(np.c_[U[valid], V[valid]], headings, 0),
+                  np.tile(hs, int(valid.sum()))]
+    q = np.empty((len(poses), kern.m))
+    for i in tqdm(range(0, len(poses), CHUNK), desc=f"sponge press table (object {k})",
+                  unit="chunk", disable=not progress):
+        p = poses[i:i + CHUNK]
+        obj = np.full(len(p), k, np.int64)
+        origin, rot, _ = contact.targets(obj, p)
+        q[i:i + CHUNK] = contact.approach(obj, origin, rot)[0]
+    table = np.zeros((n, n, headings, kern.m), np.float32)
+    table[valid] = q.reshape(-1, headings, kern.m)
+    # off the domain: the nearest valid table point's presses
+    near = distance_transform_edt(~valid, return_distances=False, return_indices=True)
+    return np.ascontiguousarray(table[near[0], near[1]])
+
+
+def press_table(cfg, contact, k: int, stride: int, headings: int) -> np.ndarray:
+    """:func:`build_table`, cached on disk (``cfg.cache_dir``, ``cfg.use_cache``)."""
+    from cpp_rl.io import cache_root, save_npz_atomic
+
+    key = table_key(contact, k, stride, headings)
+    path = cache_root(cfg.cache_dir) / "sponge_table" / f"table-{key}.npz"
+    if cfg.use_cache and path.is_file():
+        return np.load(path)["table"]
+    log.info("building the sponge press table of object %d (%d headings, stride %d; cached "
+             "in %s)", k, headings, stride, path.parent)
+    table = build_table(contact, k, stride, headings, progress=True)
+    if cfg.use_cache:
+        save_npz_atomic(path, table=table)
+    return table
+
+
+__all__ = ["build_table", "headings_of", "lattice", "press_table",
+           "table_key"]

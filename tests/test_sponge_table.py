@@ -1,0 +1,158 @@
+"""Press tables of the sponge backend (``contact.sponge_table``): the lattice and the
+interpolation by hand, the entries equal to still presses, the exact skip of far vertices, the
+disk cache, the coverage env on a table, bad configs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from cpp_rl.contact import sponge_table as st
+from cpp_rl.contact.sponge import SpongeContact, load_basis, make_sponge_contact
+from cpp_rl.contact.sponge_kernel import _table_q
+from cpp_rl.errors import ConfigError
+from tests.conftest import compose_cfg
+
+SMALL = ("object=bowl_procedural", "contact=sponge", "uv.resolution=32",
+         "contact.sponge_table_stride=4", "contact.sponge_table_headings=8")
+
+
+@pytest.fixture(scope="module")
+def bowl(tmp_path_factory):
+    """A 32 x 32 procedural bowl and its table (8 x 8 points, 8 headings), in a fresh cache."""
+    from cpp_rl.geometry.objects import build_geometry
+
+    cfg = compose_cfg(*SMALL, f"cache_dir={tmp_path_factory.mktemp('cache')}")
+    geometry = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
+    solve = SpongeContact([cfg], [geometry], [0] * 8, basis=load_basis("shipped"))
+    table = SpongeContact([cfg], [geometry], [0] * 8, basis=load_basis("shipped"),
+                          table=(4, 8))
+    return cfg, geometry, solve, table
+
+
+def test_lattice_and_headings_by_hand():
+    uv, n = st.lattice(8, 2)  # pixel centres 0, 2, 4, 6 of 8: (2 a + 0.5) / 8 * 2 - 1
+    assert n == 4
+    np.testing.assert_allclose(uv, [-0.875, -0.375, 0.125, 0.625])
+    np.testing.assert_allclose(st.lattice(9, 4)[0], [-8 / 9, 0.0, 8 / 9])  # 0, 4, 8 of 9
+    np.testing.assert_allclose(st.headings_of(4), [-np.pi, -np.pi / 2, 0.0, np.pi / 2])
+    for bad in (0, 1.5):
+        with pytest.raises(ConfigError, match="sponge_table_stride"):
+            st.lattice(8, bad)
+    with pytest.raises(ConfigError, match="fewer than 2"):
+        st.lattice(8, 8)
+    with pytest.raises(ConfigError, match="sponge_table_headings"):
+        st.headings_of(2)
+
+
+def test_table_interpolation_by_hand():
+    """q linear in the lattice indices is read back exactly: trilinear in (u, v), linear
+    between two headings, periodic across heading pi, clamped at the lattice's edges."""
+    L, H, R, stride = 4, 8, 8, 2
+    a, b, h = np.meshgrid(np.arange(L), np.arange(L), np.arange(H), indexing="ij")
+    table = np.stack([a, b, np.cos(2 * np.pi * h / H)], -1).astype(np.float32)
+    q = np.empty(3)
+    # u on lattice point 1 (pixel 2, uv -0.375) and half-way to 2; v a quarter past point 0
+    pose = np.array([-0.375 + 0.25, -0.875 + 0.0625, 0.0])
+    _table_q(table, stride, R, pose, q)
+    np.testing.assert_allclose(q[:2], [1.5, 0.125], atol=1e-12)
+    assert q[2] == pytest.approx(np.cos(np.pi))  # heading 0 is bin H / 2
+    # half-way between bins H - 1 (heading pi - 2 pi / H) and 0 (heading -pi): across the wrap
+    _table_q(table, stride, R, np.array([0.0, 0.0, np.pi - np.pi / H]), q)
+    assert q[2] == pytest.approx(0.5 * (np.cos(2 * np.pi * (H - 1) / H) + 1.0))
+    _table_q(table, stride, R, np.array([0.0, 0.0, -np.pi - np.pi / H]), q)  # the same, -2 pi
+    assert q[2] == pytest.approx(0.5 * (np.cos(2 * np.pi * (H - 1) / H) + 1.0))
+    _table_q(table, stride, R, np.array([0.999, -0.999, 0.0]), q)  # past the lattice: clamped
+    np.testing.assert_allclose(q[:2], [L - 1, 0.0], atol=1e-12)
+
+
+def test_entries_are_the_still_presses(bowl):
+    """At the lattice's poses the table gives the solve's own still press (float32 storage
+    aside); between them it stays close."""
+    cfg, geometry, solve, table = bowl
+    uv, n = st.lattice(32, 4)
+    hs = st.headings_of(8)
+    valid = geometry.raster.valid[np.ix_(4 * np.arange(n), 4 * np.arange(n))].T
+    a, b = np.nonzero(valid)
+    rng = np.random.default_rng(0)
+    pick = rng.choice(len(a), 8, replace=False)
+    poses = torch.as_tensor(np.c_[uv[a[pick]], uv[b[pick]], hs[rng.integers(0, 8, 8)]])
+    obj = torch.zeros(8, dtype=torch.long)
+    area = torch.as_tensor(geometry.raster.area)
+
+    def iou(x, y):
+        return ((area * (x & y)).sum((1, 2)) / (area * (x | y)).sum((1, 2)).clamp(min=1e-12))
+
+    want, got = solve.press(obj, poses), table.press(obj, poses)
+    assert want.sum() > 0
+    assert float(iou(got, want).min()) > 0.99
+    # off the lattice: u, v and heading between its points
+    off = poses + torch.tensor([0.05, -0.04, 0.2], dtype=torch.float64)
+    inside = torch.as_tensor(geometry.raster.valid)[
+        ((off[:, 1] + 1) * 16).long().clamp(0, 31), ((off[:, 0] + 1) * 16).long().clamp(0, 31)]
+    assert float(iou(table.press(obj, off), solve.press(obj, off))[inside].mean()) > 0.85
+
+
+def test_far_vertices_are_skipped_exactly(bowl):
+    """Marking the vertices surely beyond the contact margin without looking them up keeps
+    every contact (the same points) and skips some."""
+    cfg, geometry, _, table = bowl
+    poses = np.array([[0.0, 0.0, 0.3], [0.4, -0.3, 2.0], [-0.5, 0.2, -1.0]])
+    obj = np.zeros(3, np.int64)
+    origin, rot, _ = table.targets(obj, poses)
+    near = table.spec.radius + table.margin
+    args = (table.tables, table.table_stride, table.resolution, poses, obj, origin, rot)
+    _, v0, sd0, nh0 = table.kernel.from_table(*args)
+    _, v1, sd1, nh1 = table.kernel.from_table(*args, near=near)
+    np.testing.assert_array_equal(v0, v1)
+    on0, on1 = sd0 < near, sd1 < near
+    np.testing.assert_array_equal(on0, on1)
+    np.testing.assert_array_equal(sd0[on0], sd1[on1])
+    np.testing.assert_array_equal(nh0[on0], nh1[on1])
+    skipped = sd1 == near + 1.0
+    assert skipped.any() and (sd0[skipped] > near).all()
+
+
+def test_the_table_is_cached(bowl):
+    cfg, geometry, solve, table = bowl
+    files = list((__import__("pathlib").Path(cfg.cache_dir) / "sponge_table").glob("*.npz"))
+    assert len(files) == 1
+    again = st.press_table(cfg, solve, 0, 4, 8)  # loaded
+    np.testing.assert_array_equal(again, table.tables[0])
+    assert st.table_key(solve, 0, 4, 8) != st.table_key(solve, 0, 4, 16)
+    assert again.shape == (8, 8, 8, solve.kernel.m) and again.dtype == np.float32
+
+
+def test_coverage_env_on_a_table(bowl):
+    """The env on a table backend: TorchRL's spec check, a rollout that covers, the same
+    seed giving the same trajectory."""
+    from torchrl.envs.utils import check_env_specs
+
+    from cpp_rl.envs.coverage import CoverageEnv
+
+    cfg, geometry, _, _ = bowl
+    cfg.env.num_envs, cfg.contact.sponge_table = 4, True
+
+    def rollout():
+        backend = make_sponge_contact(cfg, [geometry], [0] * 4)
+        assert backend.tables is not None
+        env = CoverageEnv([geometry.raster], backend, cfg.env, cfg.reward, seed=3)
+        torch.manual_seed(0)
+        return env, env.rollout(12, break_when_any_done=False)
+
+    env, a = rollout()
+    check_env_specs(env)
+    assert float(a["next", "coverage_ratio"][:, -1].min()) > 0.02
+    _, b = rollout()
+    assert torch.equal(a["next", "coverage"], b["next", "coverage"])
+    assert torch.equal(a["next", "reward"], b["next", "reward"])
+
+
+def test_bad_table_configs_name_the_problem():
+    with pytest.raises(ConfigError, match="sponge_table needs the reduced solve"):
+        compose_cfg(*SMALL, "contact.sponge_table=true", "contact.sponge_basis=null")
+    with pytest.raises(ConfigError, match="sponge_table_stride"):
+        compose_cfg(*SMALL, "contact.sponge_table_stride=0")
+    with pytest.raises(ConfigError, match="sponge_table_headings"):
+        compose_cfg(*SMALL, "contact.sponge_table_headings=3")
