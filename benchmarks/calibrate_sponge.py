@@ -2,8 +2,8 @@
 
     python benchmarks/calibrate_sponge.py [--poses 200] [--objects bowl1 ... bowl10]
         [--check-objects plate] [--stiffness 200 300 500] [--margins 4 4.5]
-        [--basis shipped|PATH|none] [--seed 0] [--cache DIR] [--time-mujoco 2]
-        [--ratio-tol 0.07] [--json FILE] [--plot PNG]
+        [--basis shipped|PATH|none] [--table STRIDE HEADINGS] [--seed 0] [--cache DIR]
+        [--time-mujoco 2] [--ratio-tol 0.07] [--json FILE] [--plot PNG]
 
 The calibration's still presses (``calibrate_footprint.py``: the same pose sequence, the same
 cached MuJoCo masks) pressed again by :class:`~cpp_rl.contact.sponge.SpongeContact`, built as
@@ -43,8 +43,9 @@ from cpp_rl.contact.sponge_kernel import ReducedKernel  # noqa: E402
 
 
 def score_object(name: str, quota: int, seed: int, cache: Path, basis, stiffness: list[float],
-                 margins: list[float], time_mujoco: int) -> dict:
-    """IoU and area ratio (stiffness, margin, pose) of the sponge backend on ``name``."""
+                 margins: list[float], time_mujoco: int, table=None) -> dict:
+    """IoU and area ratio (stiffness, margin, pose) of the sponge backend on ``name``;
+    ``table`` (stride, headings): its presses read from press tables (built per stiffness)."""
     cfg = cf.compose_cfg(f"object={name}", "contact=sponge")
     with tqdm(total=0, disable=True) as bar:
         d = cf.collect(name, quota, seed, cache, bar)
@@ -59,6 +60,8 @@ def score_object(name: str, quota: int, seed: int, cache: Path, basis, stiffness
         sc.model.contact_stiffness = float(k)
         if sc.kernel is not None:
             sc.kernel = ReducedKernel(sc.model, sc.grids)
+        if table is not None:
+            sc.set_table([cfg], *table)
         for j, m in enumerate(margins):
             sc.margin = float(m)
             sc.press(obj[:1], poses[:1])  # compiled and warm
@@ -138,6 +141,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="contact margins to try (mm)")
     ap.add_argument("--basis", default="shipped",
                     help="reduced basis: shipped, a path, or none (the full torch solve)")
+    ap.add_argument("--table", type=int, nargs=2, default=None, metavar=("STRIDE", "HEADINGS"),
+                    help="read the presses from press tables on this lattice "
+                         "(contact.sponge_table; e.g. 4 32, the config's)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--cache", default="/tmp/cpp_rl_footprint",
                     help="MuJoCo masks (shared with calibrate_footprint.py)")
@@ -159,17 +165,20 @@ def main(argv: list[str] | None = None) -> int:
     quota = args.poses // len(args.objects)
     cache = Path(args.cache)
     t0 = time.perf_counter()
+    if args.table and basis is None:
+        ap.error("--table needs the reduced basis (not --basis none)")
     runs = [score_object(n, quota, args.seed, cache, basis, args.stiffness, margins,
-                         args.time_mujoco)
+                         args.time_mujoco, args.table)
             for n in tqdm(args.objects, desc="objects", unit="object")]
     checks = [score_object(n, args.check_poses, args.seed, cache, basis, args.stiffness, margins,
-                           0) for n in args.check_objects]
+                           0, args.table) for n in args.check_objects]
     iou, ratio, obj, fit = gather(runs)
     held = ~fit
     grid, (i, j) = choose(iou, ratio, fit, args.stiffness, args.margins, args.ratio_tol)
     mujoco = np.concatenate([r["mujoco_seconds"] for r in runs]) if args.time_mujoco else []
     result = dict(
-        backend="sponge", basis=args.basis, n_poses=int(iou.shape[2]), objects=args.objects,
+        backend="sponge", basis=args.basis, table=args.table, n_poses=int(iou.shape[2]),
+        objects=args.objects,
         seed=args.seed, stiffness=args.stiffness[i], margin_mm=args.margins[j],
         ratio_tol=args.ratio_tol,
         mean_iou=float(iou[i, j, held].mean()), median_iou=float(np.median(iou[i, j, held])),
@@ -184,7 +193,8 @@ def main(argv: list[str] | None = None) -> int:
         seconds_per_press=float(np.mean(np.concatenate([r["seconds"] for r in runs]))),
         mujoco_seconds_per_press=float(np.mean(mujoco)) if len(mujoco) else None,
         seconds=time.perf_counter() - t0)
-    print(f"sponge backend ({args.basis} basis), {result['n_poses']} presses: held-out mean "
+    mode = f", press tables {args.table[0]} px x {args.table[1]} headings" if args.table else ""
+    print(f"sponge backend ({args.basis} basis{mode}), {result['n_poses']} presses: held-out mean "
           f"IoU {result['mean_iou']:.3f} (median {result['median_iou']:.3f}, fit "
           f"{result['fit_mean_iou']:.3f}), area ratio {result['area_ratio_mean']:.3f} +- "
           f"{result['area_ratio_std']:.3f}; stiffness {result['stiffness']:g} N/m, margin "

@@ -1,7 +1,8 @@
 """Throughput of the coverage environment on the sponge backend (``contact=sponge``).
 
     python benchmarks/throughput_sponge.py [--object bowl_procedural] [--sizes 1 16 64 256]
-        [--iterations 3] [--kernel-threads 0] [--warm-check] [--json FILE]
+        [--iterations 3] [--kernel-threads 0] [--table STRIDE HEADINGS] [--warm-check]
+        [--json FILE]
 
 Measures, in one process, as ``throughput.py`` does for the footprint backend: env steps/s
 (N environments x steps / wall time) with full observations (egocentric maps, 4 scales of
@@ -9,6 +10,8 @@ Measures, in one process, as ``throughput.py`` does for the footprint backend: e
 phases (handle targets, the reduced solve, the pixel rule); a reset's still press (the
 approach); the footprint backend's env at the same N, and the MuJoCo backend's control steps/s
 on the same object (one env, a straight stroke), so that the ratios hold on a shared machine.
+``--table`` also runs the env on press tables (``contact.sponge_table``: the presses
+interpolated from still presses on that lattice, built or loaded first) at each N.
 ``--warm-check`` also scores the warm start: the patches of sponges moved on with 1 / 2 / 3 /
 12 Newton steps a control step against fresh still presses at the same poses.
 Each figure is the median of ``--repeats`` timed blocks of ``--steps`` steps.
@@ -54,15 +57,19 @@ def env_rate(cfg, g, backend, maps, steps, repeats) -> tuple[float, float, Cover
 
 
 def warm_agreement(cfg, g, n: int = 16, steps: int = 40, iterations=(1, 2, 3, 12),
-                   seed: int = 0) -> dict[int, float]:
+                   seed: int = 0, tables=None) -> dict:
     """Mean IoU between the patch of a sponge moved on with k Newton steps a control step
     and a fresh still press at the same pose, over ``n`` random walks of ``steps`` steps
-    (0.03 UV a step, the heading turning up to 0.4 rad): what the warm start costs."""
+    (0.03 UV a step, the heading turning up to 0.4 rad): what the warm start costs; with
+    ``tables`` (a backend holding press tables) also theirs (key ``"table"``)."""
     from cpp_rl.contact.sponge import SpongeContact, load_basis
 
     basis = load_basis(cfg.contact.sponge_basis)
     models = {k: SpongeContact([cfg], [g], [0] * n, basis=basis, step_iterations=k)
               for k in iterations}
+    if tables is not None:
+        models["table"] = SpongeContact([cfg], [g], [0] * n, basis=basis)
+        models["table"].tables, models["table"].table_stride = tables.tables, tables.table_stride
     rng = np.random.default_rng(seed)
     uv, h = rng.uniform(-0.5, 0.5, (n, 2)), rng.uniform(-np.pi, np.pi, n)
     obj = torch.zeros(n, dtype=torch.long)
@@ -94,6 +101,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=20, help="steps per timed block")
     p.add_argument("--repeats", type=int, default=5, help="timed blocks per figure")
     p.add_argument("--mujoco-steps", type=int, default=40)
+    p.add_argument("--table", type=int, nargs=2, default=None, metavar=("STRIDE", "HEADINGS"),
+                   help="also time the env on press tables on this lattice (e.g. 4 32)")
     p.add_argument("--warm-check", action="store_true",
                    help="also measure how far the warm-started patches stray from fresh still "
                         "presses with 1, 2, 3 and 12 Newton steps a control step")
@@ -110,7 +119,11 @@ def main(argv: list[str] | None = None) -> int:
     fcfg = compose_config([f"object={args.object}", "contact=footprint"])
     footprint = FootprintContact.from_config(fcfg, [g])
     maps = {"n_scales": 4, "factor": 4.0, "size": 32}
-    rates, best, contact, phases, fp_rates = {}, {}, {}, {}, {}
+    rates, best, contact, phases, fp_rates, table_rates = {}, {}, {}, {}, {}, {}
+    tables = None
+    if args.table:  # built (or loaded) once, outside the timings
+        tables = make_sponge_contact(cfg, [g], [0])
+        tables.set_table([cfg], *args.table)
     for n in args.sizes:
         cfg.env.num_envs = fcfg.env.num_envs = n
         backend = make_sponge_contact(cfg, [g], [0] * n)
@@ -134,15 +147,25 @@ def main(argv: list[str] | None = None) -> int:
               "step_ms": 1e3 * n / rates[n]}
         contact[n], phases[n] = n / t_touch, ph
         fp_rates[n] = env_rate(fcfg, g, footprint, maps, args.steps, args.repeats)[0]
+        if tables is not None:
+            tb = make_sponge_contact(cfg, [g], [0] * n)
+            tb.tables, tb.table_stride = tables.tables, tables.table_stride
+            table_rates[n] = env_rate(cfg, g, tb, maps, args.steps, args.repeats)[0]
+            ph["table_touched_ms"] = 1e3 * timed(
+                lambda: tb.touched(torch.as_tensor(obj), torch.as_tensor(poses)), args.steps,
+                args.repeats)
+            print(f"N = {n:4d}: env on press tables {table_rates[n]:8.0f} steps/s, their "
+                  f"backend alone {ph['table_touched_ms']:.2f} ms a step", file=sys.stderr)
         print(f"N = {n:4d}: env {rates[n]:8.0f} steps/s (fastest block {best[n]:.0f}; footprint "
               f"env {fp_rates[n]:.0f}), backend alone {contact[n]:8.0f} poses/s = targets "
               f"{ph['targets_ms']:.2f} + solve {ph['solve_ms']:.2f} + pixels "
               f"{ph['patches_ms']:.2f} ms; a still press (reset) {ph['still_press_ms']:.2f} ms "
               f"a pose", file=sys.stderr)
-    warm = warm_agreement(cfg, g) if args.warm_check else None
+    warm = warm_agreement(cfg, g, tables=tables) if args.warm_check else None
     if warm:
         print("warm start against fresh still presses (mean IoU): " + ", ".join(
-            f"{k} steps {v:.3f}" for k, v in warm.items()), file=sys.stderr)
+            f"{k} steps {v:.3f}" if k != "table" else f"press tables {v:.3f}"
+            for k, v in warm.items()), file=sys.stderr)
     mujoco_rate = mujoco_control_rate(cfg, g, args.mujoco_steps)
     result = {"object": args.object, "backend": "sponge",
               "sponge_iterations": int(cfg.contact.sponge_iterations),
@@ -151,6 +174,7 @@ def main(argv: list[str] | None = None) -> int:
               "maps": maps, "env_steps_per_s": rates, "best_block_steps_per_s": best,
               "contact_steps_per_s": contact, "phases_ms": phases,
               "footprint_env_steps_per_s": fp_rates, "warm_start_iou": warm,
+              "table": args.table, "table_env_steps_per_s": table_rates or None,
               "mujoco_control_steps_per_s": mujoco_rate,
               "ratio_env64_to_mujoco": rates.get(64, float("nan")) / mujoco_rate,
               "load_average": os.getloadavg()[0]}

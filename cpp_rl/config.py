@@ -194,7 +194,7 @@ class ContactConfig:
     sponge_iterations: int = 3
     sponge_table: bool = False
     sponge_table_stride: int = 4
-    sponge_table_headings: int = 48
+    sponge_table_headings: int = 32
 
     def __post_init__(self) -> None:
         from cpp_rl.errors import ConfigError

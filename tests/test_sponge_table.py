@@ -156,3 +156,9 @@ def test_bad_table_configs_name_the_problem():
         compose_cfg(*SMALL, "contact.sponge_table_stride=0")
     with pytest.raises(ConfigError, match="sponge_table_headings"):
         compose_cfg(*SMALL, "contact.sponge_table_headings=3")
+
+
+def test_the_sponge_table_preset():
+    cfg = compose_cfg("contact=sponge_table")
+    assert cfg.contact.backend == "sponge" and cfg.contact.sponge_table
+    assert (cfg.contact.sponge_table_stride, cfg.contact.sponge_table_headings) == (4, 32)

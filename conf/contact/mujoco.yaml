@@ -29,4 +29,4 @@ sponge_iterations: 3      # sponge backend only: Newton steps a control step fro
 sponge_table: false       # sponge backend only: read the presses from tables of solved presses
                           # (cpp_rl/contact/sponge_table.py, built once per object and cached)
 sponge_table_stride: 4    # ... on every 4th pixel centre in u and v
-sponge_table_headings: 48 # ... and 48 headings, interpolated trilinearly
+sponge_table_headings: 32 # ... and 32 headings, interpolated trilinearly
