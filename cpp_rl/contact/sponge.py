@@ -111,6 +111,9 @@ def _patch_loop(pts, on, origin, rot, S, reach, bcentre, bradius, obj, pos, vali
             area2 += hx[a] * hy[b] - hx[b] * hy[a]
         solid = h >= 3 and area2 > 1e-14  # collinear contacts: no outline (Delaunay fails)
         hl = np.empty(max(h, 1))  # the outline's edge lengths
+        px, py = np.empty(64), np.empty(64)  # scratch of _patch_block
+        ok, inside, far = (np.empty(64, np.bool_), np.empty(64, np.bool_),
+                           np.empty(64, np.bool_))
         for a in range(h):
             b = (a + 1) % h
             hl[a] = np.sqrt((hx[b] - hx[a]) ** 2 + (hy[b] - hy[a]) ** 2)
@@ -155,48 +158,57 @@ def _patch_loop(pts, on, origin, rot, S, reach, bcentre, bradius, obj, pos, vali
                         continue
                 flags[e, bi, bj] = _patch_block(e, k, bi, bj, R, xs, ys, m, hx, hy, hl, h,
                                                 solid, zlo, zhi, lo_x, hi_x, lo_y, hi_y, origin,
-                                                rot, pos, valid, band, pitch, out)
+                                                rot, pos, valid, band, pitch, out, px, py, ok,
+                                                inside, far)
 
 
 def _patch_block(e, k, bi, bj, R, xs, ys, m, hx, hy, hl, h, solid, zlo, zhi, lo_x, hi_x, lo_y,
-                 hi_y, origin, rot, pos, valid, band, pitch, out):
-    """The pixels of block (bi, bj) for :func:`_patch_loop`; whether any is touched."""
+                 hi_y, origin, rot, pos, valid, band, pitch, out, px, py, ok, inside, far):
+    """The pixels of block (bi, bj) for :func:`_patch_loop`; whether any is touched. The
+    block's pixels are taken together, in passes without branches (which vectorise): their
+    tool-frame coordinates ``px``, ``py`` and whether they lie in the band and the contacts'
+    box (``ok``), then edge by edge whether they lie inside the outline and whether they lie
+    farther than a pitch outside it (``far``: then no contact is within a pitch, since the
+    contacts lie in the outline); the pitch test runs only for the pixels left (scratch
+    arrays of 64)."""
+    r0, c0 = 8 * bi, 8 * bj
+    nc = min(8, R - c0)
+    n = min(8, R - r0) * nc
+    for p in range(n):
+        r, c = r0 + p // nc, c0 + p % nc
+        dx = pos[k, r, c, 0] - origin[e, 0]
+        dy = pos[k, r, c, 1] - origin[e, 1]
+        dz = pos[k, r, c, 2] - origin[e, 2]
+        pz = dx * rot[e, 0, 2] + dy * rot[e, 1, 2] + dz * rot[e, 2, 2]
+        x = dx * rot[e, 0, 0] + dy * rot[e, 1, 0] + dz * rot[e, 2, 0]
+        y = dx * rot[e, 0, 1] + dy * rot[e, 1, 1] + dz * rot[e, 2, 1]
+        px[p], py[p] = x, y
+        ok[p] = (valid[k, r, c] & (zlo - band < pz) & (pz < zhi + band) & (lo_x <= x)
+                 & (x <= hi_x) & (lo_y <= y) & (y <= hi_y))
+        inside[p] = solid
+        far[p] = False
+    if solid:
+        for a in range(h):
+            b = (a + 1) % h
+            ex, ey, lim = hx[b] - hx[a], hy[b] - hy[a], -pitch[k] * hl[a]
+            for p in range(n):
+                cross = ex * (py[p] - hy[a]) - ey * (px[p] - hx[a])
+                inside[p] &= cross >= -1e-12
+                far[p] |= (cross < -1e-12) & (cross < lim)
     any_hit = False
-    for r in range(8 * bi, min(8 * bi + 8, R)):
-        for c in range(8 * bj, min(8 * bj + 8, R)):
-            if not valid[k, r, c]:
-                continue
-            dx = pos[k, r, c, 0] - origin[e, 0]
-            dy = pos[k, r, c, 1] - origin[e, 1]
-            dz = pos[k, r, c, 2] - origin[e, 2]
-            pz = dx * rot[e, 0, 2] + dy * rot[e, 1, 2] + dz * rot[e, 2, 2]
-            if not (zlo - band < pz < zhi + band):
-                continue
-            px = dx * rot[e, 0, 0] + dy * rot[e, 1, 0] + dz * rot[e, 2, 0]
-            py = dx * rot[e, 0, 1] + dy * rot[e, 1, 1] + dz * rot[e, 2, 1]
-            if not (lo_x <= px <= hi_x and lo_y <= py <= hi_y):
-                continue
-            hit, near = solid, True
-            if solid:
-                for a in range(h):
-                    b = (a + 1) % h
-                    cross = (hx[b] - hx[a]) * (py - hy[a]) - (hy[b] - hy[a]) * (px - hx[a])
-                    if cross < -1e-12:
-                        hit = False
-                        # farther than a pitch outside this edge: from the outline, so from
-                        # every contact (they lie in it)
-                        if cross < -pitch[k] * hl[a]:
-                            near = False
-                            break
-            if not hit and near:
-                p2 = pitch[k] * pitch[k]
-                for v in range(m):
-                    if (xs[v] - px) ** 2 + (ys[v] - py) ** 2 <= p2:
-                        hit = True
-                        break
-            if hit:
-                out[e, r, c] = True
-                any_hit = True
+    p2 = pitch[k] * pitch[k]
+    for p in range(n):
+        if not ok[p]:
+            continue
+        hit = inside[p]
+        if not hit and not far[p]:
+            for v in range(m):
+                if (xs[v] - px[p]) ** 2 + (ys[v] - py[p]) ** 2 <= p2:
+                    hit = True
+                    break
+        if hit:
+            out[e, r0 + p // nc, c0 + p % nc] = True
+            any_hit = True
     return any_hit
 
 
