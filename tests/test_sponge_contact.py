@@ -12,6 +12,7 @@ from cpp_rl import kernels
 from cpp_rl.contact.quasistatic import HullSurface, task_patch
 from cpp_rl.contact.sponge import (
     SpongeContact,
+    block_planes,
     block_spheres,
     handle_targets,
     load_basis,
@@ -112,6 +113,35 @@ def test_block_spheres_by_hand():
     np.testing.assert_allclose(centre[0, 0, :, 0], [3.5, 8.0])
     np.testing.assert_allclose(radius[0, 0], [3.5, 0.0])
     assert (radius[0, 1] == -np.inf).all()  # no valid pixel: never reached
+    pos[0, :, :, 1] = np.arange(16)[:, None]  # y = row: block (0, 0) fills z = 0
+    pos[0, 0, 0, 2] = 0.5  # one pixel 0.5 off
+    centre, radius = block_spheres(pos, valid)
+    plane = block_planes(pos, valid, centre)
+    # normal +-z (the least-squares plane of 64 points, one of them 0.5 up, stays level
+    # within a few degrees); in-plane reach about the half diagonal; the raised pixel stands
+    # off it by at most its 0.5 - 0.5 / 64 above the centre (less: the plane leans to it)
+    assert abs(plane[0, 0, 0, 2]) > 0.99
+    assert plane[0, 0, 0, 3] == pytest.approx(3.5 * np.sqrt(2), abs=0.05)
+    assert 0.4 < plane[0, 0, 0, 4] <= 0.5 * 63 / 64 + 1e-12
+    np.testing.assert_allclose(plane[0, 0, 1], [0.0, 0.0, 1.0, 0.0, 0.0])  # one pixel
+
+
+def test_block_planes_bound_the_offsets_along_any_axis():
+    """rho sin(angle) + off bounds every pixel's offset from its block's centre along z."""
+    rng = np.random.default_rng(0)
+    yy, xx = np.mgrid[0:16, 0:16] * 0.002
+    pos = np.stack([xx, yy, 0.3 * xx + 0.1 * yy + rng.normal(0, 2e-4, xx.shape)], -1)[None]
+    valid = rng.random((1, 16, 16)) < 0.8
+    centre, radius = block_spheres(pos, valid)
+    plane = block_planes(pos, valid, centre)
+    for z in rng.normal(size=(50, 3)):
+        z /= np.linalg.norm(z)
+        for bi, bj in np.ndindex(2, 2):
+            sl = (0, slice(8 * bi, 8 * bi + 8), slice(8 * bj, 8 * bj + 8))
+            off = np.abs((pos[sl][valid[sl]] - centre[0, bi, bj]) @ z).max()
+            c = plane[0, bi, bj, :3] @ z
+            bound = plane[0, bi, bj, 3] * np.sqrt(1 - c * c) + plane[0, bi, bj, 4]
+            assert off <= bound + 1e-12  # (the kernels take the lesser of it and the radius)
 
 
 def test_compiled_reduced_solve_equals_torch():

@@ -68,8 +68,8 @@ def handle_targets(task, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return contact + rot[:, :, 2] * (depth - task.sponge_spec.thickness)[:, None], rot
 
 
-def _patch_loop(pts, on, origin, rot, S, reach, bcentre, bradius, obj, pos, valid, band, pitch,
-                skip, out, flags):
+def _patch_loop(pts, on, origin, rot, S, reach, bcentre, bradius, bplane, obj, pos, valid, band,
+                pitch, skip, out, flags):
     """:func:`patch_pixels`, env by env: the contacts' convex outline in the tool plane
     (Andrew's monotone chain), then the valid pixels (of the 8 x 8 blocks that come within
     ``reach`` of S, less the ``skip`` ones) inside it or within ``pitch`` of a contact, and
@@ -112,6 +112,7 @@ def _patch_loop(pts, on, origin, rot, S, reach, bcentre, bradius, obj, pos, vali
         solid = h >= 3 and area2 > 1e-14  # collinear contacts: no outline (Delaunay fails)
         hl = np.empty(max(h, 1))  # the outline's edge lengths
         px, py = np.empty(64), np.empty(64)  # scratch of _patch_block
+        act = np.empty(max(h, 1), np.int64)
         ok, inside, far = (np.empty(64, np.bool_), np.empty(64, np.bool_),
                            np.empty(64, np.bool_))
         for a in range(h):
@@ -136,10 +137,16 @@ def _patch_loop(pts, on, origin, rot, S, reach, bcentre, bradius, obj, pos, vali
                 bx = dx * rot[e, 0, 0] + dy * rot[e, 1, 0] + dz * rot[e, 2, 0]
                 by = dx * rot[e, 0, 1] + dy * rot[e, 1, 1] + dz * rot[e, 2, 1]
                 bz = dx * rot[e, 0, 2] + dy * rot[e, 1, 2] + dz * rot[e, 2, 2]
+                # the pixels' offsets along the tool z: within rho sin(angle of the block's
+                # plane to the tool plane) + their distance off that plane (and the radius)
+                cz = (bplane[k, bi, bj, 0] * rot[e, 0, 2] + bplane[k, bi, bj, 1] * rot[e, 1, 2]
+                      + bplane[k, bi, bj, 2] * rot[e, 2, 2])
+                zext = min(rad, bplane[k, bi, bj, 3] * np.sqrt(max(1.0 - cz * cz, 0.0))
+                           + bplane[k, bi, bj, 4]) + 1e-9
                 if (bx < lo_x - rad or bx > hi_x + rad or by < lo_y - rad or by > hi_y + rad
-                        or bz < zlo - band - rad or bz > zhi + band + rad):
+                        or bz < zlo - band - zext or bz > zhi + band + zext):
                     continue
-                if solid and zlo - band < bz - rad and bz + rad < zhi + band:
+                if solid and zlo - band < bz - zext and bz + zext < zhi + band:
                     # the whole sphere inside the outline and the band: every valid pixel is
                     inner = True  # touched without testing it
                     for a in range(h):
@@ -158,19 +165,33 @@ def _patch_loop(pts, on, origin, rot, S, reach, bcentre, bradius, obj, pos, vali
                         continue
                 flags[e, bi, bj] = _patch_block(e, k, bi, bj, R, xs, ys, m, hx, hy, hl, h,
                                                 solid, zlo, zhi, lo_x, hi_x, lo_y, hi_y, origin,
-                                                rot, pos, valid, band, pitch, out, px, py, ok,
-                                                inside, far)
+                                                rot, pos, valid, band, pitch, out, bx, by,
+                                                rad, act, px, py, ok, inside, far)
 
 
 def _patch_block(e, k, bi, bj, R, xs, ys, m, hx, hy, hl, h, solid, zlo, zhi, lo_x, hi_x, lo_y,
-                 hi_y, origin, rot, pos, valid, band, pitch, out, px, py, ok, inside, far):
+                 hi_y, origin, rot, pos, valid, band, pitch, out, bx, by, rad, act, px, py, ok,
+                 inside, far):
     """The pixels of block (bi, bj) for :func:`_patch_loop`; whether any is touched. The
     block's pixels are taken together, in passes without branches (which vectorise): their
     tool-frame coordinates ``px``, ``py`` and whether they lie in the band and the contacts'
     box (``ok``), then edge by edge whether they lie inside the outline and whether they lie
     farther than a pitch outside it (``far``: then no contact is within a pitch, since the
     contacts lie in the outline); the pitch test runs only for the pixels left (scratch
-    arrays of 64)."""
+    arrays of 64). Only the outline's edges that pass within the block's sphere are tested
+    pixel by pixel (``act``: scratch for their indices)."""
+    # edges the block's sphere (centre bx, by in the tool plane, radius rad) lies wholly
+    # inside of hold every pixel in; wholly farther than a pitch outside one: none is touched
+    na = 0
+    if solid:
+        for a in range(h):
+            b = (a + 1) % h
+            dist = ((hx[b] - hx[a]) * (by - hy[a]) - (hy[b] - hy[a]) * (bx - hx[a])) / hl[a]
+            if dist < -(rad + pitch[k]) - 1e-9:
+                return False
+            if dist <= rad + 1e-9:
+                act[na] = a
+                na += 1
     r0, c0 = 8 * bi, 8 * bj
     nc = min(8, R - c0)
     n = min(8, R - r0) * nc
@@ -188,7 +209,8 @@ def _patch_block(e, k, bi, bj, R, xs, ys, m, hx, hy, hl, h, solid, zlo, zhi, lo_
         inside[p] = solid
         far[p] = False
     if solid:
-        for a in range(h):
+        for t in range(na):
+            a = act[t]
             b = (a + 1) % h
             ex, ey, lim = hx[b] - hx[a], hy[b] - hy[a], -pitch[k] * hl[a]
             for p in range(n):
@@ -298,6 +320,30 @@ def block_spheres(pos: np.ndarray, valid: np.ndarray, size: int = 8
     return centre, radius
 
 
+def block_planes(pos: np.ndarray, valid: np.ndarray, centre: np.ndarray, size: int = 8
+                 ) -> np.ndarray:
+    """Per ``size`` x ``size`` block of rasters ``pos`` (K, R, R, 3), ``valid`` (K, R, R)
+    with centres ``centre`` (:func:`block_spheres`): (K, nb, nb, 5), the unit normal of the
+    plane that fits its valid pixels best (least squares), the largest distance of a pixel
+    from the centre within that plane and the largest distance off it. A pixel's offset from
+    the centre along any unit z is then at most rho sin(angle between normal and z) + off."""
+    K, R = valid.shape[:2]
+    nb = -(-R // size)
+    out = np.zeros((K, nb, nb, 5))
+    out[..., 2] = 1.0
+    for k, bi, bj in np.ndindex(K, nb, nb):
+        sl = (k, slice(size * bi, size * bi + size), slice(size * bj, size * bj + size))
+        d = pos[sl][valid[sl]] - centre[k, bi, bj]
+        if len(d) == 0:
+            continue
+        n = np.linalg.svd(d, full_matrices=False)[2][-1] if len(d) >= 3 else np.array(
+            [0.0, 0.0, 1.0])
+        off = d @ n
+        out[k, bi, bj] = (*n, np.linalg.norm(d - off[:, None] * n, axis=1).max(),
+                          np.abs(off).max())
+    return out
+
+
 try:
     from numba import njit
 
@@ -316,18 +362,19 @@ except ImportError:  # pragma: no cover - numba is a dependency
 
 
 def patch_pixels(points: np.ndarray, on: np.ndarray, origin: np.ndarray, rot: np.ndarray,
-                 S: np.ndarray, reach: float, blocks: tuple[np.ndarray, np.ndarray],
+                 S: np.ndarray, reach: float, blocks: tuple[np.ndarray, ...],
                  obj: np.ndarray, pos: np.ndarray, valid: np.ndarray, band: float,
                  pitch: np.ndarray, skip: np.ndarray | None = None
                  ) -> tuple[np.ndarray, np.ndarray]:
     """(N, R, R) bool: the pixels the task marks for contact ``points`` (N, V, 3, each press's
     handle frame) where ``on`` (N, V), handles at ``origin`` (N, 3) with axes ``rot``
     (N, 3, 3): :meth:`~cpp_rl.sim.wiping.WipingTask.touched_pixels`, batched; and (N, nb, nb)
-    bool, the 8 x 8 blocks that hold a touched pixel. Only the pixel blocks (``blocks``:
-    :func:`block_spheres`) within ``reach`` of the contact points ``S`` (N, 3) are searched
-    (the task searches a ball around the contacts' mean that holds them), less those that
-    ``skip`` (N, nb, nb) marks; ``pos`` (K, R, R, 3), ``valid`` (K, R, R) and ``pitch`` (K,)
-    are the objects' pixel points, domains and pixel sizes."""
+    bool, the 8 x 8 blocks that hold a touched pixel. Only the pixel blocks (``blocks``: the
+    spheres of :func:`block_spheres` and the planes of :func:`block_planes`) within ``reach``
+    of the contact points ``S`` (N, 3) are searched (the task searches a ball around the
+    contacts' mean that holds them), less those that ``skip`` (N, nb, nb) marks; ``pos``
+    (K, R, R, 3), ``valid`` (K, R, R) and ``pitch`` (K,) are the objects' pixel points,
+    domains and pixel sizes."""
     n, R = len(points), valid.shape[1]
     nb = blocks[1].shape[1]
     out = np.zeros((n, R, R), bool)
@@ -337,7 +384,7 @@ def patch_pixels(points: np.ndarray, on: np.ndarray, origin: np.ndarray, rot: np
     if n:
         f64 = lambda a: np.ascontiguousarray(a, np.float64)  # noqa: E731
         _patch_kernel(f64(points), np.ascontiguousarray(on), f64(origin), f64(rot), f64(S),
-                      float(reach), blocks[0], blocks[1], np.ascontiguousarray(obj, np.int64),
+                      float(reach), *blocks, np.ascontiguousarray(obj, np.int64),
                       pos, valid, float(band), f64(pitch), np.ascontiguousarray(skip), out,
                       flags)
     return out, flags
@@ -443,7 +490,8 @@ class SpongeContact:
         # every pixel the patch can reach lies within the sponge's half diagonal (grown by its
         # deformation, a vertex radius and the depth band) of the contact point S
         self.reach = 0.5 * float(np.linalg.norm(spec.size)) + 0.01 + float(contact.contact_band)
-        self.blocks = block_spheres(self.pos, self.valid)
+        centre, radius = block_spheres(self.pos, self.valid)
+        self.blocks = (centre, radius, block_planes(self.pos, self.valid, centre))
         self.lmax = self.lift.reshape(len(self.lift), -1).max(1)  # hull points off the mesh
         n = len(self.object_index)
         # each slot's state: its modal coordinates and damping (compiled solve) or its nodes
@@ -642,5 +690,5 @@ def make_sponge_contact(cfg, geometries, object_index) -> SpongeContact:
                          step_iterations=int(c.sponge_iterations), table=table)
 
 
-__all__ = ["SpongeContact", "handle_targets", "hull_grid", "load_basis", "make_sponge_contact",
-           "patch_pixels"]
+__all__ = ["SpongeContact", "block_planes", "block_spheres", "handle_targets", "hull_grid",
+           "load_basis", "make_sponge_contact", "patch_pixels"]
