@@ -116,8 +116,9 @@ def compose_cfg(*overrides: str):
         return OmegaConf.to_object(compose(config_name="config", overrides=list(overrides)))
 
 
+# the contact keys the simulation does not read (the models' own)
 MODEL_ONLY = ("depth_head", "sponge_basis", "sponge_iterations", "sponge_table",
-              "sponge_table_stride", "sponge_table_headings")  # not read by the sim
+              "sponge_table_stride", "sponge_table_headings", "sponge_table_iterations")
 
 
 def sim_contact(cfg) -> dict:

@@ -141,9 +141,11 @@ def main(argv: list[str] | None = None) -> int:
                     help="contact margins to try (mm)")
     ap.add_argument("--basis", default="shipped",
                     help="reduced basis: shipped, a path, or none (the full torch solve)")
-    ap.add_argument("--table", type=int, nargs=2, default=None, metavar=("STRIDE", "HEADINGS"),
-                    help="read the presses from press tables on this lattice "
-                         "(contact.sponge_table; e.g. 4 32, the config's)")
+    ap.add_argument("--table", type=int, nargs="+", default=None,
+                    metavar="STRIDE HEADINGS [ITERATIONS]",
+                    help="read the presses from press tables on this lattice, then take "
+                         "ITERATIONS Newton steps (contact.sponge_table; e.g. 4 32, the "
+                         "config's)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--cache", default="/tmp/cpp_rl_footprint",
                     help="MuJoCo masks (shared with calibrate_footprint.py)")
@@ -167,6 +169,8 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     if args.table and basis is None:
         ap.error("--table needs the reduced basis (not --basis none)")
+    if args.table and len(args.table) not in (2, 3):
+        ap.error("--table takes STRIDE HEADINGS [ITERATIONS]")
     runs = [score_object(n, quota, args.seed, cache, basis, args.stiffness, margins,
                          args.time_mujoco, args.table)
             for n in tqdm(args.objects, desc="objects", unit="object")]
@@ -193,7 +197,9 @@ def main(argv: list[str] | None = None) -> int:
         seconds_per_press=float(np.mean(np.concatenate([r["seconds"] for r in runs]))),
         mujoco_seconds_per_press=float(np.mean(mujoco)) if len(mujoco) else None,
         seconds=time.perf_counter() - t0)
-    mode = f", press tables {args.table[0]} px x {args.table[1]} headings" if args.table else ""
+    mode = (f", press tables {args.table[0]} px x {args.table[1]} headings"
+            + (f" + {args.table[2]} Newton steps" if len(args.table) > 2 else "")
+            if args.table else "")
     print(f"sponge backend ({args.basis} basis{mode}), {result['n_poses']} presses: held-out mean "
           f"IoU {result['mean_iou']:.3f} (median {result['median_iou']:.3f}, fit "
           f"{result['fit_mean_iou']:.3f}), area ratio {result['area_ratio_mean']:.3f} +- "

@@ -1,8 +1,8 @@
 """Throughput of the coverage environment on the sponge backend (``contact=sponge``).
 
     python benchmarks/throughput_sponge.py [--object bowl_procedural] [--sizes 1 16 64 256]
-        [--iterations 3] [--kernel-threads 0] [--table STRIDE HEADINGS] [--warm-check]
-        [--json FILE]
+        [--iterations 3] [--kernel-threads 0] [--table STRIDE HEADINGS [ITERATIONS]]
+        [--warm-check] [--json FILE]
 
 Measures, in one process, as ``throughput.py`` does for the footprint backend: env steps/s
 (N environments x steps / wall time) with full observations (egocentric maps, 4 scales of
@@ -11,7 +11,8 @@ phases (handle targets, the reduced solve, the pixel rule); a reset's still pres
 approach); the footprint backend's env at the same N, and the MuJoCo backend's control steps/s
 on the same object (one env, a straight stroke), so that the ratios hold on a shared machine.
 ``--table`` also runs the env on press tables (``contact.sponge_table``: the presses
-interpolated from still presses on that lattice, built or loaded first) at each N.
+interpolated from still presses on that lattice, built or loaded first, then optionally a few
+Newton steps at the pose) at each N.
 ``--warm-check`` also scores the warm start: the patches of sponges moved on with 1 / 2 / 3 /
 12 Newton steps a control step against fresh still presses at the same poses.
 Each figure is the median of ``--repeats`` timed blocks of ``--steps`` steps.
@@ -69,7 +70,9 @@ def warm_agreement(cfg, g, n: int = 16, steps: int = 40, iterations=(1, 2, 3, 12
               for k in iterations}
     if tables is not None:
         models["table"] = SpongeContact([cfg], [g], [0] * n, basis=basis)
-        models["table"].tables, models["table"].table_stride = tables.tables, tables.table_stride
+        t = models["table"]
+        t.tables, t.table_stride, t.table_iterations = (tables.tables, tables.table_stride,
+                                                        tables.table_iterations)
     rng = np.random.default_rng(seed)
     uv, h = rng.uniform(-0.5, 0.5, (n, 2)), rng.uniform(-np.pi, np.pi, n)
     obj = torch.zeros(n, dtype=torch.long)
@@ -101,13 +104,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=20, help="steps per timed block")
     p.add_argument("--repeats", type=int, default=5, help="timed blocks per figure")
     p.add_argument("--mujoco-steps", type=int, default=40)
-    p.add_argument("--table", type=int, nargs=2, default=None, metavar=("STRIDE", "HEADINGS"),
-                   help="also time the env on press tables on this lattice (e.g. 4 32)")
+    p.add_argument("--table", type=int, nargs="+", default=None,
+                   metavar="STRIDE HEADINGS [ITERATIONS]",
+                   help="also time the env on press tables on this lattice (e.g. 4 32), with "
+                        "ITERATIONS Newton steps at each pose from the state read (default 0)")
     p.add_argument("--warm-check", action="store_true",
                    help="also measure how far the warm-started patches stray from fresh still "
                         "presses with 1, 2, 3 and 12 Newton steps a control step")
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
+    if args.table and len(args.table) not in (2, 3):
+        p.error("--table takes STRIDE HEADINGS [ITERATIONS]")
     logging.basicConfig(level=logging.WARNING)
     torch.set_num_threads(1)
     kernels.set_threads(args.kernel_threads)
@@ -150,6 +157,7 @@ def main(argv: list[str] | None = None) -> int:
         if tables is not None:
             tb = make_sponge_contact(cfg, [g], [0] * n)
             tb.tables, tb.table_stride = tables.tables, tables.table_stride
+            tb.table_iterations = tables.table_iterations
             table_rates[n] = env_rate(cfg, g, tb, maps, args.steps, args.repeats)[0]
             ph["table_touched_ms"] = 1e3 * timed(
                 lambda: tb.touched(torch.as_tensor(obj), torch.as_tensor(poses)), args.steps,

@@ -195,6 +195,7 @@ class ContactConfig:
     sponge_table: bool = False
     sponge_table_stride: int = 4
     sponge_table_headings: int = 32
+    sponge_table_iterations: int = 0  # Newton steps at the pose from the table's state
 
     def __post_init__(self) -> None:
         from cpp_rl.errors import ConfigError
@@ -214,6 +215,11 @@ class ContactConfig:
         if not (isinstance(self.sponge_table_headings, int) and self.sponge_table_headings >= 4):
             raise ConfigError(f"contact.sponge_table_headings must be an integer >= 4, got "
                               f"{self.sponge_table_headings!r}")
+        if not (isinstance(self.sponge_table_iterations, int)
+                and self.sponge_table_iterations >= 0):
+            raise ConfigError(f"contact.sponge_table_iterations must be an integer >= 0 (Newton "
+                              f"steps from the table's state), got "
+                              f"{self.sponge_table_iterations!r}")
         if self.sponge_table and self.sponge_basis is None:
             raise ConfigError("contact.sponge_table needs the reduced solve: set "
                               "contact.sponge_basis (e.g. 'shipped') or sponge_table=false")

@@ -91,7 +91,14 @@ def test_entries_are_the_still_presses(bowl):
     off = poses + torch.tensor([0.05, -0.04, 0.2], dtype=torch.float64)
     inside = torch.as_tensor(geometry.raster.valid)[
         ((off[:, 1] + 1) * 16).long().clamp(0, 31), ((off[:, 0] + 1) * 16).long().clamp(0, 31)]
-    assert float(iou(table.press(obj, off), solve.press(obj, off))[inside].mean()) > 0.85
+    fresh = solve.press(obj, off)
+    read = float(iou(table.press(obj, off), fresh)[inside].mean())
+    assert read > 0.85
+    # Newton steps at the pose from the state read bring it to the still press's equilibrium
+    stepped = SpongeContact([cfg], [geometry], [0] * 8, basis=load_basis("shipped"),
+                            table=(4, 8, 3))
+    assert stepped.table_iterations == 3
+    assert float(iou(stepped.press(obj, off), fresh)[inside].mean()) > max(read, 0.95)
 
 
 def test_far_vertices_are_skipped_exactly(bowl):
@@ -156,6 +163,8 @@ def test_bad_table_configs_name_the_problem():
         compose_cfg(*SMALL, "contact.sponge_table_stride=0")
     with pytest.raises(ConfigError, match="sponge_table_headings"):
         compose_cfg(*SMALL, "contact.sponge_table_headings=3")
+    with pytest.raises(ConfigError, match="sponge_table_iterations"):
+        compose_cfg(*SMALL, "contact.sponge_table_iterations=-1")
 
 
 def test_the_sponge_table_preset():

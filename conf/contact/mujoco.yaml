@@ -30,3 +30,4 @@ sponge_table: false       # sponge backend only: read the presses from tables of
                           # (cpp_rl/contact/sponge_table.py, built once per object and cached)
 sponge_table_stride: 4    # ... on every 4th pixel centre in u and v
 sponge_table_headings: 32 # ... and 32 headings, interpolated trilinearly
+sponge_table_iterations: 0 # ... then this many Newton steps at the pose from the state read

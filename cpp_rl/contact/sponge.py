@@ -433,15 +433,16 @@ class SpongeContact:
         grid_spacing: the hull grid's spacing (m).
         margin: vertices this close (m) to the hulls are contacts.
         stiffness: the contact's penalty stiffness (N/m).
-        table: (stride, headings): read the presses from press tables on that lattice
-            (:mod:`cpp_rl.contact.sponge_table`, built or loaded here; needs ``basis``)
-            instead of solving them; None solves.
+        table: (stride, headings[, iterations]): read the presses from press tables on that
+            lattice (:mod:`cpp_rl.contact.sponge_table`, built or loaded here; needs
+            ``basis``), then take ``iterations`` (default 0) Newton steps at the pose from the
+            state read; None solves from each slot's last state.
     """
 
     def __init__(self, cfgs: Sequence, geometries: Sequence, object_index: Sequence[int],
                  basis: torch.Tensor | None = None, step_iterations: int = 3,
                  grid_spacing: float = 0.002, margin: float = MARGIN,
-                 stiffness: float = STIFFNESS, table: tuple[int, int] | None = None) -> None:
+                 stiffness: float = STIFFNESS, table: tuple[int, ...] | None = None) -> None:
         from cpp_rl.contact.footprint import FootprintContact
         from cpp_rl.sim.build import object_hulls
         from cpp_rl.sim.wiping import WipingTask
@@ -499,13 +500,15 @@ class SpongeContact:
             self.q, self.lam = np.zeros((n, self.kernel.m)), np.full(n, 1e-6)
         else:
             self.nodes = self.model.rest.expand(n, -1, -1).clone()
-        self.tables, self.table_stride = None, 0
+        self.tables, self.table_stride, self.table_iterations = None, 0, 0
         if table is not None:
             self.set_table(cfgs, *table)
 
-    def set_table(self, cfgs: Sequence, stride: int, headings: int) -> None:
+    def set_table(self, cfgs: Sequence, stride: int, headings: int, iterations: int = 0
+                  ) -> None:
         """Read the presses from the objects' press tables on a lattice of every ``stride``-th
-        pixel and ``headings`` headings (built, or loaded from the cache of ``cfgs``)."""
+        pixel and ``headings`` headings (built, or loaded from the cache of ``cfgs``), then
+        take ``iterations`` Newton steps at each pose from the state read."""
         from cpp_rl.contact.sponge_table import press_table
 
         if self.kernel is None:
@@ -513,7 +516,7 @@ class SpongeContact:
                               "contact.sponge_basis (e.g. 'shipped')")
         self.tables = np.ascontiguousarray(np.stack(
             [press_table(cfg, self, k, stride, headings) for k, cfg in enumerate(cfgs)]))
-        self.table_stride = int(stride)
+        self.table_stride, self.table_iterations = int(stride), int(iterations)
 
     # ------------------------------------------------------------------ poses
     def targets(self, obj: np.ndarray, poses: np.ndarray
@@ -611,10 +614,14 @@ class SpongeContact:
         pts, on), everything :meth:`_patches` needs."""
         obj, p = self._check(object_index, poses)
         origin, rot, S = self.targets(obj, p)
-        if self.tables is not None:  # read from the press tables: no solve, no state
-            pts, on = self._contacts(*self.kernel.from_table(
-                self.tables, self.table_stride, self.resolution, p, obj, origin, rot,
-                near=self.spec.radius + self.margin)[1:])
+        if self.tables is not None:  # read from the press tables: no state
+            read = self.kernel.from_table(self.tables, self.table_stride, self.resolution, p,
+                                          obj, origin, rot, near=self.spec.radius + self.margin)
+            if self.table_iterations:  # Newton steps at the pose from the table's state
+                grav = np.einsum("bji,j->bi", rot, GRAVITY)
+                read = self.kernel.solve(read[0], np.full(len(obj), 1e-6), origin, rot, grav,
+                                         np.zeros(len(obj)), self.table_iterations, obj)[1:]
+            pts, on = self._contacts(*read[1:])
         else:
             pts, on = self._solve(obj, origin, rot, slots, warm)
         return obj, S, origin, rot, pts, on
@@ -683,8 +690,8 @@ def make_sponge_contact(cfg, geometries, object_index) -> SpongeContact:
     """The backend of ``contact.backend: sponge`` for ``geometries`` (one config for all):
     ``contact.sponge_basis`` and ``contact.sponge_iterations``."""
     c = cfg.contact
-    table = (int(c.sponge_table_stride), int(c.sponge_table_headings)) if c.sponge_table \
-        else None
+    table = (int(c.sponge_table_stride), int(c.sponge_table_headings),
+             int(c.sponge_table_iterations)) if c.sponge_table else None
     return SpongeContact([cfg] * len(geometries), geometries, object_index,
                          basis=load_basis(c.sponge_basis),
                          step_iterations=int(c.sponge_iterations), table=table)
