@@ -15,7 +15,9 @@ interpolated from still presses on that lattice, built or loaded first, then opt
 Newton steps at the pose) at each N.
 ``--warm-check`` also scores the warm start: the patches of sponges moved on with 1 / 2 / 3 /
 12 Newton steps a control step against fresh still presses at the same poses.
-Each figure is the median of ``--repeats`` timed blocks of ``--steps`` steps.
+Each figure is the median of ``--repeats`` timed blocks of ``--steps`` steps; the envs at an N
+(sponge, footprint, press tables) take turns block by block, so that their ratios hold on a
+shared machine.
 """
 
 from __future__ import annotations
@@ -23,12 +25,14 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import statistics
 import sys
+import time
 
 import numpy as np
 import torch
 from _common import compose_config, report_json
-from throughput import BEST, mujoco_control_rate, timed
+from throughput import mujoco_control_rate, timed
 from torchrl.envs import TransformedEnv
 
 from cpp_rl import kernels
@@ -39,8 +43,9 @@ from cpp_rl.geometry.objects import build_geometry
 from cpp_rl.transforms import EgocentricMaps
 
 
-def env_rate(cfg, g, backend, maps, steps, repeats) -> tuple[float, float, CoverageEnv]:
-    """Env steps/s with maps (median and fastest block) and the env (its state moved on)."""
+def env_stepper(cfg, g, backend, maps):
+    """One step of a fresh env with maps on ``backend`` (resetting the envs that finish), and
+    the env (its state moved on)."""
     n = cfg.env.num_envs
     base = CoverageEnv([g.raster], backend, cfg.env, cfg.reward)
     env = TransformedEnv(base, EgocentricMaps(**maps))
@@ -53,8 +58,24 @@ def env_rate(cfg, g, backend, maps, steps, repeats) -> tuple[float, float, Cover
         if bool(td["done"].any()):
             td = env.reset(td.select().set("_reset", td["done"].clone()))
 
-    rate = n / timed(step, steps, repeats)
-    return rate, n / BEST["last"], base
+    return step, base
+
+
+def interleaved(fns: dict, steps: int, repeats: int) -> tuple[dict, dict]:
+    """Median and fastest seconds per call of each of ``fns`` (name -> function), timed in
+    ``repeats`` rounds of one block of ``steps`` calls each, the functions taking turns, so
+    that a slow spell of a shared machine falls on all of them alike."""
+    for fn in fns.values():
+        fn()  # warm-up
+    blocks = {k: [] for k in fns}
+    for _ in range(repeats):
+        for k, fn in fns.items():
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                fn()
+            blocks[k].append((time.perf_counter() - t0) / steps)
+    return ({k: statistics.median(v) for k, v in blocks.items()},
+            {k: min(v) for k, v in blocks.items()})
 
 
 def warm_agreement(cfg, g, n: int = 16, steps: int = 40, iterations=(1, 2, 3, 12),
@@ -134,7 +155,17 @@ def main(argv: list[str] | None = None) -> int:
     for n in args.sizes:
         cfg.env.num_envs = fcfg.env.num_envs = n
         backend = make_sponge_contact(cfg, [g], [0] * n)
-        rates[n], best[n], base = env_rate(cfg, g, backend, maps, args.steps, args.repeats)
+        envs = {"sponge": env_stepper(cfg, g, backend, maps),
+                "footprint": env_stepper(fcfg, g, footprint, maps)}
+        if tables is not None:
+            tb = make_sponge_contact(cfg, [g], [0] * n)
+            tb.tables, tb.table_stride = tables.tables, tables.table_stride
+            tb.table_iterations = tables.table_iterations
+            envs["table"] = env_stepper(cfg, g, tb, maps)
+        med, fast = interleaved({k: v[0] for k, v in envs.items()}, args.steps, args.repeats)
+        rates[n], best[n], fp_rates[n] = n / med["sponge"], n / fast["sponge"], \
+            n / med["footprint"]
+        base = envs["sponge"][1]
         poses = torch.cat([base.uv, base.heading.unsqueeze(-1)], 1).double().numpy()
         obj = np.zeros(n, np.int64)
         t_touch = timed(lambda: backend.touched(torch.as_tensor(obj), torch.as_tensor(poses)),
@@ -153,12 +184,8 @@ def main(argv: list[str] | None = None) -> int:
                                             1, max(1, args.repeats // 2)) / n,
               "step_ms": 1e3 * n / rates[n]}
         contact[n], phases[n] = n / t_touch, ph
-        fp_rates[n] = env_rate(fcfg, g, footprint, maps, args.steps, args.repeats)[0]
         if tables is not None:
-            tb = make_sponge_contact(cfg, [g], [0] * n)
-            tb.tables, tb.table_stride = tables.tables, tables.table_stride
-            tb.table_iterations = tables.table_iterations
-            table_rates[n] = env_rate(cfg, g, tb, maps, args.steps, args.repeats)[0]
+            table_rates[n] = n / med["table"]
             ph["table_touched_ms"] = 1e3 * timed(
                 lambda: tb.touched(torch.as_tensor(obj), torch.as_tensor(poses)), args.steps,
                 args.repeats)

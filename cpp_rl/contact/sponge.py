@@ -234,13 +234,14 @@ def _patch_block(e, k, bi, bj, R, xs, ys, m, hx, hy, hl, h, solid, zlo, zhi, lo_
     return any_hit
 
 
-def _retreat_loop(contact, rot, lift, bcentre, bradius, obj, pos, hull, lmax, valid, half,
-                  ball, press_depth, limit, out):
+def _retreat_loop(contact, rot, lift, bcentre, bradius, bplane, obj, pos, hull, lmax, valid,
+                  half, ball, press_depth, limit, out):
     """:meth:`~cpp_rl.sim.wiping.WipingTask.press_retreat`, pose by pose: the pixels within
     ``ball`` of S (their mesh points, as the task's pixel tree; only the 8 x 8 blocks that
     come that close) inside the sponge's rectangle (their hull-surface points in the tool
-    frame; they stand at most ``lmax[k]`` off the mesh points); the highest rise above the
-    hulls at S pressed at most ``limit``, never backing off more than the rise."""
+    frame; they stand at most ``lmax[k, bi, bj]`` off the mesh points of their block); the
+    highest rise above the hulls at S pressed at most ``limit``, never backing off more than
+    the rise."""
     R = valid.shape[1]
     nb = bradius.shape[1]
     for e in prange(contact.shape[0]):
@@ -263,10 +264,16 @@ def _retreat_loop(contact, rot, lift, bcentre, bradius, obj, pos, hull, lmax, va
                     bx += d * rot[e, a, 0]
                     by += d * rot[e, a, 1]
                     bz += d * rot[e, a, 2]
-                slack = rad + lmax[k]
+                slack = rad + lmax[k, bi, bj]
                 if abs(bx) > half[0] + slack or abs(by) > half[1] + slack:
                     continue  # no pixel of the block under the rectangle
-                cand[nc], bound[nc] = bi * nb + bj, -bz + slack
+                # a pixel's hull point rises at most its offset along z (the block's plane
+                # bound, as in _patch_loop) and its lift above -bz
+                cz = (bplane[k, bi, bj, 0] * rot[e, 0, 2] + bplane[k, bi, bj, 1] * rot[e, 1, 2]
+                      + bplane[k, bi, bj, 2] * rot[e, 2, 2])
+                zext = min(rad, bplane[k, bi, bj, 3] * np.sqrt(max(1.0 - cz * cz, 0.0))
+                           + bplane[k, bi, bj, 4])
+                cand[nc], bound[nc] = bi * nb + bj, -bz + zext + lmax[k, bi, bj] + 1e-9
                 nc += 1
         # the highest bound first: once a block's bound is reached, no later block can rise
         # higher (the same maximum as scanning every candidate)
@@ -493,7 +500,12 @@ class SpongeContact:
         self.reach = 0.5 * float(np.linalg.norm(spec.size)) + 0.01 + float(contact.contact_band)
         centre, radius = block_spheres(self.pos, self.valid)
         self.blocks = (centre, radius, block_planes(self.pos, self.valid, centre))
-        self.lmax = self.lift.reshape(len(self.lift), -1).max(1)  # hull points off the mesh
+        # per 8 x 8 block, how far its pixels' hull points stand off their mesh points
+        nb = self.blocks[1].shape[1]
+        lift = np.zeros((len(self.lift), 8 * nb, 8 * nb))
+        lift[:, :self.resolution, :self.resolution] = np.linalg.norm(self.hull - self.pos,
+                                                                     axis=-1) * self.valid
+        self.lmax = np.ascontiguousarray(lift.reshape(len(lift), nb, 8, nb, 8).max((2, 4)))
         n = len(self.object_index)
         # each slot's state: its modal coordinates and damping (compiled solve) or its nodes
         if self.kernel is not None:
@@ -539,7 +551,7 @@ class SpongeContact:
         :meth:`~cpp_rl.sim.wiping.WipingTask.press_retreat`, batched."""
         out = np.zeros(len(obj))
         _retreat_kernel(np.ascontiguousarray(S, np.float64), np.ascontiguousarray(T, np.float64),
-                        np.ascontiguousarray(lift, np.float64), self.blocks[0], self.blocks[1],
+                        np.ascontiguousarray(lift, np.float64), *self.blocks,
                         np.ascontiguousarray(obj, np.int64), self.pos, self.hull, self.lmax,
                         self.valid, self.half, self.ball, float(self.contact.press_depth),
                         float(self.contact.max_compression), out)
