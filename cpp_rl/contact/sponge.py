@@ -68,6 +68,13 @@ def handle_targets(task, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return contact + rot[:, :, 2] * (depth - task.sponge_spec.thickness)[:, None], rot
 
 
+def _to_tool(dx, dy, dz, rot, e):
+    """A world offset (dx, dy, dz) in pose e's tool frame (the columns of ``rot[e]``)."""
+    return (dx * rot[e, 0, 0] + dy * rot[e, 1, 0] + dz * rot[e, 2, 0],
+            dx * rot[e, 0, 1] + dy * rot[e, 1, 1] + dz * rot[e, 2, 1],
+            dx * rot[e, 0, 2] + dy * rot[e, 1, 2] + dz * rot[e, 2, 2])
+
+
 def _patch_loop(pts, on, origin, rot, S, reach, bcentre, bradius, bplane, obj, pos, valid, band,
                 pitch, skip, out, flags):
     """:func:`patch_pixels`, env by env: the contacts' convex outline in the tool plane
@@ -131,12 +138,9 @@ def _patch_loop(pts, on, origin, rot, S, reach, bcentre, bradius, bplane, obj, p
                 if np.sqrt(g) > reach + rad:
                     continue
                 # the block's centre in the tool frame: its sphere must meet the contacts' box
-                dx = bcentre[k, bi, bj, 0] - origin[e, 0]
-                dy = bcentre[k, bi, bj, 1] - origin[e, 1]
-                dz = bcentre[k, bi, bj, 2] - origin[e, 2]
-                bx = dx * rot[e, 0, 0] + dy * rot[e, 1, 0] + dz * rot[e, 2, 0]
-                by = dx * rot[e, 0, 1] + dy * rot[e, 1, 1] + dz * rot[e, 2, 1]
-                bz = dx * rot[e, 0, 2] + dy * rot[e, 1, 2] + dz * rot[e, 2, 2]
+                bx, by, bz = _to_tool(bcentre[k, bi, bj, 0] - origin[e, 0],
+                                      bcentre[k, bi, bj, 1] - origin[e, 1],
+                                      bcentre[k, bi, bj, 2] - origin[e, 2], rot, e)
                 # the pixels' offsets along the tool z: within rho sin(angle of the block's
                 # plane to the tool plane) + their distance off that plane (and the radius)
                 cz = (bplane[k, bi, bj, 0] * rot[e, 0, 2] + bplane[k, bi, bj, 1] * rot[e, 1, 2]
@@ -197,12 +201,8 @@ def _patch_block(e, k, bi, bj, R, xs, ys, m, hx, hy, hl, h, solid, zlo, zhi, lo_
     n = min(8, R - r0) * nc
     for p in range(n):
         r, c = r0 + p // nc, c0 + p % nc
-        dx = pos[k, r, c, 0] - origin[e, 0]
-        dy = pos[k, r, c, 1] - origin[e, 1]
-        dz = pos[k, r, c, 2] - origin[e, 2]
-        pz = dx * rot[e, 0, 2] + dy * rot[e, 1, 2] + dz * rot[e, 2, 2]
-        x = dx * rot[e, 0, 0] + dy * rot[e, 1, 0] + dz * rot[e, 2, 0]
-        y = dx * rot[e, 0, 1] + dy * rot[e, 1, 1] + dz * rot[e, 2, 1]
+        x, y, pz = _to_tool(pos[k, r, c, 0] - origin[e, 0], pos[k, r, c, 1] - origin[e, 1],
+                            pos[k, r, c, 2] - origin[e, 2], rot, e)
         px[p], py[p] = x, y
         ok[p] = (valid[k, r, c] & (zlo - band < pz) & (pz < zhi + band) & (lo_x <= x)
                  & (x <= hi_x) & (lo_y <= y) & (y <= hi_y))
@@ -359,6 +359,7 @@ try:
     prange = kernels.prange  # noqa: F811  (the loops read it when they are compiled)
     if kernels.ENABLED:
         _par = dict(cache=True, error_model="numpy", parallel=kernels.PARALLEL)
+        _to_tool = njit(cache=True, inline="always")(_to_tool)  # noqa: F811
         _patch_block = njit(cache=True, error_model="numpy")(_patch_block)  # called jitted
         _patch_kernel = njit(**_par)(_patch_loop)
         _retreat_kernel = njit(**_par)(_retreat_loop)
