@@ -76,6 +76,15 @@ def test_training_runs_on_the_sponge_backend(tmp_path):
     assert load(tmp_path)["config"]["contact"]["backend"] == "sponge"
 
 
+def test_training_runs_on_press_tables(tmp_path):
+    """The sponge backend read from press tables (a coarse one, built here) trains too."""
+    out = run(tmp_path, "contact=sponge_table", "contact.sponge_table_stride=16",
+              "contact.sponge_table_headings=8")
+    assert out["frames"] == 96 and out["updates"] > 0
+    assert 0.0 < out["eval/coverage"] <= 1.0
+    assert load(tmp_path)["config"]["contact"]["sponge_table"] is True
+
+
 def test_device_auto():
     from cpp_rl.train import resolve_device
 
