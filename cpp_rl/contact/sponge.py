@@ -75,6 +75,15 @@ def _to_tool(dx, dy, dz, rot, e):
             dx * rot[e, 0, 2] + dy * rot[e, 1, 2] + dz * rot[e, 2, 2])
 
 
+def _z_extent(plane, rad, rot, e):
+    """How far (m) a block's pixels lie from its centre along pose e's tool z, at most: rho
+    sin(angle between the block's plane and the tool plane) + their distance off that plane
+    (``plane``: :func:`block_planes`), and never more than the block's radius ``rad``; 1e-9 m
+    of slack covers rounding."""
+    cz = plane[0] * rot[e, 0, 2] + plane[1] * rot[e, 1, 2] + plane[2] * rot[e, 2, 2]
+    return min(rad, plane[3] * np.sqrt(max(1.0 - cz * cz, 0.0)) + plane[4]) + 1e-9
+
+
 def _patch_loop(pts, on, origin, rot, S, reach, bcentre, bradius, bplane, obj, pos, valid, band,
                 pitch, skip, out, flags):
     """:func:`patch_pixels`, env by env: the contacts' convex outline in the tool plane
@@ -141,12 +150,7 @@ def _patch_loop(pts, on, origin, rot, S, reach, bcentre, bradius, bplane, obj, p
                 bx, by, bz = _to_tool(bcentre[k, bi, bj, 0] - origin[e, 0],
                                       bcentre[k, bi, bj, 1] - origin[e, 1],
                                       bcentre[k, bi, bj, 2] - origin[e, 2], rot, e)
-                # the pixels' offsets along the tool z: within rho sin(angle of the block's
-                # plane to the tool plane) + their distance off that plane (and the radius)
-                cz = (bplane[k, bi, bj, 0] * rot[e, 0, 2] + bplane[k, bi, bj, 1] * rot[e, 1, 2]
-                      + bplane[k, bi, bj, 2] * rot[e, 2, 2])
-                zext = min(rad, bplane[k, bi, bj, 3] * np.sqrt(max(1.0 - cz * cz, 0.0))
-                           + bplane[k, bi, bj, 4]) + 1e-9
+                zext = _z_extent(bplane[k, bi, bj], rad, rot, e)
                 if (bx < lo_x - rad or bx > hi_x + rad or by < lo_y - rad or by > hi_y + rad
                         or bz < zlo - band - zext or bz > zhi + band + zext):
                     continue
@@ -267,13 +271,9 @@ def _retreat_loop(contact, rot, lift, bcentre, bradius, bplane, obj, pos, hull, 
                 slack = rad + lmax[k, bi, bj]
                 if abs(bx) > half[0] + slack or abs(by) > half[1] + slack:
                     continue  # no pixel of the block under the rectangle
-                # a pixel's hull point rises at most its offset along z (the block's plane
-                # bound, as in _patch_loop) and its lift above -bz
-                cz = (bplane[k, bi, bj, 0] * rot[e, 0, 2] + bplane[k, bi, bj, 1] * rot[e, 1, 2]
-                      + bplane[k, bi, bj, 2] * rot[e, 2, 2])
-                zext = min(rad, bplane[k, bi, bj, 3] * np.sqrt(max(1.0 - cz * cz, 0.0))
-                           + bplane[k, bi, bj, 4])
-                cand[nc], bound[nc] = bi * nb + bj, -bz + zext + lmax[k, bi, bj] + 1e-9
+                # a pixel's hull point rises at most its offset along z and its lift above -bz
+                cand[nc] = bi * nb + bj
+                bound[nc] = -bz + _z_extent(bplane[k, bi, bj], rad, rot, e) + lmax[k, bi, bj]
                 nc += 1
         # the highest bound first: once a block's bound is reached, no later block can rise
         # higher (the same maximum as scanning every candidate)
@@ -360,6 +360,7 @@ try:
     if kernels.ENABLED:
         _par = dict(cache=True, error_model="numpy", parallel=kernels.PARALLEL)
         _to_tool = njit(cache=True, inline="always")(_to_tool)  # noqa: F811
+        _z_extent = njit(cache=True, inline="always")(_z_extent)  # noqa: F811
         _patch_block = njit(cache=True, error_model="numpy")(_patch_block)  # called jitted
         _patch_kernel = njit(**_par)(_patch_loop)
         _retreat_kernel = njit(**_par)(_retreat_loop)
