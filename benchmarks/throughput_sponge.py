@@ -79,21 +79,19 @@ def interleaved(fns: dict, steps: int, repeats: int) -> tuple[dict, dict]:
 
 
 def warm_agreement(cfg, g, n: int = 16, steps: int = 40, iterations=(1, 2, 3, 12),
-                   seed: int = 0, tables=None) -> dict:
+                   seed: int = 0, table=None) -> dict:
     """Mean IoU between the patch of a sponge moved on with k Newton steps a control step
     and a fresh still press at the same pose, over ``n`` random walks of ``steps`` steps
     (0.03 UV a step, the heading turning up to 0.4 rad): what the warm start costs; with
-    ``tables`` (a backend holding press tables) also theirs (key ``"table"``)."""
+    ``table`` (``--table``'s STRIDE HEADINGS [ITERATIONS]) also the press tables' (key
+    ``"table"``)."""
     from cpp_rl.contact.sponge import SpongeContact, load_basis
 
     basis = load_basis(cfg.contact.sponge_basis)
     models = {k: SpongeContact([cfg], [g], [0] * n, basis=basis, step_iterations=k)
               for k in iterations}
-    if tables is not None:
-        models["table"] = SpongeContact([cfg], [g], [0] * n, basis=basis)
-        t = models["table"]
-        t.tables, t.table_stride, t.table_iterations = (tables.tables, tables.table_stride,
-                                                        tables.table_iterations)
+    if table is not None:
+        models["table"] = SpongeContact([cfg], [g], [0] * n, basis=basis, table=tuple(table))
     rng = np.random.default_rng(seed)
     uv, h = rng.uniform(-0.5, 0.5, (n, 2)), rng.uniform(-np.pi, np.pi, n)
     obj = torch.zeros(n, dtype=torch.long)
@@ -148,19 +146,16 @@ def main(argv: list[str] | None = None) -> int:
     footprint = FootprintContact.from_config(fcfg, [g])
     maps = {"n_scales": 4, "factor": 4.0, "size": 32}
     rates, best, contact, phases, fp_rates, table_rates = {}, {}, {}, {}, {}, {}
-    tables = None
     if args.table:  # built (or loaded) once, outside the timings
-        tables = make_sponge_contact(cfg, [g], [0])
-        tables.set_table([cfg], *args.table)
+        make_sponge_contact(cfg, [g], [0]).set_table([cfg], *args.table)
     for n in args.sizes:
         cfg.env.num_envs = fcfg.env.num_envs = n
         backend = make_sponge_contact(cfg, [g], [0] * n)
         envs = {"sponge": env_stepper(cfg, g, backend, maps),
                 "footprint": env_stepper(fcfg, g, footprint, maps)}
-        if tables is not None:
+        if args.table:
             tb = make_sponge_contact(cfg, [g], [0] * n)
-            tb.tables, tb.table_stride = tables.tables, tables.table_stride
-            tb.table_iterations = tables.table_iterations
+            tb.set_table([cfg], *args.table)  # from the cache
             envs["table"] = env_stepper(cfg, g, tb, maps)
         med, fast = interleaved({k: v[0] for k, v in envs.items()}, args.steps, args.repeats)
         rates[n], best[n], fp_rates[n] = n / med["sponge"], n / fast["sponge"], \
@@ -184,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
                                             1, max(1, args.repeats // 2)) / n,
               "step_ms": 1e3 * n / rates[n]}
         contact[n], phases[n] = n / t_touch, ph
-        if tables is not None:
+        if args.table:
             table_rates[n] = n / med["table"]
             ph["table_touched_ms"] = 1e3 * timed(
                 lambda: tb.touched(torch.as_tensor(obj), torch.as_tensor(poses)), args.steps,
@@ -196,7 +191,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{ph['targets_ms']:.2f} + solve {ph['solve_ms']:.2f} + pixels "
               f"{ph['patches_ms']:.2f} ms; a still press (reset) {ph['still_press_ms']:.2f} ms "
               f"a pose", file=sys.stderr)
-    warm = warm_agreement(cfg, g, tables=tables) if args.warm_check else None
+    warm = warm_agreement(cfg, g, table=args.table) if args.warm_check else None
     if warm:
         print("warm start against fresh still presses (mean IoU): " + ", ".join(
             f"{k} steps {v:.3f}" if k != "table" else f"press tables {v:.3f}"

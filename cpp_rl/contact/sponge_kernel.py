@@ -68,11 +68,9 @@ def _lookup(grid, shape, origin, h, reach, p, out):
 
 
 @_jit(inline="always")
-def _vertex(vi, q, origin, rot, lift, A, V0, grid, shape, gorigin, h, reach, v, sd, nh, pw,
-            out):
-    """Vertex ``vi`` at modal coordinates ``q``: its handle-frame position ``v[vi]`` (the
-    handle ``lift`` above its target ``origin``, axes ``rot``), the hull grid's distance
-    ``sd[vi]`` and handle-frame normal ``nh[vi]`` there (``out``: the world-frame lookup)."""
+def _vertex_position(vi, q, origin, rot, lift, A, V0, v, pw):
+    """Vertex ``vi`` at modal coordinates ``q``: its handle-frame position ``v[vi]`` and its
+    world position ``pw`` (the handle ``lift`` above its target ``origin``, axes ``rot``)."""
     for d in range(3):
         s = V0[vi, d]
         for j in range(q.shape[0]):
@@ -81,6 +79,22 @@ def _vertex(vi, q, origin, rot, lift, A, V0, grid, shape, gorigin, h, reach, v, 
     lz = v[vi, 2] - lift
     for d in range(3):
         pw[d] = origin[d] + rot[d, 0] * v[vi, 0] + rot[d, 1] * v[vi, 1] + rot[d, 2] * lz
+
+
+@_jit(inline="always")
+def _vertex(vi, q, origin, rot, lift, A, V0, grid, shape, gorigin, h, reach, v, sd, nh, pw,
+            out):
+    """Vertex ``vi`` at modal coordinates ``q`` (:func:`_vertex_position`), the hull grid's
+    distance ``sd[vi]`` and handle-frame normal ``nh[vi]`` there (``out``: the world-frame
+    lookup)."""
+    _vertex_position(vi, q, origin, rot, lift, A, V0, v, pw)
+    _vertex_lookup(vi, rot, grid, shape, gorigin, h, reach, sd, nh, pw, out)
+
+
+@_jit(inline="always")
+def _vertex_lookup(vi, rot, grid, shape, gorigin, h, reach, sd, nh, pw, out):
+    """The hull grid's distance ``sd[vi]`` and handle-frame normal ``nh[vi]`` at the world
+    point ``pw`` of vertex ``vi``."""
     _lookup(grid, shape, gorigin, h, reach, pw, out)
     sd[vi] = out[0]
     for d in range(3):
@@ -340,20 +354,13 @@ def _table_all(tables, stride, R, poses, obj, origin, rot, c, grid4, shapes, ori
         out = np.empty(4)
         grid = grid4[offs[k]:offs[k + 1]]
         for vi in range(V0.shape[0]):
-            for d in range(3):
-                s = V0[vi, d]
-                for j in range(q.shape[0]):
-                    s += A[vi, d, j] * q[j]
-                v[vi, d] = s
-            for d in range(3):
-                pw[d] = (origin[e, d] + rot[e, d, 0] * v[vi, 0] + rot[e, d, 1] * v[vi, 1]
-                         + rot[e, d, 2] * v[vi, 2])
+            _vertex_position(vi, q, origin[e], rot[e], 0.0, A, V0, v, pw)
             if _far(grid, shapes[k], origins[k], hs[k], pw, near):
                 sd[vi] = near + 1.0
                 nh[vi, 0] = nh[vi, 1] = nh[vi, 2] = 0.0
                 continue
-            _vertex(vi, q, origin[e], rot[e], 0.0, A, V0, grid, shapes[k], origins[k],
-                    hs[k], reach, v, sd, nh, pw, out)
+            _vertex_lookup(vi, rot[e], grid, shapes[k], origins[k], hs[k], reach, sd, nh, pw,
+                           out)
 
 
 class ReducedKernel:

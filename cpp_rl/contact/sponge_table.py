@@ -76,7 +76,8 @@ def table_key(contact, k: int, stride: int, headings: int) -> str:
     kern = contact.kernel
     grid = kern.grid4[kern.offs[k]:kern.offs[k + 1]]
     code = [inspect.getsource(getattr(f, "py_func", f)) for f in (
-        sk._lookup, sk._vertex, sk._inv3, sk._polar, sk._evaluate, sk._solve_one, sk._solve_all,
+        sk._lookup, sk._vertex_position, sk._vertex_lookup, sk._vertex, sk._inv3, sk._polar,
+        sk._evaluate, sk._solve_one, sk._solve_all,
         sk.ReducedKernel.solve, SpongeContact._approach, build_table)]
     return digest(TABLE_VERSION, int(stride), int(headings), APPROACH,
                   float(contact.contact.approach_height), *[a for t in targets for a in t],
