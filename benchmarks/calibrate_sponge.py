@@ -2,7 +2,8 @@
 
     python benchmarks/calibrate_sponge.py [--poses 200] [--objects bowl1 ... bowl10]
         [--check-objects plate] [--stiffness 200 300 500] [--margins 4 4.5]
-        [--basis shipped|PATH|none] [--table STRIDE HEADINGS] [--seed 0] [--cache DIR]
+        [--basis shipped|PATH|none] [--table STRIDE HEADINGS [ITERATIONS]] [--whole-table]
+        [--seed 0] [--cache DIR]
         [--time-mujoco 2] [--ratio-tol 0.07] [--json FILE] [--plot PNG]
 
 The calibration's still presses (``calibrate_footprint.py``: the same pose sequence, the same
@@ -43,9 +44,11 @@ from cpp_rl.contact.sponge_kernel import ReducedKernel  # noqa: E402
 
 
 def score_object(name: str, quota: int, seed: int, cache: Path, basis, stiffness: list[float],
-                 margins: list[float], time_mujoco: int, table=None) -> dict:
+                 margins: list[float], time_mujoco: int, table=None, whole: bool = False
+                 ) -> dict:
     """IoU and area ratio (stiffness, margin, pose) of the sponge backend on ``name``;
-    ``table`` (stride, headings): its presses read from press tables (built per stiffness)."""
+    ``table`` (stride, headings): its presses read from press tables (built per stiffness):
+    only the entries these poses read (``whole``: the whole tables, cached)."""
     cfg = cf.compose_cfg(f"object={name}", "contact=sponge")
     with tqdm(total=0, disable=True) as bar:
         d = cf.collect(name, quota, seed, cache, bar)
@@ -61,7 +64,7 @@ def score_object(name: str, quota: int, seed: int, cache: Path, basis, stiffness
         if sc.kernel is not None:
             sc.kernel = ReducedKernel(sc.model, sc.grids)
         if table is not None:
-            sc.set_table([cfg], *table)
+            sc.set_table([cfg], *table, poses=None if whole else [d["poses"]])
         for j, m in enumerate(margins):
             sc.margin = float(m)
             sc.press(obj[:1], poses[:1])  # compiled and warm
@@ -146,6 +149,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="read the presses from press tables on this lattice, then take "
                          "ITERATIONS Newton steps (contact.sponge_table; e.g. 4 32, the "
                          "config's)")
+    ap.add_argument("--whole-table", action="store_true",
+                    help="with --table: build (and cache) whole tables; by default only the "
+                         "entries the scored poses read are pressed, which gives the same "
+                         "presses at a fraction of the cost")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--cache", default="/tmp/cpp_rl_footprint",
                     help="MuJoCo masks (shared with calibrate_footprint.py)")
@@ -172,16 +179,18 @@ def main(argv: list[str] | None = None) -> int:
     if args.table and len(args.table) not in (2, 3):
         ap.error("--table takes STRIDE HEADINGS [ITERATIONS]")
     runs = [score_object(n, quota, args.seed, cache, basis, args.stiffness, margins,
-                         args.time_mujoco, args.table)
+                         args.time_mujoco, args.table, args.whole_table)
             for n in tqdm(args.objects, desc="objects", unit="object")]
     checks = [score_object(n, args.check_poses, args.seed, cache, basis, args.stiffness, margins,
-                           0, args.table) for n in args.check_objects]
+                           0, args.table, args.whole_table) for n in args.check_objects]
     iou, ratio, obj, fit = gather(runs)
     held = ~fit
     grid, (i, j) = choose(iou, ratio, fit, args.stiffness, args.margins, args.ratio_tol)
     mujoco = np.concatenate([r["mujoco_seconds"] for r in runs]) if args.time_mujoco else []
     result = dict(
-        backend="sponge", basis=args.basis, table=args.table, n_poses=int(iou.shape[2]),
+        backend="sponge", basis=args.basis, table=args.table,
+        table_entries=None if not args.table else "whole" if args.whole_table else "read",
+        n_poses=int(iou.shape[2]),
         objects=args.objects,
         seed=args.seed, stiffness=args.stiffness[i], margin_mm=args.margins[j],
         ratio_tol=args.ratio_tol,

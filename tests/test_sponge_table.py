@@ -11,7 +11,7 @@ import torch
 from cpp_rl.contact import sponge_table as st
 from cpp_rl.contact.sponge import SpongeContact, load_basis, make_sponge_contact
 from cpp_rl.contact.sponge_kernel import _table_q
-from cpp_rl.errors import ConfigError
+from cpp_rl.errors import ConfigError, CppRLError
 from tests.conftest import compose_cfg
 
 SMALL = ("object=bowl_procedural", "contact=sponge", "uv.resolution=32",
@@ -119,6 +119,39 @@ def test_far_vertices_are_skipped_exactly(bowl):
     np.testing.assert_array_equal(nh0[on0], nh1[on1])
     skipped = sd1 == near + 1.0
     assert skipped.any() and (sd0[skipped] > near).all()
+
+
+def test_corners_by_hand():
+    """The 8 entries a read weighs: the cell's corners, clamped as the read clamps them and
+    periodic in the heading (lattice of 8 pixels, stride 2: points at pixels 0, 2, 4, 6)."""
+    # u between lattice points 1 and 2, v past the last point (clamped to cell 2..3),
+    # heading just below pi: bins 3 and 0 of 4
+    c = st.corners(8, 2, 4, np.array([[-0.125, 0.95, np.pi - 0.1]]))
+    assert c.shape == (1, 8, 3)
+    assert {tuple(x) for x in c[0]} == {(a, b, h) for a in (1, 2) for b in (2, 3)
+                                        for h in (3, 0)}
+
+
+def test_partial_tables_hold_the_whole_tables_entries(bowl):
+    """A table built for a few poses only holds exactly the whole table's entries there, so
+    those poses press the same; other poses are refused."""
+    cfg, geometry, _, table = bowl
+    rng = np.random.default_rng(1)
+    poses = np.c_[rng.uniform(-0.8, 0.8, (6, 2)), rng.uniform(-np.pi, np.pi, 6)]
+    part = SpongeContact([cfg], [geometry], [0] * 6, basis=load_basis("shipped"))
+    part.set_table([cfg], 4, 8, poses=[poses])
+    built = np.isfinite(part.tables[0, ..., 0])
+    assert 0 < built.sum() <= 6 * 8 < built.size
+    np.testing.assert_array_equal(part.tables[0][built], table.tables[0][built])
+    obj = torch.zeros(6, dtype=torch.long)
+    assert torch.equal(part.press(obj, torch.as_tensor(poses)),
+                       table.press(obj, torch.as_tensor(poses)))
+    grid = np.stack(np.meshgrid(np.linspace(-0.9, 0.9, 7), np.linspace(-0.9, 0.9, 7),
+                                [0.0, 2.0]), -1).reshape(-1, 3)
+    c = st.corners(32, 4, 8, grid)
+    missing = ~np.isfinite(part.tables[0][c[..., 0], c[..., 1], c[..., 2], 0]).all(1)
+    with pytest.raises(CppRLError, match="were not built"):
+        part.press(obj[:1], torch.as_tensor(grid[missing][:1]))
 
 
 def test_the_table_is_cached(bowl):

@@ -515,22 +515,32 @@ class SpongeContact:
         else:
             self.nodes = self.model.rest.expand(n, -1, -1).clone()
         self.tables, self.table_stride, self.table_iterations = None, 0, 0
+        self.table_partial = False
         if table is not None:
             self.set_table(cfgs, *table)
 
-    def set_table(self, cfgs: Sequence, stride: int, headings: int, iterations: int = 0
-                  ) -> None:
+    def set_table(self, cfgs: Sequence, stride: int, headings: int, iterations: int = 0,
+                  poses: Sequence[np.ndarray] | None = None) -> None:
         """Read the presses from the objects' press tables on a lattice of every ``stride``-th
         pixel and ``headings`` headings (built, or loaded from the cache of ``cfgs``), then
-        take ``iterations`` Newton steps at each pose from the state read."""
-        from cpp_rl.contact.sponge_table import press_table
+        take ``iterations`` Newton steps at each pose from the state read.
+
+        ``poses``: per object, the only poses (N_k, 3) to be pressed: partial tables of just
+        the entries these read (:func:`~cpp_rl.contact.sponge_table.build_table`), not
+        cached; pressing any other pose is then an error."""
+        from cpp_rl.contact.sponge_table import build_table, press_table
 
         if self.kernel is None:
             raise ConfigError("contact.sponge_table needs the reduced solve: set "
                               "contact.sponge_basis (e.g. 'shipped')")
+        if poses is not None and len(poses) != len(cfgs):
+            raise ConfigError(f"set_table: {len(poses)} pose sets for {len(cfgs)} objects")
         self.tables = np.ascontiguousarray(np.stack(
-            [press_table(cfg, self, k, stride, headings) for k, cfg in enumerate(cfgs)]))
+            [press_table(cfg, self, k, stride, headings) if poses is None
+             else build_table(self, k, stride, headings, poses=poses[k])
+             for k, cfg in enumerate(cfgs)]))
         self.table_stride, self.table_iterations = int(stride), int(iterations)
+        self.table_partial = poses is not None
 
     # ------------------------------------------------------------------ poses
     def targets(self, obj: np.ndarray, poses: np.ndarray
@@ -629,6 +639,8 @@ class SpongeContact:
         obj, p = self._check(object_index, poses)
         origin, rot, S = self.targets(obj, p)
         if self.tables is not None:  # read from the press tables: no state
+            if self.table_partial:
+                self._check_built(obj, p)
             read = self.kernel.from_table(self.tables, self.table_stride, self.resolution, p,
                                           obj, origin, rot, near=self.spec.radius + self.margin)
             if self.table_iterations:  # Newton steps at the pose from the table's state
@@ -656,6 +668,17 @@ class SpongeContact:
         if len(obj) and (obj.min() < 0 or obj.max() >= len(self.tasks)):
             raise CppRLError(f"object index out of range 0..{len(self.tasks) - 1}")
         return obj, p
+
+    def _check_built(self, obj: np.ndarray, poses: np.ndarray) -> None:
+        """Raise unless partial tables hold every entry that ``poses`` read."""
+        from cpp_rl.contact.sponge_table import corners
+
+        c = corners(self.resolution, self.table_stride, self.tables.shape[3], poses)
+        row = self.tables[obj[:, None], c[..., 0], c[..., 1], c[..., 2], 0]
+        if not np.isfinite(row).all():
+            raise CppRLError("these poses read press-table entries that were not built: the "
+                             "tables were built for other poses only (set_table(poses=...)); "
+                             "call set_table without poses for whole tables")
 
     def _slots(self, poses) -> np.ndarray:
         """The slots a step of ``poses`` (N, 3) moves: the first N."""

@@ -85,11 +85,31 @@ def table_key(contact, k: int, stride: int, headings: int) -> str:
                   contact.valid[k], *code)
 
 
-def build_table(contact, k: int, stride: int, headings: int, progress: bool = False
-                ) -> np.ndarray:
+def corners(resolution: int, stride: int, headings: int, poses: np.ndarray) -> np.ndarray:
+    """The lattice entries (N, 8, 3) int64, (a, b, heading bin), that the trilinear read
+    (:func:`cpp_rl.contact.sponge_kernel._table_q`) of each pose (N, 3) (u, v, heading)
+    weighs: its cell's 8 corners, clamped at the lattice's edges as the read clamps them,
+    periodic in the heading. (The read skips a corner of weight 0; it is listed anyway.)"""
+    _, n = lattice(resolution, stride)
+    poses = np.asarray(poses, np.float64).reshape(-1, 3)
+    f = np.clip(((poses[:, :2] + 1.0) * 0.5 * resolution - 0.5) / stride, 0.0, n - 1.0)
+    i = np.minimum(f.astype(np.int64), n - 2)  # (N, 2): the cell's low corner in u and v
+    h0 = np.floor((poses[:, 2] + np.pi) / (2.0 * np.pi) * headings).astype(np.int64) % headings
+    da, db, dh = np.meshgrid([0, 1], [0, 1], [0, 1], indexing="ij")
+    return np.stack([i[:, :1] + da.ravel(), i[:, 1:] + db.ravel(),
+                     (h0[:, None] + dh.ravel()) % headings], -1)
+
+
+def build_table(contact, k: int, stride: int, headings: int, progress: bool = False,
+                poses: np.ndarray | None = None) -> np.ndarray:
     """The press table (L, L, H, m) float32 of object ``k`` of ``contact`` (module
     docstring): entry [a, b, h] is the equilibrium at u = lattice[a], v = lattice[b],
-    heading h."""
+    heading h.
+
+    ``poses`` (N, 3): build only the entries that these poses read (:func:`corners`), each
+    exactly as the whole table holds it, and leave the rest NaN: a partial table, for scoring
+    a lattice on a few poses (``benchmarks/calibrate_sponge.py``) without pressing all of it.
+    """
     from scipy.ndimage import distance_transform_edt
     from tqdm import tqdm
 
@@ -104,20 +124,26 @@ def build_table(contact, k: int, stride: int, headings: int, progress: bool = Fa
     if not valid.any():
         raise ConfigError(f"contact.sponge_table_stride={stride}: no table point falls on a "
                           f"valid pixel of object {k}; use a smaller stride")
-    U, V = np.meshgrid(uv, uv, indexing="ij")
-    poses = np.c_[np.repeat(np.c_[U[valid], V[valid]], headings, 0),
-                  np.tile(hs, int(valid.sum()))]
-    q = np.empty((len(poses), kern.m))
-    for i in tqdm(range(0, len(poses), CHUNK), desc=f"sponge press table (object {k})",
+    # off the domain: the nearest valid table point's presses
+    near = distance_transform_edt(~valid, return_distances=False, return_indices=True)
+    if poses is None:
+        a, b = np.nonzero(valid)
+        entries = np.c_[np.repeat(np.c_[a, b], headings, 0), np.tile(np.arange(headings),
+                                                                       len(a))]
+    else:
+        c = corners(R, stride, headings, poses).reshape(-1, 3)
+        entries = np.unique(np.c_[near[0][c[:, 0], c[:, 1]], near[1][c[:, 0], c[:, 1]],
+                                  c[:, 2]], axis=0)
+    lat = np.c_[uv[entries[:, 0]], uv[entries[:, 1]], hs[entries[:, 2]]]
+    q = np.empty((len(lat), kern.m))
+    for i in tqdm(range(0, len(lat), CHUNK), desc=f"sponge press table (object {k})",
                   unit="chunk", disable=not progress):
-        p = poses[i:i + CHUNK]
+        p = lat[i:i + CHUNK]
         obj = np.full(len(p), k, np.int64)
         origin, rot, _ = contact.targets(obj, p)
         q[i:i + CHUNK] = contact.approach(obj, origin, rot)[0]
-    table = np.zeros((n, n, headings, kern.m), np.float32)
-    table[valid] = q.reshape(-1, headings, kern.m)
-    # off the domain: the nearest valid table point's presses
-    near = distance_transform_edt(~valid, return_distances=False, return_indices=True)
+    table = np.full((n, n, headings, kern.m), np.nan, np.float32)
+    table[entries[:, 0], entries[:, 1], entries[:, 2]] = q
     return np.ascontiguousarray(table[near[0], near[1]])
 
 
@@ -137,5 +163,4 @@ def press_table(cfg, contact, k: int, stride: int, headings: int) -> np.ndarray:
     return table
 
 
-__all__ = ["build_table", "headings_of", "lattice", "press_table",
-           "table_key"]
+__all__ = ["build_table", "corners", "headings_of", "lattice", "press_table", "table_key"]
