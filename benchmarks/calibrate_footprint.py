@@ -118,7 +118,8 @@ def compose_cfg(*overrides: str):
 
 # the contact keys the simulation does not read (the models' own)
 MODEL_ONLY = ("depth_head", "sponge_basis", "sponge_iterations", "sponge_table",
-              "sponge_table_stride", "sponge_table_headings", "sponge_table_iterations")
+              "sponge_table_stride", "sponge_table_headings", "sponge_table_iterations",
+              "sponge_table_outline")
 
 
 def sim_contact(cfg) -> dict:

@@ -2,7 +2,8 @@
 
     python benchmarks/calibrate_sponge.py [--poses 200] [--objects bowl1 ... bowl10]
         [--check-objects plate] [--stiffness 200 300 500] [--margins 4 4.5]
-        [--basis shipped|PATH|none] [--table STRIDE HEADINGS [ITERATIONS]] [--whole-table]
+        [--basis shipped|PATH|none] [--table STRIDE HEADINGS [ITERATIONS]] [--outline K]
+        [--whole-table]
         [--seed 0] [--cache DIR]
         [--time-mujoco 2] [--ratio-tol 0.07] [--json FILE] [--plot PNG]
 
@@ -47,8 +48,9 @@ def score_object(name: str, quota: int, seed: int, cache: Path, basis, stiffness
                  margins: list[float], time_mujoco: int, table=None, whole: bool = False
                  ) -> dict:
     """IoU and area ratio (stiffness, margin, pose) of the sponge backend on ``name``;
-    ``table`` (stride, headings): its presses read from press tables (built per stiffness):
-    only the entries these poses read (``whole``: the whole tables, cached)."""
+    ``table`` (stride, headings, iterations, outline): its presses read from press tables
+    (built per stiffness, and per margin for outline tables): only the entries these poses
+    read (``whole``: the whole tables, cached)."""
     cfg = cf.compose_cfg(f"object={name}", "contact=sponge")
     with tqdm(total=0, disable=True) as bar:
         d = cf.collect(name, quota, seed, cache, bar)
@@ -63,10 +65,11 @@ def score_object(name: str, quota: int, seed: int, cache: Path, basis, stiffness
         sc.model.contact_stiffness = float(k)
         if sc.kernel is not None:
             sc.kernel = ReducedKernel(sc.model, sc.grids)
-        if table is not None:
-            sc.set_table([cfg], *table, poses=None if whole else [d["poses"]])
         for j, m in enumerate(margins):
             sc.margin = float(m)
+            # a press table is read with the margin; an outline table is built with it
+            if table is not None and (j == 0 or len(table) > 3 and table[3]):
+                sc.set_table([cfg], *table, poses=None if whole else [d["poses"]])
             sc.press(obj[:1], poses[:1])  # compiled and warm
             t = time.perf_counter()
             masks = sc.press(obj, poses).numpy()
@@ -149,6 +152,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="read the presses from press tables on this lattice, then take "
                          "ITERATIONS Newton steps (contact.sponge_table; e.g. 4 32, the "
                          "config's)")
+    ap.add_argument("--outline", type=int, default=0, metavar="K",
+                    help="with --table: outline tables of the contacts' support in K "
+                         "directions (contact.sponge_table_outline) instead of the sponge's "
+                         "state")
     ap.add_argument("--whole-table", action="store_true",
                     help="with --table: build (and cache) whole tables; by default only the "
                          "entries the scored poses read are pressed, which gives the same "
@@ -178,17 +185,21 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--table needs the reduced basis (not --basis none)")
     if args.table and len(args.table) not in (2, 3):
         ap.error("--table takes STRIDE HEADINGS [ITERATIONS]")
+    if args.outline and not args.table:
+        ap.error("--outline needs --table STRIDE HEADINGS")
+    table = None if not args.table else (*args.table, *[0] * (3 - len(args.table)),
+                                         args.outline)
     runs = [score_object(n, quota, args.seed, cache, basis, args.stiffness, margins,
-                         args.time_mujoco, args.table, args.whole_table)
+                         args.time_mujoco, table, args.whole_table)
             for n in tqdm(args.objects, desc="objects", unit="object")]
     checks = [score_object(n, args.check_poses, args.seed, cache, basis, args.stiffness, margins,
-                           0, args.table, args.whole_table) for n in args.check_objects]
+                           0, table, args.whole_table) for n in args.check_objects]
     iou, ratio, obj, fit = gather(runs)
     held = ~fit
     grid, (i, j) = choose(iou, ratio, fit, args.stiffness, args.margins, args.ratio_tol)
     mujoco = np.concatenate([r["mujoco_seconds"] for r in runs]) if args.time_mujoco else []
     result = dict(
-        backend="sponge", basis=args.basis, table=args.table,
+        backend="sponge", basis=args.basis, table=args.table, outline=args.outline,
         table_entries=None if not args.table else "whole" if args.whole_table else "read",
         n_poses=int(iou.shape[2]),
         objects=args.objects,
@@ -208,6 +219,7 @@ def main(argv: list[str] | None = None) -> int:
         seconds=time.perf_counter() - t0)
     mode = (f", press tables {args.table[0]} px x {args.table[1]} headings"
             + (f" + {args.table[2]} Newton steps" if len(args.table) > 2 else "")
+            + (f", outlines in {args.outline} directions" if args.outline else "")
             if args.table else "")
     print(f"sponge backend ({args.basis} basis{mode}), {result['n_poses']} presses: held-out mean "
           f"IoU {result['mean_iou']:.3f} (median {result['median_iou']:.3f}, fit "

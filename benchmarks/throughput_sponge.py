@@ -2,6 +2,7 @@
 
     python benchmarks/throughput_sponge.py [--object bowl_procedural] [--sizes 1 16 64 256]
         [--iterations 3] [--kernel-threads 0] [--table STRIDE HEADINGS [ITERATIONS]]
+        [--outline K]
         [--warm-check] [--json FILE]
 
 Measures, in one process, as ``throughput.py`` does for the footprint backend: env steps/s
@@ -12,7 +13,8 @@ approach); the footprint backend's env at the same N, and the MuJoCo backend's c
 on the same object (one env, a straight stroke), so that the ratios hold on a shared machine.
 ``--table`` also runs the env on press tables (``contact.sponge_table``: the presses
 interpolated from still presses on that lattice, built or loaded first, then optionally a few
-Newton steps at the pose) at each N.
+Newton steps at the pose) at each N; ``--outline K`` also the env on outline tables of that
+lattice (``contact.sponge_table_outline``: the contacts' outline read, no press limit).
 ``--warm-check`` also scores the warm start: the patches of sponges moved on with 1 / 2 / 3 /
 12 Newton steps a control step against fresh still presses at the same poses.
 Each figure is the median of ``--repeats`` timed blocks of ``--steps`` steps; the envs at an N
@@ -79,12 +81,12 @@ def interleaved(fns: dict, steps: int, repeats: int) -> tuple[dict, dict]:
 
 
 def warm_agreement(cfg, g, n: int = 16, steps: int = 40, iterations=(1, 2, 3, 12),
-                   seed: int = 0, table=None) -> dict:
+                   seed: int = 0, table=None, outline: int = 0) -> dict:
     """Mean IoU between the patch of a sponge moved on with k Newton steps a control step
     and a fresh still press at the same pose, over ``n`` random walks of ``steps`` steps
     (0.03 UV a step, the heading turning up to 0.4 rad): what the warm start costs; with
     ``table`` (``--table``'s STRIDE HEADINGS [ITERATIONS]) also the press tables' (key
-    ``"table"``)."""
+    ``"table"``) and with ``outline`` K the outline tables' (key ``"outline"``)."""
     from cpp_rl.contact.sponge import SpongeContact, load_basis
 
     basis = load_basis(cfg.contact.sponge_basis)
@@ -92,6 +94,9 @@ def warm_agreement(cfg, g, n: int = 16, steps: int = 40, iterations=(1, 2, 3, 12
               for k in iterations}
     if table is not None:
         models["table"] = SpongeContact([cfg], [g], [0] * n, basis=basis, table=tuple(table))
+    if table is not None and outline:
+        models["outline"] = SpongeContact([cfg], [g], [0] * n, basis=basis,
+                                          table=(*table[:2], 0, outline))
     rng = np.random.default_rng(seed)
     uv, h = rng.uniform(-0.5, 0.5, (n, 2)), rng.uniform(-np.pi, np.pi, n)
     obj = torch.zeros(n, dtype=torch.long)
@@ -127,6 +132,9 @@ def main(argv: list[str] | None = None) -> int:
                    metavar="STRIDE HEADINGS [ITERATIONS]",
                    help="also time the env on press tables on this lattice (e.g. 4 32), with "
                         "ITERATIONS Newton steps at each pose from the state read (default 0)")
+    p.add_argument("--outline", type=int, default=0, metavar="K",
+                   help="with --table: also time the env on outline tables of that lattice "
+                        "with K support directions")
     p.add_argument("--warm-check", action="store_true",
                    help="also measure how far the warm-started patches stray from fresh still "
                         "presses with 1, 2, 3 and 12 Newton steps a control step")
@@ -134,6 +142,8 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.table and len(args.table) not in (2, 3):
         p.error("--table takes STRIDE HEADINGS [ITERATIONS]")
+    if args.outline and not args.table:
+        p.error("--outline needs --table STRIDE HEADINGS")
     logging.basicConfig(level=logging.WARNING)
     torch.set_num_threads(1)
     kernels.set_threads(args.kernel_threads)
@@ -146,8 +156,12 @@ def main(argv: list[str] | None = None) -> int:
     footprint = FootprintContact.from_config(fcfg, [g])
     maps = {"n_scales": 4, "factor": 4.0, "size": 32}
     rates, best, contact, phases, fp_rates, table_rates = {}, {}, {}, {}, {}, {}
+    outline_rates = {}
+    outline = (*args.table[:2], 0, args.outline) if args.outline else None
     if args.table:  # built (or loaded) once, outside the timings
         make_sponge_contact(cfg, [g], [0]).set_table([cfg], *args.table)
+    if outline:
+        make_sponge_contact(cfg, [g], [0]).set_table([cfg], *outline)
     for n in args.sizes:
         cfg.env.num_envs = fcfg.env.num_envs = n
         backend = make_sponge_contact(cfg, [g], [0] * n)
@@ -157,6 +171,10 @@ def main(argv: list[str] | None = None) -> int:
             tb = make_sponge_contact(cfg, [g], [0] * n)
             tb.set_table([cfg], *args.table)  # from the cache
             envs["table"] = env_stepper(cfg, g, tb, maps)
+        if outline:
+            ob = make_sponge_contact(cfg, [g], [0] * n)
+            ob.set_table([cfg], *outline)  # from the cache
+            envs["outline"] = env_stepper(cfg, g, ob, maps)
         med, fast = interleaved({k: v[0] for k, v in envs.items()}, args.steps, args.repeats)
         rates[n], best[n], fp_rates[n] = n / med["sponge"], n / fast["sponge"], \
             n / med["footprint"]
@@ -186,15 +204,24 @@ def main(argv: list[str] | None = None) -> int:
                 args.repeats)
             print(f"N = {n:4d}: env on press tables {table_rates[n]:8.0f} steps/s, their "
                   f"backend alone {ph['table_touched_ms']:.2f} ms a step", file=sys.stderr)
+        if outline:
+            outline_rates[n] = n / med["outline"]
+            ph["outline_touched_ms"] = 1e3 * timed(
+                lambda: ob.touched(torch.as_tensor(obj), torch.as_tensor(poses)), args.steps,
+                args.repeats)
+            print(f"N = {n:4d}: env on outline tables {outline_rates[n]:8.0f} steps/s, their "
+                  f"backend alone {ph['outline_touched_ms']:.2f} ms a step", file=sys.stderr)
         print(f"N = {n:4d}: env {rates[n]:8.0f} steps/s (fastest block {best[n]:.0f}; footprint "
               f"env {fp_rates[n]:.0f}), backend alone {contact[n]:8.0f} poses/s = targets "
               f"{ph['targets_ms']:.2f} + solve {ph['solve_ms']:.2f} + pixels "
               f"{ph['patches_ms']:.2f} ms; a still press (reset) {ph['still_press_ms']:.2f} ms "
               f"a pose", file=sys.stderr)
-    warm = warm_agreement(cfg, g, table=args.table) if args.warm_check else None
+    warm = warm_agreement(cfg, g, table=args.table, outline=args.outline) \
+        if args.warm_check else None
     if warm:
+        names = {"table": "press tables", "outline": "outline tables"}
         print("warm start against fresh still presses (mean IoU): " + ", ".join(
-            f"{k} steps {v:.3f}" if k != "table" else f"press tables {v:.3f}"
+            f"{names[k]} {v:.3f}" if k in names else f"{k} steps {v:.3f}"
             for k, v in warm.items()), file=sys.stderr)
     mujoco_rate = mujoco_control_rate(cfg, g, args.mujoco_steps)
     result = {"object": args.object, "backend": "sponge",
@@ -205,6 +232,7 @@ def main(argv: list[str] | None = None) -> int:
               "contact_steps_per_s": contact, "phases_ms": phases,
               "footprint_env_steps_per_s": fp_rates, "warm_start_iou": warm,
               "table": args.table, "table_env_steps_per_s": table_rates or None,
+              "outline": args.outline, "outline_env_steps_per_s": outline_rates or None,
               "mujoco_control_steps_per_s": mujoco_rate,
               "ratio_env64_to_mujoco": rates.get(64, float("nan")) / mujoco_rate,
               "load_average": os.getloadavg()[0]}

@@ -196,6 +196,9 @@ class ContactConfig:
     sponge_table_stride: int = 4
     sponge_table_headings: int = 32
     sponge_table_iterations: int = 0  # Newton steps at the pose from the table's state
+    # 0: tabulate the sponge's state (its modal coordinates); K >= 8: tabulate the contacts'
+    # outline instead (its support in K directions and depth range; no press limit, no lookups)
+    sponge_table_outline: int = 0
 
     def __post_init__(self) -> None:
         from cpp_rl.errors import ConfigError
@@ -220,6 +223,15 @@ class ContactConfig:
             raise ConfigError(f"contact.sponge_table_iterations must be an integer >= 0 (Newton "
                               f"steps from the table's state), got "
                               f"{self.sponge_table_iterations!r}")
+        if not (isinstance(self.sponge_table_outline, int) and (
+                self.sponge_table_outline == 0 or self.sponge_table_outline >= 8)):
+            raise ConfigError(f"contact.sponge_table_outline must be 0 (tabulate the sponge's "
+                              f"state) or an integer >= 8 (support directions of the contact "
+                              f"outline), got {self.sponge_table_outline!r}")
+        if self.sponge_table_outline and self.sponge_table_iterations:
+            raise ConfigError("contact.sponge_table_outline reads the contacts, not the "
+                              "sponge's state, so it takes no Newton steps: set "
+                              "contact.sponge_table_iterations=0")
         if self.sponge_table and self.sponge_basis is None:
             raise ConfigError("contact.sponge_table needs the reduced solve: set "
                               "contact.sponge_basis (e.g. 'shipped') or sponge_table=false")

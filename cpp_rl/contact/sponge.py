@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from cpp_rl.contact.quasistatic import INTERP_ORDER, HullSurface
-from cpp_rl.contact.sponge_kernel import ReducedKernel
+from cpp_rl.contact.sponge_kernel import ReducedKernel, _outline_all
 from cpp_rl.contact.sponge_solve import (
     APPROACH_STEPS,
     FINAL_ITERATIONS,
@@ -442,10 +442,11 @@ class SpongeContact:
         grid_spacing: the hull grid's spacing (m).
         margin: vertices this close (m) to the hulls are contacts.
         stiffness: the contact's penalty stiffness (N/m).
-        table: (stride, headings[, iterations]): read the presses from press tables on that
-            lattice (:mod:`cpp_rl.contact.sponge_table`, built or loaded here; needs
-            ``basis``), then take ``iterations`` (default 0) Newton steps at the pose from the
-            state read; None solves from each slot's last state.
+        table: (stride, headings[, iterations[, outline]]): read the presses from press
+            tables on that lattice (:mod:`cpp_rl.contact.sponge_table`, built or loaded here;
+            needs ``basis``), then take ``iterations`` (default 0) Newton steps at the pose
+            from the state read, or (``outline`` K > 0) read the contacts' outline from
+            outline tables (:meth:`set_table`); None solves from each slot's last state.
     """
 
     def __init__(self, cfgs: Sequence, geometries: Sequence, object_index: Sequence[int],
@@ -515,29 +516,39 @@ class SpongeContact:
         else:
             self.nodes = self.model.rest.expand(n, -1, -1).clone()
         self.tables, self.table_stride, self.table_iterations = None, 0, 0
-        self.table_partial = False
+        self.table_partial, self.dirs = False, None
         if table is not None:
             self.set_table(cfgs, *table)
 
     def set_table(self, cfgs: Sequence, stride: int, headings: int, iterations: int = 0,
-                  poses: Sequence[np.ndarray] | None = None) -> None:
+                  outline: int = 0, poses: Sequence[np.ndarray] | None = None) -> None:
         """Read the presses from the objects' press tables on a lattice of every ``stride``-th
         pixel and ``headings`` headings (built, or loaded from the cache of ``cfgs``), then
         take ``iterations`` Newton steps at each pose from the state read.
 
+        ``outline`` K > 0: read the contacts' outline instead, from outline tables of its
+        support in K directions and its depth range (:func:`~cpp_rl.contact.sponge_table.
+        outline_rows`); a press then needs neither the press limit nor the sponge's
+        vertices, and takes no Newton steps.
+
         ``poses``: per object, the only poses (N_k, 3) to be pressed: partial tables of just
         the entries these read (:func:`~cpp_rl.contact.sponge_table.build_table`), not
         cached; pressing any other pose is then an error."""
-        from cpp_rl.contact.sponge_table import build_table, press_table
+        from cpp_rl.contact.sponge_table import build_table, directions, press_table
 
         if self.kernel is None:
             raise ConfigError("contact.sponge_table needs the reduced solve: set "
                               "contact.sponge_basis (e.g. 'shipped')")
         if poses is not None and len(poses) != len(cfgs):
             raise ConfigError(f"set_table: {len(poses)} pose sets for {len(cfgs)} objects")
+        if outline and iterations:
+            raise ConfigError("contact.sponge_table_outline reads the contacts, not the "
+                              "sponge's state, so it takes no Newton steps: set "
+                              "contact.sponge_table_iterations=0")
+        self.dirs = directions(outline) if outline else None
         self.tables = np.ascontiguousarray(np.stack(
-            [press_table(cfg, self, k, stride, headings) if poses is None
-             else build_table(self, k, stride, headings, poses=poses[k])
+            [press_table(cfg, self, k, stride, headings, outline) if poses is None
+             else build_table(self, k, stride, headings, poses=poses[k], outline=outline)
              for k, cfg in enumerate(cfgs)]))
         self.table_stride, self.table_iterations = int(stride), int(iterations)
         self.table_partial = poses is not None
@@ -637,10 +648,18 @@ class SpongeContact:
         """Targets, solve and contacts of ``poses`` (:meth:`_solve`): (obj, S, origin, rot,
         pts, on), everything :meth:`_patches` needs."""
         obj, p = self._check(object_index, poses)
+        if self.tables is not None and self.table_partial:
+            self._check_built(obj, p)
+        if self.dirs is not None:  # the outline, relative to S: no handle target needed
+            S, T = (t.numpy() for t in self.frames.tool_frames(torch.as_tensor(obj),
+                                                               torch.as_tensor(p)))
+            n, K = len(obj), len(self.dirs)
+            pts, on = np.empty((n, 2 * K, 3)), np.empty((n, 2 * K), bool)
+            _outline_all(self.tables, self.table_stride, self.resolution,
+                         np.ascontiguousarray(p), obj, self.dirs, pts, on)
+            return obj, S, S, np.ascontiguousarray(T, np.float64), pts, on
         origin, rot, S = self.targets(obj, p)
         if self.tables is not None:  # read from the press tables: no state
-            if self.table_partial:
-                self._check_built(obj, p)
             read = self.kernel.from_table(self.tables, self.table_stride, self.resolution, p,
                                           obj, origin, rot, near=self.spec.radius + self.margin)
             if self.table_iterations:  # Newton steps at the pose from the table's state
@@ -728,7 +747,8 @@ def make_sponge_contact(cfg, geometries, object_index) -> SpongeContact:
     ``contact.sponge_basis`` and ``contact.sponge_iterations``."""
     c = cfg.contact
     table = (int(c.sponge_table_stride), int(c.sponge_table_headings),
-             int(c.sponge_table_iterations)) if c.sponge_table else None
+             int(c.sponge_table_iterations), int(c.sponge_table_outline)
+             ) if c.sponge_table else None
     return SpongeContact([cfg] * len(geometries), geometries, object_index,
                          basis=load_basis(c.sponge_basis),
                          step_iterations=int(c.sponge_iterations), table=table)

@@ -55,7 +55,7 @@ def headings_of(count: int) -> np.ndarray:
     return -np.pi + 2.0 * np.pi * np.arange(count) / count
 
 
-def table_key(contact, k: int, stride: int, headings: int) -> str:
+def table_key(contact, k: int, stride: int, headings: int, outline: int = 0) -> str:
     """What a table of object ``k`` of ``contact`` (a
     :class:`~cpp_rl.contact.sponge.SpongeContact`) depends on, hashed: the handle targets of
     its lattice at two headings (they read the raster, the seated frames, the hull lift and
@@ -79,6 +79,9 @@ def table_key(contact, k: int, stride: int, headings: int) -> str:
         sk._lookup, sk._vertex_position, sk._vertex_lookup, sk._vertex, sk._inv3, sk._polar,
         sk._evaluate, sk._solve_one, sk._solve_all,
         sk.ReducedKernel.solve, SpongeContact._approach, build_table)]
+    if outline:  # the outline's rows read the contacts and the margin
+        code += [inspect.getsource(f) for f in (outline_rows, SpongeContact._contacts)]
+        code += [float(contact.margin), float(contact.spec.radius), int(outline)]
     return digest(TABLE_VERSION, int(stride), int(headings), APPROACH,
                   float(contact.contact.approach_height), *[a for t in targets for a in t],
                   *kern.c, kern.H0, grid, kern.shapes[k], kern.origins[k], float(kern.hs[k]),
@@ -100,11 +103,45 @@ def corners(resolution: int, stride: int, headings: int, poses: np.ndarray) -> n
                      (h0[:, None] + dh.ravel()) % headings], -1)
 
 
+def directions(count: int) -> np.ndarray:
+    """The outline tables' support directions (K, 2) in the tool plane: angles 2 pi k / K."""
+    if not (isinstance(count, int) and count >= 8):
+        raise ConfigError(f"contact.sponge_table_outline must be 0 (tabulate the sponge's "
+                          f"state) or an integer >= 8 (support directions of the contact "
+                          f"outline), got {count!r}")
+    a = 2.0 * np.pi * np.arange(count) / count
+    return np.c_[np.cos(a), np.sin(a)]
+
+
+def outline_rows(contact, obj: np.ndarray, poses: np.ndarray, count: int) -> np.ndarray:
+    """Still presses of ``poses`` (N, 3) on objects ``obj`` (N,) as outline-table rows
+    (N, K + 3): ``has * (h_1 .. h_K, z_lo, z_hi)`` and ``has``, where ``has`` is 1 when the
+    press has contacts, ``h_k`` the support of its contact points' outline in direction k
+    (:func:`directions`) in the tool plane, and ``z_lo``, ``z_hi`` their depth range along
+    the tool z, all relative to the contact point S (so that a read needs no press limit and
+    no handle target). The contacts are the backend's own (:meth:`SpongeContact._contacts`
+    of the still press)."""
+    from cpp_rl.contact.sponge import GRAVITY
+
+    origin, rot, S = contact.targets(obj, poses)
+    out = contact._approach(obj, origin, rot, np.einsum("bji,j->bi", rot, GRAVITY))[2]
+    pts, on = contact._contacts(*out[2:])
+    rel = pts - np.einsum("bi,bij->bj", S - origin, rot)[:, None]  # tool frame, from S
+    sup = np.where(on[..., None], rel[..., :2] @ directions(count).T, -np.inf).max(1)
+    inf = np.where(on, 0.0, np.inf)
+    zlo, zhi = (rel[..., 2] + inf).min(1), (rel[..., 2] - inf).max(1)
+    has = on.any(1)
+    rows = np.c_[sup, zlo, zhi, np.ones(len(obj))]
+    rows[~has] = 0.0
+    return rows
+
+
 def build_table(contact, k: int, stride: int, headings: int, progress: bool = False,
-                poses: np.ndarray | None = None) -> np.ndarray:
+                poses: np.ndarray | None = None, outline: int = 0) -> np.ndarray:
     """The press table (L, L, H, m) float32 of object ``k`` of ``contact`` (module
     docstring): entry [a, b, h] is the equilibrium at u = lattice[a], v = lattice[b],
-    heading h.
+    heading h; ``outline`` K > 0: the outline table (L, L, H, K + 3) of the contacts there
+    (:func:`outline_rows`) instead.
 
     ``poses`` (N, 3): build only the entries that these poses read (:func:`corners`), each
     exactly as the whole table holds it, and leave the rest NaN: a partial table, for scoring
@@ -135,32 +172,37 @@ def build_table(contact, k: int, stride: int, headings: int, progress: bool = Fa
         entries = np.unique(np.c_[near[0][c[:, 0], c[:, 1]], near[1][c[:, 0], c[:, 1]],
                                   c[:, 2]], axis=0)
     lat = np.c_[uv[entries[:, 0]], uv[entries[:, 1]], hs[entries[:, 2]]]
-    q = np.empty((len(lat), kern.m))
+    q = np.empty((len(lat), outline + 3 if outline else kern.m))
     for i in tqdm(range(0, len(lat), CHUNK), desc=f"sponge press table (object {k})",
                   unit="chunk", disable=not progress):
         p = lat[i:i + CHUNK]
         obj = np.full(len(p), k, np.int64)
+        if outline:
+            q[i:i + CHUNK] = outline_rows(contact, obj, p, outline)
+            continue
         origin, rot, _ = contact.targets(obj, p)
         q[i:i + CHUNK] = contact.approach(obj, origin, rot)[0]
-    table = np.full((n, n, headings, kern.m), np.nan, np.float32)
+    table = np.full((n, n, headings, q.shape[1]), np.nan, np.float32)
     table[entries[:, 0], entries[:, 1], entries[:, 2]] = q
     return np.ascontiguousarray(table[near[0], near[1]])
 
 
-def press_table(cfg, contact, k: int, stride: int, headings: int) -> np.ndarray:
+def press_table(cfg, contact, k: int, stride: int, headings: int, outline: int = 0
+                ) -> np.ndarray:
     """:func:`build_table`, cached on disk (``cfg.cache_dir``, ``cfg.use_cache``)."""
     from cpp_rl.io import cache_root, save_npz_atomic
 
-    key = table_key(contact, k, stride, headings)
+    key = table_key(contact, k, stride, headings, outline)
     path = cache_root(cfg.cache_dir) / "sponge_table" / f"table-{key}.npz"
     if cfg.use_cache and path.is_file():
         return np.load(path)["table"]
-    log.info("building the sponge press table of object %d (%d headings, stride %d; cached "
-             "in %s)", k, headings, stride, path.parent)
-    table = build_table(contact, k, stride, headings, progress=True)
+    log.info("building the sponge %s table of object %d (%d headings, stride %d; cached "
+             "in %s)", "outline" if outline else "press", k, headings, stride, path.parent)
+    table = build_table(contact, k, stride, headings, progress=True, outline=outline)
     if cfg.use_cache:
         save_npz_atomic(path, table=table)
     return table
 
 
-__all__ = ["build_table", "corners", "headings_of", "lattice", "press_table", "table_key"]
+__all__ = ["build_table", "corners", "directions", "headings_of", "lattice", "outline_rows",
+           "press_table", "table_key"]
