@@ -4,6 +4,8 @@ disk cache, the coverage env on a table, bad configs."""
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -154,25 +156,95 @@ def test_partial_tables_hold_the_whole_tables_entries(bowl):
         part.press(obj[:1], torch.as_tensor(grid[missing][:1]))
 
 
+def test_outline_read_by_hand():
+    """Outline tables read by hand (K = 4 support points): between two entries with contacts
+    the points and the depth range are interpolated; entries without contacts carry no
+    weight, and a pose whose weight lies mostly on them has no contacts."""
+    from cpp_rl.contact.sponge_kernel import _outline_all
+
+    K, L, H, R, stride = 4, 4, 8, 8, 2
+    corners = np.array([[0.02, 0.0], [0.0, 0.01], [-0.02, 0.0], [0.0, -0.01]])
+    table = np.zeros((1, L, L, H, 2 * K + 3), np.float32)
+    for a in range(L):  # each lattice point along u shifts the points by 4 mm in x
+        table[0, a, :, :, :K] = corners[:, 0] + 0.004 * a
+        table[0, a, :, :, K:2 * K] = corners[:, 1]
+        table[0, a, :, :, 2 * K:] = (-0.004 + 0.001 * a, 0.002, 1.0)  # z range, has
+    table[0, 3] = 0.0  # no contacts at u lattice point 3
+    poses = np.array([[-0.375, -0.375, 0.0],  # on lattice point (1, 1)
+                      [-0.125, -0.375, 0.0],  # half-way between u points 1 and 2
+                      [0.5, -0.375, 0.0],  # 3/4 of the way from u point 2 to 3: weight 1/4
+                      [0.25, -0.375, 0.3]])  # 1/4 of the way: weight 3/4, all on point 2
+    pts, on = np.empty((4, 2 * K, 3)), np.empty((4, 2 * K), bool)
+    _outline_all(table, stride, R, poses, np.zeros(4, np.int64), K, pts, on)
+    assert on[0].all() and on[1].all() and not on[2].any() and on[3].all()
+    for e, shift, zlo in ((0, 0.004, -0.003), (1, 0.006, -0.0025), (3, 0.008, -0.002)):
+        np.testing.assert_allclose(pts[e, :K, :2], corners + [shift, 0.0], atol=1e-7)
+        np.testing.assert_allclose(pts[e, K:, :2], pts[e, :K, :2])
+        np.testing.assert_allclose(pts[e, :K, 2], zlo, atol=1e-7)
+        np.testing.assert_allclose(pts[e, K:, 2], 0.002, atol=1e-7)
+    with pytest.raises(ConfigError, match="sponge_table_outline"):
+        st.directions(4)
+
+
+def test_outline_tables_hold_the_still_presses_outlines(bowl):
+    """An outline table's entry is its still press's contacts summed up, relative to S: the
+    contact farthest along each direction and their depth range; at the lattice poses the
+    outline backend presses close to the solve."""
+    cfg, geometry, solve, _ = bowl
+    outline = SpongeContact([cfg], [geometry], [0] * 8, basis=load_basis("shipped"),
+                            table=(4, 8, 0, 16))
+    assert outline.tables.shape[-1] == 2 * 16 + 3 and outline.dirs.shape == (16, 2)
+    uv, n = st.lattice(32, 4)
+    hs = st.headings_of(8)
+    valid = geometry.raster.valid[np.ix_(4 * np.arange(n), 4 * np.arange(n))].T
+    a, b = np.nonzero(valid)
+    rng = np.random.default_rng(2)
+    pick = rng.choice(len(a), 8, replace=False)
+    hb = rng.integers(0, 8, 8)
+    poses = np.c_[uv[a[pick]], uv[b[pick]], hs[hb]]
+    obj = np.zeros(8, np.int64)
+    origin, rot, S = solve.targets(obj, poses)
+    pts, on = solve._solve(obj, origin, rot, None, False)
+    rel = pts - np.einsum("bi,bij->bj", S - origin, rot)[:, None]
+    rows = outline.tables[0, a[pick], b[pick], hb]
+    assert on.any(1).all() and (rows[:, -1] == 1).all()
+    for e in range(8):
+        r = rel[e, on[e]]
+        best = np.c_[rows[e, :16], rows[e, 16:32]]  # the support points: contacts, farthest
+        np.testing.assert_allclose((best * outline.dirs).sum(1),  # along each direction
+                                   (r[:, :2] @ outline.dirs.T).max(0), atol=1e-6)
+        assert np.abs(best[:, None] - r[None, :, :2]).max(2).min(1).max() < 1e-6
+        np.testing.assert_allclose(rows[e, 32:34], [r[:, 2].min(), r[:, 2].max()], atol=1e-6)
+    area = torch.as_tensor(geometry.raster.area)
+    want = solve.press(torch.as_tensor(obj), torch.as_tensor(poses))
+    got = outline.press(torch.as_tensor(obj), torch.as_tensor(poses))
+    iou = (area * (got & want)).sum((1, 2)) / (area * (got | want)).sum((1, 2))
+    assert float(iou.mean()) > 0.9
+
+
 def test_the_table_is_cached(bowl):
     cfg, geometry, solve, table = bowl
-    files = list((__import__("pathlib").Path(cfg.cache_dir) / "sponge_table").glob("*.npz"))
-    assert len(files) == 1
+    folder = __import__("pathlib").Path(cfg.cache_dir) / "sponge_table"
+    assert (folder / f"table-{st.table_key(solve, 0, 4, 8)}.npz").is_file()
     again = st.press_table(cfg, solve, 0, 4, 8)  # loaded
     np.testing.assert_array_equal(again, table.tables[0])
     assert st.table_key(solve, 0, 4, 8) != st.table_key(solve, 0, 4, 16)
+    assert st.table_key(solve, 0, 4, 8) != st.table_key(solve, 0, 4, 8, outline=16)
     assert again.shape == (8, 8, 8, solve.kernel.m) and again.dtype == np.float32
 
 
-def test_coverage_env_on_a_table(bowl):
-    """The env on a table backend: TorchRL's spec check, a rollout that covers, the same
-    seed giving the same trajectory."""
+@pytest.mark.parametrize("outline", [0, 16])
+def test_coverage_env_on_a_table(bowl, outline):
+    """The env on a table backend (press or outline tables): TorchRL's spec check, a rollout
+    that covers, the same seed giving the same trajectory."""
     from torchrl.envs.utils import check_env_specs
 
     from cpp_rl.envs.coverage import CoverageEnv
 
     cfg, geometry, _, _ = bowl
+    cfg = copy.deepcopy(cfg)
     cfg.env.num_envs, cfg.contact.sponge_table = 4, True
+    cfg.contact.sponge_table_outline = outline
 
     def rollout():
         backend = make_sponge_contact(cfg, [geometry], [0] * 4)
@@ -198,9 +270,20 @@ def test_bad_table_configs_name_the_problem():
         compose_cfg(*SMALL, "contact.sponge_table_headings=3")
     with pytest.raises(ConfigError, match="sponge_table_iterations"):
         compose_cfg(*SMALL, "contact.sponge_table_iterations=-1")
+    with pytest.raises(ConfigError, match="sponge_table_outline"):
+        compose_cfg(*SMALL, "contact.sponge_table_outline=4")
+    with pytest.raises(ConfigError, match="no Newton steps"):
+        compose_cfg(*SMALL, "contact.sponge_table_outline=16", "contact.sponge_table_iterations=1")
 
 
 def test_the_sponge_table_preset():
     cfg = compose_cfg("contact=sponge_table")
     assert cfg.contact.backend == "sponge" and cfg.contact.sponge_table
     assert (cfg.contact.sponge_table_stride, cfg.contact.sponge_table_headings) == (4, 32)
+
+
+def test_the_sponge_outline_preset():
+    cfg = compose_cfg("contact=sponge_outline")
+    c = cfg.contact
+    assert c.backend == "sponge" and c.sponge_table and c.sponge_table_outline == 16
+    assert (c.sponge_table_stride, c.sponge_table_headings, c.sponge_table_iterations) == (2, 64, 0)

@@ -656,7 +656,7 @@ class SpongeContact:
             n, K = len(obj), len(self.dirs)
             pts, on = np.empty((n, 2 * K, 3)), np.empty((n, 2 * K), bool)
             _outline_all(self.tables, self.table_stride, self.resolution,
-                         np.ascontiguousarray(p), obj, self.dirs, pts, on)
+                         np.ascontiguousarray(p), obj, K, pts, on)
             return obj, S, S, np.ascontiguousarray(T, np.float64), pts, on
         origin, rot, S = self.targets(obj, p)
         if self.tables is not None:  # read from the press tables: no state

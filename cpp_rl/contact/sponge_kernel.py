@@ -364,36 +364,23 @@ def _table_all(tables, stride, R, poses, obj, origin, rot, c, grid4, shapes, ori
 
 
 @_jit(parallel=kernels.PARALLEL)
-def _outline_all(tables, stride, R, poses, obj, dirs, pts, on):
+def _outline_all(tables, stride, R, poses, obj, K, pts, on):
     """Every press's contact outline read from its object's outline table
-    (:func:`cpp_rl.contact.sponge_table.outline_rows`: rows ``has * (support (K), z low,
+    (:func:`cpp_rl.contact.sponge_table.outline_rows`: rows ``has * (x (K), y (K), z low,
     z high)`` and ``has``), as the points the pixel rule takes (tool frame, relative to S):
-    ``pts`` (N, 2 K, 3) the outline's K corners at the depth range's low and high ends, ``on``
+    ``pts`` (N, 2 K, 3) the K support points at the depth range's low and high ends, ``on``
     (N, 2 K) all True where the weighted entries with contacts make up at least half the
     weight, else all False. Interpolating the rows trilinearly and dividing by the weight of
-    ``has`` averages the support functions of the entries with contacts: the support function
-    of their Minkowski combination, a convex outline whose corners are where the support
-    lines of neighbouring directions ``dirs`` (K, 2) meet."""
-    K = dirs.shape[0]
+    ``has`` averages each support point over the entries with contacts."""
     for e in prange(poses.shape[0]):
         row = np.empty(tables.shape[-1])
         _table_q(tables[obj[e]], stride, R, poses[e], row)
-        w = row[K + 2]
-        if w < 0.5:
-            for j in range(2 * K):
-                on[e, j] = False
-            continue
-        zlo, zhi = row[K] / w, row[K + 1] / w
+        w = row[2 * K + 2]
         for j in range(K):
-            i = (j + 1) % K
-            h0, h1 = row[j] / w, row[i] / w
-            det = dirs[j, 0] * dirs[i, 1] - dirs[j, 1] * dirs[i, 0]  # sin of the step angle
-            x = (h0 * dirs[i, 1] - h1 * dirs[j, 1]) / det
-            y = (h1 * dirs[j, 0] - h0 * dirs[i, 0]) / det
-            pts[e, j, 0] = pts[e, K + j, 0] = x
-            pts[e, j, 1] = pts[e, K + j, 1] = y
-            pts[e, j, 2], pts[e, K + j, 2] = zlo, zhi
-            on[e, j] = on[e, K + j] = True
+            pts[e, j, 0] = pts[e, K + j, 0] = row[j] / w
+            pts[e, j, 1] = pts[e, K + j, 1] = row[K + j] / w
+            pts[e, j, 2], pts[e, K + j, 2] = row[2 * K] / w, row[2 * K + 1] / w
+            on[e, j] = on[e, K + j] = w >= 0.5
 
 
 class ReducedKernel:

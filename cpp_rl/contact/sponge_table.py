@@ -115,24 +115,25 @@ def directions(count: int) -> np.ndarray:
 
 def outline_rows(contact, obj: np.ndarray, poses: np.ndarray, count: int) -> np.ndarray:
     """Still presses of ``poses`` (N, 3) on objects ``obj`` (N,) as outline-table rows
-    (N, K + 3): ``has * (h_1 .. h_K, z_lo, z_hi)`` and ``has``, where ``has`` is 1 when the
-    press has contacts, ``h_k`` the support of its contact points' outline in direction k
-    (:func:`directions`) in the tool plane, and ``z_lo``, ``z_hi`` their depth range along
-    the tool z, all relative to the contact point S (so that a read needs no press limit and
-    no handle target). The contacts are the backend's own (:meth:`SpongeContact._contacts`
-    of the still press)."""
+    (N, 2 K + 3): ``has * (x_1 .. x_K, y_1 .. y_K, z_lo, z_hi)`` and ``has``, where ``has``
+    is 1 when the press has contacts, (x_k, y_k) its support point in direction k
+    (:func:`directions`): the contact point farthest along it in the tool plane, a corner of
+    the contacts' outline, and ``z_lo``, ``z_hi`` the contacts' depth range along the tool
+    z, all relative to the contact point S (so that a read needs no press limit and no
+    handle target). The contacts are the backend's own (:meth:`SpongeContact._contacts` of
+    the still press)."""
     from cpp_rl.contact.sponge import GRAVITY
 
     origin, rot, S = contact.targets(obj, poses)
     out = contact._approach(obj, origin, rot, np.einsum("bji,j->bi", rot, GRAVITY))[2]
     pts, on = contact._contacts(*out[2:])
     rel = pts - np.einsum("bi,bij->bj", S - origin, rot)[:, None]  # tool frame, from S
-    sup = np.where(on[..., None], rel[..., :2] @ directions(count).T, -np.inf).max(1)
+    along = np.where(on[..., None], rel[..., :2] @ directions(count).T, -np.inf)  # (N, V, K)
+    best = np.take_along_axis(rel[..., :2], along.argmax(1)[..., None], 1)  # (N, K, 2)
     inf = np.where(on, 0.0, np.inf)
     zlo, zhi = (rel[..., 2] + inf).min(1), (rel[..., 2] - inf).max(1)
-    has = on.any(1)
-    rows = np.c_[sup, zlo, zhi, np.ones(len(obj))]
-    rows[~has] = 0.0
+    rows = np.c_[best[..., 0], best[..., 1], zlo, zhi, np.ones(len(obj))]
+    rows[~on.any(1)] = 0.0
     return rows
 
 
@@ -140,7 +141,7 @@ def build_table(contact, k: int, stride: int, headings: int, progress: bool = Fa
                 poses: np.ndarray | None = None, outline: int = 0) -> np.ndarray:
     """The press table (L, L, H, m) float32 of object ``k`` of ``contact`` (module
     docstring): entry [a, b, h] is the equilibrium at u = lattice[a], v = lattice[b],
-    heading h; ``outline`` K > 0: the outline table (L, L, H, K + 3) of the contacts there
+    heading h; ``outline`` K > 0: the outline table (L, L, H, 2 K + 3) of the contacts there
     (:func:`outline_rows`) instead.
 
     ``poses`` (N, 3): build only the entries that these poses read (:func:`corners`), each
@@ -172,7 +173,7 @@ def build_table(contact, k: int, stride: int, headings: int, progress: bool = Fa
         entries = np.unique(np.c_[near[0][c[:, 0], c[:, 1]], near[1][c[:, 0], c[:, 1]],
                                   c[:, 2]], axis=0)
     lat = np.c_[uv[entries[:, 0]], uv[entries[:, 1]], hs[entries[:, 2]]]
-    q = np.empty((len(lat), outline + 3 if outline else kern.m))
+    q = np.empty((len(lat), 2 * outline + 3 if outline else kern.m))
     for i in tqdm(range(0, len(lat), CHUNK), desc=f"sponge press table (object {k})",
                   unit="chunk", disable=not progress):
         p = lat[i:i + CHUNK]
