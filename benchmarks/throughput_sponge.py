@@ -2,7 +2,7 @@
 
     python benchmarks/throughput_sponge.py [--object bowl_procedural] [--sizes 1 16 64 256]
         [--iterations 3] [--kernel-threads 0] [--table STRIDE HEADINGS [ITERATIONS]]
-        [--outline K]
+        [--outline STRIDE HEADINGS K]
         [--warm-check] [--json FILE]
 
 Measures, in one process, as ``throughput.py`` does for the footprint backend: env steps/s
@@ -13,8 +13,8 @@ approach); the footprint backend's env at the same N, and the MuJoCo backend's c
 on the same object (one env, a straight stroke), so that the ratios hold on a shared machine.
 ``--table`` also runs the env on press tables (``contact.sponge_table``: the presses
 interpolated from still presses on that lattice, built or loaded first, then optionally a few
-Newton steps at the pose) at each N; ``--outline K`` also the env on outline tables of that
-lattice (``contact.sponge_table_outline``: the contacts' outline read, no press limit).
+Newton steps at the pose) at each N; ``--outline`` also the env on outline tables
+(``contact.sponge_table_outline``: the contacts' outline read, no press limit).
 ``--warm-check`` also scores the warm start: the patches of sponges moved on with 1 / 2 / 3 /
 12 Newton steps a control step against fresh still presses at the same poses.
 Each figure is the median of ``--repeats`` timed blocks of ``--steps`` steps; the envs at an N
@@ -81,12 +81,13 @@ def interleaved(fns: dict, steps: int, repeats: int) -> tuple[dict, dict]:
 
 
 def warm_agreement(cfg, g, n: int = 16, steps: int = 40, iterations=(1, 2, 3, 12),
-                   seed: int = 0, table=None, outline: int = 0) -> dict:
+                   seed: int = 0, table=None, outline=None) -> dict:
     """Mean IoU between the patch of a sponge moved on with k Newton steps a control step
     and a fresh still press at the same pose, over ``n`` random walks of ``steps`` steps
     (0.03 UV a step, the heading turning up to 0.4 rad): what the warm start costs; with
     ``table`` (``--table``'s STRIDE HEADINGS [ITERATIONS]) also the press tables' (key
-    ``"table"``) and with ``outline`` K the outline tables' (key ``"outline"``)."""
+    ``"table"``) and with ``outline`` (stride, headings, 0, K) the outline tables' (key
+    ``"outline"``)."""
     from cpp_rl.contact.sponge import SpongeContact, load_basis
 
     basis = load_basis(cfg.contact.sponge_basis)
@@ -94,9 +95,8 @@ def warm_agreement(cfg, g, n: int = 16, steps: int = 40, iterations=(1, 2, 3, 12
               for k in iterations}
     if table is not None:
         models["table"] = SpongeContact([cfg], [g], [0] * n, basis=basis, table=tuple(table))
-    if table is not None and outline:
-        models["outline"] = SpongeContact([cfg], [g], [0] * n, basis=basis,
-                                          table=(*table[:2], 0, outline))
+    if outline is not None:
+        models["outline"] = SpongeContact([cfg], [g], [0] * n, basis=basis, table=outline)
     rng = np.random.default_rng(seed)
     uv, h = rng.uniform(-0.5, 0.5, (n, 2)), rng.uniform(-np.pi, np.pi, n)
     obj = torch.zeros(n, dtype=torch.long)
@@ -132,9 +132,10 @@ def main(argv: list[str] | None = None) -> int:
                    metavar="STRIDE HEADINGS [ITERATIONS]",
                    help="also time the env on press tables on this lattice (e.g. 4 32), with "
                         "ITERATIONS Newton steps at each pose from the state read (default 0)")
-    p.add_argument("--outline", type=int, default=0, metavar="K",
-                   help="with --table: also time the env on outline tables of that lattice "
-                        "with K support directions")
+    p.add_argument("--outline", type=int, nargs=3, default=None,
+                   metavar=("STRIDE", "HEADINGS", "K"),
+                   help="also time the env on outline tables on this lattice with K support "
+                        "points (e.g. 2 64 16, the sponge_outline preset)")
     p.add_argument("--warm-check", action="store_true",
                    help="also measure how far the warm-started patches stray from fresh still "
                         "presses with 1, 2, 3 and 12 Newton steps a control step")
@@ -142,8 +143,6 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.table and len(args.table) not in (2, 3):
         p.error("--table takes STRIDE HEADINGS [ITERATIONS]")
-    if args.outline and not args.table:
-        p.error("--outline needs --table STRIDE HEADINGS")
     logging.basicConfig(level=logging.WARNING)
     torch.set_num_threads(1)
     kernels.set_threads(args.kernel_threads)
@@ -157,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
     maps = {"n_scales": 4, "factor": 4.0, "size": 32}
     rates, best, contact, phases, fp_rates, table_rates = {}, {}, {}, {}, {}, {}
     outline_rates = {}
-    outline = (*args.table[:2], 0, args.outline) if args.outline else None
+    outline = (*args.outline[:2], 0, args.outline[2]) if args.outline else None
     if args.table:  # built (or loaded) once, outside the timings
         make_sponge_contact(cfg, [g], [0]).set_table([cfg], *args.table)
     if outline:
@@ -197,27 +196,23 @@ def main(argv: list[str] | None = None) -> int:
                                             1, max(1, args.repeats // 2)) / n,
               "step_ms": 1e3 * n / rates[n]}
         contact[n], phases[n] = n / t_touch, ph
-        if args.table:
-            table_rates[n] = n / med["table"]
-            ph["table_touched_ms"] = 1e3 * timed(
-                lambda: tb.touched(torch.as_tensor(obj), torch.as_tensor(poses)), args.steps,
+        for key, rate, name in (("table", table_rates, "press"),
+                                ("outline", outline_rates, "outline")):
+            if key not in envs:
+                continue
+            rate[n] = n / med[key]
+            be = envs[key][1].backend
+            ph[f"{key}_touched_ms"] = 1e3 * timed(
+                lambda: be.touched(torch.as_tensor(obj), torch.as_tensor(poses)), args.steps,
                 args.repeats)
-            print(f"N = {n:4d}: env on press tables {table_rates[n]:8.0f} steps/s, their "
-                  f"backend alone {ph['table_touched_ms']:.2f} ms a step", file=sys.stderr)
-        if outline:
-            outline_rates[n] = n / med["outline"]
-            ph["outline_touched_ms"] = 1e3 * timed(
-                lambda: ob.touched(torch.as_tensor(obj), torch.as_tensor(poses)), args.steps,
-                args.repeats)
-            print(f"N = {n:4d}: env on outline tables {outline_rates[n]:8.0f} steps/s, their "
-                  f"backend alone {ph['outline_touched_ms']:.2f} ms a step", file=sys.stderr)
+            print(f"N = {n:4d}: env on {name} tables {rate[n]:8.0f} steps/s, their backend "
+                  f"alone {ph[f'{key}_touched_ms']:.2f} ms a step", file=sys.stderr)
         print(f"N = {n:4d}: env {rates[n]:8.0f} steps/s (fastest block {best[n]:.0f}; footprint "
               f"env {fp_rates[n]:.0f}), backend alone {contact[n]:8.0f} poses/s = targets "
               f"{ph['targets_ms']:.2f} + solve {ph['solve_ms']:.2f} + pixels "
               f"{ph['patches_ms']:.2f} ms; a still press (reset) {ph['still_press_ms']:.2f} ms "
               f"a pose", file=sys.stderr)
-    warm = warm_agreement(cfg, g, table=args.table, outline=args.outline) \
-        if args.warm_check else None
+    warm = warm_agreement(cfg, g, table=args.table, outline=outline) if args.warm_check else None
     if warm:
         names = {"table": "press tables", "outline": "outline tables"}
         print("warm start against fresh still presses (mean IoU): " + ", ".join(

@@ -33,6 +33,19 @@ def bowl(tmp_path_factory):
     return cfg, geometry, solve, table
 
 
+def lattice_poses(geometry, seed: int, count: int = 8) -> tuple[np.ndarray, np.ndarray]:
+    """``count`` random poses (count, 3) on valid points of the fixture's lattice (stride 4,
+    8 headings) and their entries (count, 3): (a, b, heading bin)."""
+    uv, n = st.lattice(32, 4)
+    valid = geometry.raster.valid[np.ix_(4 * np.arange(n), 4 * np.arange(n))].T
+    a, b = np.nonzero(valid)
+    rng = np.random.default_rng(seed)
+    pick = rng.choice(len(a), count, replace=False)
+    h = rng.integers(0, 8, count)
+    return (np.c_[uv[a[pick]], uv[b[pick]], st.headings_of(8)[h]],
+            np.c_[a[pick], b[pick], h])
+
+
 def test_lattice_and_headings_by_hand():
     uv, n = st.lattice(8, 2)  # pixel centres 0, 2, 4, 6 of 8: (2 a + 0.5) / 8 * 2 - 1
     assert n == 4
@@ -73,13 +86,7 @@ def test_entries_are_the_still_presses(bowl):
     """At the lattice's poses the table gives the solve's own still press (float32 storage
     aside); between them it stays close."""
     cfg, geometry, solve, table = bowl
-    uv, n = st.lattice(32, 4)
-    hs = st.headings_of(8)
-    valid = geometry.raster.valid[np.ix_(4 * np.arange(n), 4 * np.arange(n))].T
-    a, b = np.nonzero(valid)
-    rng = np.random.default_rng(0)
-    pick = rng.choice(len(a), 8, replace=False)
-    poses = torch.as_tensor(np.c_[uv[a[pick]], uv[b[pick]], hs[rng.integers(0, 8, 8)]])
+    poses = torch.as_tensor(lattice_poses(geometry, 0)[0])
     obj = torch.zeros(8, dtype=torch.long)
     area = torch.as_tensor(geometry.raster.area)
 
@@ -194,19 +201,12 @@ def test_outline_tables_hold_the_still_presses_outlines(bowl):
     outline = SpongeContact([cfg], [geometry], [0] * 8, basis=load_basis("shipped"),
                             table=(4, 8, 0, 16))
     assert outline.tables.shape[-1] == 2 * 16 + 3 and outline.dirs.shape == (16, 2)
-    uv, n = st.lattice(32, 4)
-    hs = st.headings_of(8)
-    valid = geometry.raster.valid[np.ix_(4 * np.arange(n), 4 * np.arange(n))].T
-    a, b = np.nonzero(valid)
-    rng = np.random.default_rng(2)
-    pick = rng.choice(len(a), 8, replace=False)
-    hb = rng.integers(0, 8, 8)
-    poses = np.c_[uv[a[pick]], uv[b[pick]], hs[hb]]
+    poses, entries = lattice_poses(geometry, 2)
     obj = np.zeros(8, np.int64)
     origin, rot, S = solve.targets(obj, poses)
     pts, on = solve._solve(obj, origin, rot, None, False)
     rel = pts - np.einsum("bi,bij->bj", S - origin, rot)[:, None]
-    rows = outline.tables[0, a[pick], b[pick], hb]
+    rows = outline.tables[0][tuple(entries.T)]
     assert on.any(1).all() and (rows[:, -1] == 1).all()
     for e in range(8):
         r = rel[e, on[e]]

@@ -76,13 +76,17 @@ def test_training_runs_on_the_sponge_backend(tmp_path):
     assert load(tmp_path)["config"]["contact"]["backend"] == "sponge"
 
 
-def test_training_runs_on_press_tables(tmp_path):
-    """The sponge backend read from press tables (a coarse one, built here) trains too."""
-    out = run(tmp_path, "contact=sponge_table", "contact.sponge_table_stride=16",
+@pytest.mark.parametrize("preset", ["sponge_table", "sponge_outline"])
+def test_training_runs_on_press_tables(tmp_path, preset):
+    """The sponge backend read from press tables or outline tables (coarse ones, built
+    here) trains too."""
+    out = run(tmp_path, f"contact={preset}", "contact.sponge_table_stride=16",
               "contact.sponge_table_headings=8")
     assert out["frames"] == 96 and out["updates"] > 0
     assert 0.0 < out["eval/coverage"] <= 1.0
-    assert load(tmp_path)["config"]["contact"]["sponge_table"] is True
+    saved = load(tmp_path)["config"]["contact"]
+    assert saved["sponge_table"] is True
+    assert saved["sponge_table_outline"] == (16 if preset == "sponge_outline" else 0)
 
 
 def test_device_auto():

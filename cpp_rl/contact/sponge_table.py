@@ -16,6 +16,17 @@ equilibrium: 0.94 IoU with the still presses on the procedural bowl). Lattice po
 valid domain take the nearest valid point's presses (the env's poses lie on valid pixels, but
 their interpolation cell may reach outside). The
 tables are cached on disk, keyed by everything a press reads (:func:`table_key`).
+
+Outline tables (``contact.sponge_table_outline``: K > 0) hold, instead of the sponge's state,
+what the pixel rule reads of each still press (:func:`outline_rows`): its K support points
+(the contacts farthest along K directions in the tool plane: the corners of the contacts'
+outline) and the contacts' depth range, relative to the contact point S. A read
+(:func:`cpp_rl.contact.sponge_kernel._outline_all`) interpolates them over the entries with
+contacts and hands them to the pixel rule as the press's contacts: no press limit, no handle
+target, no vertices and no hull lookups, so a step costs about what the footprint model's
+does. Partial tables (:func:`build_table` with ``poses``) hold only the entries given poses
+read, exactly as the whole table holds them, so that a lattice can be scored against MuJoCo's
+presses (``benchmarks/calibrate_sponge.py --table``) without pressing all of it.
 """
 
 from __future__ import annotations
