@@ -165,7 +165,8 @@ def test_partial_tables_hold_the_whole_tables_entries(bowl):
 
 def test_outline_read_by_hand():
     """Outline tables read by hand (K = 4 support points): between two entries with contacts
-    the points and the depth range are interpolated; entries without contacts carry no
+    the points and the depth range (the first point's depth and the others') are
+    interpolated; entries without contacts carry no
     weight, and a pose whose weight lies mostly on them has no contacts."""
     from cpp_rl.contact.sponge_kernel import _outline_all
 
@@ -181,14 +182,14 @@ def test_outline_read_by_hand():
                       [-0.125, -0.375, 0.0],  # half-way between u points 1 and 2
                       [0.5, -0.375, 0.0],  # 3/4 of the way from u point 2 to 3: weight 1/4
                       [0.25, -0.375, 0.3]])  # 1/4 of the way: weight 3/4, all on point 2
-    pts, on = np.empty((4, 2 * K, 3)), np.empty((4, 2 * K), bool)
+    pts, on = np.empty((4, K, 3)), np.empty((4, K), bool)
     _outline_all(table, stride, R, poses, np.zeros(4, np.int64), K, pts, on)
     assert on[0].all() and on[1].all() and not on[2].any() and on[3].all()
     for e, shift, zlo in ((0, 0.004, -0.003), (1, 0.006, -0.0025), (3, 0.008, -0.002)):
-        np.testing.assert_allclose(pts[e, :K, :2], corners + [shift, 0.0], atol=1e-7)
-        np.testing.assert_allclose(pts[e, K:, :2], pts[e, :K, :2])
-        np.testing.assert_allclose(pts[e, :K, 2], zlo, atol=1e-7)
-        np.testing.assert_allclose(pts[e, K:, 2], 0.002, atol=1e-7)
+        np.testing.assert_allclose(pts[e, :, :2], corners + [shift, 0.0], atol=1e-7)
+        # the depth range, as the pixel rule reads it: the least and greatest depth
+        np.testing.assert_allclose(pts[e, 0, 2], zlo, atol=1e-7)
+        np.testing.assert_allclose(pts[e, 1:, 2], 0.002, atol=1e-7)
     with pytest.raises(ConfigError, match="sponge_table_outline"):
         st.directions(4)
 

@@ -654,7 +654,7 @@ class SpongeContact:
             S, T = (t.numpy() for t in self.frames.tool_frames(torch.as_tensor(obj),
                                                                torch.as_tensor(p)))
             n, K = len(obj), len(self.dirs)
-            pts, on = np.empty((n, 2 * K, 3)), np.empty((n, 2 * K), bool)
+            pts, on = np.empty((n, K, 3)), np.empty((n, K), bool)
             _outline_all(self.tables, self.table_stride, self.resolution,
                          np.ascontiguousarray(p), obj, K, pts, on)
             return obj, S, S, np.ascontiguousarray(T, np.float64), pts, on

@@ -368,8 +368,9 @@ def _outline_all(tables, stride, R, poses, obj, K, pts, on):
     """Every press's contact outline read from its object's outline table
     (:func:`cpp_rl.contact.sponge_table.outline_rows`: rows ``has * (x (K), y (K), z low,
     z high)`` and ``has``), as the points the pixel rule takes (tool frame, relative to S):
-    ``pts`` (N, 2 K, 3) the K support points at the depth range's low and high ends, ``on``
-    (N, 2 K) all True where the weighted entries with contacts make up at least half the
+    ``pts`` (N, K, 3) the K support points, the first at the depth range's low end and the
+    others at its high end (the rule reads only the range of the points' depths), ``on``
+    (N, K) all True where the weighted entries with contacts make up at least half the
     weight, else all False. Interpolating the rows trilinearly and dividing by the weight of
     ``has`` averages each support point over the entries with contacts."""
     for e in prange(poses.shape[0]):
@@ -377,10 +378,10 @@ def _outline_all(tables, stride, R, poses, obj, K, pts, on):
         _table_q(tables[obj[e]], stride, R, poses[e], row)
         w = row[2 * K + 2]
         for j in range(K):
-            pts[e, j, 0] = pts[e, K + j, 0] = row[j] / w
-            pts[e, j, 1] = pts[e, K + j, 1] = row[K + j] / w
-            pts[e, j, 2], pts[e, K + j, 2] = row[2 * K] / w, row[2 * K + 1] / w
-            on[e, j] = on[e, K + j] = w >= 0.5
+            pts[e, j, 0] = row[j] / w
+            pts[e, j, 1] = row[K + j] / w
+            pts[e, j, 2] = row[2 * K + (j > 0)] / w
+            on[e, j] = w >= 0.5
 
 
 class ReducedKernel:
