@@ -2,9 +2,8 @@
 
     python benchmarks/calibrate_sponge.py [--poses 200] [--objects bowl1 ... bowl10]
         [--check-objects plate] [--stiffness 200 300 500] [--margins 4 4.5]
-        [--basis shipped|PATH|none] [--table STRIDE HEADINGS [ITERATIONS]] [--outline K]
-        [--whole-table]
-        [--seed 0] [--cache DIR]
+        [--basis shipped|PATH|none] [--table STRIDE HEADINGS [ITERATIONS]]
+        [--outline STRIDE HEADINGS K] [--whole-table] [--seed 0] [--cache DIR]
         [--time-mujoco 2] [--ratio-tol 0.07] [--json FILE] [--plot PNG]
 
 The calibration's still presses (``calibrate_footprint.py``: the same pose sequence, the same
@@ -68,7 +67,7 @@ def score_object(name: str, quota: int, seed: int, cache: Path, basis, stiffness
         for j, m in enumerate(margins):
             sc.margin = float(m)
             # a press table is read with the margin; an outline table is built with it
-            if table is not None and (j == 0 or len(table) > 3 and table[3]):
+            if table is not None and (j == 0 or table[3]):
                 sc.set_table([cfg], *table, poses=None if whole else [d["poses"]])
             sc.press(obj[:1], poses[:1])  # compiled and warm
             t = time.perf_counter()
@@ -152,12 +151,14 @@ def main(argv: list[str] | None = None) -> int:
                     help="read the presses from press tables on this lattice, then take "
                          "ITERATIONS Newton steps (contact.sponge_table; e.g. 4 32, the "
                          "config's)")
-    ap.add_argument("--outline", type=int, default=0, metavar="K",
-                    help="with --table: outline tables of the contacts' support in K "
-                         "directions (contact.sponge_table_outline) instead of the sponge's "
-                         "state")
+    ap.add_argument("--outline", type=int, nargs=3, default=None,
+                    metavar=("STRIDE", "HEADINGS", "K"),
+                    help="read the contacts from outline tables on this lattice with K support "
+                         "points (contact.sponge_table_outline; e.g. 2 64 16, the "
+                         "sponge_outline preset) instead of press tables")
     ap.add_argument("--whole-table", action="store_true",
-                    help="with --table: build (and cache) whole tables; by default only the "
+                    help="with --table or --outline: build (and cache) whole tables; by "
+                         "default only the "
                          "entries the scored poses read are pressed, which gives the same "
                          "presses at a fraction of the cost")
     ap.add_argument("--seed", type=int, default=0)
@@ -181,14 +182,14 @@ def main(argv: list[str] | None = None) -> int:
     quota = args.poses // len(args.objects)
     cache = Path(args.cache)
     t0 = time.perf_counter()
-    if args.table and basis is None:
-        ap.error("--table needs the reduced basis (not --basis none)")
+    if (args.table or args.outline) and basis is None:
+        ap.error("--table and --outline need the reduced basis (not --basis none)")
     if args.table and len(args.table) not in (2, 3):
         ap.error("--table takes STRIDE HEADINGS [ITERATIONS]")
-    if args.outline and not args.table:
-        ap.error("--outline needs --table STRIDE HEADINGS")
-    table = None if not args.table else (*args.table, *[0] * (3 - len(args.table)),
-                                         args.outline)
+    if args.table and args.outline:
+        ap.error("give --table (press tables) or --outline (outline tables), not both")
+    table = ((*args.table, *[0] * (3 - len(args.table)), 0) if args.table else
+             (*args.outline[:2], 0, args.outline[2]) if args.outline else None)
     runs = [score_object(n, quota, args.seed, cache, basis, args.stiffness, margins,
                          args.time_mujoco, table, args.whole_table)
             for n in tqdm(args.objects, desc="objects", unit="object")]
@@ -200,7 +201,7 @@ def main(argv: list[str] | None = None) -> int:
     mujoco = np.concatenate([r["mujoco_seconds"] for r in runs]) if args.time_mujoco else []
     result = dict(
         backend="sponge", basis=args.basis, table=args.table, outline=args.outline,
-        table_entries=None if not args.table else "whole" if args.whole_table else "read",
+        table_entries=None if table is None else "whole" if args.whole_table else "read",
         n_poses=int(iou.shape[2]),
         objects=args.objects,
         seed=args.seed, stiffness=args.stiffness[i], margin_mm=args.margins[j],
@@ -217,10 +218,10 @@ def main(argv: list[str] | None = None) -> int:
         seconds_per_press=float(np.mean(np.concatenate([r["seconds"] for r in runs]))),
         mujoco_seconds_per_press=float(np.mean(mujoco)) if len(mujoco) else None,
         seconds=time.perf_counter() - t0)
-    mode = (f", press tables {args.table[0]} px x {args.table[1]} headings"
-            + (f" + {args.table[2]} Newton steps" if len(args.table) > 2 else "")
-            + (f", outlines in {args.outline} directions" if args.outline else "")
-            if args.table else "")
+    mode = "" if table is None else (
+        f", {'outline' if table[3] else 'press'} tables {table[0]} px x {table[1]} headings"
+        + (f" + {table[2]} Newton steps" if table[2] else "")
+        + (f", {table[3]} support points" if table[3] else ""))
     print(f"sponge backend ({args.basis} basis{mode}), {result['n_poses']} presses: held-out mean "
           f"IoU {result['mean_iou']:.3f} (median {result['median_iou']:.3f}, fit "
           f"{result['fit_mean_iou']:.3f}), area ratio {result['area_ratio_mean']:.3f} +- "

@@ -18,8 +18,8 @@ Newton steps at the pose) at each N; ``--outline`` also the env on outline table
 ``--warm-check`` also scores the warm start: the patches of sponges moved on with 1 / 2 / 3 /
 12 Newton steps a control step against fresh still presses at the same poses.
 Each figure is the median of ``--repeats`` timed blocks of ``--steps`` steps; the envs at an N
-(sponge, footprint, press tables) take turns block by block, so that their ratios hold on a
-shared machine.
+(sponge, footprint, press and outline tables) take turns block by block, so that their ratios
+hold on a shared machine.
 """
 
 from __future__ import annotations

@@ -201,7 +201,8 @@ def test_outline_tables_hold_the_still_presses_outlines(bowl):
     cfg, geometry, solve, _ = bowl
     outline = SpongeContact([cfg], [geometry], [0] * 8, basis=load_basis("shipped"),
                             table=(4, 8, 0, 16))
-    assert outline.tables.shape[-1] == 2 * 16 + 3 and outline.dirs.shape == (16, 2)
+    assert outline.tables.shape[-1] == 2 * 16 + 3 and outline.table_outline == 16
+    dirs = st.directions(16)
     poses, entries = lattice_poses(geometry, 2)
     obj = np.zeros(8, np.int64)
     origin, rot, S = solve.targets(obj, poses)
@@ -212,8 +213,8 @@ def test_outline_tables_hold_the_still_presses_outlines(bowl):
     for e in range(8):
         r = rel[e, on[e]]
         best = np.c_[rows[e, :16], rows[e, 16:32]]  # the support points: contacts, farthest
-        np.testing.assert_allclose((best * outline.dirs).sum(1),  # along each direction
-                                   (r[:, :2] @ outline.dirs.T).max(0), atol=1e-6)
+        np.testing.assert_allclose((best * dirs).sum(1),  # along each direction
+                                   (r[:, :2] @ dirs.T).max(0), atol=1e-6)
         assert np.abs(best[:, None] - r[None, :, :2]).max(2).min(1).max() < 1e-6
         np.testing.assert_allclose(rows[e, 32:34], [r[:, 2].min(), r[:, 2].max()], atol=1e-6)
     area = torch.as_tensor(geometry.raster.area)

@@ -31,3 +31,4 @@ sponge_table: false       # sponge backend only: read the presses from tables of
 sponge_table_stride: 4    # ... on every 4th pixel centre in u and v
 sponge_table_headings: 32 # ... and 32 headings, interpolated trilinearly
 sponge_table_iterations: 0 # ... then this many Newton steps at the pose from the state read
+sponge_table_outline: 0   # ... or K > 0: outline tables of the contacts (K support points)

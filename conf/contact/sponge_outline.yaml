@@ -4,7 +4,7 @@
 # depth range (relative to the contact point), built once per object on first use (about
 # 262,000 still presses at R = 128, 20-30 minutes on 2 cores; cached under $CPP_RL_CACHE),
 # then interpolated at each pose: no solve, no press limit, no state per env. Calibrated
-# against MuJoCo like the solve (benchmarks/calibrate_sponge.py --table 2 64 --outline 16).
+# against MuJoCo like the solve (benchmarks/calibrate_sponge.py --outline 2 64 16).
 defaults:
   - sponge
   - _self_

@@ -516,7 +516,7 @@ class SpongeContact:
         else:
             self.nodes = self.model.rest.expand(n, -1, -1).clone()
         self.tables, self.table_stride, self.table_iterations = None, 0, 0
-        self.table_partial, self.dirs = False, None
+        self.table_partial, self.table_outline = False, 0
         if table is not None:
             self.set_table(cfgs, *table)
 
@@ -545,13 +545,14 @@ class SpongeContact:
             raise ConfigError("contact.sponge_table_outline reads the contacts, not the "
                               "sponge's state, so it takes no Newton steps: set "
                               "contact.sponge_table_iterations=0")
-        self.dirs = directions(outline) if outline else None
+        if outline:
+            directions(outline)  # a clear error for a bad count
         self.tables = np.ascontiguousarray(np.stack(
             [press_table(cfg, self, k, stride, headings, outline) if poses is None
              else build_table(self, k, stride, headings, poses=poses[k], outline=outline)
              for k, cfg in enumerate(cfgs)]))
         self.table_stride, self.table_iterations = int(stride), int(iterations)
-        self.table_partial = poses is not None
+        self.table_partial, self.table_outline = poses is not None, int(outline)
 
     # ------------------------------------------------------------------ poses
     def targets(self, obj: np.ndarray, poses: np.ndarray
@@ -650,10 +651,10 @@ class SpongeContact:
         obj, p = self._check(object_index, poses)
         if self.tables is not None and self.table_partial:
             self._check_built(obj, p)
-        if self.dirs is not None:  # the outline, relative to S: no handle target needed
+        if self.table_outline:  # the outline, relative to S: no handle target needed
             S, T = (t.numpy() for t in self.frames.tool_frames(torch.as_tensor(obj),
                                                                torch.as_tensor(p)))
-            n, K = len(obj), len(self.dirs)
+            n, K = len(obj), self.table_outline
             pts, on = np.empty((n, K, 3)), np.empty((n, K), bool)
             _outline_all(self.tables, self.table_stride, self.resolution,
                          np.ascontiguousarray(p), obj, K, pts, on)

@@ -378,10 +378,11 @@ def _outline_all(tables, stride, R, poses, obj, K, pts, on):
         _table_q(tables[obj[e]], stride, R, poses[e], row)
         w = row[2 * K + 2]
         for j in range(K):
-            pts[e, j, 0] = row[j] / w
-            pts[e, j, 1] = row[K + j] / w
-            pts[e, j, 2] = row[2 * K + (j > 0)] / w
             on[e, j] = w >= 0.5
+            if w >= 0.5:  # else no contacts (and w may be 0): the points are not read
+                pts[e, j, 0] = row[j] / w
+                pts[e, j, 1] = row[K + j] / w
+                pts[e, j, 2] = row[2 * K + (j > 0)] / w
 
 
 class ReducedKernel:
