@@ -155,13 +155,15 @@ if numba is not None:
 
     @njit(cache=True, inline="always", error_model="numpy")
     def _bit(x, i, j):
-        return np.float32((x[i, j >> 6] >> _U(j & 63)) & _U(1))
+        """Bit (i, j) of packed rows ``x`` (R, R / 64) uint64, as an int64."""
+        return np.int64((x[i, j >> 6] >> _U(j & 63)) & _U(1))
 
     @njit(cache=True, error_model="numpy", parallel=PARALLEL)
     def _maps_kernel(cov8, val8, cov1, val1, uv, heading, out, pxs, ks, offs, size, bits,
-                     counts, lev):
+                     counts, lev, quads):
         """:func:`egocentric_maps`, env by env (in parallel): pack, frontier, counts, levels,
-        then every scale sampled into ``out``."""
+        then every scale sampled into ``out``. The 4-pixel level goes to ``quads`` (its 2 x 2
+        neighbourhoods packed, :func:`_level_quads`) instead of ``lev``."""
         n, r = cov8.shape[0], cov8.shape[1]
         nw = r // 64
         for e in prange(n):
@@ -200,6 +202,9 @@ if numba is not None:
                     if k == 1:
                         continue
                     m, g = r // k, k // 4
+                    if g == 1:  # the 4 x 4 counts themselves, packed with their neighbours
+                        _level_quads(counts[e], m, quads[e])
+                        continue
                     inv = np.float32(1.0) / np.float32(k * k)
                     le = lev[e, offs[s]:]
                     plane = (m + 3) * (m + 3)
@@ -207,10 +212,6 @@ if numba is not None:
                         cl = counts[e, layer]
                         for y in range(m):
                             row = layer * plane + (y + 1) * (m + 3) + 1
-                            if g == 1:  # the 4 x 4 counts themselves
-                                for x in range(m):
-                                    le[row + x] = np.float32(cl[y, x]) * inv
-                                continue
                             # the g rows of 4 x 4 counts summed column-wise (vectorises),
                             # then g columns at a time
                             for q in range(rs.shape[0]):
@@ -226,14 +227,15 @@ if numba is not None:
             cs, sn = np.float32(math.cos(heading[e])), np.float32(math.sin(heading[e]))
             # one output row's sample fractions and pixel indices
             fx, fy = np.empty(size, np.float32), np.empty(size, np.float32)
-            idx = np.empty(size, np.int32)
+            idx, qv = np.empty(size, np.int32), np.empty(size, np.int64)
             for s in range(ks.shape[0]):
                 if ks[s] == 1:
                     _sample_raster(out[e], 3 * s, pxs[s], r, size, cs, sn, uv[e, 0], uv[e, 1],
-                                   cov1[e], val1[e], f, fx, fy, idx)
+                                   cov1[e], val1[e], f, fx, fy, idx, qv)
                 else:
                     _sample_level(out[e], 3 * s, pxs[s], r // ks[s], size, cs, sn, uv[e, 0],
-                                  uv[e, 1], lev[e], offs[s], fx, fy, idx)
+                                  uv[e, 1], lev[e], offs[s], quads[e], ks[s] == 4, fx, fy,
+                                  idx, qv)
 
     @njit(cache=True, inline="always", error_model="numpy")
     def _span(c0, d, lo, hi, size):
@@ -274,16 +276,87 @@ if numba is not None:
                    + fy[b] * (gx * c[i + w] + fx[b] * c[i + w + 1]))
             o[b] = min(max(acc, zero), one)
 
+    @njit(cache=True, inline="always", error_model="numpy")
+    def _bilinear_quads(o, qv, shift, tap, mask, inv, fx, fy, b0, b1):
+        """:func:`_bilinear_row` from packed neighbourhoods: ``qv[b]`` holds the sample's 4
+        taps (top left, top right, bottom left, bottom right) ``tap`` bits apart, each an
+        integer count of ``mask`` bits at bit ``shift``; the tap's value is count * ``inv``
+        (the same float the plane would hold, so the same arithmetic and the same result)."""
+        one, zero = np.float32(1.0), np.float32(0.0)
+        for b in range(b0, b1):
+            v = qv[b] >> shift
+            c00 = np.float32(v & mask) * inv
+            c01 = np.float32((v >> tap) & mask) * inv
+            c10 = np.float32((v >> (2 * tap)) & mask) * inv
+            c11 = np.float32((v >> (3 * tap)) & mask) * inv
+            gx, gy = one - fx[b], one - fy[b]
+            acc = gy * (gx * c00 + fx[b] * c01) + fy[b] * (gx * c10 + fx[b] * c11)
+            o[b] = min(max(acc, zero), one)
+
+    # Why packed neighbourhoods: a bilinear sample of 3 layers reads 12 values at a computed
+    # index, which the vectorised loop does as 12 gathers, the costliest part of the maps
+    # (about 4 ns a sample here). Packing each pixel's 2 x 2 neighbourhood of all three layers
+    # in one word reads it with one gather.
+    _QBITS = 5  # bits of a 4 x 4 count (0 .. 16) in the 4-pixel level's quads
+    _QTAP = 3 * _QBITS  # a tap's three counts
+
+    @njit(cache=True, inline="always", error_model="numpy")
+    def _level_quads(cnt, m, q):
+        """The 4-pixel level's packed neighbourhoods in ``q``: first the padded plane
+        ``q[P:]`` (P = (m + 3)^2; entry (i + 1, j + 1) = the three 4 x 4 counts ``cnt[:, i, j]``
+        at bits 0, 5, 10; its border is never written, so stays 0), then ``q[i]`` for i < P =
+        the plane's entries i, i + 1, i + w, i + w + 1 (w = m + 3) at bits 0, 15, 30, 45."""
+        w = m + 3
+        p = w * w
+        for y in range(m):
+            row = p + (y + 1) * w + 1
+            for x in range(m):
+                q[row + x] = (np.int64(cnt[0, y, x]) | (np.int64(cnt[1, y, x]) << 5)
+                              | (np.int64(cnt[2, y, x]) << 10))
+        for i in range((m + 2) * w):  # rows 0 .. m + 1: every index a sample can read
+            q[i] = (q[p + i] | (q[p + i + 1] << 15) | (q[p + i + w] << 30)
+                    | (q[p + i + w + 1] << 45))
+
+    @njit(cache=True, inline="always", error_model="numpy")
+    def _span(c0, d, lo, hi, size):
+        """Integer range [b0, b1) of b in 0 .. size holding every b with lo < c0 + b d < hi
+        (widened by one on each side: the samples are clamped, so extra ones read zeros)."""
+        if abs(d) < 1e-12:
+            return (0, size) if lo < c0 < hi else (0, 0)
+        t0, t1 = (lo - c0) / d, (hi - c0) / d
+        if t0 > t1:
+            t0, t1 = t1, t0
+        if t1 < -1.0 or t0 > size + 1.0:
+            return 0, 0
+        t0, t1 = max(t0, -2.0), min(t1, size + 2.0)  # far-away agents: no int overflow
+        return max(int(math.floor(t0)) - 1, 0), min(int(math.ceil(t1)) + 2, size)
+
+    @njit(cache=True, inline="always", error_model="numpy")
+    def _sample_xy(ta, tb, cs, sn, px, u0, v0, hm, top):
+        """The pixel coordinates, clamped to [-1, m] (``top`` = m), of the sample at forward
+        offset ``ta`` and right offset ``tb`` (output pixels) of an agent at (u0, v0) heading
+        (cs, sn), ``px`` UV units an output pixel, ``hm`` = m / 2 level pixels a UV unit
+        (grid_sample's ``(g + 1) m / 2 - 0.5``)."""
+        one = np.float32(1.0)
+        u = (ta * cs + tb * sn) * px + u0
+        v = (ta * sn - tb * cs) * px + v0
+        return (min(max((u + one) * hm - np.float32(0.5), -one), top),
+                min(max((v + one) * hm - np.float32(0.5), -one), top))
+
     @njit(cache=True, error_model="numpy", fastmath=True)  # not inlined: its own flags
-    def _sample_level(out, ch, px, m, size, cs, sn, u0, v0, lev, off, fx, fy, idx):
+    def _sample_level(out, ch, px, m, size, cs, sn, u0, v0, lev, off, quads, packed, fx, fy,
+                      idx, qv):
         """One pooled scale (channels ch .. ch + 2) of one env's maps: bilinear samples with
         zero padding (grid_sample's pixel coordinate ``((g + 1) m - 1) / 2``) of the padded
         level ``lev[off:]`` (3 planes of (m + 3)^2, entry (i + 1, j + 1) = level pixel (i, j),
-        zeros around), branch-free: coordinates clamped to [-1, m] read only zeros outside;
-        per output row only the span of samples that can see the level is computed."""
+        zeros around), or with ``packed`` of its packed neighbourhoods ``quads``
+        (:func:`_level_quads`), branch-free: coordinates clamped to [-1, m] read only zeros
+        outside; per output row only the span of samples that can see the level is
+        computed."""
         one, zero = np.float32(1.0), np.float32(0.0)
         half, hm, top = np.float32(0.5 * size), np.float32(0.5 * m), np.float32(m)
         w, plane = m + 3, (m + 3) * (m + 3)
+        inv = np.float32(1.0) / np.float32(16.0)  # the 4-pixel level: a count over 4 x 4
         tb0 = np.float32(0.5) - half
         for a in range(size):
             ta = np.float32(a) + np.float32(0.5) - half  # forward offset
@@ -305,20 +378,29 @@ if numba is not None:
                 x0, y0 = int(x + one), int(y + one)  # floor + 1: the padded index
                 fx[b], fy[b] = x + one - np.float32(x0), y + one - np.float32(y0)
                 idx[b] = np.int32(y0 * w + x0)
-            for layer in range(3):
-                _bilinear_row(out[ch + layer, a], lev, off + layer * plane, w, idx, fx, fy,
-                              b0, b1)
+            if packed:
+                for b in range(b0, b1):
+                    qv[b] = quads[idx[b]]
+                for layer in range(3):
+                    _bilinear_quads(out[ch + layer, a], qv, _QBITS * layer, _QTAP,
+                                    (1 << _QBITS) - 1, inv, fx, fy, b0, b1)
+            else:
+                for layer in range(3):
+                    _bilinear_row(out[ch + layer, a], lev, off + layer * plane, w, idx, fx,
+                                  fy, b0, b1)
 
     # no NaN / inf here (finite inputs, checked by the caller): min / max compile to plain
     # instructions; no reassociation or contraction, so the arithmetic is grid_sample's
     @njit(cache=True, error_model="numpy", fastmath={"nnan", "ninf", "nsz"})
-    def _sample_raster(out, ch, px, m, size, cs, sn, u0, v0, cov, val, f, fx, fy, idx):
+    def _sample_raster(out, ch, px, m, size, cs, sn, u0, v0, cov, val, f, fx, fy, idx, qv):
         """The raster-resolution scale (channels ch .. ch + 2) of one env's maps: bilinear
         samples with zero padding (grid_sample's pixel coordinate ``(g + 1) m / 2 - 0.5``) of
         the coverage and valid bytes ``cov``, ``val`` (m, m) uint8 and the packed frontier
         ``f``. The pixels the samples can reach (the window's bounding box plus a pixel, zeros
-        outside the raster) are first copied to three float planes, so that each sample reads
-        2 x 2 adjacent floats a layer with neither masks nor clamping."""
+        outside the raster) are first copied to a crop (coverage, valid, frontier at bits 0, 1,
+        2 of a byte) and packed with their neighbours (the crop's entries i, i + 1, i + w,
+        i + w + 1 at bits 0, 3, 6, 9), so that each sample reads one word, with neither masks
+        nor clamping."""
         one = np.float32(1.0)
         half, hm, top = np.float32(0.5 * size), np.float32(0.5 * m), np.float32(m)
         # the bounding box of the sample coordinates (the window's corners), in -1 .. m
@@ -336,14 +418,16 @@ if numba is not None:
         y_lo = max(int(math.floor(lo_y)) - 1, -1)
         y_hi = min(int(math.floor(hi_y)) + 2, m)
         w = x_hi - x_lo + 2  # columns x_lo .. x_hi + 1 (the last tap of a sample at x_hi)
-        plane = (y_hi - y_lo + 2) * w
-        crop = np.zeros(3 * plane, np.float32)
+        rows = y_hi - y_lo + 2
+        crop = np.zeros(rows * w + 1, np.int64)  # one spare entry: the last quad's tap
         for y in range(max(y_lo, 0), min(y_hi + 2, m)):
             row = (y - y_lo) * w - x_lo
             for x in range(max(x_lo, 0), min(x_hi + 2, m)):
-                crop[row + x] = np.float32(cov[y, x])
-                crop[plane + row + x] = np.float32(val[y, x])
-                crop[2 * plane + row + x] = _bit(f, y, x)
+                crop[row + x] = (np.int64(cov[y, x]) | (np.int64(val[y, x]) << 1)
+                                 | (_bit(f, y, x) << 2))
+        quad = np.empty((rows - 1) * w, np.int64)
+        for i in range(quad.shape[0]):
+            quad[i] = crop[i] | (crop[i + 1] << 3) | (crop[i + w] << 6) | (crop[i + w + 1] << 9)
         for a in range(size):
             ta = np.float32(a) + np.float32(0.5) - half  # forward offset
             for b in range(size):
@@ -354,8 +438,10 @@ if numba is not None:
                 y0 = min(max(int(y + one) - 1, y_lo), y_hi)
                 fx[b], fy[b] = x - np.float32(x0), y - np.float32(y0)
                 idx[b] = np.int32((y0 - y_lo) * w + (x0 - x_lo))
+            for b in range(size):
+                qv[b] = quad[idx[b]]
             for layer in range(3):
-                _bilinear_row(out[ch + layer, a], crop, layer * plane, w, idx, fx, fy, 0, size)
+                _bilinear_quads(out[ch + layer, a], qv, layer, 3, 1, one, fx, fy, 0, size)
 
 if numba is not None:
     @njit(cache=True, inline="always", error_model="numpy")
@@ -848,16 +934,16 @@ def _mark_scratch(n: int, nb2: int) -> np.ndarray:
 _SCRATCH: dict[tuple, tuple] = {}
 
 
-def _scratch(n: int, r: int, levels: int, pooled: bool) -> tuple:
+def _scratch(n: int, r: int, levels: int, pooled: bool, quads: int) -> tuple:
     """Work arrays of the maps kernel, kept between calls: the padded borders of the levels
-    are written once (zeros) and never again."""
-    key = (n, r, levels, pooled)
+    (and of the 4-pixel level's quads) are written once (zeros) and never again."""
+    key = (n, r, levels, pooled, quads)
     if key not in _SCRATCH:
         if len(_SCRATCH) > 8:
             _SCRATCH.clear()
         counts = np.zeros((n, 3, r // 4, r // 4) if pooled else (n, 3, 0, 0), np.int32)
         _SCRATCH[key] = (np.zeros((n, 3, r, r // 64), np.uint64), counts,
-                         np.zeros((n, levels), np.float32))
+                         np.zeros((n, levels), np.float32), np.zeros((n, quads), np.int64))
     return _SCRATCH[key]
 
 
@@ -884,12 +970,13 @@ def egocentric_maps(cov: torch.Tensor, val: torch.Tensor, uv: torch.Tensor,
     cov8 = cov.contiguous().view(torch.uint8).view(torch.int64).numpy().view(np.uint64)
     val8 = val.contiguous().view(torch.uint8).view(torch.int64).numpy().view(np.uint64)
     pooled = any(k > 1 for k in ks)
-    sizes = [0 if k == 1 else 3 * (r // k + 3) ** 2 for k in ks]
+    sizes = [0 if k in (1, 4) else 3 * (r // k + 3) ** 2 for k in ks]  # float levels
     offs = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
-    bits, counts, lev = _scratch(n, r, int(sum(sizes)), pooled)
+    quads = 2 * (r // 4 + 3) ** 2 if 4 in ks else 0  # the 4-pixel level (:func:`_level_quads`)
+    bits, counts, lev, quad = _scratch(n, r, int(sum(sizes)), pooled, quads)
     cov1, val1 = cov8.view(np.uint8).reshape(n, r, r), val8.view(np.uint8).reshape(n, r, r)
     _maps_kernel(cov8, val8, cov1, val1, uv.contiguous().numpy(),
                  heading.reshape(n).contiguous().numpy(),
                  out.numpy(), np.asarray(pxs, np.float32), np.asarray(ks, np.int64), offs,
-                 int(size), bits, counts, lev)
+                 int(size), bits, counts, lev, quad)
     return out
