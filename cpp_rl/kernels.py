@@ -110,7 +110,7 @@ def threads() -> int:
     """Threads the parallel kernels use in this process (1 when they are serial)."""
     return numba.get_num_threads() if PARALLEL else 1
 
-__all__ = ["ENABLED", "PARALLEL", "available", "egocentric_maps", "maps_supported",
+__all__ = ["ENABLED", "PARALLEL", "available", "egocentric_maps", "inside", "maps_supported",
            "operators", "press_operators", "press_rise", "set_threads", "threads",
            "tool_frames", "touched_blocks", "update_blocks"]
 
@@ -917,6 +917,30 @@ def update_blocks(coverage: torch.Tensor, valid: torch.Tensor, obj: torch.Tensor
                    tv_blk.numpy(), tv_e.numpy(), tv_b.numpy(), area_b.numpy(), new_area,
                    new_count, starts, _mark_scratch(n, nb2))
     return torch.from_numpy(new_area), torch.from_numpy(new_count)
+
+
+if numba is not None:
+    @njit(cache=True, error_model="numpy")
+    def _inside_kernel(uv, valid, obj, ok):
+        r = valid.shape[1]
+        one, half, side = np.float32(1.0), np.float32(0.5), np.float32(r)
+        for e in range(uv.shape[0]):
+            u, v = uv[e, 0], uv[e, 1]
+            # pixel_of's float32 arithmetic, in its order: floor((x + 1) * 0.5 * R), clipped
+            i = min(max(int(math.floor((v + one) * half * side)), 0), r - 1)
+            j = min(max(int(math.floor((u + one) * half * side)), 0), r - 1)
+            ok[e] = abs(u) <= one and abs(v) <= one and valid[obj[e], i, j]
+
+
+def inside(valid: torch.Tensor, obj: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
+    """(N,) bool: UV points ``uv`` (N, 2) float32 inside ``[-1, 1]^2`` and on a valid pixel of
+    their object's mask ``valid[obj]`` ((K, R, R) bool, obj (N,) long): what
+    :meth:`cpp_rl.envs.coverage.CoverageEnv._inside` computes with a dozen torch ops (the same
+    float32 pixel rule, :func:`cpp_rl.envs.kinematics.pixel_of`; points that are not finite
+    are outside, as there)."""
+    ok = np.empty(len(uv), np.bool_)
+    _inside_kernel(uv.contiguous().numpy(), valid.numpy(), obj.contiguous().numpy(), ok)
+    return torch.from_numpy(ok)
 
 
 _MARK: dict[tuple, np.ndarray] = {}

@@ -297,3 +297,22 @@ def test_parallel_kernels_equal_serial_and_survive_fork(tmp_path):
             assert res.returncode != 0 and "CPP_RL_NUMBA_THREADS='0'" in res.stderr
         else:
             assert res.returncode == 0, res.stderr[-2000:]
+
+
+@pytest.mark.skipif(not kernels.ENABLED, reason="numba kernels disabled")
+def test_inside_kernel_by_hand():
+    """The env's inside test in the kernel equals pixel_of's rule, on hand-picked points of a
+    4 x 4 mask: the square's edges belong to the border pixels, anything past them or not
+    finite is outside."""
+    from cpp_rl.envs.kinematics import inside_valid
+
+    valid = torch.zeros(2, 4, 4, dtype=torch.bool)
+    valid[0, 0, 3] = True  # object 0: row 0 (v in [-1, -0.5)), column 3 (u in [0.5, 1])
+    valid[1] = True
+    uv = torch.tensor([[1.0, -1.0], [0.5, -0.5], [0.49, -0.9], [1.0001, -0.9], [0.75, -0.75],
+                       [float("nan"), -0.9], [float("inf"), -0.9], [0.0, 0.0], [-1.0, 1.0]])
+    obj = torch.tensor([0, 0, 0, 0, 0, 0, 0, 1, 1])
+    want = torch.tensor([True, False, False, False, True, False, False, True, True])
+    assert torch.equal(kernels.inside(valid, obj, uv), want)
+    ref = torch.stack([inside_valid(valid[k], p[None])[0] for k, p in zip(obj, uv)])
+    assert torch.equal(ref, want)

@@ -116,7 +116,8 @@ class CoverageEnv(EnvBase):
             self._valid_w = self.valid_k.view(torch.int64).view(-1)  # (K*R*R/8,) row words
             self._tables(device)
         self._valid_obj, self._valid_n = None, None
-        self.kernel = kernels.ENABLED  # the fused numba block update (cpp_rl.kernels)
+        self.kernel = kernels.ENABLED  # the fused numba kernels (cpp_rl.kernels): the
+        # block update and the inside test
         self._make_specs()
         self.set_seed(seed)
         self._state_init()
@@ -168,6 +169,8 @@ class CoverageEnv(EnvBase):
 
     def _inside(self, obj: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
         """(N,) bool: UV points inside the square and on a valid pixel of their object."""
+        if self.kernel and uv.dtype == torch.float32 and kernels.available(uv):
+            return kernels.inside(self.valid_k, obj, uv)  # the same test, one loop
         ij = self._pixel(uv)
         in_box = (uv.abs() <= 1.0).all(dim=-1)
         return in_box & self.valid_k[obj, ij[:, 0], ij[:, 1]]
@@ -212,7 +215,9 @@ class CoverageEnv(EnvBase):
             "step_count": self.steps.unsqueeze(-1).clone(),
         }
         out.update(extra or {})
-        return TensorDict(out, batch_size=self.batch_size, device=self.device)
+        # every value is a fresh tensor of the env's batch size on its device (the specs say
+        # so): skip TensorDict's per-key checks, a tenth of a millisecond a step
+        return TensorDict._new_unsafe(out, batch_size=self.batch_size, device=self.device)
 
     # ------------------------------------------------------------------ reset / step
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
@@ -274,7 +279,7 @@ class CoverageEnv(EnvBase):
         if not bool(torch.isfinite(omega).all()):
             raise ConfigError("the action (angular velocity) holds NaN or inf; check the policy")
         obj = self.object_index
-        step = torch.full_like(self.heading, self.cfg.speed)
+        step = self.cfg.speed  # UV units a step (a scalar for every env)
         if self.cfg.speed_unit == "metres":
             # The UV step of `speed` metres along the new heading: speed / |J d|.
             heading = wrap_angle(self.heading + omega.clamp(-self.max_turn, self.max_turn))
