@@ -177,6 +177,25 @@ def _patch_loop(pts, on, origin, rot, S, reach, bcentre, bradius, bplane, obj, p
                                                 rad, act, px, py, ok, inside, far)
 
 
+def _take_loop(out, flags, env, block, hit):
+    """The blocks ``flags`` (N, nb, nb) marks, cut out of ``out`` (N, R, R) in order: env and
+    block index (bi nb + bj) and the 64 pixels (row-major), each block then cleared in
+    ``out``."""
+    nb = flags.shape[1]
+    j = 0
+    for e in range(flags.shape[0]):
+        for bi in range(nb):
+            for bj in range(nb):
+                if not flags[e, bi, bj]:
+                    continue
+                env[j], block[j] = e, bi * nb + bj
+                for p in range(64):
+                    r, c = 8 * bi + p // 8, 8 * bj + p % 8
+                    hit[j, p] = out[e, r, c]
+                    out[e, r, c] = False
+                j += 1
+
+
 def _patch_block(e, k, bi, bj, R, xs, ys, m, hx, hy, hl, h, solid, zlo, zhi, lo_x, hi_x, lo_y,
                  hi_y, origin, rot, pos, valid, band, pitch, out, bx, by, rad, act, px, py, ok,
                  inside, far):
@@ -364,10 +383,25 @@ try:
         _patch_block = njit(cache=True, error_model="numpy")(_patch_block)  # called jitted
         _patch_kernel = njit(**_par)(_patch_loop)
         _retreat_kernel = njit(**_par)(_retreat_loop)
+        _take_kernel = njit(cache=True, error_model="numpy")(_take_loop)
     else:
-        _patch_kernel, _retreat_kernel = _patch_loop, _retreat_loop
+        _patch_kernel, _retreat_kernel, _take_kernel = _patch_loop, _retreat_loop, _take_loop
 except ImportError:  # pragma: no cover - numba is a dependency
-    _patch_kernel, _retreat_kernel = _patch_loop, _retreat_loop
+    _patch_kernel, _retreat_kernel, _take_kernel = _patch_loop, _retreat_loop, _take_loop
+
+
+def _patch_into(out, flags, points, on, origin, rot, S, reach, blocks, obj, pos, valid, band,
+                pitch, skip) -> None:
+    """Run the pixel rule's kernel for :func:`patch_pixels` / :func:`patch_blocks` into
+    ``out`` (N, R, R) and ``flags`` (N, nb, nb) bool."""
+    if skip is None:
+        skip = np.zeros_like(flags)
+    if len(points):
+        f64 = lambda a: np.ascontiguousarray(a, np.float64)  # noqa: E731
+        _patch_kernel(f64(points), np.ascontiguousarray(on), f64(origin), f64(rot), f64(S),
+                      float(reach), *blocks, np.ascontiguousarray(obj, np.int64),
+                      pos, valid, float(band), f64(pitch), np.ascontiguousarray(skip), out,
+                      flags)
 
 
 def patch_pixels(points: np.ndarray, on: np.ndarray, origin: np.ndarray, rot: np.ndarray,
@@ -388,15 +422,38 @@ def patch_pixels(points: np.ndarray, on: np.ndarray, origin: np.ndarray, rot: np
     nb = blocks[1].shape[1]
     out = np.zeros((n, R, R), bool)
     flags = np.zeros((n, nb, nb), bool)
-    if skip is None:
-        skip = flags.copy()
-    if n:
-        f64 = lambda a: np.ascontiguousarray(a, np.float64)  # noqa: E731
-        _patch_kernel(f64(points), np.ascontiguousarray(on), f64(origin), f64(rot), f64(S),
-                      float(reach), *blocks, np.ascontiguousarray(obj, np.int64),
-                      pos, valid, float(band), f64(pitch), np.ascontiguousarray(skip), out,
-                      flags)
+    _patch_into(out, flags, points, on, origin, rot, S, reach, blocks, obj, pos, valid, band,
+                pitch, skip)
     return out, flags
+
+
+_PATCH_OUT: dict[tuple, np.ndarray] = {}
+
+
+def patch_blocks(points: np.ndarray, on: np.ndarray, origin: np.ndarray, rot: np.ndarray,
+                 S: np.ndarray, reach: float, blocks: tuple[np.ndarray, ...],
+                 obj: np.ndarray, pos: np.ndarray, valid: np.ndarray, band: float,
+                 pitch: np.ndarray, skip: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`patch_pixels` as the 8 x 8 blocks that hold a touched pixel (R a multiple of
+    8): env (P,), block (P,) int64 (bi nb + bj), in increasing order, and hit (P, 64) bool.
+    The masks go to a scratch raster kept between calls, from which the blocks are cut and
+    cleared (no (N, R, R) raster to zero and index per call)."""
+    n, R = len(points), valid.shape[1]
+    nb = blocks[1].shape[1]
+    if (n, R) not in _PATCH_OUT:
+        if len(_PATCH_OUT) > 8:
+            _PATCH_OUT.clear()
+        _PATCH_OUT[(n, R)] = np.zeros((n, R, R), bool)  # all False between calls
+    out = _PATCH_OUT[(n, R)]
+    flags = np.zeros((n, nb, nb), bool)
+    _patch_into(out, flags, points, on, origin, rot, S, reach, blocks, obj, pos, valid, band,
+                pitch, skip)
+    total = int(flags.sum())
+    env, block = np.empty(total, np.int64), np.empty(total, np.int64)
+    hit = np.empty((total, 64), bool)
+    _take_kernel(out, flags, env, block, hit)
+    return env, block, hit
 
 
 def hull_grid(cfg, parts, h: float) -> HullGrid:
@@ -736,11 +793,12 @@ class SpongeContact:
         coverage env's finished ones). The sponge moves on as in :meth:`touched`."""
         nb = self.resolution // 8
         sk = None if skip is None else torch.as_tensor(skip).cpu().numpy().reshape(-1, nb, nb)
-        pressed = self._press(object_index, poses, self._slots(poses), warm=True)
-        out, flags = self._patches(*pressed, skip=sk)
-        env, bi, bj = torch.nonzero(flags, as_tuple=True)
-        hit = out.view(len(out), nb, 8, nb, 8)[env, bi, :, bj, :].reshape(-1, 64)
-        return env, bi * nb + bj, hit
+        obj, S, origin, rot, pts, on = self._press(object_index, poses, self._slots(poses),
+                                                   warm=True)
+        env, block, hit = patch_blocks(pts, on, origin, rot, S, self.reach, self.blocks, obj,
+                                       self.pos, self.valid, float(self.contact.contact_band),
+                                       self.pitch, sk)
+        return torch.from_numpy(env), torch.from_numpy(block), torch.from_numpy(hit)
 
 
 def make_sponge_contact(cfg, geometries, object_index) -> SpongeContact:
@@ -756,4 +814,4 @@ def make_sponge_contact(cfg, geometries, object_index) -> SpongeContact:
 
 
 __all__ = ["SpongeContact", "block_planes", "block_spheres", "handle_targets", "hull_grid",
-           "load_basis", "make_sponge_contact", "patch_pixels"]
+           "load_basis", "make_sponge_contact", "patch_blocks", "patch_pixels"]
