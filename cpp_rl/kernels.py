@@ -226,16 +226,20 @@ if numba is not None:
                                 le[row + x] = np.float32(t) * inv
             cs, sn = np.float32(math.cos(heading[e])), np.float32(math.sin(heading[e]))
             # one output row's sample fractions and pixel indices
-            fx, fy = np.empty(size, np.float32), np.empty(size, np.float32)
-            idx, qv = np.empty(size, np.int32), np.empty(size, np.int64)
+            # the samples' fractions and indices (a window's worth: the passes over them run
+            # over the whole window, not row by row), and their packed neighbourhoods
+            fx, fy = np.empty(size * size, np.float32), np.empty(size * size, np.float32)
+            idx, qv = np.empty(size * size, np.int32), np.empty(size * size, np.int64)
             for s in range(ks.shape[0]):
                 if ks[s] == 1:
                     _sample_raster(out[e], 3 * s, pxs[s], r, size, cs, sn, uv[e, 0], uv[e, 1],
                                    cov1[e], val1[e], f, fx, fy, idx, qv)
+                elif ks[s] == 4:
+                    _sample_quads(out[e], 3 * s, pxs[s], r // 4, size, cs, sn, uv[e, 0],
+                                  uv[e, 1], quads[e], fx, fy, idx, qv)
                 else:
                     _sample_level(out[e], 3 * s, pxs[s], r // ks[s], size, cs, sn, uv[e, 0],
-                                  uv[e, 1], lev[e], offs[s], quads[e], ks[s] == 4, fx, fy,
-                                  idx, qv)
+                                  uv[e, 1], lev[e], offs[s], fx, fy, idx)
 
     @njit(cache=True, inline="always", error_model="numpy")
     def _span(c0, d, lo, hi, size):
@@ -344,20 +348,18 @@ if numba is not None:
                 min(max((v + one) * hm - np.float32(0.5), -one), top))
 
     @njit(cache=True, error_model="numpy", fastmath=True)  # not inlined: its own flags
-    def _sample_level(out, ch, px, m, size, cs, sn, u0, v0, lev, off, quads, packed, fx, fy,
-                      idx, qv):
+    def _sample_level(out, ch, px, m, size, cs, sn, u0, v0, lev, off, fx, fy, idx):
         """One pooled scale (channels ch .. ch + 2) of one env's maps: bilinear samples with
         zero padding (grid_sample's pixel coordinate ``((g + 1) m - 1) / 2``) of the padded
         level ``lev[off:]`` (3 planes of (m + 3)^2, entry (i + 1, j + 1) = level pixel (i, j),
-        zeros around), or with ``packed`` of its packed neighbourhoods ``quads``
-        (:func:`_level_quads`), branch-free: coordinates clamped to [-1, m] read only zeros
-        outside; per output row only the span of samples that can see the level is
-        computed."""
+        zeros around), branch-free: coordinates clamped to [-1, m] read only zeros outside;
+        per output row only the span of samples that can see the level is computed (the
+        coarse levels fill a small part of their window)."""
         one, zero = np.float32(1.0), np.float32(0.0)
         half, hm, top = np.float32(0.5 * size), np.float32(0.5 * m), np.float32(m)
         w, plane = m + 3, (m + 3) * (m + 3)
-        inv = np.float32(1.0) / np.float32(16.0)  # the 4-pixel level: a count over 4 x 4
         tb0 = np.float32(0.5) - half
+        out[ch:ch + 3] = zero  # the samples outside the spans
         for a in range(size):
             ta = np.float32(a) + np.float32(0.5) - half  # forward offset
             # the span of right offsets whose sample lies within the level (linear in b)
@@ -367,27 +369,42 @@ if numba is not None:
             by0, by1 = _span(cy, -cs * px * hm, -1.0, m, size)
             b0, b1 = max(bx0, by0), min(bx1, by1)
             if b1 <= b0:
-                b0 = b1 = 0
-            for b in range(b0):
-                out[ch, a, b] = out[ch + 1, a, b] = out[ch + 2, a, b] = zero
-            for b in range(b1, size):
-                out[ch, a, b] = out[ch + 1, a, b] = out[ch + 2, a, b] = zero
+                continue  # the row misses the level: zeros (written above)
             for b in range(b0, b1):
                 tb = np.float32(b) + np.float32(0.5) - half  # right offset
                 x, y = _sample_xy(ta, tb, cs, sn, px, u0, v0, hm, top)
                 x0, y0 = int(x + one), int(y + one)  # floor + 1: the padded index
                 fx[b], fy[b] = x + one - np.float32(x0), y + one - np.float32(y0)
                 idx[b] = np.int32(y0 * w + x0)
-            if packed:
-                for b in range(b0, b1):
-                    qv[b] = quads[idx[b]]
-                for layer in range(3):
-                    _bilinear_quads(out[ch + layer, a], qv, _QBITS * layer, _QTAP,
-                                    (1 << _QBITS) - 1, inv, fx, fy, b0, b1)
-            else:
-                for layer in range(3):
-                    _bilinear_row(out[ch + layer, a], lev, off + layer * plane, w, idx, fx,
-                                  fy, b0, b1)
+            for layer in range(3):
+                _bilinear_row(out[ch + layer, a], lev, off + layer * plane, w, idx, fx, fy, b0,
+                              b1)
+
+    @njit(cache=True, error_model="numpy", fastmath=True)  # not inlined: its own flags
+    def _sample_quads(out, ch, px, m, size, cs, sn, u0, v0, quads, fx, fy, idx, qv):
+        """The 4-pixel level's scale (channels ch .. ch + 2): :func:`_sample_level`'s samples
+        of its packed neighbourhoods ``quads`` (:func:`_level_quads`), over the whole window
+        (the level fills most of it): the coordinates of all samples first, then one gather
+        and one pass per layer over the window."""
+        one = np.float32(1.0)
+        half, hm, top = np.float32(0.5 * size), np.float32(0.5 * m), np.float32(m)
+        w = m + 3
+        inv = np.float32(1.0) / np.float32(16.0)  # a count over 4 x 4 pixels
+        for a in range(size):
+            ta = np.float32(a) + np.float32(0.5) - half  # forward offset
+            for b in range(size):
+                tb = np.float32(b) + np.float32(0.5) - half  # right offset
+                x, y = _sample_xy(ta, tb, cs, sn, px, u0, v0, hm, top)
+                x0, y0 = int(x + one), int(y + one)  # floor + 1: the padded index
+                i = a * size + b
+                fx[i], fy[i] = x + one - np.float32(x0), y + one - np.float32(y0)
+                idx[i] = np.int32(y0 * w + x0)
+        n2 = size * size
+        for i in range(n2):
+            qv[i] = quads[idx[i]]
+        for layer in range(3):
+            _bilinear_quads(out[ch + layer].reshape(n2), qv, _QBITS * layer, _QTAP,
+                            (1 << _QBITS) - 1, inv, fx, fy, 0, n2)
 
     # no NaN / inf here (finite inputs, checked by the caller): min / max compile to plain
     # instructions; no reassociation or contraction, so the arithmetic is grid_sample's
@@ -398,9 +415,9 @@ if numba is not None:
         the coverage and valid bytes ``cov``, ``val`` (m, m) uint8 and the packed frontier
         ``f``. The pixels the samples can reach (the window's bounding box plus a pixel, zeros
         outside the raster) are first copied to a crop (coverage, valid, frontier at bits 0, 1,
-        2 of a byte) and packed with their neighbours (the crop's entries i, i + 1, i + w,
-        i + w + 1 at bits 0, 3, 6, 9), so that each sample reads one word, with neither masks
-        nor clamping."""
+        2) and packed with their neighbours (the crop's entries i, i + 1, i + w, i + w + 1 at
+        bits 0, 3, 6, 9), so that each sample reads one word, with neither masks nor clamping;
+        the passes over the samples run over the whole window."""
         one = np.float32(1.0)
         half, hm, top = np.float32(0.5 * size), np.float32(0.5 * m), np.float32(m)
         # the bounding box of the sample coordinates (the window's corners), in -1 .. m
@@ -428,7 +445,7 @@ if numba is not None:
         quad = np.empty((rows - 1) * w, np.int64)
         for i in range(quad.shape[0]):
             quad[i] = crop[i] | (crop[i + 1] << 3) | (crop[i + w] << 6) | (crop[i + w + 1] << 9)
-        for a in range(size):
+        for a in range(size):  # the coordinates of all samples, then passes over them all
             ta = np.float32(a) + np.float32(0.5) - half  # forward offset
             for b in range(size):
                 tb = np.float32(b) + np.float32(0.5) - half  # right offset
@@ -436,12 +453,14 @@ if numba is not None:
                 # floor, kept inside the crop (it always is; the clamp guards the reads)
                 x0 = min(max(int(x + one) - 1, x_lo), x_hi)
                 y0 = min(max(int(y + one) - 1, y_lo), y_hi)
-                fx[b], fy[b] = x - np.float32(x0), y - np.float32(y0)
-                idx[b] = np.int32((y0 - y_lo) * w + (x0 - x_lo))
-            for b in range(size):
-                qv[b] = quad[idx[b]]
-            for layer in range(3):
-                _bilinear_quads(out[ch + layer, a], qv, layer, 3, 1, one, fx, fy, 0, size)
+                i = a * size + b
+                fx[i], fy[i] = x - np.float32(x0), y - np.float32(y0)
+                idx[i] = np.int32((y0 - y_lo) * w + (x0 - x_lo))
+        n2 = size * size
+        for i in range(n2):
+            qv[i] = quad[idx[i]]
+        for layer in range(3):
+            _bilinear_quads(out[ch + layer].reshape(n2), qv, layer, 3, 1, one, fx, fy, 0, n2)
 
 if numba is not None:
     @njit(cache=True, inline="always", error_model="numpy")
