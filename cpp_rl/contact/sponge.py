@@ -222,15 +222,18 @@ def _patch_block(e, k, bi, bj, R, xs, ys, m, hx, hy, hl, h, solid, zlo, zhi, lo_
     r0, c0 = 8 * bi, 8 * bj
     nc = min(8, R - c0)
     n = min(8, R - r0) * nc
-    for p in range(n):
-        r, c = r0 + p // nc, c0 + p % nc
-        x, y, pz = _to_tool(pos[k, r, c, 0] - origin[e, 0], pos[k, r, c, 1] - origin[e, 1],
-                            pos[k, r, c, 2] - origin[e, 2], rot, e)
-        px[p], py[p] = x, y
-        ok[p] = (valid[k, r, c] & (zlo - band < pz) & (pz < zhi + band) & (lo_x <= x)
-                 & (x <= hi_x) & (lo_y <= y) & (y <= hi_y))
-        inside[p] = solid
-        far[p] = False
+    ox, oy, oz = origin[e, 0], origin[e, 1], origin[e, 2]
+    for rr in range(n // nc):  # row by row: no integer division in the loop (it vectorises)
+        r = r0 + rr
+        for cc in range(nc):
+            c, p = c0 + cc, rr * nc + cc
+            x, y, pz = _to_tool(pos[k, r, c, 0] - ox, pos[k, r, c, 1] - oy,
+                                pos[k, r, c, 2] - oz, rot, e)
+            px[p], py[p] = x, y
+            ok[p] = (valid[k, r, c] & (zlo - band < pz) & (pz < zhi + band) & (lo_x <= x)
+                     & (x <= hi_x) & (lo_y <= y) & (y <= hi_y))
+            inside[p] = solid
+            far[p] = False
     if solid:
         for t in range(na):
             a = act[t]
