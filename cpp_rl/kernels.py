@@ -436,13 +436,13 @@ if numba is not None:
         y_hi = min(int(math.floor(hi_y)) + 2, m)
         w = x_hi - x_lo + 2  # columns x_lo .. x_hi + 1 (the last tap of a sample at x_hi)
         rows = y_hi - y_lo + 2
-        crop = np.zeros(rows * w + 1, np.int64)  # one spare entry: the last quad's tap
+        crop = np.zeros(rows * w + 1, np.int32)  # one spare entry: the last quad's tap
         for y in range(max(y_lo, 0), min(y_hi + 2, m)):
             row = (y - y_lo) * w - x_lo
             for x in range(max(x_lo, 0), min(x_hi + 2, m)):
-                crop[row + x] = (np.int64(cov[y, x]) | (np.int64(val[y, x]) << 1)
-                                 | (_bit(f, y, x) << 2))
-        quad = np.empty((rows - 1) * w, np.int64)
+                crop[row + x] = (np.int32(cov[y, x]) | (np.int32(val[y, x]) << 1)
+                                 | (np.int32(_bit(f, y, x)) << 2))
+        quad = np.empty((rows - 1) * w, np.int32)
         for i in range(quad.shape[0]):
             quad[i] = crop[i] | (crop[i + 1] << 3) | (crop[i + w] << 6) | (crop[i + w + 1] << 9)
         for a in range(size):  # the coordinates of all samples, then passes over them all
