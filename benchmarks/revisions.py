@@ -1,0 +1,148 @@
+"""Env throughput of two revisions of this repository, measured in turns on one machine.
+
+    python benchmarks/revisions.py [--base REV] [--head DIR] [--backends footprint outline]
+        [--n 64] [--rounds 4] [--blocks 10] [--steps 60] [--json FILE]
+
+On a shared machine the absolute steps/s swing by 30% and more from one minute to the next,
+so a speed-up between two versions of the code shows only when both run in turns: this script
+checks ``--base`` (a git revision, default ``HEAD~1``) out into a temporary worktree and, for
+each backend, runs the base and the head (``--head``, default this checkout) one after the
+other ``--rounds`` times, each in a fresh process that builds the coverage env with full
+observations (4 scales of 32 x 32, factor 4, R = 128) at N = ``--n`` on the procedural bowl and
+times ``--blocks`` blocks of ``--steps`` random steps (envs that finish are reset). Each
+process reports its median and fastest block; the script prints, per backend, the median over
+rounds of both and the head / base ratios. A first untimed run per revision compiles its
+kernels (numba caches them in the worktree). ``outline`` is ``contact=sponge_outline`` (its
+table is built once into ``CPP_RL_CACHE`` if missing); ``footprint`` the default backend.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def measure(root: str, backend: str, n: int, blocks: int, steps: int) -> dict:
+    """Median and fastest env steps/s of ``blocks`` blocks of ``steps`` steps, with the code
+    of ``root`` (run in a fresh process: ``--measure``)."""
+    sys.path[:0] = [str(Path(root) / "benchmarks"), root]
+    import torch
+    from _common import compose_config
+    from torchrl.envs import TransformedEnv
+
+    import cpp_rl
+    from cpp_rl.contact.footprint import FootprintContact
+    from cpp_rl.contact.sponge import make_sponge_contact
+    from cpp_rl.envs.coverage import CoverageEnv
+    from cpp_rl.geometry.objects import build_geometry
+    from cpp_rl.transforms import EgocentricMaps
+
+    if not cpp_rl.__file__.startswith(root):
+        raise RuntimeError(f"imported cpp_rl from {cpp_rl.__file__}, not from {root}")
+    torch.set_num_threads(1)
+    cfg = compose_config(["object=bowl_procedural"]
+                         + (["contact=sponge_outline"] if backend == "outline" else []))
+    cfg.env.num_envs = n
+    g = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
+    be = (make_sponge_contact(cfg, [g], [0] * n) if backend == "outline"
+          else FootprintContact.from_config(cfg, [g], threads=1))
+    env = TransformedEnv(CoverageEnv([g.raster], be, cfg.env, cfg.reward),
+                         EgocentricMaps(n_scales=4, factor=4.0, size=32))
+    gen = torch.Generator().manual_seed(0)
+    td = env.reset()
+
+    def step():
+        nonlocal td
+        action = (torch.rand(n, 1, generator=gen) - 0.5) * 0.6
+        td = env.step(td.set("action", action))["next"]
+        if bool(td["done"].any()):
+            td = env.reset(td.select().set("_reset", td["done"].clone()))
+
+    for _ in range(steps):
+        step()
+    times = []
+    for _ in range(blocks):
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            step()
+        times.append((time.perf_counter() - t0) / steps)
+    return {"median_steps_per_s": n / statistics.median(times),
+            "best_steps_per_s": n / min(times)}
+
+
+def run_one(root: str, backend: str, args) -> dict:
+    cmd = [sys.executable, __file__, "--measure", root, "--backends", backend, "--n",
+           str(args.n), "--blocks", str(args.blocks), "--steps", str(args.steps)]
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--base", default="HEAD~1", help="git revision to compare against")
+    p.add_argument("--head", default=str(REPO), help="checkout of the new code")
+    p.add_argument("--backends", nargs="+", default=["footprint", "outline"],
+                   choices=["footprint", "outline"])
+    p.add_argument("--n", type=int, default=64)
+    p.add_argument("--rounds", type=int, default=4)
+    p.add_argument("--blocks", type=int, default=10)
+    p.add_argument("--steps", type=int, default=60)
+    p.add_argument("--json", default=None)
+    p.add_argument("--measure", default=None, help=argparse.SUPPRESS)
+    args = p.parse_args(argv)
+    if args.measure:
+        print(json.dumps(measure(args.measure, args.backends[0], args.n, args.blocks,
+                                 args.steps)))
+        return 0
+    rev = subprocess.run(["git", "-C", str(REPO), "rev-parse", args.base], check=True,
+                         capture_output=True, text=True).stdout.strip()
+    with tempfile.TemporaryDirectory(prefix="cpp_rl_base_") as tmp:
+        base = str(Path(tmp) / "base")
+        subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", "-q", base, rev],
+                       check=True)
+        try:
+            result = {"base": rev, "head": args.head, "n": args.n, "rounds": args.rounds,
+                      "blocks": args.blocks, "steps": args.steps, "backends": {}}
+            for backend in args.backends:
+                for root in (base, args.head):  # compile the kernels, build any table
+                    run_one(root, backend, argparse.Namespace(n=args.n, blocks=1, steps=5))
+                runs = {"base": [], "head": []}
+                for r in range(args.rounds):
+                    for name, root in (("base", base), ("head", args.head)):
+                        runs[name].append(run_one(root, backend, args))
+                        print(f"{backend} round {r + 1}/{args.rounds} {name}: "
+                              f"{runs[name][-1]['median_steps_per_s']:,.0f} steps/s (best "
+                              f"block {runs[name][-1]['best_steps_per_s']:,.0f})",
+                              file=sys.stderr)
+                summary = {}
+                for name, rs in runs.items():
+                    summary[name] = {k: statistics.median(x[k] for x in rs)
+                                     for k in ("median_steps_per_s", "best_steps_per_s")}
+                summary["head_over_base_median"] = (summary["head"]["median_steps_per_s"]
+                                                    / summary["base"]["median_steps_per_s"])
+                summary["head_over_base_best"] = (summary["head"]["best_steps_per_s"]
+                                                  / summary["base"]["best_steps_per_s"])
+                summary["runs"] = runs
+                result["backends"][backend] = summary
+        finally:
+            subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", base],
+                           check=False)
+    result["load_average"] = os.getloadavg()[0]
+    text = json.dumps(result, indent=2)
+    print(text)
+    if args.json:
+        Path(args.json).write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
