@@ -1,19 +1,23 @@
-"""Env throughput of two revisions of this repository, measured in turns on one machine.
+"""Env throughput of two revisions of this repository, measured side by side on one machine.
 
     python benchmarks/revisions.py [--base REV] [--head DIR] [--backends footprint outline]
-        [--n 64] [--rounds 4] [--blocks 10] [--steps 60] [--json FILE]
+        [--n 64] [--rounds 4] [--blocks 10] [--steps 60] [--turns] [--json FILE]
 
 On a shared machine the absolute steps/s swing by 30% and more from one minute to the next,
-so a speed-up between two versions of the code shows only when both run in turns: this script
-checks ``--base`` (a git revision, default ``HEAD~1``) out into a temporary worktree and, for
-each backend, runs the base and the head (``--head``, default this checkout) one after the
-other ``--rounds`` times, each in a fresh process that builds the coverage env with full
-observations (4 scales of 32 x 32, factor 4, R = 128) at N = ``--n`` on the procedural bowl and
-times ``--blocks`` blocks of ``--steps`` random steps (envs that finish are reset). Each
-process reports its median and fastest block; the script prints, per backend, the median over
-rounds of both and the head / base ratios. A first untimed run per revision compiles its
-kernels (numba caches them in the worktree). ``outline`` is ``contact=sponge_outline`` (its
-table is built once into ``CPP_RL_CACHE`` if missing); ``footprint`` the default backend.
+so a speed-up between two versions of the code shows only when both see the same machine:
+this script checks ``--base`` (a git revision, default ``HEAD~1``) out into a temporary
+worktree and, for each backend, runs the base and the head (``--head``, default this
+checkout) ``--rounds`` times **at the same time**, each process pinned to its own core with
+the kernels on one thread (``CPP_RL_NUMBA_THREADS=1``), the two swapping cores from one round
+to the next. Each process builds the coverage env with full observations (4 scales of
+32 x 32, factor 4, R = 128) at N = ``--n`` on the procedural bowl and times ``--blocks``
+blocks of ``--steps`` random steps (envs that finish are reset), reporting its median and
+fastest block. The script prints, per backend, the medians over rounds and the head / base
+ratios of each round and overall: what the change gives one core. ``--turns`` runs the two
+one after the other instead, on all cores (the env's own setting; the ratios then carry the
+machine's drift). A first untimed run per revision compiles its kernels (numba caches them in
+the worktree). ``outline`` is ``contact=sponge_outline`` (its table is built once into
+``CPP_RL_CACHE`` if missing); ``footprint`` the default backend.
 """
 
 from __future__ import annotations
@@ -79,10 +83,23 @@ def measure(root: str, backend: str, n: int, blocks: int, steps: int) -> dict:
             "best_steps_per_s": n / min(times)}
 
 
-def run_one(root: str, backend: str, args) -> dict:
+def start(root: str, backend: str, args, core: int | None = None) -> subprocess.Popen:
+    """A ``--measure`` process for ``root`` (pinned to ``core``, kernels on one thread)."""
     cmd = [sys.executable, __file__, "--measure", root, "--backends", backend, "--n",
            str(args.n), "--blocks", str(args.blocks), "--steps", str(args.steps)]
-    out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+    env = dict(os.environ)
+    pin = None
+    if core is not None:
+        env["CPP_RL_NUMBA_THREADS"] = "1"
+        pin = lambda: os.sched_setaffinity(0, {core})  # noqa: E731
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=env, preexec_fn=pin)
+
+
+def result_of(proc: subprocess.Popen) -> dict:
+    out, err = proc.communicate()
+    if proc.returncode:
+        raise RuntimeError(f"a measuring process failed:\n{err[-3000:]}")
     return json.loads(out.strip().splitlines()[-1])
 
 
@@ -96,6 +113,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rounds", type=int, default=4)
     p.add_argument("--blocks", type=int, default=10)
     p.add_argument("--steps", type=int, default=60)
+    p.add_argument("--turns", action="store_true",
+                   help="run base and head one after the other on all cores")
     p.add_argument("--json", default=None)
     p.add_argument("--measure", default=None, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
@@ -111,18 +130,31 @@ def main(argv: list[str] | None = None) -> int:
                        check=True)
         try:
             result = {"base": rev, "head": args.head, "n": args.n, "rounds": args.rounds,
-                      "blocks": args.blocks, "steps": args.steps, "backends": {}}
+                      "blocks": args.blocks, "steps": args.steps,
+                      "mode": "turns, all cores" if args.turns else
+                      "side by side, one core each", "backends": {}}
+            pinned = not args.turns
+            cores = sorted(os.sched_getaffinity(0))
+            if pinned and len(cores) < 2:
+                raise SystemExit("side-by-side runs need 2 cores; pass --turns")
             for backend in args.backends:
                 for root in (base, args.head):  # compile the kernels, build any table
-                    run_one(root, backend, argparse.Namespace(n=args.n, blocks=1, steps=5))
+                    result_of(start(root, backend, argparse.Namespace(n=args.n, blocks=1,
+                                                                      steps=5)))
                 runs = {"base": [], "head": []}
                 for r in range(args.rounds):
-                    for name, root in (("base", base), ("head", args.head)):
-                        runs[name].append(run_one(root, backend, args))
-                        print(f"{backend} round {r + 1}/{args.rounds} {name}: "
-                              f"{runs[name][-1]['median_steps_per_s']:,.0f} steps/s (best "
-                              f"block {runs[name][-1]['best_steps_per_s']:,.0f})",
-                              file=sys.stderr)
+                    roots = (("base", base), ("head", args.head))
+                    if pinned:  # both at once, swapping cores every round
+                        procs = [start(root, backend, args, cores[(i + r) % 2])
+                                 for i, (_, root) in enumerate(roots)]
+                        got = [result_of(q) for q in procs]
+                    else:
+                        got = [result_of(start(root, backend, args)) for _, root in roots]
+                    for (name, _), res in zip(roots, got):
+                        runs[name].append(res)
+                    b, h = (x["median_steps_per_s"] for x in got)
+                    print(f"{backend} round {r + 1}/{args.rounds}: base {b:,.0f}, head {h:,.0f} "
+                          f"steps/s (median blocks; head / base {h / b:.2f})", file=sys.stderr)
                 summary = {}
                 for name, rs in runs.items():
                     summary[name] = {k: statistics.median(x[k] for x in rs)
@@ -131,6 +163,9 @@ def main(argv: list[str] | None = None) -> int:
                                                     / summary["base"]["median_steps_per_s"])
                 summary["head_over_base_best"] = (summary["head"]["best_steps_per_s"]
                                                   / summary["base"]["best_steps_per_s"])
+                summary["head_over_base_rounds"] = [
+                    h["median_steps_per_s"] / b["median_steps_per_s"]
+                    for b, h in zip(runs["base"], runs["head"])]
                 summary["runs"] = runs
                 result["backends"][backend] = summary
         finally:
