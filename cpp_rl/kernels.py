@@ -321,32 +321,6 @@ if numba is not None:
             q[i] = (q[p + i] | (q[p + i + 1] << 15) | (q[p + i + w] << 30)
                     | (q[p + i + w + 1] << 45))
 
-    @njit(cache=True, inline="always", error_model="numpy")
-    def _span(c0, d, lo, hi, size):
-        """Integer range [b0, b1) of b in 0 .. size holding every b with lo < c0 + b d < hi
-        (widened by one on each side: the samples are clamped, so extra ones read zeros)."""
-        if abs(d) < 1e-12:
-            return (0, size) if lo < c0 < hi else (0, 0)
-        t0, t1 = (lo - c0) / d, (hi - c0) / d
-        if t0 > t1:
-            t0, t1 = t1, t0
-        if t1 < -1.0 or t0 > size + 1.0:
-            return 0, 0
-        t0, t1 = max(t0, -2.0), min(t1, size + 2.0)  # far-away agents: no int overflow
-        return max(int(math.floor(t0)) - 1, 0), min(int(math.ceil(t1)) + 2, size)
-
-    @njit(cache=True, inline="always", error_model="numpy")
-    def _sample_xy(ta, tb, cs, sn, px, u0, v0, hm, top):
-        """The pixel coordinates, clamped to [-1, m] (``top`` = m), of the sample at forward
-        offset ``ta`` and right offset ``tb`` (output pixels) of an agent at (u0, v0) heading
-        (cs, sn), ``px`` UV units an output pixel, ``hm`` = m / 2 level pixels a UV unit
-        (grid_sample's ``(g + 1) m / 2 - 0.5``)."""
-        one = np.float32(1.0)
-        u = (ta * cs + tb * sn) * px + u0
-        v = (ta * sn - tb * cs) * px + v0
-        return (min(max((u + one) * hm - np.float32(0.5), -one), top),
-                min(max((v + one) * hm - np.float32(0.5), -one), top))
-
     @njit(cache=True, error_model="numpy", fastmath=True)  # not inlined: its own flags
     def _sample_level(out, ch, px, m, size, cs, sn, u0, v0, lev, off, fx, fy, idx):
         """One pooled scale (channels ch .. ch + 2) of one env's maps: bilinear samples with
