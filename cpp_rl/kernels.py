@@ -19,14 +19,16 @@ not meant to be called from several Python threads at once (they share scratch a
 
 - :func:`egocentric_maps` fuses :func:`cpp_rl.transforms.maps.egocentric_maps` (bit-packed
   frontier, 4 x 4 block counts, bilinear sampling with zero padding, grid_sample's
-  ``align_corners=False`` convention);
+  ``align_corners=False`` convention; the raster scale and the 4-pixel level read each
+  sample's 2 x 2 neighbourhood of all three layers as one packed word);
 - :func:`press_rise` fuses the footprint model's press-limit search (block culling and the
   highest pixel under the sponge, :meth:`cpp_rl.contact.footprint.FootprintContact._retreat`);
 - :func:`touched_blocks` fuses its block culling and block evaluation
   (:meth:`cpp_rl.contact.footprint.FootprintContact.touched_blocks`), :func:`tool_frames` and
   :func:`operators` its per-pose frames and operators;
 - :func:`update_blocks` presses the touched blocks into the coverage environment's state
-  (:meth:`cpp_rl.envs.coverage.CoverageEnv._update_blocks`).
+  (:meth:`cpp_rl.envs.coverage.CoverageEnv._update_blocks`), and :func:`inside` is its
+  inside test (:meth:`cpp_rl.envs.coverage.CoverageEnv._inside`).
 
 The torch implementations stay the reference (and the path for other devices); the tests check
 that these kernels give the same results. Set ``CPP_RL_NUMBA=0`` to switch the kernels off.
