@@ -17,11 +17,12 @@ from cpp_rl.contact.sponge import (
     block_spheres,
     handle_targets,
     load_basis,
+    patch_blocks,
     patch_pixels,
 )
 from cpp_rl.contact.sponge_kernel import ReducedKernel
 from cpp_rl.contact.sponge_solve import BatchedSponge, HullGrid
-from cpp_rl.errors import ConfigError
+from cpp_rl.errors import ConfigError, CppRLError
 from tests.conftest import compose_cfg
 from tests.test_quasistatic import cube
 
@@ -349,3 +350,13 @@ def test_the_cached_hull_grid_is_the_built_one(plate):
     p = built.origin + torch.tensor([0.05, 0.05, 0.01], dtype=torch.float64)
     for a, b in zip(cached.lookup(p[None]), built.lookup(p[None])):
         assert torch.equal(a, b)
+
+
+def test_patch_blocks_needs_whole_blocks():
+    """patch_blocks cuts 8 x 8 blocks out of its scratch raster: a side that is not a multiple
+    of 8 is refused with the function to use instead."""
+    z = np.zeros
+    with pytest.raises(CppRLError, match="multiple of 8.*patch_pixels"):
+        patch_blocks(z((1, 4, 3)), z((1, 4), bool), z((1, 3)), z((1, 3, 3)), z((1, 3)), 0.1,
+                     (z((1, 2, 2, 3)), z((1, 2, 2)), z((1, 2, 2, 5))), z(1, np.int64),
+                     z((1, 12, 12, 3)), z((1, 12, 12), bool), 0.001, z(1))

@@ -444,6 +444,9 @@ def patch_blocks(points: np.ndarray, on: np.ndarray, origin: np.ndarray, rot: np
     cleared (no (N, R, R) raster to zero and index per call)."""
     n, R = len(points), valid.shape[1]
     nb = blocks[1].shape[1]
+    if R % 8:
+        raise CppRLError(f"patch_blocks needs a raster side that is a multiple of 8, got {R}; "
+                         f"use patch_pixels")
     if (n, R) not in _PATCH_OUT:
         if len(_PATCH_OUT) > 8:
             _PATCH_OUT.clear()

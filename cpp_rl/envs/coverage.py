@@ -215,8 +215,8 @@ class CoverageEnv(EnvBase):
             "step_count": self.steps.unsqueeze(-1).clone(),
         }
         out.update(extra or {})
-        # every value is a fresh tensor of the env's batch size on its device (the specs say
-        # so): skip TensorDict's per-key checks, a tenth of a millisecond a step
+        # every value is a tensor of the env's batch size on its device, built above (the
+        # specs say so): skip TensorDict's per-key checks (about 25 us a step at N = 64)
         return TensorDict._new_unsafe(out, batch_size=self.batch_size, device=self.device)
 
     # ------------------------------------------------------------------ reset / step
