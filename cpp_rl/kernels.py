@@ -227,7 +227,6 @@ if numba is not None:
                                     t += rs[q]
                                 le[row + x] = np.float32(t) * inv
             cs, sn = np.float32(math.cos(heading[e])), np.float32(math.sin(heading[e]))
-            # one output row's sample fractions and pixel indices
             # the samples' fractions and indices (a window's worth: the passes over them run
             # over the whole window, not row by row), and their packed neighbourhoods
             fx, fy = np.empty(size * size, np.float32), np.empty(size * size, np.float32)
@@ -283,13 +282,14 @@ if numba is not None:
             o[b] = min(max(acc, zero), one)
 
     @njit(cache=True, inline="always", error_model="numpy")
-    def _bilinear_quads(o, qv, shift, tap, mask, inv, fx, fy, b0, b1):
-        """:func:`_bilinear_row` from packed neighbourhoods: ``qv[b]`` holds the sample's 4
+    def _bilinear_quads(o, qv, shift, tap, mask, inv, fx, fy):
+        """:func:`_bilinear_row` over all of ``o`` from packed neighbourhoods: ``qv[b]`` holds
+        the sample's 4
         taps (top left, top right, bottom left, bottom right) ``tap`` bits apart, each an
         integer count of ``mask`` bits at bit ``shift``; the tap's value is count * ``inv``
         (the same float the plane would hold, so the same arithmetic and the same result)."""
         one, zero = np.float32(1.0), np.float32(0.0)
-        for b in range(b0, b1):
+        for b in range(o.shape[0]):
             v = qv[b] >> shift
             c00 = np.float32(v & mask) * inv
             c01 = np.float32((v >> tap) & mask) * inv
@@ -310,18 +310,19 @@ if numba is not None:
     def _level_quads(cnt, m, q):
         """The 4-pixel level's packed neighbourhoods in ``q``: first the padded plane
         ``q[P:]`` (P = (m + 3)^2; entry (i + 1, j + 1) = the three 4 x 4 counts ``cnt[:, i, j]``
-        at bits 0, 5, 10; its border is never written, so stays 0), then ``q[i]`` for i < P =
-        the plane's entries i, i + 1, i + w, i + w + 1 (w = m + 3) at bits 0, 15, 30, 45."""
+        ``_QBITS`` bits apart; its border is never written, so stays 0), then ``q[i]`` for
+        i < P = the plane's entries i, i + 1, i + w, i + w + 1 (w = m + 3) ``_QTAP`` bits
+        apart."""
         w = m + 3
         p = w * w
         for y in range(m):
             row = p + (y + 1) * w + 1
             for x in range(m):
-                q[row + x] = (np.int64(cnt[0, y, x]) | (np.int64(cnt[1, y, x]) << 5)
-                              | (np.int64(cnt[2, y, x]) << 10))
+                q[row + x] = (np.int64(cnt[0, y, x]) | (np.int64(cnt[1, y, x]) << _QBITS)
+                              | (np.int64(cnt[2, y, x]) << (2 * _QBITS)))
         for i in range((m + 2) * w):  # rows 0 .. m + 1: every index a sample can read
-            q[i] = (q[p + i] | (q[p + i + 1] << 15) | (q[p + i + w] << 30)
-                    | (q[p + i + w + 1] << 45))
+            q[i] = (q[p + i] | (q[p + i + 1] << _QTAP) | (q[p + i + w] << (2 * _QTAP))
+                    | (q[p + i + w + 1] << (3 * _QTAP)))
 
     @njit(cache=True, error_model="numpy", fastmath=True)  # not inlined: its own flags
     def _sample_level(out, ch, px, m, size, cs, sn, u0, v0, lev, off, fx, fy, idx):
@@ -380,7 +381,7 @@ if numba is not None:
             qv[i] = quads[idx[i]]
         for layer in range(3):
             _bilinear_quads(out[ch + layer].reshape(n2), qv, _QBITS * layer, _QTAP,
-                            (1 << _QBITS) - 1, inv, fx, fy, 0, n2)
+                            (1 << _QBITS) - 1, inv, fx, fy)
 
     # no NaN / inf here (finite inputs, checked by the caller): min / max compile to plain
     # instructions; no reassociation or contraction, so the arithmetic is grid_sample's
@@ -436,7 +437,7 @@ if numba is not None:
         for i in range(n2):
             qv[i] = quad[idx[i]]
         for layer in range(3):
-            _bilinear_quads(out[ch + layer].reshape(n2), qv, layer, 3, 1, one, fx, fy, 0, n2)
+            _bilinear_quads(out[ch + layer].reshape(n2), qv, layer, 3, 1, one, fx, fy)
 
 if numba is not None:
     @njit(cache=True, inline="always", error_model="numpy")

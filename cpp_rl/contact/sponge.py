@@ -735,11 +735,14 @@ class SpongeContact:
             pts, on = self._solve(obj, origin, rot, slots, warm)
         return obj, S, origin, rot, pts, on
 
-    def _patches(self, obj, S, origin, rot, pts, on, skip=None):
-        out, flags = patch_pixels(pts, on, origin, rot, S, self.reach, self.blocks, obj,
-                                  self.pos, self.valid, float(self.contact.contact_band),
-                                  self.pitch, skip)
-        return torch.from_numpy(out), torch.from_numpy(flags)
+    def _patches(self, obj, S, origin, rot, pts, on, skip=None, blocks=False) -> tuple:
+        """The pixel rule on pressed contacts (:meth:`_press`'s output): (N, R, R) masks and
+        (N, nb, nb) block flags (:func:`patch_pixels`), or with ``blocks`` the touched blocks
+        env, block, hit (:func:`patch_blocks`), ``skip`` (N, nb, nb) left out."""
+        rule = patch_blocks if blocks else patch_pixels
+        got = rule(pts, on, origin, rot, S, self.reach, self.blocks, obj, self.pos, self.valid,
+                   float(self.contact.contact_band), self.pitch, skip)
+        return tuple(torch.from_numpy(a) for a in got)
 
     def _check(self, object_index, poses) -> tuple[np.ndarray, np.ndarray]:
         obj = torch.as_tensor(object_index).long().cpu().numpy().reshape(-1)
@@ -799,12 +802,8 @@ class SpongeContact:
         coverage env's finished ones). The sponge moves on as in :meth:`touched`."""
         nb = self.resolution // 8
         sk = None if skip is None else torch.as_tensor(skip).cpu().numpy().reshape(-1, nb, nb)
-        obj, S, origin, rot, pts, on = self._press(object_index, poses, self._slots(poses),
-                                                   warm=True)
-        env, block, hit = patch_blocks(pts, on, origin, rot, S, self.reach, self.blocks, obj,
-                                       self.pos, self.valid, float(self.contact.contact_band),
-                                       self.pitch, sk)
-        return torch.from_numpy(env), torch.from_numpy(block), torch.from_numpy(hit)
+        pressed = self._press(object_index, poses, self._slots(poses), warm=True)
+        return self._patches(*pressed, skip=sk, blocks=True)
 
 
 def make_sponge_contact(cfg, geometries, object_index) -> SpongeContact:
