@@ -122,8 +122,17 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(measure(args.measure, args.backends[0], args.n, args.blocks,
                                  args.steps)))
         return 0
-    rev = subprocess.run(["git", "-C", str(REPO), "rev-parse", args.base], check=True,
-                         capture_output=True, text=True).stdout.strip()
+    for name in ("n", "rounds", "blocks", "steps"):
+        if getattr(args, name) < 1:
+            p.error(f"--{name} must be at least 1, got {getattr(args, name)}")
+    if not (Path(args.head) / "cpp_rl" / "__init__.py").is_file():
+        p.error(f"--head {args.head} is not a checkout of this project (no cpp_rl/ in it)")
+    got = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--verify", "--quiet",
+                          f"{args.base}^{{commit}}"], capture_output=True, text=True)
+    if got.returncode:
+        p.error(f"--base {args.base!r} is not a git revision of {REPO}; pass a commit, tag or "
+                f"branch (e.g. HEAD~1)")
+    rev = got.stdout.strip()
     with tempfile.TemporaryDirectory(prefix="cpp_rl_base_") as tmp:
         base = str(Path(tmp) / "base")
         subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", "-q", base, rev],
