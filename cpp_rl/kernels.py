@@ -478,34 +478,40 @@ if numba is not None:
                      & (abs(q0) <= hx + slack) & (abs(q1) <= hy + slack) & bvalid[k, blk])
             up[blk] = min(slack, extent) - q2 if reach else -np.inf
 
+    @njit(cache=True, inline="always", error_model="numpy")
+    def _rise_one(e, s, T, obj, centre, radius, bvalid, feat, hx, hy, ball, plane, floor):
+        """Pose e's rise (:func:`press_rise`)."""
+        nb = centre.shape[2]
+        k = obj[e]
+        up = np.empty(nb)
+        _block_bounds(e, k, s, T, centre, radius, bvalid, plane, hx, hy, ball, up)
+        order = np.empty(nb, np.int64)
+        bound = np.empty(nb)
+        m = 0
+        for blk in range(nb):  # the blocks that may rise above the floor
+            if up[blk] > floor:
+                order[m], bound[m] = blk, up[blk]
+                m += 1
+        # branch and bound: the blocks in decreasing bound, until none can beat the top
+        top = floor
+        while True:
+            best, cut = -1, top
+            for t in range(m):
+                if bound[t] > cut:
+                    best, cut = t, bound[t]
+            if best < 0:
+                break
+            bound[best] = -np.inf  # evaluated
+            top = max(top, _block_rise(feat[k * nb + order[best]], s, T, e, hx, hy,
+                                       ball * ball))
+        return top
+
     @njit(cache=True, error_model="numpy", parallel=PARALLEL)
     def _rise_kernel(s, T, obj, centre, radius, bvalid, feat, hx, hy, ball, plane, floor,
                      rise):
-        n, nb = s.shape[0], centre.shape[2]
-        b2 = ball * ball
-        for e in prange(n):
-            k = obj[e]
-            up = np.empty(nb)
-            _block_bounds(e, k, s, T, centre, radius, bvalid, plane, hx, hy, ball, up)
-            order = np.empty(nb, np.int64)
-            bound = np.empty(nb)
-            m = 0
-            for blk in range(nb):  # the blocks that may rise above the floor
-                if up[blk] > floor:
-                    order[m], bound[m] = blk, up[blk]
-                    m += 1
-            # branch and bound: the blocks in decreasing bound, until none can beat the top
-            top = floor
-            while True:
-                best, cut = -1, top
-                for t in range(m):
-                    if bound[t] > cut:
-                        best, cut = t, bound[t]
-                if best < 0:
-                    break
-                bound[best] = -np.inf  # evaluated
-                top = max(top, _block_rise(feat[k * nb + order[best]], s, T, e, hx, hy, b2))
-            rise[e] = top
+        for e in prange(s.shape[0]):
+            rise[e] = _rise_one(e, s, T, obj, centre, radius, bvalid, feat, hx, hy, ball,
+                                plane, floor)
 
 
     @njit(cache=True, error_model="numpy", parallel=PARALLEL)
@@ -540,66 +546,71 @@ if numba is not None:
                             out[e, cells + c] = min(out[e, cells + c], h)
 
 
+    @njit(cache=True, inline="always", error_model="numpy")
+    def _frame_one(e, p, obj, r, pos, nrm, jac, seat, s_out, T_out, work):
+        """Pose e's bilinear S, normal and seated normal, the heading's tangent, the frame;
+        ``work`` (N, 6, 3) holds each pose's vectors (no allocation in the loop)."""
+        sp, n, m, t, y, ys = work[e, 0], work[e, 1], work[e, 2], work[e, 3], work[e, 4], \
+            work[e, 5]
+        base = obj[e] * r * r
+        uv0 = (min(max(p[e, 0], -1.0), 1.0) + 1.0) * (0.5 * r)
+        uv1 = (min(max(p[e, 1], -1.0), 1.0) + 1.0) * (0.5 * r)
+        lo0 = min(max(math.floor(uv0 - 0.5), 0.0), r - 2.0)
+        lo1 = min(max(math.floor(uv1 - 0.5), 0.0), r - 2.0)
+        fu = min(max(uv0 - 0.5 - lo0, 0.0), 1.0)
+        fv = min(max(uv1 - 0.5 - lo1, 0.0), 1.0)
+        c00 = base + int(lo1) * r + int(lo0)
+        idx = (c00, c00 + 1, c00 + r, c00 + r + 1)
+        w = ((1 - fu) * (1 - fv), fu * (1 - fv), (1 - fu) * fv, fu * fv)
+        for d in range(3):
+            sp[d] = n[d] = m[d] = 0.0
+        for c in range(4):
+            for d in range(3):
+                sp[d] += w[c] * pos[idx[c], d]
+                n[d] += w[c] * nrm[idx[c], d]
+                if seat.shape[0]:
+                    m[d] += w[c] * seat[idx[c], d]
+        nn = math.sqrt(n[0] ** 2 + n[1] ** 2 + n[2] ** 2)
+        for d in range(3):
+            n[d] /= nn
+        near = base + int(min(max(math.floor(uv1), 0.0), r - 1.0)) * r + \
+            int(min(max(math.floor(uv0), 0.0), r - 1.0))
+        ch, sh = math.cos(p[e, 2]), math.sin(p[e, 2])
+        for d in range(3):
+            t[d] = jac[near, d, 0] * ch + jac[near, d, 1] * sh
+        tn = t[0] * n[0] + t[1] * n[1] + t[2] * n[2]
+        for d in range(3):
+            t[d] -= tn * n[d]
+        tt = max(math.sqrt(t[0] ** 2 + t[1] ** 2 + t[2] ** 2), 1e-12)
+        for d in range(3):
+            y[d] = t[d] / tt
+        seated = False
+        if seat.shape[0]:  # the seated tool: y projected onto the seated plane
+            mm = max(math.sqrt(m[0] ** 2 + m[1] ** 2 + m[2] ** 2), 1e-12)
+            for d in range(3):
+                m[d] /= mm
+            ym = y[0] * m[0] + y[1] * m[1] + y[2] * m[2]
+            for d in range(3):
+                ys[d] = y[d] - ym * m[d]
+            norm = math.sqrt(ys[0] ** 2 + ys[1] ** 2 + ys[2] ** 2)
+            if norm > 1e-9:
+                seated = True
+                for d in range(3):
+                    y[d] = ys[d] / max(norm, 1e-300)
+        nz = m if seated else n  # z = -(the normal)
+        z0, z1, z2 = -nz[0], -nz[1], -nz[2]
+        x0, x1, x2 = y[1] * z2 - y[2] * z1, y[2] * z0 - y[0] * z2, y[0] * z1 - y[1] * z0
+        for d in range(3):
+            s_out[e, d] = sp[d]
+        T_out[e, 0, 0], T_out[e, 1, 0], T_out[e, 2, 0] = x0, x1, x2
+        T_out[e, 0, 1], T_out[e, 1, 1], T_out[e, 2, 1] = y[0], y[1], y[2]
+        T_out[e, 0, 2], T_out[e, 1, 2], T_out[e, 2, 2] = z0, z1, z2
+
     @njit(cache=True, error_model="numpy", parallel=PARALLEL)
     def _frames_kernel(p, obj, r, pos, nrm, jac, seat, s_out, T_out, work):
-        """Per pose: bilinear S, normal and seated normal, the heading's tangent, the frame;
-        ``work`` (N, 6, 3) holds each pose's vectors (no allocation in the loop)."""
+        """:func:`_frame_one` for every pose."""
         for e in prange(p.shape[0]):
-            sp, n, m, t, y, ys = work[e, 0], work[e, 1], work[e, 2], work[e, 3], work[e, 4], \
-                work[e, 5]
-            base = obj[e] * r * r
-            uv0 = (min(max(p[e, 0], -1.0), 1.0) + 1.0) * (0.5 * r)
-            uv1 = (min(max(p[e, 1], -1.0), 1.0) + 1.0) * (0.5 * r)
-            lo0 = min(max(math.floor(uv0 - 0.5), 0.0), r - 2.0)
-            lo1 = min(max(math.floor(uv1 - 0.5), 0.0), r - 2.0)
-            fu = min(max(uv0 - 0.5 - lo0, 0.0), 1.0)
-            fv = min(max(uv1 - 0.5 - lo1, 0.0), 1.0)
-            c00 = base + int(lo1) * r + int(lo0)
-            idx = (c00, c00 + 1, c00 + r, c00 + r + 1)
-            w = ((1 - fu) * (1 - fv), fu * (1 - fv), (1 - fu) * fv, fu * fv)
-            for d in range(3):
-                sp[d] = n[d] = m[d] = 0.0
-            for c in range(4):
-                for d in range(3):
-                    sp[d] += w[c] * pos[idx[c], d]
-                    n[d] += w[c] * nrm[idx[c], d]
-                    if seat.shape[0]:
-                        m[d] += w[c] * seat[idx[c], d]
-            nn = math.sqrt(n[0] ** 2 + n[1] ** 2 + n[2] ** 2)
-            for d in range(3):
-                n[d] /= nn
-            near = base + int(min(max(math.floor(uv1), 0.0), r - 1.0)) * r + \
-                int(min(max(math.floor(uv0), 0.0), r - 1.0))
-            ch, sh = math.cos(p[e, 2]), math.sin(p[e, 2])
-            for d in range(3):
-                t[d] = jac[near, d, 0] * ch + jac[near, d, 1] * sh
-            tn = t[0] * n[0] + t[1] * n[1] + t[2] * n[2]
-            for d in range(3):
-                t[d] -= tn * n[d]
-            tt = max(math.sqrt(t[0] ** 2 + t[1] ** 2 + t[2] ** 2), 1e-12)
-            for d in range(3):
-                y[d] = t[d] / tt
-            seated = False
-            if seat.shape[0]:  # the seated tool: y projected onto the seated plane
-                mm = max(math.sqrt(m[0] ** 2 + m[1] ** 2 + m[2] ** 2), 1e-12)
-                for d in range(3):
-                    m[d] /= mm
-                ym = y[0] * m[0] + y[1] * m[1] + y[2] * m[2]
-                for d in range(3):
-                    ys[d] = y[d] - ym * m[d]
-                norm = math.sqrt(ys[0] ** 2 + ys[1] ** 2 + ys[2] ** 2)
-                if norm > 1e-9:
-                    seated = True
-                    for d in range(3):
-                        y[d] = ys[d] / max(norm, 1e-300)
-            nz = m if seated else n  # z = -(the normal)
-            z0, z1, z2 = -nz[0], -nz[1], -nz[2]
-            x0, x1, x2 = y[1] * z2 - y[2] * z1, y[2] * z0 - y[0] * z2, y[0] * z1 - y[1] * z0
-            for d in range(3):
-                s_out[e, d] = sp[d]
-            T_out[e, 0, 0], T_out[e, 1, 0], T_out[e, 2, 0] = x0, x1, x2
-            T_out[e, 0, 1], T_out[e, 1, 1], T_out[e, 2, 1] = y[0], y[1], y[2]
-            T_out[e, 0, 2], T_out[e, 1, 2], T_out[e, 2, 2] = z0, z1, z2
+            _frame_one(e, p, obj, r, pos, nrm, jac, seat, s_out, T_out, work)
 
 
     @njit(cache=True, inline="always", error_model="numpy")
@@ -621,18 +632,25 @@ if numba is not None:
         for e in range(s.shape[0]):
             _operator_one(e, s, T, retreat[e], scale, sag, z_mid, c_mid, c_half, A, b)
 
+    @njit(cache=True, inline="always", error_model="numpy")
+    def _press_one(e, s, T, rise, pd, mc, curl, free_curl, span, curl_scale, scale, sag,
+                   z_mid, c_mid, c_half, retreat, A, b, ck):
+        """Pose e's back-off (footprint._back_off) from its rise, its curl
+        (FootprintParams.curl_at, in float32 as the torch code computes it from the float32
+        back-off) and its operators."""
+        f32 = np.float32
+        ret = min(max(rise + pd - mc, 0.0), rise)
+        retreat[e] = ret
+        fade = min(max(f32(1.0) - f32(ret) / f32(span), f32(0.0)), f32(1.0))
+        ck[e] = (f32(curl) + f32(free_curl) * fade) * f32(curl_scale)
+        _operator_one(e, s, T, ret, scale, sag, z_mid, c_mid, c_half, A, b)
+
     @njit(cache=True, error_model="numpy")
     def _press_operators_kernel(s, T, rise, pd, mc, curl, free_curl, span, curl_scale, scale,
                                 sag, z_mid, c_mid, c_half, retreat, A, b, ck):
-        f32 = np.float32
         for e in range(s.shape[0]):
-            # the back-off (footprint._back_off) and the curl (FootprintParams.curl_at, in
-            # float32 as the torch code computes it from the float32 back-off)
-            ret = min(max(rise[e] + pd - mc, 0.0), rise[e])
-            retreat[e] = ret
-            fade = min(max(f32(1.0) - f32(ret) / f32(span), f32(0.0)), f32(1.0))
-            ck[e] = (f32(curl) + f32(free_curl) * fade) * f32(curl_scale)
-            _operator_one(e, s, T, ret, scale, sag, z_mid, c_mid, c_half, A, b)
+            _press_one(e, s, T, rise[e], pd, mc, curl, free_curl, span, curl_scale, scale, sag,
+                       z_mid, c_mid, c_half, retreat, A, b, ck)
 
 
 def operators(s: torch.Tensor, T: torch.Tensor, retreat: torch.Tensor | None,
@@ -744,50 +762,57 @@ def press_rise(s: torch.Tensor, T: torch.Tensor, obj: torch.Tensor, centre: torc
 
 
 if numba is not None:
+    @njit(cache=True, inline="always", error_model="numpy")
+    def _blocks_one(e, A, b, ck, obj, centre, radius, bvalid, feat, skip, lim, cand, hits):
+        """Pose e's block culling and evaluation (:func:`touched_blocks`): its candidate blocks
+        (not ``skip`` (NB,)) to ``cand`` (NB,), their pixels to ``hits`` (NB, 64); returns
+        how many."""
+        nb, k = centre.shape[2], obj[e]
+        sc0 = math.sqrt(A[e, 0, 0] ** 2 + A[e, 0, 1] ** 2 + A[e, 0, 2] ** 2)
+        sc1 = math.sqrt(A[e, 1, 0] ** 2 + A[e, 1, 1] ** 2 + A[e, 1, 2] ** 2)
+        sc2 = math.sqrt(A[e, 2, 0] ** 2 + A[e, 2, 1] ** 2 + A[e, 2, 2] ** 2)
+        c = ck[e]
+        up, down = max(c, 0.0), min(c, 0.0)
+        m = 0
+        for blk in range(nb):
+            if not bvalid[k, blk] or skip[blk]:
+                continue
+            cx, cy, cz = centre[k, 0, blk], centre[k, 1, blk], centre[k, 2, blk]
+            q0 = A[e, 0, 0] * cx + A[e, 0, 1] * cy + A[e, 0, 2] * cz - b[e, 0, 0]
+            q1 = A[e, 1, 0] * cx + A[e, 1, 1] * cy + A[e, 1, 2] * cz - b[e, 1, 0]
+            q2 = A[e, 2, 0] * cx + A[e, 2, 1] * cy + A[e, 2, 2] * cz - b[e, 2, 0]
+            rb = radius[k, blk]
+            a0 = abs(q0)
+            if a0 - rb * sc0 > lim or abs(q1) - rb * sc1 > lim:
+                continue
+            m0 = max(a0 - rb * sc0, 0.0) ** 2  # the block's smallest and largest q0^2
+            big = (a0 + rb * sc0) ** 2
+            lo = q2 - rb * sc2 + up * m0 + down * big
+            hi = q2 + rb * sc2 + up * big + down * m0
+            if lo > lim or hi < -lim:
+                continue
+            f = feat[k * nb + blk]
+            for p in range(64):
+                x = (A[e, 0, 0] * f[0, p] + A[e, 0, 1] * f[1, p] + A[e, 0, 2] * f[2, p]
+                     - b[e, 0, 0])
+                y = (A[e, 1, 0] * f[0, p] + A[e, 1, 1] * f[1, p] + A[e, 1, 2] * f[2, p]
+                     - b[e, 1, 0])
+                z = (A[e, 2, 0] * f[0, p] + A[e, 2, 1] * f[1, p] + A[e, 2, 2] * f[2, p]
+                     - b[e, 2, 0]) + c * x * x
+                w = (A[e, 3, 3] * f[3, p] + A[e, 3, 4] * f[4, p] + A[e, 3, 5] * f[5, p]
+                     - b[e, 3, 0])
+                hits[m, p] = (abs(x) <= 1.0) & (abs(y) <= 1.0) & (abs(z) <= 1.0) \
+                    & (abs(w) <= 1.0)
+            cand[m] = blk
+            m += 1
+        return m
+
     @njit(cache=True, error_model="numpy", parallel=PARALLEL)
     def _blocks_kernel(A, b, ck, obj, centre, radius, bvalid, feat, skip, lim, count, cand,
                        hits):
-        n, nb = A.shape[0], centre.shape[2]
-        for e in prange(n):
-            k = obj[e]
-            sc0 = math.sqrt(A[e, 0, 0] ** 2 + A[e, 0, 1] ** 2 + A[e, 0, 2] ** 2)
-            sc1 = math.sqrt(A[e, 1, 0] ** 2 + A[e, 1, 1] ** 2 + A[e, 1, 2] ** 2)
-            sc2 = math.sqrt(A[e, 2, 0] ** 2 + A[e, 2, 1] ** 2 + A[e, 2, 2] ** 2)
-            c = ck[e]
-            up, down = max(c, 0.0), min(c, 0.0)
-            m = 0
-            for blk in range(nb):
-                if not bvalid[k, blk] or skip[e, blk]:
-                    continue
-                cx, cy, cz = centre[k, 0, blk], centre[k, 1, blk], centre[k, 2, blk]
-                q0 = A[e, 0, 0] * cx + A[e, 0, 1] * cy + A[e, 0, 2] * cz - b[e, 0, 0]
-                q1 = A[e, 1, 0] * cx + A[e, 1, 1] * cy + A[e, 1, 2] * cz - b[e, 1, 0]
-                q2 = A[e, 2, 0] * cx + A[e, 2, 1] * cy + A[e, 2, 2] * cz - b[e, 2, 0]
-                rb = radius[k, blk]
-                a0 = abs(q0)
-                if a0 - rb * sc0 > lim or abs(q1) - rb * sc1 > lim:
-                    continue
-                m0 = max(a0 - rb * sc0, 0.0) ** 2  # the block's smallest and largest q0^2
-                big = (a0 + rb * sc0) ** 2
-                lo = q2 - rb * sc2 + up * m0 + down * big
-                hi = q2 + rb * sc2 + up * big + down * m0
-                if lo > lim or hi < -lim:
-                    continue
-                f = feat[k * nb + blk]
-                for p in range(64):
-                    x = (A[e, 0, 0] * f[0, p] + A[e, 0, 1] * f[1, p] + A[e, 0, 2] * f[2, p]
-                         - b[e, 0, 0])
-                    y = (A[e, 1, 0] * f[0, p] + A[e, 1, 1] * f[1, p] + A[e, 1, 2] * f[2, p]
-                         - b[e, 1, 0])
-                    z = (A[e, 2, 0] * f[0, p] + A[e, 2, 1] * f[1, p] + A[e, 2, 2] * f[2, p]
-                         - b[e, 2, 0]) + c * x * x
-                    w = (A[e, 3, 3] * f[3, p] + A[e, 3, 4] * f[4, p] + A[e, 3, 5] * f[5, p]
-                         - b[e, 3, 0])
-                    hits[e, m, p] = (abs(x) <= 1.0) & (abs(y) <= 1.0) & (abs(z) <= 1.0) \
-                        & (abs(w) <= 1.0)
-                cand[e, m] = blk
-                m += 1
-            count[e] = m
+        for e in prange(A.shape[0]):
+            count[e] = _blocks_one(e, A, b, ck, obj, centre, radius, bvalid, feat, skip[e], lim,
+                                   cand[e], hits[e])
 
     @njit(cache=True, error_model="numpy")
     def _compact(count, cand, hits, env, block, hit):
@@ -845,52 +870,141 @@ def _hits_scratch(n: int, nb: int) -> np.ndarray:
 
 
 if numba is not None:
-    @njit(cache=True, error_model="numpy", parallel=PARALLEL)
-    def _update_kernel(cov, valid, obj, env, block, hit, done, tv_blk, tv_e, tv_b, area_b,
-                       new_area, new_count, starts, mark):
+    @njit(cache=True, inline="always", error_model="numpy")
+    def _update_one(e, cov, valid, obj, block, hit, t0, t1, done, tv_blk, tv_e, tv_b, area_b,
+                    new_area, new_count, mk):
+        """Press env e's touched blocks ``block[t0:t1]`` (pixels ``hit[t0:t1]`` (., 64)) into
+        its state (:func:`update_blocks`); ``mk`` (NB,) its block marks, left clear."""
         r = cov.shape[1]
         nb = r // 8
         nb2 = nb * nb
-        for e in prange(cov.shape[0]):  # env e's touched blocks: starts[e] .. starts[e + 1]
-            k = obj[e]
-            mk = mark[e]
-            marked = 0
-            for t in range(starts[e], starts[e + 1]):  # press the touched blocks
-                b = block[t]
+        k = obj[e]
+        marked = 0
+        for t in range(t0, t1):  # press the touched blocks
+            b = block[t]
+            bi, bj = b // nb, b % nb
+            cnt = 0
+            area = np.float32(0.0)
+            for p in range(64):
+                i, j = 8 * bi + p // 8, 8 * bj + p % 8
+                if hit[t, p] and valid[k, i, j] and not cov[e, i, j]:
+                    cov[e, i, j] = True
+                    cnt += 1
+                    area += area_b[k * nb2 + b, p]
+            done[e * nb2 + b] += cnt
+            new_count[e] += cnt
+            new_area[e] += area
+            if cnt:  # its TV terms and those of the blocks above and left of it change
+                for c in (b, b - nb if bi > 0 else b, b - 1 if bj > 0 else b):
+                    if not mk[c]:
+                        mk[c] = True
+                        marked += 1
+        if marked:
+            for b in range(nb2):
+                if not mk[b]:
+                    continue
+                mk[b] = False
                 bi, bj = b // nb, b % nb
-                cnt = 0
-                area = np.float32(0.0)
-                for p in range(64):
-                    i, j = 8 * bi + p // 8, 8 * bj + p % 8
-                    if hit[t, p] and valid[k, i, j] and not cov[e, i, j]:
-                        cov[e, i, j] = True
-                        cnt += 1
-                        area += area_b[k * nb2 + b, p]
-                done[e * nb2 + b] += cnt
-                new_count[e] += cnt
-                new_area[e] += area
-                if cnt:  # its TV terms and those of the blocks above and left of it change
-                    for c in (b, b - nb if bi > 0 else b, b - 1 if bj > 0 else b):
-                        if not mk[c]:
-                            mk[c] = True
-                            marked += 1
-            if marked:
-                for b in range(nb2):
-                    if not mk[b]:
-                        continue
-                    mk[b] = False
-                    bi, bj = b // nb, b % nb
-                    either = both = 0
-                    for i in range(8 * bi, min(8 * bi + 8, r - 1)):
-                        for j in range(8 * bj, min(8 * bj + 8, r - 1)):
-                            base = cov[e, i, j]
-                            di, dj = cov[e, i + 1, j] != base, cov[e, i, j + 1] != base
-                            either += di or dj
-                            both += di and dj
-                    q = e * nb2 + b
-                    tv_e[e] += either - tv_blk[q, 0]
-                    tv_b[e] += both - tv_blk[q, 1]
-                    tv_blk[q, 0], tv_blk[q, 1] = either, both
+                either = both = 0
+                for i in range(8 * bi, min(8 * bi + 8, r - 1)):
+                    for j in range(8 * bj, min(8 * bj + 8, r - 1)):
+                        base = cov[e, i, j]
+                        di, dj = cov[e, i + 1, j] != base, cov[e, i, j + 1] != base
+                        either += di or dj
+                        both += di and dj
+                q = e * nb2 + b
+                tv_e[e] += either - tv_blk[q, 0]
+                tv_b[e] += both - tv_blk[q, 1]
+                tv_blk[q, 0], tv_blk[q, 1] = either, both
+
+    @njit(cache=True, error_model="numpy", parallel=PARALLEL)
+    def _update_kernel(cov, valid, obj, env, block, hit, done, tv_blk, tv_e, tv_b, area_b,
+                       new_area, new_count, starts, mark):
+        for e in prange(cov.shape[0]):  # env e's touched blocks: starts[e] .. starts[e + 1]
+            _update_one(e, cov, valid, obj, block, hit, starts[e], starts[e + 1], done, tv_blk,
+                        tv_e, tv_b, area_b, new_area, new_count, mark[e])
+
+
+if numba is not None:
+    @njit(cache=True, error_model="numpy", parallel=PARALLEL)
+    def _press_kernel(p, obj, r, pos, nrm, jac, seat, work, s, T, centre, radius, bvalid,
+                      feat, hx, hy, ball, plane, floor, pd, mc, curl, free_curl, span,
+                      curl_scale, scale, sag, z_mid, c_mid, c_half, retreat, A64, b64, A, b, ck,
+                      limit, lim, skip, cand, hits, cov, valid, done, tv_blk, tv_e, tv_b,
+                      area_b, new_area, new_count, mark):
+        nb2 = centre.shape[2]  # blocks a raster
+        for e in prange(p.shape[0]):  # each env's whole press in one pass, env by env
+            _frame_one(e, p, obj, r, pos, nrm, jac, seat, s, T, work)
+            if limit:  # the press limit's back-off, and the curl that follows from it
+                rise = _rise_one(e, s, T, obj, centre, radius, bvalid, feat, hx, hy, ball,
+                                 plane, floor)
+                _press_one(e, s, T, rise, pd, mc, curl, free_curl, span, curl_scale, scale,
+                           sag, z_mid, c_mid, c_half, retreat, A64, b64, ck)
+            else:  # no back-off; ck holds the curl
+                retreat[e] = 0.0
+                _operator_one(e, s, T, 0.0, scale, sag, z_mid, c_mid, c_half, A64, b64)
+            for i in range(4):  # the float32 operators, as press_operators rounds them
+                b[e, i, 0] = np.float32(b64[e, i, 0])
+                for j in range(6):
+                    A[e, i, j] = np.float32(A64[e, i, j])
+            sk = skip[e]
+            for blk in range(nb2):  # finished blocks (nothing left to touch) are skipped
+                sk[blk] = done[e * nb2 + blk] == 64
+            m = _blocks_one(e, A, b, ck, obj, centre, radius, bvalid, feat, sk, lim, cand[e],
+                            hits[e])
+            _update_one(e, cov, valid, obj, cand[e], hits[e], 0, m, done, tv_blk, tv_e, tv_b,
+                        area_b, new_area, new_count, mark[e])
+
+
+def press_blocks(poses: torch.Tensor, obj: torch.Tensor, frames: tuple, blocks: tuple,
+                 operator_terms: tuple, limit: tuple | None, curl: torch.Tensor | None,
+                 slack: float, coverage: torch.Tensor, valid: torch.Tensor,
+                 done: torch.Tensor, tv_blk: torch.Tensor, tv_e: torch.Tensor,
+                 tv_b: torch.Tensor, area_b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The footprint's press of every env straight into the coverage environment's state, in
+    one parallel pass over the envs: per env, :func:`tool_frames`, :func:`press_rise` and
+    :func:`press_operators` (or :func:`operators` without the press limit),
+    :func:`touched_blocks` (finished blocks, ``done`` = 64, skipped) and
+    :func:`update_blocks`: the same functions in the same order (so the same results, bit for
+    bit), without tensors between the steps.
+
+    Args:
+        poses: (n, 3) float64 finite poses; obj: (n,) long.
+        frames: (r, pos, nrm, jac, seat or None) of :func:`tool_frames`.
+        blocks: (centre, radius, bvalid, feat, hx, hy, ball, plane, floor) of
+            :func:`press_rise` (plane not None).
+        operator_terms: (scale, sag, z_mid, c_mid, c_half) of :func:`operators`.
+        limit: (press_depth, max_compression, curl, free_curl, span, curl_scale) of
+            :func:`press_operators`, or None: no press limit (no back-off).
+        curl: without the press limit, the (n,) float32 curl of :func:`touched_blocks`
+            (None: 0); with it, ignored (the back-off sets the curl).
+        slack: of the block culling (:func:`touched_blocks`).
+        coverage ... area_b: the env's state, as :func:`update_blocks` takes it.
+
+    Returns the new area (n,) and new pixel count (n,) float32."""
+    n = len(poses)
+    r, pos, nrm, jac, seat = frames
+    centre, radius, bvalid, feat, hx, hy, ball, plane, floor = blocks
+    scale, sag, z_mid, c_mid, c_half = operator_terms
+    pd, mc, c0, free_curl, span, curl_scale = (0.0,) * 5 + (1.0,) if limit is None else limit
+    ck = (np.zeros(n, np.float32) if limit is not None or curl is None
+          else curl.to(torch.float32).contiguous().numpy().copy())
+    nb2 = centre.shape[2]
+    new_area, new_count = np.zeros(n, np.float32), np.zeros(n, np.float32)
+    _press_kernel(poses.contiguous().numpy(), obj.contiguous().numpy(), int(r), pos.numpy(),
+                  nrm.numpy(), jac.numpy(), np.zeros((0, 3)) if seat is None else seat.numpy(),
+                  np.empty((n, 6, 3)), np.empty((n, 3)), np.empty((n, 3, 3)), centre.numpy(),
+                  radius.numpy(), bvalid.numpy(), feat.numpy(), float(hx), float(hy),
+                  float(ball), plane.numpy(), float(floor), float(pd), float(mc), float(c0),
+                  float(free_curl), float(span), float(curl_scale),
+                  np.asarray(scale, np.float64), float(sag), float(z_mid), float(c_mid),
+                  float(c_half), np.empty(n), np.empty((n, 4, 6)), np.empty((n, 4, 1)),
+                  np.empty((n, 4, 6), np.float32), np.empty((n, 4, 1), np.float32), ck,
+                  limit is not None, 1.0 + slack, np.empty((n, nb2), np.bool_),
+                  np.empty((n, nb2), np.int64), _hits_scratch(n, nb2), coverage.numpy(),
+                  valid.numpy(), done.numpy(), tv_blk.numpy(), tv_e.numpy(), tv_b.numpy(),
+                  area_b.numpy(), new_area, new_count, _mark_scratch(n, nb2))
+    return torch.from_numpy(new_area), torch.from_numpy(new_count)
 
 
 def update_blocks(coverage: torch.Tensor, valid: torch.Tensor, obj: torch.Tensor,

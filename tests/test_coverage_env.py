@@ -164,6 +164,16 @@ class _FullMaskBackend:
         return self.fc.touched(object_index, poses)
 
 
+class _BlocksBackend(_FullMaskBackend):
+    """The footprint model's block evaluation without its fused press into the env's state
+    (``press_into``): the env cuts its blocks' pixels into its state itself."""
+
+    has_blocks = True
+
+    def touched_blocks(self, object_index, poses, skip=None):
+        return self.fc.touched_blocks(object_index, poses, skip=skip)
+
+
 def test_incremental_updates_equal_the_full_raster_ones():
     """The block updates (coverage, new pixels and area, total variation) equal the plain
     full-raster computation, through resets, on two objects (one with holes)."""
@@ -175,8 +185,7 @@ def test_incremental_updates_equal_the_full_raster_ones():
     def rollout(backend, blocked: bool, kernel: bool = False):
         env = CoverageEnv([g.raster for g in gs], backend, cfg, reward, seed=1)
         env._blocked, env.kernel = blocked, kernel
-        if isinstance(backend, FootprintContact):
-            backend.kernel = kernel
+        getattr(backend, "fc", backend).kernel = kernel
         gen = torch.Generator().manual_seed(5)
         td, out = env.reset(), []
         for _ in range(22):
@@ -188,17 +197,57 @@ def test_incremental_updates_equal_the_full_raster_ones():
                 td = env.reset(td.select().set("_reset", td["done"].clone()))
         return torch.stack(out)
 
+    pressed = []  # the fused presses that ran (press_into returns None where it cannot)
+    press_into = fc.press_into
+    fc.press_into = lambda *a: pressed.append(press_into(*a)) or pressed[-1]
     full = rollout(fc, False)  # the torch contact paths, the full-raster update
     assert bool(full["truncated"].any())  # resets happened
     runs = [rollout(fc, True), rollout(_FullMaskBackend(fc), True)]
-    if kernels.ENABLED:  # the fused numba kernels (contact model and block update)
-        runs += [rollout(fc, True, kernel=True), rollout(_FullMaskBackend(fc), True, kernel=True)]
+    if kernels.ENABLED:  # the fused numba kernels (contact model and block update), and
+        # the footprint's press straight into the env's state (FootprintContact.press_into)
+        runs += [rollout(fc, True, kernel=True), rollout(_FullMaskBackend(fc), True, kernel=True),
+                 rollout(_BlocksBackend(fc), True, kernel=True)]
+    assert any(p is not None for p in pressed) == kernels.ENABLED
     for got in runs:
         for key in full.keys(True, True):
             if key == "coverage_ratio":  # area sums in another order: float32 rounding
                 torch.testing.assert_close(got[key], full[key], rtol=1e-6, atol=1e-6)
             else:
                 assert torch.equal(got[key], full[key]), key
+
+
+@pytest.mark.skipif(not kernels.ENABLED, reason="numba kernels disabled")
+def test_fused_press_equals_the_block_path_with_the_press_limit():
+    """The footprint model of the config (press limit on, seated frame) pressed straight into
+    the env's state (FootprintContact.press_into) gives the same steps, bit for bit, as its
+    blocks cut into the state by the env, on two objects, through resets."""
+    from tests.conftest import compose_cfg
+
+    gs = [geometry("bowl_procedural"), geometry("car_door")]
+    cfg = compose_cfg("object=bowl_procedural", "contact=footprint")
+    assert cfg.contact.max_compression > 0
+    fc = FootprintContact.from_config(cfg, gs)
+    env_cfg = EnvConfig(num_envs=6, speed=0.04, max_steps=12)
+
+    def rollout(backend):
+        env = CoverageEnv([g.raster for g in gs], backend, env_cfg, RewardConfig(), seed=2)
+        gen = torch.Generator().manual_seed(3)
+        td, out = env.reset(), []
+        for _ in range(30):
+            td = env.step(td.set("action", (torch.rand(6, 1, generator=gen) * 2 - 1) * 0.8))
+            td = td["next"]
+            out.append(td.clone())
+            if td["done"].any():
+                td = env.reset(td.select().set("_reset", td["done"].clone()))
+        return torch.stack(out), env
+
+    fused, env = rollout(fc)
+    assert fc.press_into(env.object_index, torch.zeros(6, 3), (env.coverage, env.valid_k,
+                         env._done, env._tv_blk, env._tv_e, env._tv_b, env._area_b)) is not None
+    cut, _ = rollout(_BlocksBackend(fc))
+    assert bool(fused["truncated"].any())
+    for key in fused.keys(True, True):
+        assert torch.equal(fused[key], cut[key]), key
 
 
 def test_numba_switch_off_runs_the_torch_code(tmp_path):

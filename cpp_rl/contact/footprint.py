@@ -922,6 +922,42 @@ class FootprintContact:
             env, block = torch.nonzero(self._candidates(k, A, b, skip, ck), as_tuple=True)
             return env, block, self._eval_blocks(k, A, b, env, block, ck)
 
+    def press_into(self, object_index: torch.Tensor, poses: torch.Tensor,
+                   state: tuple) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """Press every pose straight into a coverage env's block state, or None where this
+        model cannot (no numba kernels, a depth head, or a raster that is not in blocks): the
+        env then takes :meth:`touched_blocks` and updates its state itself.
+
+        The fused kernel (:func:`cpp_rl.kernels.press_blocks`) runs, per env, what
+        :meth:`touched_blocks` runs (frame, press limit, operators, blocks; finished blocks
+        skipped) and the env's update (:func:`cpp_rl.kernels.update_blocks`), with the same
+        results bit for bit. The poses are the env's own: (N, 3) finite, indices in range;
+        they are not checked again here (:meth:`touched` checks them).
+
+        Args:
+            object_index: (N,) long; poses: (N, 3) float.
+            state: ``(coverage, valid, done, tv_blk, tv_e, tv_b, area_b)`` as
+                :func:`cpp_rl.kernels.update_blocks` takes them.
+
+        Returns:
+            The new area (N,) and new pixel count (N,) float32, or None.
+        """
+        n = len(object_index)
+        if not (self.kernel and self.head is None and self.has_blocks and n
+                and kernels.available(poses)):
+            return None
+        q, (hx, hy) = self.params, (0.5 * self.sponge_size[0], 0.5 * self.sponge_size[1])
+        frames = (self.resolution, self._pos64, self._nrm64, self._jac64, self._seat64)
+        blocks = (self._bcentre, self._bradius, self._bvalid, self._featB, hx, hy,
+                  _retreat_ball(self.sponge_size), self._bplane,
+                  max(q.max_compression - q.press_depth, 0.0))
+        limited = self._retreat_windows is not None  # the press limit (_pose_operators)
+        limit = (q.press_depth, q.max_compression, q.curl, q.free_curl, q.free_curl_span,
+                 self._curl_scale) if limited else None
+        curl = None if limited else self._curl_coeffs(None, n)
+        return kernels.press_blocks(poses.to(torch.float64), object_index.long(), frames, blocks,
+                                    self._operator_terms(), limit, curl, _BLOCK_SLACK, *state)
+
     def _scatter_blocks(self, n: int, env: torch.Tensor, block: torch.Tensor,
                         hit: torch.Tensor) -> torch.Tensor:
         """(n, R*R) bool full rasters holding the blocks' pixels (zero elsewhere)."""

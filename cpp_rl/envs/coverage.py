@@ -398,6 +398,13 @@ class CoverageEnv(EnvBase):
         float32."""
         n, nb, R, dev = len(obj), self._nb, self.R, self.device
         nb2, env_words = nb * nb, R * nb
+        press = getattr(self.backend, "press_into", None)
+        if (self.kernel and press is not None and self.backend.resolution == R
+                and kernels.available(self.coverage)):  # the backend presses the state itself
+            out = press(obj, poses, (self.coverage, self.valid_k, self._done, self._tv_blk,
+                                     self._tv_e, self._tv_b, self._area_b))
+            if out is not None:
+                return out
         env, block, hit = self._touched_blocks(obj, poses)
         if self.kernel and kernels.available(self.coverage):  # the same update, one loop
             return kernels.update_blocks(self.coverage, self.valid_k, obj, env, block,
