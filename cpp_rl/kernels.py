@@ -38,6 +38,7 @@ Compiled code is cached on disk (numba's ``cache=True``), so only the first run 
 from __future__ import annotations
 
 import ctypes
+import functools
 import math
 import os
 import sys
@@ -1087,6 +1088,22 @@ def maps_supported(r: int, ks: list[int]) -> bool:
     return r % 64 == 0 and all(k == 1 or (k % 4 == 0 and r % k == 0) for k in ks)
 
 
+NONFINITE_POSES = ("egocentric_maps: uv or heading holds NaN or inf; pass finite agent positions "
+                   "and headings")
+
+
+@functools.lru_cache(maxsize=16)
+def _maps_layout(r: int, ks: tuple[int, ...], pxs: tuple[float, ...]) -> tuple:
+    """The maps kernel's constant arguments for a layout (kept: read only, never written):
+    pxs and ks as arrays, the offsets of the float levels in the level buffer and its length,
+    whether any level is pooled, the length of the 4-pixel level's quads."""
+    sizes = [0 if k in (1, 4) else 3 * (r // k + 3) ** 2 for k in ks]  # the float levels
+    offs = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+    quads = 2 * (r // 4 + 3) ** 2 if 4 in ks else 0  # the 4-pixel level (:func:`_level_quads`)
+    return (np.asarray(pxs, np.float32), np.asarray(ks, np.int64), offs, int(sum(sizes)),
+            any(k > 1 for k in ks), quads)
+
+
 def egocentric_maps(cov: torch.Tensor, val: torch.Tensor, uv: torch.Tensor,
                     heading: torch.Tensor, out: torch.Tensor, pxs: list[float], ks: list[int],
                     size: int) -> torch.Tensor:
@@ -1101,16 +1118,13 @@ def egocentric_maps(cov: torch.Tensor, val: torch.Tensor, uv: torch.Tensor,
         size: output side.
     """
     n, r = cov.shape[0], cov.shape[-1]
-    cov8 = cov.contiguous().view(torch.uint8).view(torch.int64).numpy().view(np.uint64)
-    val8 = val.contiguous().view(torch.uint8).view(torch.int64).numpy().view(np.uint64)
-    pooled = any(k > 1 for k in ks)
-    sizes = [0 if k in (1, 4) else 3 * (r // k + 3) ** 2 for k in ks]  # float levels
-    offs = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
-    quads = 2 * (r // 4 + 3) ** 2 if 4 in ks else 0  # the 4-pixel level (:func:`_level_quads`)
-    bits, counts, lev, quad = _scratch(n, r, int(sum(sizes)), pooled, quads)
-    cov1, val1 = cov8.view(np.uint8).reshape(n, r, r), val8.view(np.uint8).reshape(n, r, r)
-    _maps_kernel(cov8, val8, cov1, val1, uv.contiguous().numpy(),
-                 heading.reshape(n).contiguous().numpy(),
-                 out.numpy(), np.asarray(pxs, np.float32), np.asarray(ks, np.int64), offs,
-                 int(size), bits, counts, lev, quad)
+    # numpy views (cheaper than torch's): the bytes (n, R, R) and their row words (n, R, R / 8)
+    cov1, val1 = cov.contiguous().numpy().view(np.uint8), val.contiguous().numpy().view(np.uint8)
+    uv_np, heading_np = uv.contiguous().numpy(), heading.reshape(n).contiguous().numpy()
+    if not (np.isfinite(uv_np).all() and np.isfinite(heading_np).all()):
+        raise ValueError(NONFINITE_POSES)
+    pxs_np, ks_np, offs, levels, pooled, quads = _maps_layout(r, tuple(ks), tuple(pxs))
+    bits, counts, lev, quad = _scratch(n, r, levels, pooled, quads)
+    _maps_kernel(cov1.view(np.uint64), val1.view(np.uint64), cov1, val1, uv_np, heading_np,
+                 out.numpy(), pxs_np, ks_np, offs, int(size), bits, counts, lev, quad)
     return out

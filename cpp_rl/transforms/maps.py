@@ -17,6 +17,7 @@ frontier) of scale s, so a grouped convolution with ``groups=n_scales`` sees one
 
 from __future__ import annotations
 
+import functools
 import math
 import sys
 from collections.abc import Sequence
@@ -167,38 +168,47 @@ def egocentric_maps(coverage: torch.Tensor, valid: torch.Tensor, uv: torch.Tenso
         (..., n_scales * 3, size, size) float32 in [0, 1], channel ``3 * s + k`` = layer k
         (coverage, border, frontier) of scale s.
     """
-    coverage, valid = torch.broadcast_tensors(coverage, valid)
+    if coverage.shape != valid.shape:
+        coverage, valid = torch.broadcast_tensors(coverage, valid)
     batch, r = coverage.shape[:-2], coverage.shape[-1]
     if coverage.shape[-2] != r:
         raise ValueError(f"expected square rasters (..., R, R), got {tuple(coverage.shape)}")
     if uv.shape[:-1] != batch or heading.shape[:-1] != batch:
         raise ValueError(f"uv {tuple(uv.shape)} and heading {tuple(heading.shape)} must have "
                          f"the raster's batch dims {tuple(batch)}")
-    if not (bool(torch.isfinite(uv).all()) and bool(torch.isfinite(heading).all())):
-        raise ValueError("egocentric_maps: uv or heading holds NaN or inf; pass finite agent "
-                         "positions and headings")
     if base_extent is None:
         base_extent = size * 2.0 / r
     n = math.prod(batch)
     out = torch.empty(n, n_scales * 3, size, size, dtype=torch.float32, device=coverage.device)
-    if n == 0:
-        return out.reshape(*batch, *out.shape[1:])
-
+    ks, pxs, supported = _scales(base_extent, factor, size, r, n_scales)
     cov = coverage.reshape(n, r, r)
     val = valid.reshape(n, r, r).bool()
     uv, heading = uv.reshape(n, 2).float(), heading.reshape(n, 1).float()
-    ks = [_level_k(base_extent, factor, size, r, s) for s in range(n_scales)]
-    packed = (_FAST_PATH and cov.dtype == torch.bool and _PACKING_OK
-              and kernels.maps_supported(r, ks))
-    if packed and _KERNEL and kernels.available(cov, val, uv, heading):
-        pxs = [base_extent * factor**s / size for s in range(n_scales)]
-        out = kernels.egocentric_maps(cov, val, uv, heading, out, pxs, ks, size)
-    elif packed and n * r * r >= FAST_MIN_PIXELS:
+    packed = _FAST_PATH and cov.dtype == torch.bool and _PACKING_OK and supported
+    if n and packed and _KERNEL and kernels.available(cov, val, uv, heading):
+        out = kernels.egocentric_maps(cov, val, uv, heading, out, pxs, ks, size)  # checks uv
+        return out if len(batch) == 1 else out.reshape(*batch, *out.shape[1:])
+    if not (bool(torch.isfinite(uv).all()) and bool(torch.isfinite(heading).all())):
+        raise ValueError(kernels.NONFINITE_POSES)
+    if n == 0:
+        return out.reshape(*batch, *out.shape[1:])
+    if packed and n * r * r >= FAST_MIN_PIXELS:
         out = _maps_fast(cov, val, uv, heading, out, n_scales, factor, size, base_extent)
     else:
         out = _maps_reference(cov, val, uv, heading, out, n_scales, factor, size,
                               base_extent).clamp_(0.0, 1.0)
     return out.reshape(*batch, *out.shape[1:])
+
+
+@functools.lru_cache(maxsize=64)
+def _scales(base_extent: float, factor: float, size: int, r: int, n_scales: int
+            ) -> tuple[list[int], list[float], bool]:
+    """Per scale its level's raster pixels (:func:`_level_k`) and its output pixel's side (UV
+    units), and whether the fused kernel handles them (:func:`cpp_rl.kernels.maps_supported`);
+    the lists are shared: do not write into them."""
+    ks = [_level_k(base_extent, factor, size, r, s) for s in range(n_scales)]
+    pxs = [base_extent * factor**s / size for s in range(n_scales)]
+    return ks, pxs, kernels.maps_supported(r, ks)
 
 
 def _level_k(base_extent: float, factor: float, size: int, r: int, s: int) -> int:
