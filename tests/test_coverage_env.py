@@ -165,7 +165,7 @@ class _FullMaskBackend:
 
 
 class _BlocksBackend(_FullMaskBackend):
-    """The footprint model's block evaluation without its fused press into the env's state
+    """A backend's block evaluation without its fused press into the env's state
     (``press_into``): the env cuts its blocks' pixels into its state itself."""
 
     has_blocks = True

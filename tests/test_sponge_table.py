@@ -263,6 +263,45 @@ def test_coverage_env_on_a_table(bowl, outline):
     assert torch.equal(a["next", "reward"], b["next", "reward"])
 
 
+def test_fused_outline_press_equals_the_block_path(bowl):
+    """On outline tables the backend presses the env's state itself (SpongeContact.press_into,
+    one kernel): the same steps, bit for bit, as its blocks (touched_blocks) cut into the state
+    by the env, through resets; the scratch raster is left clear."""
+    from cpp_rl.contact import sponge
+    from cpp_rl.envs.coverage import CoverageEnv
+    from tests.test_coverage_env import _BlocksBackend
+
+    cfg, geometry, _, _ = bowl
+    cfg = copy.deepcopy(cfg)
+    cfg.env.num_envs, cfg.env.max_steps, cfg.contact.sponge_table = 4, 10, True
+    cfg.contact.sponge_table_outline = 16
+    backend = make_sponge_contact(cfg, [geometry], [0] * 4)
+
+    def rollout(be):
+        env = CoverageEnv([geometry.raster], be, cfg.env, cfg.reward, seed=4)
+        env._blocked = True  # the block updates at this small size too
+        gen = torch.Generator().manual_seed(6)
+        td, out = env.reset(), []
+        for _ in range(25):
+            td = env.step(td.set("action", (torch.rand(4, 1, generator=gen) * 2 - 1) * 0.8))
+            td = td["next"]
+            out.append(td.clone())
+            if td["done"].any():
+                td = env.reset(td.select().set("_reset", td["done"].clone()))
+        return torch.stack(out), env
+
+    cut, _ = rollout(_BlocksBackend(backend))  # any backend with touched_blocks
+    fused, env = rollout(backend)
+    state = (env.coverage, env.valid_k, env._done, env._tv_blk, env._tv_e, env._tv_b,
+             env._area_b)
+    if sponge._press_kernel is not None:
+        assert backend.press_into(env.object_index, torch.zeros(4, 3), state) is not None
+    assert not sponge._patch_scratch(4, 32).any()
+    assert bool(cut["truncated"].any()) and float(cut["coverage_ratio"].max()) > 0.05
+    for key in cut.keys(True, True):
+        assert torch.equal(fused[key], cut[key]), key
+
+
 def test_bad_table_configs_name_the_problem():
     with pytest.raises(ConfigError, match="sponge_table needs the reduced solve"):
         compose_cfg(*SMALL, "contact.sponge_table=true", "contact.sponge_basis=null")

@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from cpp_rl import kernels
 from cpp_rl.contact.quasistatic import INTERP_ORDER, HullSurface
 from cpp_rl.contact.sponge_kernel import ReducedKernel, _outline_all
 from cpp_rl.contact.sponge_solve import (
@@ -41,6 +42,7 @@ from cpp_rl.contact.sponge_solve import (
 )
 from cpp_rl.errors import ConfigError, CppRLError
 from cpp_rl.geometry.raster import uv_to_pixel
+from cpp_rl.kernels import _hits_scratch, _mark_scratch
 
 prange = range  # numba's prange where the kernels are compiled (below)
 
@@ -84,116 +86,156 @@ def _z_extent(plane, rad, rot, e):
     return min(rad, plane[3] * np.sqrt(max(1.0 - cz * cz, 0.0)) + plane[4]) + 1e-9
 
 
-def _patch_loop(pts, on, origin, rot, S, reach, bcentre, bradius, bplane, obj, pos, valid, band,
-                pitch, skip, out, flags):
-    """:func:`patch_pixels`, env by env: the contacts' convex outline in the tool plane
+def _patch_env(e, pts, on, origin, rot, S, reach, bcentre, bradius, bplane, obj, pos, valid,
+               band, pitch, skip, out, flags):
+    """:func:`patch_pixels` for env e: the contacts' convex outline in the tool plane
     (Andrew's monotone chain), then the valid pixels (of the 8 x 8 blocks that come within
     ``reach`` of S, less the ``skip`` ones) inside it or within ``pitch`` of a contact, and
     within ``band`` of the contacts' depth range; ``flags`` marks the blocks touched."""
-    n, V = on.shape
+    V = on.shape[1]
     R = valid.shape[1]
     nb = bradius.shape[1]
-    for e in prange(n):
-        k = obj[e]
-        m = 0
-        xs = np.empty(V)
-        ys = np.empty(V)
-        zlo, zhi = 1e300, -1e300
-        for v in range(V):
-            if on[e, v]:
-                # rounded to 10 um as the task rounds them (np.round(local, 5))
-                xs[m] = np.rint(pts[e, v, 0] * 1e5) / 1e5
-                ys[m] = np.rint(pts[e, v, 1] * 1e5) / 1e5
-                zlo, zhi = min(zlo, pts[e, v, 2]), max(zhi, pts[e, v, 2])
-                m += 1
-        if m == 0:
-            continue
-        order = np.argsort(xs[:m] + 1e-9 * ys[:m])  # by x, then y (ties within 1e-9 m)
-        hx, hy = np.empty(2 * m), np.empty(2 * m)
-        h = 0
-        for step in range(2):  # lower hull, then upper hull
-            start = h
-            for t in range(m):
-                i = order[t] if step == 0 else order[m - 1 - t]
-                while h >= start + 2 and ((hx[h - 1] - hx[h - 2]) * (ys[i] - hy[h - 2])
-                                          - (hy[h - 1] - hy[h - 2]) * (xs[i] - hx[h - 2])) <= 0:
-                    h -= 1
-                hx[h], hy[h] = xs[i], ys[i]
-                h += 1
-            h -= 1  # the last point starts the other chain
-        area2 = 0.0
-        for a in range(h):
-            b = (a + 1) % h
-            area2 += hx[a] * hy[b] - hx[b] * hy[a]
-        solid = h >= 3 and area2 > 1e-14  # collinear contacts: no outline (Delaunay fails)
-        hl = np.empty(max(h, 1))  # the outline's edge lengths
-        px, py = np.empty(64), np.empty(64)  # scratch of _patch_block
-        act = np.empty(max(h, 1), np.int64)
-        ok, inside, far = (np.empty(64, np.bool_), np.empty(64, np.bool_),
-                           np.empty(64, np.bool_))
-        for a in range(h):
-            b = (a + 1) % h
-            hl[a] = np.sqrt((hx[b] - hx[a]) ** 2 + (hy[b] - hy[a]) ** 2)
-        lo_x, hi_x = xs[:m].min() - pitch[k], xs[:m].max() + pitch[k]
-        lo_y, hi_y = ys[:m].min() - pitch[k], ys[:m].max() + pitch[k]
-        for bi in range(nb):
-            for bj in range(nb):
-                if skip[e, bi, bj]:
+    k = obj[e]
+    m = 0
+    xs = np.empty(V)
+    ys = np.empty(V)
+    zlo, zhi = 1e300, -1e300
+    for v in range(V):
+        if on[e, v]:
+            # rounded to 10 um as the task rounds them (np.round(local, 5))
+            xs[m] = np.rint(pts[e, v, 0] * 1e5) / 1e5
+            ys[m] = np.rint(pts[e, v, 1] * 1e5) / 1e5
+            zlo, zhi = min(zlo, pts[e, v, 2]), max(zhi, pts[e, v, 2])
+            m += 1
+    if m == 0:
+        return
+    order = np.argsort(xs[:m] + 1e-9 * ys[:m])  # by x, then y (ties within 1e-9 m)
+    hx, hy = np.empty(2 * m), np.empty(2 * m)
+    h = 0
+    for step in range(2):  # lower hull, then upper hull
+        start = h
+        for t in range(m):
+            i = order[t] if step == 0 else order[m - 1 - t]
+            while h >= start + 2 and ((hx[h - 1] - hx[h - 2]) * (ys[i] - hy[h - 2])
+                                      - (hy[h - 1] - hy[h - 2]) * (xs[i] - hx[h - 2])) <= 0:
+                h -= 1
+            hx[h], hy[h] = xs[i], ys[i]
+            h += 1
+        h -= 1  # the last point starts the other chain
+    area2 = 0.0
+    for a in range(h):
+        b = (a + 1) % h
+        area2 += hx[a] * hy[b] - hx[b] * hy[a]
+    solid = h >= 3 and area2 > 1e-14  # collinear contacts: no outline (Delaunay fails)
+    hl = np.empty(max(h, 1))  # the outline's edge lengths
+    px, py = np.empty(64), np.empty(64)  # scratch of _patch_block
+    act = np.empty(max(h, 1), np.int64)
+    ok, inside, far = (np.empty(64, np.bool_), np.empty(64, np.bool_),
+                       np.empty(64, np.bool_))
+    for a in range(h):
+        b = (a + 1) % h
+        hl[a] = np.sqrt((hx[b] - hx[a]) ** 2 + (hy[b] - hy[a]) ** 2)
+    lo_x, hi_x = xs[:m].min() - pitch[k], xs[:m].max() + pitch[k]
+    lo_y, hi_y = ys[:m].min() - pitch[k], ys[:m].max() + pitch[k]
+    for bi in range(nb):
+        for bj in range(nb):
+            if skip[e, bi, bj]:
+                continue
+            g = 0.0
+            for a in range(3):
+                g += (bcentre[k, bi, bj, a] - S[e, a]) ** 2
+            rad = bradius[k, bi, bj]
+            if np.sqrt(g) > reach + rad:
+                continue
+            # the block's centre in the tool frame: its sphere must meet the contacts' box
+            bx, by, bz = _to_tool(bcentre[k, bi, bj, 0] - origin[e, 0],
+                                  bcentre[k, bi, bj, 1] - origin[e, 1],
+                                  bcentre[k, bi, bj, 2] - origin[e, 2], rot, e)
+            zext = _z_extent(bplane[k, bi, bj], rad, rot, e)
+            if (bx < lo_x - rad or bx > hi_x + rad or by < lo_y - rad or by > hi_y + rad
+                    or bz < zlo - band - zext or bz > zhi + band + zext):
+                continue
+            if solid and zlo - band < bz - zext and bz + zext < zhi + band:
+                # the whole sphere inside the outline and the band: every valid pixel is
+                inner = True  # touched without testing it
+                for a in range(h):
+                    b = (a + 1) % h
+                    ex, ey = hx[b] - hx[a], hy[b] - hy[a]
+                    if (ex * (by - hy[a]) - ey * (bx - hx[a])) < (rad + 1e-9) * np.sqrt(
+                            ex * ex + ey * ey):
+                        inner = False
+                        break
+                if inner:
+                    for r in range(8 * bi, min(8 * bi + 8, R)):
+                        for c in range(8 * bj, min(8 * bj + 8, R)):
+                            if valid[k, r, c]:
+                                out[e, r, c] = True
+                    flags[e, bi, bj] = True
                     continue
-                g = 0.0
-                for a in range(3):
-                    g += (bcentre[k, bi, bj, a] - S[e, a]) ** 2
-                rad = bradius[k, bi, bj]
-                if np.sqrt(g) > reach + rad:
-                    continue
-                # the block's centre in the tool frame: its sphere must meet the contacts' box
-                bx, by, bz = _to_tool(bcentre[k, bi, bj, 0] - origin[e, 0],
-                                      bcentre[k, bi, bj, 1] - origin[e, 1],
-                                      bcentre[k, bi, bj, 2] - origin[e, 2], rot, e)
-                zext = _z_extent(bplane[k, bi, bj], rad, rot, e)
-                if (bx < lo_x - rad or bx > hi_x + rad or by < lo_y - rad or by > hi_y + rad
-                        or bz < zlo - band - zext or bz > zhi + band + zext):
-                    continue
-                if solid and zlo - band < bz - zext and bz + zext < zhi + band:
-                    # the whole sphere inside the outline and the band: every valid pixel is
-                    inner = True  # touched without testing it
-                    for a in range(h):
-                        b = (a + 1) % h
-                        ex, ey = hx[b] - hx[a], hy[b] - hy[a]
-                        if (ex * (by - hy[a]) - ey * (bx - hx[a])) < (rad + 1e-9) * np.sqrt(
-                                ex * ex + ey * ey):
-                            inner = False
-                            break
-                    if inner:
-                        for r in range(8 * bi, min(8 * bi + 8, R)):
-                            for c in range(8 * bj, min(8 * bj + 8, R)):
-                                if valid[k, r, c]:
-                                    out[e, r, c] = True
-                        flags[e, bi, bj] = True
-                        continue
-                flags[e, bi, bj] = _patch_block(e, k, bi, bj, R, xs, ys, m, hx, hy, hl, h,
-                                                solid, zlo, zhi, lo_x, hi_x, lo_y, hi_y, origin,
-                                                rot, pos, valid, band, pitch, out, bx, by,
-                                                rad, act, px, py, ok, inside, far)
+            flags[e, bi, bj] = _patch_block(e, k, bi, bj, R, xs, ys, m, hx, hy, hl, h,
+                                            solid, zlo, zhi, lo_x, hi_x, lo_y, hi_y, origin,
+                                            rot, pos, valid, band, pitch, out, bx, by,
+                                            rad, act, px, py, ok, inside, far)
+
+
+def _patch_loop(pts, on, origin, rot, S, reach, bcentre, bradius, bplane, obj, pos, valid, band,
+                pitch, skip, out, flags):
+    """:func:`_patch_env` for every env."""
+    for e in prange(on.shape[0]):
+        _patch_env(e, pts, on, origin, rot, S, reach, bcentre, bradius, bplane, obj, pos, valid,
+                   band, pitch, skip, out, flags)
+
+
+def _take_env(e, out, flags, block, hit):
+    """The blocks ``flags[e]`` (nb, nb) marks, cut out of ``out[e]`` (R, R) in order: their
+    index (bi nb + bj) to ``block`` and their 64 pixels (row-major) to ``hit``, each block then
+    cleared in ``out``; returns how many."""
+    nb = flags.shape[1]
+    j = 0
+    for bi in range(nb):
+        for bj in range(nb):
+            if not flags[e, bi, bj]:
+                continue
+            block[j] = bi * nb + bj
+            for p in range(64):
+                r, c = 8 * bi + p // 8, 8 * bj + p % 8
+                hit[j, p] = out[e, r, c]
+                out[e, r, c] = False
+            j += 1
+    return j
 
 
 def _take_loop(out, flags, env, block, hit):
-    """The blocks ``flags`` (N, nb, nb) marks, cut out of ``out`` (N, R, R) in order: env and
-    block index (bi nb + bj) and the 64 pixels (row-major), each block then cleared in
-    ``out``."""
-    nb = flags.shape[1]
+    """:func:`_take_env` for every env, into env (P,), block (P,) and hit (P, 64) in order."""
     j = 0
     for e in range(flags.shape[0]):
+        m = _take_env(e, out, flags, block[j:], hit[j:])
+        env[j:j + m] = e
+        j += m
+
+
+def _press_loop(p, obj, R, fpos, fnrm, fjac, fseat, work, S, T, tables, stride, K, pts, on,
+                reach, bcentre, bradius, bplane, pos, valid, band, pitch, skip, out, flags, cand,
+                hits, cov, env_valid, done, tv_blk, tv_e, tv_b, area_b, new_area, new_count,
+                mark):
+    """:meth:`SpongeContact.press_into` on the outline tables, env by env: the seated frame
+    (:func:`cpp_rl.kernels.tool_frames`), the contact outline (:func:`_outline_all`), the
+    pixel rule (:func:`_patch_env`) on the blocks not finished (``done`` < 64), the touched
+    blocks cut out of the scratch raster ``out`` (:func:`_take_env`) and pressed into the env's
+    state (:func:`cpp_rl.kernels.update_blocks`)."""
+    nb = bradius.shape[1]
+    nb2 = nb * nb
+    for e in prange(p.shape[0]):
+        _frame_one(e, p, obj, R, fpos, fnrm, fjac, fseat, S, T, work)
+        _outline_one(e, tables, stride, R, p, obj, K, pts, on)
         for bi in range(nb):
             for bj in range(nb):
-                if not flags[e, bi, bj]:
-                    continue
-                env[j], block[j] = e, bi * nb + bj
-                for p in range(64):
-                    r, c = 8 * bi + p // 8, 8 * bj + p % 8
-                    hit[j, p] = out[e, r, c]
-                    out[e, r, c] = False
-                j += 1
+                skip[e, bi, bj] = done[e * nb2 + bi * nb + bj] == 64
+        _patch_env(e, pts, on, S, T, S, reach, bcentre, bradius, bplane, obj, pos, valid, band,
+                   pitch, skip, out, flags)
+        m = _take_env(e, out, flags, cand[e], hits[e])
+        _update_one(e, cov, env_valid, obj, cand[e], hits[e], 0, m, done, tv_blk, tv_e, tv_b,
+                    area_b, new_area, new_count, mark[e])
 
 
 def _patch_block(e, k, bi, bj, R, xs, ys, m, hx, hy, hl, h, solid, zlo, zhi, lo_x, hi_x, lo_y,
@@ -376,21 +418,27 @@ def block_planes(pos: np.ndarray, valid: np.ndarray, centre: np.ndarray, size: i
 try:
     from numba import njit
 
-    from cpp_rl import kernels
-
     prange = kernels.prange  # noqa: F811  (the loops read it when they are compiled)
     if kernels.ENABLED:
         _par = dict(cache=True, error_model="numpy", parallel=kernels.PARALLEL)
         _to_tool = njit(cache=True, inline="always")(_to_tool)  # noqa: F811
         _z_extent = njit(cache=True, inline="always")(_z_extent)  # noqa: F811
         _patch_block = njit(cache=True, error_model="numpy")(_patch_block)  # called jitted
+        _patch_env = njit(cache=True, inline="always", error_model="numpy")(_patch_env)
+        _take_env = njit(cache=True, inline="always", error_model="numpy")(_take_env)
         _patch_kernel = njit(**_par)(_patch_loop)
         _retreat_kernel = njit(**_par)(_retreat_loop)
         _take_kernel = njit(cache=True, error_model="numpy")(_take_loop)
+        from cpp_rl.contact.sponge_kernel import _outline_one
+        from cpp_rl.kernels import _frame_one, _update_one
+
+        _press_kernel = njit(**_par)(_press_loop)
     else:
         _patch_kernel, _retreat_kernel, _take_kernel = _patch_loop, _retreat_loop, _take_loop
+        _press_kernel = None  # press_into needs the kernels
 except ImportError:  # pragma: no cover - numba is a dependency
     _patch_kernel, _retreat_kernel, _take_kernel = _patch_loop, _retreat_loop, _take_loop
+    _press_kernel = None
 
 
 def _patch_into(out, flags, points, on, origin, rot, S, reach, blocks, obj, pos, valid, band,
@@ -433,6 +481,16 @@ def patch_pixels(points: np.ndarray, on: np.ndarray, origin: np.ndarray, rot: np
 _PATCH_OUT: dict[tuple, np.ndarray] = {}
 
 
+def _patch_scratch(n: int, R: int) -> np.ndarray:
+    """The pixel rule's scratch raster (n, R, R) bool, all False between calls (the blocks
+    cut out of it are cleared)."""
+    if (n, R) not in _PATCH_OUT:
+        if len(_PATCH_OUT) > 8:
+            _PATCH_OUT.clear()
+        _PATCH_OUT[(n, R)] = np.zeros((n, R, R), bool)
+    return _PATCH_OUT[(n, R)]
+
+
 def patch_blocks(points: np.ndarray, on: np.ndarray, origin: np.ndarray, rot: np.ndarray,
                  S: np.ndarray, reach: float, blocks: tuple[np.ndarray, ...],
                  obj: np.ndarray, pos: np.ndarray, valid: np.ndarray, band: float,
@@ -447,11 +505,7 @@ def patch_blocks(points: np.ndarray, on: np.ndarray, origin: np.ndarray, rot: np
     if R % 8:
         raise CppRLError(f"patch_blocks needs a raster side that is a multiple of 8, got {R}; "
                          f"use patch_pixels")
-    if (n, R) not in _PATCH_OUT:
-        if len(_PATCH_OUT) > 8:
-            _PATCH_OUT.clear()
-        _PATCH_OUT[(n, R)] = np.zeros((n, R, R), bool)  # all False between calls
-    out = _PATCH_OUT[(n, R)]
+    out = _patch_scratch(n, R)
     flags = np.zeros((n, nb, nb), bool)
     _patch_into(out, flags, points, on, origin, rot, S, reach, blocks, obj, pos, valid, band,
                 pitch, skip)
@@ -804,6 +858,40 @@ class SpongeContact:
         sk = None if skip is None else torch.as_tensor(skip).cpu().numpy().reshape(-1, nb, nb)
         pressed = self._press(object_index, poses, self._slots(poses), warm=True)
         return self._patches(*pressed, skip=sk, blocks=True)
+
+
+    def press_into(self, object_index: torch.Tensor, poses: torch.Tensor,
+                   state: tuple) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """Press every pose straight into a coverage env's block state, as
+        :meth:`~cpp_rl.contact.footprint.FootprintContact.press_into` does, on the outline
+        tables (``contact.sponge_table_outline``; None otherwise, or without the numba
+        kernels: the env then takes :meth:`touched_blocks`). One parallel pass over the envs
+        runs what :meth:`touched_blocks` runs (frame, outline, pixel rule; the env's finished
+        blocks skipped) and the env's update, with the same results bit for bit. The poses
+        are the env's own (finite, indices in range): only partial tables are checked."""
+        n = len(object_index)
+        if not (self.table_outline and _press_kernel is not None and self.has_blocks and n
+                and kernels.available(poses)):
+            return None
+        obj = object_index.long().contiguous().numpy()
+        p = poses.to(torch.float64).contiguous().numpy()
+        if self.table_partial:
+            self._check_built(obj, p)
+        R, K, fr = self.resolution, self.table_outline, self.frames
+        nb = self.blocks[1].shape[1]
+        cov, valid, done, tv_blk, tv_e, tv_b, area_b = (t.numpy() for t in state)
+        new_area, new_count = np.zeros(n, np.float32), np.zeros(n, np.float32)
+        _press_kernel(p, obj, R, fr._pos64.numpy(), fr._nrm64.numpy(), fr._jac64.numpy(),
+                      np.zeros((0, 3)) if fr._seat64 is None else fr._seat64.numpy(),
+                      np.empty((n, 6, 3)), np.empty((n, 3)), np.empty((n, 3, 3)), self.tables,
+                      self.table_stride, K, np.empty((n, K, 3)), np.empty((n, K), bool),
+                      float(self.reach), *self.blocks, self.pos, self.valid,
+                      float(self.contact.contact_band), self.pitch,
+                      np.empty((n, nb, nb), bool), _patch_scratch(n, R),
+                      np.zeros((n, nb, nb), bool), np.empty((n, nb * nb), np.int64),
+                      _hits_scratch(n, nb * nb), cov, valid, done, tv_blk, tv_e, tv_b, area_b,
+                      new_area, new_count, _mark_scratch(n, nb * nb))
+        return torch.from_numpy(new_area), torch.from_numpy(new_count)
 
 
 def make_sponge_contact(cfg, geometries, object_index) -> SpongeContact:

@@ -363,6 +363,20 @@ def _table_all(tables, stride, R, poses, obj, origin, rot, c, grid4, shapes, ori
                            out)
 
 
+@_jit(inline="always")
+def _outline_one(e, tables, stride, R, poses, obj, K, pts, on):
+    """Press e's contact outline (:func:`_outline_all`)."""
+    row = np.empty(tables.shape[-1])
+    _table_q(tables[obj[e]], stride, R, poses[e], row)
+    w = row[2 * K + 2]
+    for j in range(K):
+        on[e, j] = w >= 0.5
+        if w >= 0.5:  # else no contacts (and w may be 0): the points are not read
+            pts[e, j, 0] = row[j] / w
+            pts[e, j, 1] = row[K + j] / w
+            pts[e, j, 2] = row[2 * K + (j > 0)] / w
+
+
 @_jit(parallel=kernels.PARALLEL)
 def _outline_all(tables, stride, R, poses, obj, K, pts, on):
     """Every press's contact outline read from its object's outline table
@@ -374,15 +388,7 @@ def _outline_all(tables, stride, R, poses, obj, K, pts, on):
     weight, else all False. Interpolating the rows trilinearly and dividing by the weight of
     ``has`` averages each support point over the entries with contacts."""
     for e in prange(poses.shape[0]):
-        row = np.empty(tables.shape[-1])
-        _table_q(tables[obj[e]], stride, R, poses[e], row)
-        w = row[2 * K + 2]
-        for j in range(K):
-            on[e, j] = w >= 0.5
-            if w >= 0.5:  # else no contacts (and w may be 0): the points are not read
-                pts[e, j, 0] = row[j] / w
-                pts[e, j, 1] = row[K + j] / w
-                pts[e, j, 2] = row[2 * K + (j > 0)] / w
+        _outline_one(e, tables, stride, R, poses, obj, K, pts, on)
 
 
 class ReducedKernel:
