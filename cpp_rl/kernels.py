@@ -113,9 +113,10 @@ def threads() -> int:
     """Threads the parallel kernels use in this process (1 when they are serial)."""
     return numba.get_num_threads() if PARALLEL else 1
 
-__all__ = ["ENABLED", "PARALLEL", "available", "egocentric_maps", "inside", "maps_supported",
-           "operators", "press_operators", "press_rise", "set_threads", "threads",
-           "tool_frames", "touched_blocks", "update_blocks"]
+__all__ = ["ENABLED", "PARALLEL", "advance", "available", "egocentric_maps", "finite",
+           "inside", "maps_supported", "operators", "press_blocks", "press_operators",
+           "press_rise", "set_threads", "step_terms", "threads", "tool_frames",
+           "touched_blocks", "update_blocks"]
 
 
 def available(*tensors: torch.Tensor) -> bool:
@@ -1052,6 +1053,90 @@ def inside(valid: torch.Tensor, obj: torch.Tensor, uv: torch.Tensor) -> torch.Te
     ok = np.empty(len(uv), np.bool_)
     _inside_kernel(uv.contiguous().numpy(), valid.numpy(), obj.contiguous().numpy(), ok)
     return torch.from_numpy(ok)
+
+
+if numba is not None:
+    @njit(cache=True, error_model="numpy")
+    def _advance_kernel(uv, cos, sin, step, valid, obj, out, ok):
+        r = valid.shape[1]
+        one, half, side = np.float32(1.0), np.float32(0.5), np.float32(r)
+        for e in range(uv.shape[0]):
+            # kinematics.advance's float32 step, then _inside_kernel's test of its end
+            u = uv[e, 0] + step * cos[e]
+            v = uv[e, 1] + step * sin[e]
+            i = min(max(int(math.floor((v + one) * half * side)), 0), r - 1)
+            j = min(max(int(math.floor((u + one) * half * side)), 0), r - 1)
+            ok[e] = abs(u) <= one and abs(v) <= one and valid[obj[e], i, j]
+            out[e, 0], out[e, 1] = (u, v) if ok[e] else (uv[e, 0], uv[e, 1])
+
+    @njit(cache=True, error_model="numpy")
+    def _terms_kernel(new_area, new_count, tv_e, tv_b, tv_prev, ratio, steps, ok, failure,
+                      weighted, w_cov, w_tv, r_const, r_coll, target, max_steps, tv, terms,
+                      reward, flags):
+        f32 = np.float32
+        c2 = f32(math.sqrt(2.0) - 1.0)
+        for e in range(tv.shape[0]):
+            # tv_from_counts, then CoverageEnv._step's reward and flags, in float32 as there
+            tv[e] = f32(tv_e[e]) + c2 * f32(tv_b[e])
+            ratio[e] = ratio[e] + new_area[e]
+            gain = new_area[e] if weighted else new_count[e]
+            terms[0, e, 0] = f32(w_cov) * gain
+            terms[1, e, 0] = f32(-w_tv) * (tv[e] - tv_prev[e])
+            terms[2, e, 0] = f32(r_const)
+            terms[3, e, 0] = f32(0.0) if ok[e] else f32(r_coll)
+            reward[e, 0] = (((terms[0, e, 0] + f32(0.0)) + terms[1, e, 0]) + terms[2, e, 0]) \
+                + terms[3, e, 0]  # sum() of the terms, from 0
+            term = (ratio[e] >= f32(target)) or failure[e]
+            trunc = steps[e] >= max_steps and not term
+            flags[0, e, 0], flags[1, e, 0], flags[2, e, 0] = term, trunc, term or trunc
+            flags[3, e, 0], flags[4, e, 0] = not ok[e], failure[e]
+
+
+def finite(x: torch.Tensor) -> bool:
+    """Whether every value of the CPU tensor ``x`` is finite (numpy's test: cheaper than
+    torch's for a few values)."""
+    return bool(np.isfinite(x.detach().contiguous().numpy()).all())
+
+
+def advance(uv: torch.Tensor, heading: torch.Tensor, step: float, valid: torch.Tensor,
+            obj: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`cpp_rl.envs.kinematics.advance` after the turn, with
+    :func:`inside` as its test: the step of ``step`` UV units along the new headings (N,)
+    float32 from ``uv`` (N, 2) float32, taken where its end is inside (``valid`` (K, R, R),
+    ``obj`` (N,)). The cosines and sines are torch's (the reference's); returns the new uv
+    (N, 2) and ok (N,) bool."""
+    n = len(uv)
+    out, ok = np.empty((n, 2), np.float32), np.empty(n, np.bool_)
+    _advance_kernel(uv.contiguous().numpy(), torch.cos(heading).numpy(),
+                    torch.sin(heading).numpy(), np.float32(step), valid.numpy(),
+                    obj.contiguous().numpy(), out, ok)
+    return torch.from_numpy(out), torch.from_numpy(ok)
+
+
+def step_terms(new_area: torch.Tensor, new_count: torch.Tensor, tv_e: torch.Tensor,
+               tv_b: torch.Tensor, tv_prev: torch.Tensor, ratio: torch.Tensor,
+               steps: torch.Tensor, ok: torch.Tensor, failure: torch.Tensor | None, reward_cfg,
+               target: float, max_steps: int) -> tuple[torch.Tensor, torch.Tensor, dict]:
+    """A coverage step's total variation (:func:`cpp_rl.transforms.maps.tv_from_counts` of
+    the counts ``tv_e``, ``tv_b``), the new ratio (``ratio`` (N,) float32 plus the new area)
+    and its outputs: the reward terms, the reward, terminated, truncated, done, collision and
+    sim_failure, each (N, 1), as :meth:`cpp_rl.envs.coverage.CoverageEnv._step` computes them
+    with torch ops (the same float32 operations in the same order). Returns (tv, ratio,
+    outputs)."""
+    n, r = len(tv_e), reward_cfg
+    tv, new_ratio = np.empty(n, np.float32), ratio.numpy().copy()
+    terms, reward = np.empty((4, n, 1), np.float32), np.empty((n, 1), np.float32)
+    flags = np.empty((5, n, 1), np.bool_)
+    fail = np.zeros(n, np.bool_) if failure is None else failure.contiguous().numpy()
+    _terms_kernel(new_area.numpy(), new_count.numpy(), tv_e.numpy(), tv_b.numpy(),
+                  tv_prev.numpy(), new_ratio, steps.numpy(), ok.numpy(), fail,
+                  bool(r.area_weighted), float(r.coverage), float(r.tv), float(r.const),
+                  float(r.collision), float(target), int(max_steps), tv, terms, reward, flags)
+    t, f = torch.from_numpy(terms), torch.from_numpy(flags)
+    out = {"reward_coverage": t[0], "reward_tv": t[1], "reward_const": t[2],
+           "reward_collision": t[3], "reward": torch.from_numpy(reward), "terminated": f[0],
+           "truncated": f[1], "done": f[2], "collision": f[3], "sim_failure": f[4]}
+    return torch.from_numpy(tv), torch.from_numpy(new_ratio), out
 
 
 _MARK: dict[tuple, np.ndarray] = {}

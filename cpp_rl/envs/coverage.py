@@ -276,20 +276,27 @@ class CoverageEnv(EnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         omega = tensordict.get("action").reshape(-1).to(self.device)
-        if not bool(torch.isfinite(omega).all()):
+        # the kinematics' step and the reward in kernels (the same float32 operations)
+        fast = (self.kernel and self.cfg.speed_unit != "metres" and omega.dtype == torch.float32
+                and self.uv.dtype == torch.float32 and kernels.available(omega, self.uv))
+        if not (kernels.finite(omega) if fast else bool(torch.isfinite(omega).all())):
             raise ConfigError("the action (angular velocity) holds NaN or inf; check the policy")
         obj = self.object_index
         step = self.cfg.speed  # UV units a step (a scalar for every env)
-        if self.cfg.speed_unit == "metres":
-            # The UV step of `speed` metres along the new heading: speed / |J d|.
+        if fast:
             heading = wrap_angle(self.heading + omega.clamp(-self.max_turn, self.max_turn))
-            d = torch.stack([torch.cos(heading), torch.sin(heading)], dim=-1)
-            ij = self._pixel(self.uv)
-            jac = self.jac_k[obj, ij[:, 0], ij[:, 1]]  # (N, 3, 2)
-            stretch = torch.linalg.vector_norm(jac @ d.unsqueeze(-1), dim=(-2, -1))
-            step = self.cfg.speed / stretch.clamp_min(1e-6)
-        self.uv, heading, ok = advance(self.uv, self.heading, omega, step,
-                                       lambda p: self._inside(obj, p), self.max_turn)
+            self.uv, ok = kernels.advance(self.uv, heading, step, self.valid_k, obj)
+        else:
+            if self.cfg.speed_unit == "metres":
+                # The UV step of `speed` metres along the new heading: speed / |J d|.
+                heading = wrap_angle(self.heading + omega.clamp(-self.max_turn, self.max_turn))
+                d = torch.stack([torch.cos(heading), torch.sin(heading)], dim=-1)
+                ij = self._pixel(self.uv)
+                jac = self.jac_k[obj, ij[:, 0], ij[:, 1]]  # (N, 3, 2)
+                stretch = torch.linalg.vector_norm(jac @ d.unsqueeze(-1), dim=(-2, -1))
+                step = self.cfg.speed / stretch.clamp_min(1e-6)
+            self.uv, heading, ok = advance(self.uv, self.heading, omega, step,
+                                           lambda p: self._inside(obj, p), self.max_turn)
         self.heading = heading
         self.steps += 1
         poses = torch.cat([self.uv, heading.unsqueeze(-1)], dim=-1)
@@ -302,6 +309,15 @@ class CoverageEnv(EnvBase):
             self._tv_e, self._tv_b = tv_counts(self.coverage)
             new_area = (self.area_k[obj] * new).sum(dim=(-2, -1))
             new_count = new.sum(dim=(-2, -1)).float()
+        failure = getattr(self.backend, "failures", None)
+        sim_failure = failure(len(obj)) if callable(failure) else None
+        if fast and new_area.dtype == torch.float32:
+            self.tv, self.ratio, out = kernels.step_terms(
+                new_area, new_count, self._tv_e, self._tv_b, self.tv, self.ratio, self.steps,
+                ok, sim_failure, self.rcfg, self.cfg.target_coverage, self.cfg.max_steps)
+            return self._observation(out)
+        if sim_failure is None:
+            sim_failure = torch.zeros(len(obj), dtype=torch.bool, device=self.device)
         tv = tv_from_counts(self._tv_e, self._tv_b)
         r = self.rcfg
         self.ratio = self.ratio + new_area
@@ -315,12 +331,9 @@ class CoverageEnv(EnvBase):
         self.tv = tv
         reward = sum(terms.values()).unsqueeze(-1)
         ratio = self.ratio
-        failure = getattr(self.backend, "failures", None)
-        sim_failure = (failure(len(obj)) if callable(failure) else
-                       torch.zeros(len(obj), dtype=torch.bool, device=self.device))
         terminated = (ratio >= self.cfg.target_coverage) | sim_failure
         truncated = (self.steps >= self.cfg.max_steps) & ~terminated
-        out = self._observation({
+        return self._observation({
             "collision": (~ok).unsqueeze(-1),
             "sim_failure": sim_failure.unsqueeze(-1),
             **{f"reward_{k}": v.unsqueeze(-1).float() for k, v in terms.items()},
@@ -329,7 +342,6 @@ class CoverageEnv(EnvBase):
             "truncated": truncated.unsqueeze(-1),
             "done": (terminated | truncated).unsqueeze(-1),
         })
-        return out
 
     # ------------------------------------------------------------------ incremental update
     def _tables(self, device) -> None:
