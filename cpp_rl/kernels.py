@@ -164,17 +164,20 @@ if numba is not None:
 
     @njit(cache=True, error_model="numpy", parallel=PARALLEL)
     def _maps_kernel(cov8, val8, cov1, val1, uv, heading, out, pxs, ks, offs, size, bits,
-                     counts, lev, quads):
+                     counts, lev, quads, valid_kept):
         """:func:`egocentric_maps`, env by env (in parallel): pack, frontier, counts, levels,
         then every scale sampled into ``out``. The 4-pixel level goes to ``quads`` (its 2 x 2
-        neighbourhoods packed, :func:`_level_quads`) instead of ``lev``."""
+        neighbourhoods packed, :func:`_level_quads`) instead of ``lev``. ``valid_kept``: the
+        valid layer's bits, counts and pooled planes are already those of ``val8`` (from the
+        last call): not computed again."""
         n, r = cov8.shape[0], cov8.shape[1]
         nw = r // 64
         for e in prange(n):
             c, v, f = bits[e, 0], bits[e, 1], bits[e, 2]
             for i in range(r):
                 _pack_row(cov8[e, i], c[i])
-                _pack_row(val8[e, i], v[i])
+                if not valid_kept:
+                    _pack_row(val8[e, i], v[i])
             # frontier = dilate_3x3(coverage) & valid & ~coverage, on 64 pixels a word
             for i in range(r):
                 for w in range(nw):
@@ -199,6 +202,8 @@ if numba is not None:
             rs = np.empty(counts.shape[-1], np.int32)  # a row of summed counts
             if counts.shape[-1] > 0:  # 4 x 4 block counts of the three layers
                 for layer in range(3):
+                    if layer == 1 and valid_kept:
+                        continue
                     for r4 in range(r // 4):
                         _count4(bits[e, layer], counts[e, layer], r4)
                 for s in range(ks.shape[0]):  # pooled levels: block means, 3 padded planes
@@ -213,6 +218,8 @@ if numba is not None:
                     le = lev[e, offs[s]:]
                     plane = (m + 3) * (m + 3)
                     for layer in range(3):
+                        if layer == 1 and valid_kept:
+                            continue
                         cl = counts[e, layer]
                         for y in range(m):
                             row = layer * plane + (y + 1) * (m + 3) + 1
@@ -1152,6 +1159,7 @@ def _mark_scratch(n: int, nb2: int) -> np.ndarray:
 
 
 _SCRATCH: dict[tuple, tuple] = {}
+_VALID_OF: dict[tuple, tuple] = {}  # per maps scratch: the valid tensor its valid layer holds
 
 
 def _scratch(n: int, r: int, levels: int, pooled: bool, quads: int) -> tuple:
@@ -1161,6 +1169,7 @@ def _scratch(n: int, r: int, levels: int, pooled: bool, quads: int) -> tuple:
     if key not in _SCRATCH:
         if len(_SCRATCH) > 8:
             _SCRATCH.clear()
+            _VALID_OF.clear()
         counts = np.zeros((n, 3, r // 4, r // 4) if pooled else (n, 3, 0, 0), np.int32)
         _SCRATCH[key] = (np.zeros((n, 3, r, r // 64), np.uint64), counts,
                          np.zeros((n, levels), np.float32), np.zeros((n, quads), np.int64))
@@ -1209,7 +1218,17 @@ def egocentric_maps(cov: torch.Tensor, val: torch.Tensor, uv: torch.Tensor,
     if not (np.isfinite(uv_np).all() and np.isfinite(heading_np).all()):
         raise ValueError(NONFINITE_POSES)
     pxs_np, ks_np, offs, levels, pooled, quads = _maps_layout(r, tuple(ks), tuple(pxs))
-    bits, counts, lev, quad = _scratch(n, r, levels, pooled, quads)
+    key = (n, r, levels, pooled, quads)
+    bits, counts, lev, quad = _scratch(*key)
+    # The valid layer's work (bits, counts, pooled planes) stays in the scratch: when the last
+    # call with this scratch had the same valid tensor, unchanged (the env passes the same
+    # read-only tensor every step), it is not redone. The tensor is held (so its memory is not
+    # reused) and compared by its data, layout and version counter (bumped by every in-place
+    # torch write, views included; writes through numpy or .data are not seen).
+    seen = (val.data_ptr(), val.shape, val.stride(), val._version)
+    last = _VALID_OF.get(key)
+    kept = last is not None and last[1] == seen
+    _VALID_OF[key] = (val, seen)
     _maps_kernel(cov1.view(np.uint64), val1.view(np.uint64), cov1, val1, uv_np, heading_np,
-                 out.numpy(), pxs_np, ks_np, offs, int(size), bits, counts, lev, quad)
+                 out.numpy(), pxs_np, ks_np, offs, int(size), bits, counts, lev, quad, kept)
     return out

@@ -366,3 +366,28 @@ def test_non_finite_or_far_agents(path):
             egocentric_maps(cov, valid, torch.zeros(2, 2), torch.tensor([[0.0], [bad]]))
     far = egocentric_maps(cov, valid, torch.tensor([[1e30, -1e30], [0.0, 0.0]]), h)
     assert float(far[0].abs().max()) == 0.0 and float(far[1].max()) > 0.0
+
+
+@pytest.mark.skipif(not kernels.ENABLED, reason="numba kernels disabled")
+def test_kernel_keeps_the_valid_layer_only_while_it_is_the_same():
+    """The maps kernel keeps the valid layer's work between calls with the same valid tensor:
+    the maps equal those of a fresh one; an in-place write into the mask, or another mask, is
+    seen (the maps follow the new mask)."""
+    g = torch.Generator().manual_seed(11)
+    n, r = 6, 128
+    cov = torch.rand(n, r, r, generator=g) < 0.3
+    valid = torch.rand(n, r, r, generator=g) < 0.8
+    uv, heading = torch.rand(n, 2, generator=g) * 1.6 - 0.8, torch.rand(n, 1, generator=g) * 6
+
+    def maps(v):
+        return egocentric_maps(cov, v, uv, heading, n_scales=4, factor=4.0, size=32)
+
+    first = maps(valid)
+    assert torch.equal(maps(valid), first)  # kept: the same maps
+    valid[:, 40:90, 30:100] = False  # in place, after a call that kept its layer
+    moved = maps(valid)
+    assert not torch.equal(moved, first)
+    assert torch.equal(moved, maps(valid.clone()))  # another tensor: built again
+    other = ~valid
+    assert torch.equal(maps(other), maps(other.clone()))
+    assert torch.equal(maps(valid), moved)
