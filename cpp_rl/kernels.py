@@ -200,6 +200,10 @@ if numba is not None:
                 for w in range(nw):
                     f[i, w] &= v[i, w] & ~c[i, w]
             rs = np.empty(counts.shape[-1], np.int32)  # a row of summed counts
+            # the 4-pixel level's quads, this env's only (its padded border zero): allocated
+            # here, in the thread's recently freed memory, rather than kept per env (a
+            # smaller working set: each step's kernels stream the rest through the caches)
+            qe = np.zeros(quads, np.int64)
             if counts.shape[-1] > 0:  # 4 x 4 block counts of the three layers
                 for layer in range(3):
                     if layer == 1 and valid_kept:
@@ -212,7 +216,7 @@ if numba is not None:
                         continue
                     m, g = r // k, k // 4
                     if g == 1:  # the 4 x 4 counts themselves, packed with their neighbours
-                        _level_quads(counts[e], m, quads[e])
+                        _level_quads(counts[e], m, qe)
                         continue
                     inv = np.float32(1.0) / np.float32(k * k)
                     le = lev[e, offs[s]:]
@@ -246,7 +250,7 @@ if numba is not None:
                                    cov1[e], val1[e], f, fx, fy, idx, qv)
                 elif ks[s] == 4:
                     _sample_quads(out[e], 3 * s, pxs[s], r // 4, size, cs, sn, uv[e, 0],
-                                  uv[e, 1], quads[e], fx, fy, idx, qv)
+                                  uv[e, 1], qe, fx, fy, idx, qv)
                 else:
                     _sample_level(out[e], 3 * s, pxs[s], r // ks[s], size, cs, sn, uv[e, 0],
                                   uv[e, 1], lev[e], offs[s], fx, fy, idx)
@@ -1163,16 +1167,19 @@ _VALID_OF: dict[tuple, tuple] = {}  # per maps scratch: the valid tensor its val
 
 
 def _scratch(n: int, r: int, levels: int, pooled: bool, quads: int) -> tuple:
-    """Work arrays of the maps kernel, kept between calls: the padded borders of the levels
-    (and of the 4-pixel level's quads) are written once (zeros) and never again."""
+    """Work arrays of the maps kernel, kept between calls: the padded borders of the levels are
+    written once (zeros) and never again; the valid layer's work stays in them (see
+    :func:`egocentric_maps`). The last entry is the length of an env's 4-pixel level quads
+    (allocated in the kernel)."""
     key = (n, r, levels, pooled, quads)
     if key not in _SCRATCH:
         if len(_SCRATCH) > 8:
             _SCRATCH.clear()
             _VALID_OF.clear()
-        counts = np.zeros((n, 3, r // 4, r // 4) if pooled else (n, 3, 0, 0), np.int32)
+        # 4 x 4 counts (0 .. 16) in bytes: a quarter of the memory
+        counts = np.zeros((n, 3, r // 4, r // 4) if pooled else (n, 3, 0, 0), np.uint8)
         _SCRATCH[key] = (np.zeros((n, 3, r, r // 64), np.uint64), counts,
-                         np.zeros((n, levels), np.float32), np.zeros((n, quads), np.int64))
+                         np.zeros((n, levels), np.float32), quads)
     return _SCRATCH[key]
 
 
