@@ -137,45 +137,55 @@ def _patch_env(e, pts, on, origin, rot, S, reach, bcentre, bradius, bplane, obj,
         hl[a] = np.sqrt((hx[b] - hx[a]) ** 2 + (hy[b] - hy[a]) ** 2)
     lo_x, hi_x = xs[:m].min() - pitch[k], xs[:m].max() + pitch[k]
     lo_y, hi_y = ys[:m].min() - pitch[k], ys[:m].max() + pitch[k]
+    # the blocks that may lie within reach of S, in one pass without branches (squared
+    # distances with a hair of slack: a superset), then the exact tests on those only
+    near = np.empty(nb * nb, np.int64)
+    nn = 0
     for bi in range(nb):
         for bj in range(nb):
-            if skip[e, bi, bj]:
-                continue
             g = 0.0
             for a in range(3):
                 g += (bcentre[k, bi, bj, a] - S[e, a]) ** 2
-            rad = bradius[k, bi, bj]
-            if np.sqrt(g) > reach + rad:
+            lim = reach + bradius[k, bi, bj]
+            near[nn] = bi * nb + bj
+            nn += (g <= lim * lim * (1.0 + 1e-9)) & (not skip[e, bi, bj])
+    for t in range(nn):
+        bi, bj = near[t] // nb, near[t] % nb
+        g = 0.0
+        for a in range(3):
+            g += (bcentre[k, bi, bj, a] - S[e, a]) ** 2
+        rad = bradius[k, bi, bj]
+        if np.sqrt(g) > reach + rad:
+            continue
+        # the block's centre in the tool frame: its sphere must meet the contacts' box
+        bx, by, bz = _to_tool(bcentre[k, bi, bj, 0] - origin[e, 0],
+                              bcentre[k, bi, bj, 1] - origin[e, 1],
+                              bcentre[k, bi, bj, 2] - origin[e, 2], rot, e)
+        zext = _z_extent(bplane[k, bi, bj], rad, rot, e)
+        if (bx < lo_x - rad or bx > hi_x + rad or by < lo_y - rad or by > hi_y + rad
+                or bz < zlo - band - zext or bz > zhi + band + zext):
+            continue
+        if solid and zlo - band < bz - zext and bz + zext < zhi + band:
+            # the whole sphere inside the outline and the band: every valid pixel is
+            inner = True  # touched without testing it
+            for a in range(h):
+                b = (a + 1) % h
+                ex, ey = hx[b] - hx[a], hy[b] - hy[a]
+                if (ex * (by - hy[a]) - ey * (bx - hx[a])) < (rad + 1e-9) * np.sqrt(
+                        ex * ex + ey * ey):
+                    inner = False
+                    break
+            if inner:
+                for r in range(8 * bi, min(8 * bi + 8, R)):
+                    for c in range(8 * bj, min(8 * bj + 8, R)):
+                        if valid[k, r, c]:
+                            out[e, r, c] = True
+                flags[e, bi, bj] = True
                 continue
-            # the block's centre in the tool frame: its sphere must meet the contacts' box
-            bx, by, bz = _to_tool(bcentre[k, bi, bj, 0] - origin[e, 0],
-                                  bcentre[k, bi, bj, 1] - origin[e, 1],
-                                  bcentre[k, bi, bj, 2] - origin[e, 2], rot, e)
-            zext = _z_extent(bplane[k, bi, bj], rad, rot, e)
-            if (bx < lo_x - rad or bx > hi_x + rad or by < lo_y - rad or by > hi_y + rad
-                    or bz < zlo - band - zext or bz > zhi + band + zext):
-                continue
-            if solid and zlo - band < bz - zext and bz + zext < zhi + band:
-                # the whole sphere inside the outline and the band: every valid pixel is
-                inner = True  # touched without testing it
-                for a in range(h):
-                    b = (a + 1) % h
-                    ex, ey = hx[b] - hx[a], hy[b] - hy[a]
-                    if (ex * (by - hy[a]) - ey * (bx - hx[a])) < (rad + 1e-9) * np.sqrt(
-                            ex * ex + ey * ey):
-                        inner = False
-                        break
-                if inner:
-                    for r in range(8 * bi, min(8 * bi + 8, R)):
-                        for c in range(8 * bj, min(8 * bj + 8, R)):
-                            if valid[k, r, c]:
-                                out[e, r, c] = True
-                    flags[e, bi, bj] = True
-                    continue
-            flags[e, bi, bj] = _patch_block(e, k, bi, bj, R, xs, ys, m, hx, hy, hl, h,
-                                            solid, zlo, zhi, lo_x, hi_x, lo_y, hi_y, origin,
-                                            rot, pos, valid, band, pitch, out, bx, by,
-                                            rad, act, px, py, ok, inside, far)
+        flags[e, bi, bj] = _patch_block(e, k, bi, bj, R, xs, ys, m, hx, hy, hl, h,
+                                        solid, zlo, zhi, lo_x, hi_x, lo_y, hi_y, origin,
+                                        rot, pos, valid, band, pitch, out, bx, by,
+                                        rad, act, px, py, ok, inside, far)
 
 
 def _patch_loop(pts, on, origin, rot, S, reach, bcentre, bradius, bplane, obj, pos, valid, band,
