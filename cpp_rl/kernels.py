@@ -28,7 +28,20 @@ not meant to be called from several Python threads at once (they share scratch a
   :func:`operators` its per-pose frames and operators;
 - :func:`update_blocks` presses the touched blocks into the coverage environment's state
   (:meth:`cpp_rl.envs.coverage.CoverageEnv._update_blocks`), and :func:`inside` is its
-  inside test (:meth:`cpp_rl.envs.coverage.CoverageEnv._inside`).
+  inside test (:meth:`cpp_rl.envs.coverage.CoverageEnv._inside`);
+- :func:`press_blocks` runs the footprint's whole press per env in one pass (frame, press
+  limit, operators, blocks, the env's update: the helpers of the kernels above, so the same
+  results), :meth:`cpp_rl.contact.footprint.FootprintContact.press_into`; the sponge
+  backend's outline tables have the same (:meth:`cpp_rl.contact.sponge.SpongeContact.press_into`).
+  One parallel loop does what several kernels and the Python between them did, so the second
+  core takes a share of it;
+- :func:`advance` (the kinematic step after the turn, with the inside test) and
+  :func:`step_terms` (the TV, the reward terms and the done flags) are the env step's
+  remaining torch ops, in the same float32 arithmetic.
+
+The maps kernel keeps the valid layer's work (its bits, 4 x 4 counts and pooled planes) between
+calls with the same valid tensor, which the env passes unchanged every step (see
+:func:`egocentric_maps`).
 
 The torch implementations stay the reference (and the path for other devices); the tests check
 that these kernels give the same results. Set ``CPP_RL_NUMBA=0`` to switch the kernels off.

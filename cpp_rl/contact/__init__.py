@@ -5,6 +5,13 @@ geometric footprint model (:mod:`cpp_rl.contact.footprint`, the fastest) and the
 quasi-static flex sponge (:mod:`cpp_rl.contact.sponge`, the one within the calibration's
 bounds), both calibrated against it. The stateful ones (MuJoCo, sponge) also have
 ``reset(env_ids, object_index, poses)``, which presses a slot's sponge at its start pose.
+
+Two optional methods serve the coverage env's incremental update
+(:mod:`cpp_rl.envs.coverage`): ``touched_blocks(object_index, poses, skip)`` (the touched
+pixels as 8 x 8 blocks, finished blocks skipped) and ``press_into(object_index, poses,
+state)`` (the press written straight into the env's block state by one fused kernel; None
+where the backend cannot, e.g. without numba: the env then uses the blocks). The footprint
+model has both; the sponge backend has both on outline tables.
 """
 
 from __future__ import annotations

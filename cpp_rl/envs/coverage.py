@@ -31,7 +31,10 @@ the TV equals the full recomputation bit for bit) are computed on the changed bl
 neighbours only. Small batches (N R^2 below ``BLOCKED_MIN_PIXELS``) use the plain full-raster
 update, as fast there; both give the same state (the covered area to float32 rounding). On the
 CPU the block update runs in a fused numba kernel (:func:`cpp_rl.kernels.update_blocks`; the
-torch code when ``CPP_RL_NUMBA=0``), with the same result.
+torch code when ``CPP_RL_NUMBA=0``), with the same result; a backend with ``press_into`` (the
+footprint model, the sponge backend's outline tables) writes its press into that state itself,
+in one kernel with the update. The kinematic step and the reward terms then run in kernels too
+(:func:`cpp_rl.kernels.advance`, :func:`cpp_rl.kernels.step_terms`).
 """
 
 from __future__ import annotations
