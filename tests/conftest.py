@@ -57,3 +57,23 @@ def geometry(name: str, boundary: str = "square", *extra: str):
         cfg = compose_cfg(f"object={name}", f"uv={boundary}", *extra)
         _GEOMETRY[key] = build_geometry(cfg.object, cfg.uv, cfg.data_dir, use_cache=False)
     return _GEOMETRY[key]
+
+
+def env_rollout(env, steps: int, seed: int, hook=None):
+    """``steps`` random steps of a batched coverage env (actions uniform in +-0.8 rad, from a
+    generator seeded ``seed``), resetting the envs that finish; ``hook(env)`` after each step.
+    Returns the steps' outputs stacked (steps, N)."""
+    import torch
+
+    n = env.batch_size[0]
+    gen = torch.Generator().manual_seed(seed)
+    td, out = env.reset(), []
+    for _ in range(steps):
+        td = env.step(td.set("action", (torch.rand(n, 1, generator=gen) * 2 - 1) * 0.8))
+        td = td["next"]
+        out.append(td.clone())
+        if hook is not None:
+            hook(env)
+        if td["done"].any():
+            td = env.reset(td.select().set("_reset", td["done"].clone()))
+    return torch.stack(out)

@@ -16,7 +16,7 @@ from cpp_rl.config import EnvConfig, RewardConfig
 from cpp_rl.contact.footprint import FootprintContact
 from cpp_rl.envs.coverage import CoverageEnv
 from cpp_rl.transforms import EgocentricMaps, total_variation
-from tests.conftest import geometry
+from tests.conftest import env_rollout, geometry
 
 
 def plate_env(num_envs: int = 1, reward: RewardConfig | None = None, **env_kwargs) -> CoverageEnv:
@@ -182,20 +182,14 @@ def test_incremental_updates_equal_the_full_raster_ones():
     cfg = EnvConfig(num_envs=4, speed=0.05, max_steps=10)
     reward = RewardConfig()
 
+    def check_tv(env):
+        assert torch.equal(env.tv, total_variation(env.coverage))  # bit for bit
+
     def rollout(backend, blocked: bool, kernel: bool = False):
         env = CoverageEnv([g.raster for g in gs], backend, cfg, reward, seed=1)
         env._blocked, env.kernel = blocked, kernel
         getattr(backend, "fc", backend).kernel = kernel
-        gen = torch.Generator().manual_seed(5)
-        td, out = env.reset(), []
-        for _ in range(22):
-            td = env.step(td.set("action", (torch.rand(4, 1, generator=gen) * 2 - 1) * 0.8))
-            td = td["next"]
-            out.append(td.clone())
-            assert torch.equal(env.tv, total_variation(env.coverage))  # bit for bit
-            if td["done"].any():
-                td = env.reset(td.select().set("_reset", td["done"].clone()))
-        return torch.stack(out)
+        return env_rollout(env, 22, 5, check_tv)
 
     pressed = []  # the fused presses that ran (press_into returns None where it cannot)
     press_into = fc.press_into
@@ -231,19 +225,10 @@ def test_fused_press_equals_the_block_path_with_the_press_limit():
 
     def rollout(backend):
         env = CoverageEnv([g.raster for g in gs], backend, env_cfg, RewardConfig(), seed=2)
-        gen = torch.Generator().manual_seed(3)
-        td, out = env.reset(), []
-        for _ in range(30):
-            td = env.step(td.set("action", (torch.rand(6, 1, generator=gen) * 2 - 1) * 0.8))
-            td = td["next"]
-            out.append(td.clone())
-            if td["done"].any():
-                td = env.reset(td.select().set("_reset", td["done"].clone()))
-        return torch.stack(out), env
+        return env_rollout(env, 30, 3), env
 
     fused, env = rollout(fc)
-    assert fc.press_into(env.object_index, torch.zeros(6, 3), (env.coverage, env.valid_k,
-                         env._done, env._tv_blk, env._tv_e, env._tv_b, env._area_b)) is not None
+    assert fc.press_into(env.object_index, torch.zeros(6, 3), env._block_state()) is not None
     cut, _ = rollout(_BlocksBackend(fc))
     assert bool(fused["truncated"].any())
     for key in fused.keys(True, True):

@@ -14,7 +14,7 @@ from cpp_rl.contact import sponge_table as st
 from cpp_rl.contact.sponge import SpongeContact, load_basis, make_sponge_contact
 from cpp_rl.contact.sponge_kernel import _table_q
 from cpp_rl.errors import ConfigError, CppRLError
-from tests.conftest import compose_cfg
+from tests.conftest import compose_cfg, env_rollout
 
 SMALL = ("object=bowl_procedural", "contact=sponge", "uv.resolution=32",
          "contact.sponge_table_stride=4", "contact.sponge_table_headings=8")
@@ -280,22 +280,13 @@ def test_fused_outline_press_equals_the_block_path(bowl):
     def rollout(be):
         env = CoverageEnv([geometry.raster], be, cfg.env, cfg.reward, seed=4)
         env._blocked = True  # the block updates at this small size too
-        gen = torch.Generator().manual_seed(6)
-        td, out = env.reset(), []
-        for _ in range(25):
-            td = env.step(td.set("action", (torch.rand(4, 1, generator=gen) * 2 - 1) * 0.8))
-            td = td["next"]
-            out.append(td.clone())
-            if td["done"].any():
-                td = env.reset(td.select().set("_reset", td["done"].clone()))
-        return torch.stack(out), env
+        return env_rollout(env, 25, 6), env
 
     cut, _ = rollout(_BlocksBackend(backend))  # any backend with touched_blocks
     fused, env = rollout(backend)
-    state = (env.coverage, env.valid_k, env._done, env._tv_blk, env._tv_e, env._tv_b,
-             env._area_b)
     if sponge._press_kernel is not None:
-        assert backend.press_into(env.object_index, torch.zeros(4, 3), state) is not None
+        assert backend.press_into(env.object_index, torch.zeros(4, 3),
+                                  env._block_state()) is not None
     assert not sponge._patch_scratch(4, 32).any()
     assert bool(cut["truncated"].any()) and float(cut["coverage_ratio"].max()) > 0.05
     for key in cut.keys(True, True):

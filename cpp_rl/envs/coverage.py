@@ -406,6 +406,13 @@ class CoverageEnv(EnvBase):
         terms = torch.stack([(di | dj) & mask, (di & dj) & mask], 1)  # (Q, 2, 8) words
         return terms.view(torch.uint8).view(len(flat), 2, BLOCK * BLOCK).sum(dim=2)
 
+    def _block_state(self) -> tuple[torch.Tensor, ...]:
+        """The block state a backend's ``press_into`` writes, as
+        :func:`cpp_rl.kernels.update_blocks` takes it: coverage, valid masks, finished-pixel
+        and TV counts per block, TV counts per env, pixel areas per block."""
+        return (self.coverage, self.valid_k, self._done, self._tv_blk, self._tv_e, self._tv_b,
+                self._area_b)
+
     def _update_blocks(self, obj: torch.Tensor, poses: torch.Tensor
                        ) -> tuple[torch.Tensor, torch.Tensor]:
         """Press every env at ``poses``: update coverage, TV counts and finished-block counts
@@ -416,8 +423,7 @@ class CoverageEnv(EnvBase):
         press = getattr(self.backend, "press_into", None)
         if (self.kernel and press is not None and self.backend.resolution == R
                 and kernels.available(self.coverage)):  # the backend presses the state itself
-            out = press(obj, poses, (self.coverage, self.valid_k, self._done, self._tv_blk,
-                                     self._tv_e, self._tv_b, self._area_b))
+            out = press(obj, poses, self._block_state())
             if out is not None:
                 return out
         env, block, hit = self._touched_blocks(obj, poses)
