@@ -1056,16 +1056,21 @@ def update_blocks(coverage: torch.Tensor, valid: torch.Tensor, obj: torch.Tensor
 
 
 if numba is not None:
-    @njit(cache=True, error_model="numpy")
-    def _inside_kernel(uv, valid, obj, ok):
+    @njit(cache=True, inline="always", error_model="numpy")
+    def _inside_at(u, v, valid, k):
+        """Whether the float32 UV point (u, v) lies in ``[-1, 1]^2`` on a valid pixel of
+        ``valid[k]``: pixel_of's float32 arithmetic, in its order (floor((x + 1) * 0.5 * R),
+        clipped)."""
         r = valid.shape[1]
         one, half, side = np.float32(1.0), np.float32(0.5), np.float32(r)
+        i = min(max(int(math.floor((v + one) * half * side)), 0), r - 1)
+        j = min(max(int(math.floor((u + one) * half * side)), 0), r - 1)
+        return abs(u) <= one and abs(v) <= one and valid[k, i, j]
+
+    @njit(cache=True, error_model="numpy")
+    def _inside_kernel(uv, valid, obj, ok):
         for e in range(uv.shape[0]):
-            u, v = uv[e, 0], uv[e, 1]
-            # pixel_of's float32 arithmetic, in its order: floor((x + 1) * 0.5 * R), clipped
-            i = min(max(int(math.floor((v + one) * half * side)), 0), r - 1)
-            j = min(max(int(math.floor((u + one) * half * side)), 0), r - 1)
-            ok[e] = abs(u) <= one and abs(v) <= one and valid[obj[e], i, j]
+            ok[e] = _inside_at(uv[e, 0], uv[e, 1], valid, obj[e])
 
 
 def inside(valid: torch.Tensor, obj: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
@@ -1082,15 +1087,11 @@ def inside(valid: torch.Tensor, obj: torch.Tensor, uv: torch.Tensor) -> torch.Te
 if numba is not None:
     @njit(cache=True, error_model="numpy")
     def _advance_kernel(uv, cos, sin, step, valid, obj, out, ok):
-        r = valid.shape[1]
-        one, half, side = np.float32(1.0), np.float32(0.5), np.float32(r)
         for e in range(uv.shape[0]):
-            # kinematics.advance's float32 step, then _inside_kernel's test of its end
+            # kinematics.advance's float32 step, then the inside test of its end
             u = uv[e, 0] + step * cos[e]
             v = uv[e, 1] + step * sin[e]
-            i = min(max(int(math.floor((v + one) * half * side)), 0), r - 1)
-            j = min(max(int(math.floor((u + one) * half * side)), 0), r - 1)
-            ok[e] = abs(u) <= one and abs(v) <= one and valid[obj[e], i, j]
+            ok[e] = _inside_at(u, v, valid, obj[e])
             out[e, 0], out[e, 1] = (u, v) if ok[e] else (uv[e, 0], uv[e, 1])
 
     @njit(cache=True, error_model="numpy")
