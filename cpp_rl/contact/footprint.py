@@ -666,11 +666,15 @@ class FootprintContact:
         """The press limit's rise (N,) float64 per pose, by :func:`cpp_rl.kernels.press_rise`.
         Rises up to ``max_compression - press_depth`` give no back-off, so the search stops
         there (the back-off is the same)."""
+        return kernels.press_rise(s, T, k, *self._rise_terms())
+
+    def _rise_terms(self) -> tuple:
+        """:func:`cpp_rl.kernels.press_rise`'s arguments after the poses: the blocks, the
+        rectangle's half sides, the ball, the block planes and the floor."""
         floor = max(self.params.max_compression - self.params.press_depth, 0.0)
-        return kernels.press_rise(s, T, k, self._bcentre, self._bradius, self._bvalid,
-                                  self._featB, 0.5 * self.sponge_size[0],
-                                  0.5 * self.sponge_size[1], _retreat_ball(self.sponge_size),
-                                  self._bplane, floor)
+        return (self._bcentre, self._bradius, self._bvalid, self._featB,
+                0.5 * self.sponge_size[0], 0.5 * self.sponge_size[1],
+                _retreat_ball(self.sponge_size), self._bplane, floor)
 
     def _retreat_blocks(self, k: torch.Tensor, s: torch.Tensor, T: torch.Tensor
                         ) -> torch.Tensor:
@@ -946,17 +950,15 @@ class FootprintContact:
         if not (self.kernel and self.head is None and self.has_blocks and n
                 and kernels.available(poses)):
             return None
-        q, (hx, hy) = self.params, (0.5 * self.sponge_size[0], 0.5 * self.sponge_size[1])
+        q = self.params
         frames = (self.resolution, self._pos64, self._nrm64, self._jac64, self._seat64)
-        blocks = (self._bcentre, self._bradius, self._bvalid, self._featB, hx, hy,
-                  _retreat_ball(self.sponge_size), self._bplane,
-                  max(q.max_compression - q.press_depth, 0.0))
         limited = self._retreat_windows is not None  # the press limit (_pose_operators)
         limit = (q.press_depth, q.max_compression, q.curl, q.free_curl, q.free_curl_span,
                  self._curl_scale) if limited else None
         curl = None if limited else self._curl_coeffs(None, n)
-        return kernels.press_blocks(poses.to(torch.float64), object_index.long(), frames, blocks,
-                                    self._operator_terms(), limit, curl, _BLOCK_SLACK, *state)
+        return kernels.press_blocks(poses.to(torch.float64), object_index.long(), frames,
+                                    self._rise_terms(), self._operator_terms(), limit, curl,
+                                    _BLOCK_SLACK, *state)
 
     def _scatter_blocks(self, n: int, env: torch.Tensor, block: torch.Tensor,
                         hit: torch.Tensor) -> torch.Tensor:
