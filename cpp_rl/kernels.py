@@ -1014,7 +1014,7 @@ def press_blocks(poses: torch.Tensor, obj: torch.Tensor, frames: tuple, blocks: 
     scale, sag, z_mid, c_mid, c_half = operator_terms
     pd, mc, c0, free_curl, span, curl_scale = (0.0,) * 5 + (1.0,) if limit is None else limit
     ck = (np.zeros(n, np.float32) if limit is not None or curl is None
-          else curl.to(torch.float32).contiguous().numpy().copy())
+          else curl.to(torch.float32).contiguous().numpy())  # read only (no limit)
     nb2 = centre.shape[2]
     new_area, new_count = np.zeros(n, np.float32), np.zeros(n, np.float32)
     _press_kernel(poses.contiguous().numpy(), obj.contiguous().numpy(), int(r), pos.numpy(),

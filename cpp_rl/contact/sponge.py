@@ -139,7 +139,7 @@ def _patch_env(e, pts, on, origin, rot, S, reach, bcentre, bradius, bplane, obj,
     lo_y, hi_y = ys[:m].min() - pitch[k], ys[:m].max() + pitch[k]
     # the blocks that may lie within reach of S, in one pass without branches (squared
     # distances with a hair of slack: a superset), then the exact tests on those only
-    near = np.empty(nb * nb, np.int64)
+    near, dist2 = np.empty(nb * nb, np.int64), np.empty(nb * nb)
     nn = 0
     for bi in range(nb):
         for bj in range(nb):
@@ -147,15 +147,12 @@ def _patch_env(e, pts, on, origin, rot, S, reach, bcentre, bradius, bplane, obj,
             for a in range(3):
                 g += (bcentre[k, bi, bj, a] - S[e, a]) ** 2
             lim = reach + bradius[k, bi, bj]
-            near[nn] = bi * nb + bj
+            near[nn], dist2[nn] = bi * nb + bj, g
             nn += (g <= lim * lim * (1.0 + 1e-9)) & (not skip[e, bi, bj])
     for t in range(nn):
         bi, bj = near[t] // nb, near[t] % nb
-        g = 0.0
-        for a in range(3):
-            g += (bcentre[k, bi, bj, a] - S[e, a]) ** 2
         rad = bradius[k, bi, bj]
-        if np.sqrt(g) > reach + rad:
+        if np.sqrt(dist2[t]) > reach + rad:
             continue
         # the block's centre in the tool frame: its sphere must meet the contacts' box
         bx, by, bz = _to_tool(bcentre[k, bi, bj, 0] - origin[e, 0],
