@@ -1,0 +1,189 @@
+"""Where a coverage env step goes: its parts timed inside the real step loop.
+
+    python benchmarks/step_parts.py [--contact sponge_outline] [--object bowl_procedural]
+        [--envs 64] [--steps 40] [--repeats 12] [--threads 2 1] [--json FILE]
+
+Runs the env with full observations (egocentric maps, 4 scales of 32 x 32, factor 4, R = 128)
+as ``throughput.py`` does, and times, within each timed block of ``--steps`` steps, the
+calls the step makes (their wall time, summed): the fused press kernel and its Python wrapper
+(``press_into``), the maps kernel and its wrappers, the observation, the reward terms, the
+kinematic step and the action check; ``serial rest`` is the step's wall time less all of them
+(TorchRL's step machinery, the env's own Python and torch ops, the loop). Then each kernel
+alone, called back to back on the arguments it had in the step (captured once a round; the
+arrays it writes restored before each call: ``isolated``): the gap
+to its time inside the step is what the step around it costs it (caches, the second thread
+waking). The kernel threads take turns block by block (``--threads``), so that their figures
+share the machine's spells. Each figure is the median over ``--repeats`` blocks.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import logging
+import statistics
+import time
+
+import numpy as np
+import torch
+from _common import compose_config, markdown, report_json
+from throughput_sponge import env_stepper
+
+from cpp_rl import kernels
+from cpp_rl.contact import footprint as footprint_mod
+from cpp_rl.contact import sponge as sponge_mod
+from cpp_rl.envs import coverage as coverage_mod
+from cpp_rl.envs.coverage import make_backend
+from cpp_rl.geometry.objects import build_geometry
+from cpp_rl.transforms import maps as maps_mod
+
+# (label, module, attribute): the calls timed; a kernel's label ends in "kernel"
+PARTS = [
+    ("press_into", sponge_mod.SpongeContact, "press_into"),
+    ("press_into", footprint_mod.FootprintContact, "press_into"),
+    ("press kernel", sponge_mod, "_press_kernel"),
+    ("press kernel", kernels, "_press_kernel"),
+    ("maps transform", maps_mod.EgocentricMaps, "_call"),
+    ("maps kernel", kernels, "_maps_kernel"),
+    ("observation", coverage_mod.CoverageEnv, "_observation"),
+    ("reward terms", kernels, "step_terms"),
+    ("advance", kernels, "advance"),
+    ("action check", kernels, "finite"),
+]
+
+
+def _snapshot(args) -> list:
+    """A kernel's arguments as they are now: arrays up to 8 MB copied (the state a kernel
+    writes is among them), larger ones (read-only tables) kept by reference."""
+    return [a.copy() if isinstance(a, np.ndarray) and a.nbytes <= 8 << 20 else a for a in args]
+
+
+@contextlib.contextmanager
+def timed_parts(acc: dict, captures: dict, capture: list):
+    """Wrap the calls of :data:`PARTS` so that each adds its wall time to ``acc[label]``; while
+    ``capture[0]`` is set, a kernel's call also appends ``(kernel, its arguments before the
+    call)`` to ``captures[label]`` (the wrappers are removed on exit)."""
+    saved = []
+
+    def wrap(label, fn):
+        def timed(*args, **kw):
+            if capture[0] and label.endswith("kernel"):
+                captures.setdefault(label, []).append((fn, _snapshot(args)))
+            t0 = time.perf_counter()
+            out = fn(*args, **kw)
+            acc[label] = acc.get(label, 0.0) + time.perf_counter() - t0
+            return out
+        return timed
+
+    for label, owner, name in PARTS:
+        fn = owner.__dict__.get(name) if isinstance(owner, type) else getattr(owner, name, None)
+        if fn is None:
+            continue
+        saved.append((owner, name, fn))
+        setattr(owner, name, wrap(label, fn))
+    try:
+        yield
+    finally:
+        for owner, name, fn in saved:
+            setattr(owner, name, fn)
+
+
+def isolated(captured: list, calls: int = 10) -> float:
+    """Median seconds of a kernel called back to back on the arguments captured in the step
+    (``(kernel, args)`` pairs, one per timed block), each call on the arguments as the step
+    gave them: the arrays a call writes (found by one trial call) are restored before each
+    call, outside the timing."""
+    times = []
+    for fn, args in captured:
+        fresh = _snapshot(args)
+        fn(*args)
+        written = [i for i, (w, f) in enumerate(zip(args, fresh))
+                   if isinstance(w, np.ndarray) and not np.array_equal(w, f, equal_nan=True)]
+        for _ in range(calls):
+            for i in written:
+                np.copyto(args[i], fresh[i])
+            t0 = time.perf_counter()
+            fn(*args)
+            times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def measure(step, threads: list[int], steps: int, repeats: int) -> dict:
+    """Per kernel thread count: the step's wall ms and each part's (medians over the blocks),
+    and each kernel's isolated ms."""
+    out = {t: {"blocks": []} for t in threads}
+    acc, captures, capture = {}, {}, [False]
+    with timed_parts(acc, captures, capture):
+        for t in threads:  # warm-up (compiles, caches)
+            kernels.set_threads(t)
+            for _ in range(5):
+                step()
+        for r in range(repeats):
+            for t in threads:
+                kernels.set_threads(t)
+                capture[0] = t == threads[0]  # the kernels' arguments, once a round
+                step()
+                capture[0] = False
+                acc.clear()
+                t0 = time.perf_counter()
+                for _ in range(steps):
+                    step()
+                wall = time.perf_counter() - t0
+                out[t]["blocks"].append({"step": wall, **dict(acc)})
+    for t in threads:
+        kernels.set_threads(t)
+        blocks = out[t].pop("blocks")
+        labels = sorted({k for b in blocks for k in b})
+        med = {k: 1e3 * statistics.median(b.get(k, 0.0) for b in blocks) / steps for k in labels}
+        inner = {"press kernel": "press_into", "maps kernel": "maps transform"}
+        parts = dict(med)
+        for kern, outer in inner.items():  # the wrappers less the kernels inside them
+            if kern in parts and outer in parts:
+                parts[outer + " (Python)"] = parts.pop(outer) - parts[kern]
+        parts["serial rest"] = med["step"] - sum(v for k, v in parts.items() if k != "step")
+        out[t]["ms"] = parts
+        out[t]["isolated_ms"] = {k: 1e3 * isolated(v) for k, v in captures.items()}
+    kernels.set_threads(0)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--contact", default="sponge_outline",
+                   help="contact preset (conf/contact): sponge_outline or footprint")
+    p.add_argument("--object", default="bowl_procedural")
+    p.add_argument("--envs", type=int, default=64)
+    p.add_argument("--steps", type=int, default=40, help="steps per timed block")
+    p.add_argument("--repeats", type=int, default=12, help="timed blocks per thread count")
+    p.add_argument("--threads", type=int, nargs="+", default=[2, 1],
+                   help="kernel thread counts, taking turns block by block")
+    p.add_argument("--json", default=None)
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING)
+    torch.set_num_threads(1)
+    cfg = compose_config([f"object={args.object}", f"contact={args.contact}",
+                          f"env.num_envs={args.envs}"])
+    g = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
+    backend = make_backend(cfg, [g], [0] * args.envs)
+    step, _ = env_stepper(cfg, g, backend, {"n_scales": 4, "factor": 4.0, "size": 32})
+    res = measure(step, args.threads, args.steps, args.repeats)
+    rows = []
+    for t, r in res.items():
+        for part, ms in sorted(r["ms"].items(), key=lambda kv: -kv[1]):
+            rows.append({"threads": t, "part": part, "ms": ms,
+                         "share": ms / r["ms"]["step"] if part != "step" else 1.0,
+                         "isolated": r["isolated_ms"].get(part, float("nan"))})
+    print(markdown(rows, [("threads", "{}"), ("part", "{}"), ("ms", "{:.3f}"),
+                          ("share", "{:.0%}"), ("isolated", "{:.3f}")]))
+    steps_per_s = {t: args.envs / (r["ms"]["step"] / 1e3) for t, r in res.items()}
+    report_json({"contact": args.contact, "object": args.object, "envs": args.envs,
+                 "steps": args.steps, "repeats": args.repeats,
+                 "env_steps_per_s": steps_per_s,
+                 "parts_ms": {t: r["ms"] for t, r in res.items()},
+                 "isolated_kernel_ms": {t: r["isolated_ms"] for t, r in res.items()}},
+                args.json)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
