@@ -9,8 +9,8 @@ calls the step makes (their wall time, summed): the fused press kernel and its P
 (``press_into``), the maps kernel and its wrappers, the observation, the reward terms, the
 kinematic step and the action check; ``serial rest`` is the step's wall time less all of them
 (TorchRL's step machinery, the env's own Python and torch ops, the loop). Then each kernel
-alone, called back to back on the arguments it had in the step (captured once a round; the
-arrays it writes restored before each call: ``isolated``): the gap
+alone, called back to back on the arguments it had in the step (copied in four rounds spread
+over the run; the arrays it writes restored before each call: ``isolated``): the gap
 to its time inside the step is what the step around it costs it (caches, the second thread
 waking). The kernel threads take turns block by block (``--threads``), so that their figures
 share the machine's spells. Each figure is the median over ``--repeats`` blocks.
@@ -52,10 +52,25 @@ PARTS = [
 ]
 
 
+CAPTURES = 4  # the kernels' arguments are captured (copied whole) in this many rounds
+INNER = {"press kernel": "press_into", "maps kernel": "maps transform"}  # kernel: its wrapper
+
+
 def _snapshot(args) -> list:
-    """A kernel's arguments as they are now: arrays up to 8 MB copied (the state a kernel
-    writes is among them), larger ones (read-only tables) kept by reference."""
-    return [a.copy() if isinstance(a, np.ndarray) and a.nbytes <= 8 << 20 else a for a in args]
+    """A kernel's arguments as they are now, every array copied (so that calling the kernel on
+    them leaves the env alone)."""
+    return [a.copy() if isinstance(a, np.ndarray) else a for a in args]
+
+
+def _parts(block: dict, steps: int) -> dict:
+    """One timed block's ms a step per part: each wrapper less the kernel inside it (its
+    Python), and the step less every part (``serial rest``)."""
+    parts = {k: 1e3 * v / steps for k, v in block.items()}
+    for kern, outer in INNER.items():
+        if kern in parts and outer in parts:
+            parts[outer + " (Python)"] = parts.pop(outer) - parts[kern]
+    parts["serial rest"] = parts["step"] - sum(v for k, v in parts.items() if k != "step")
+    return parts
 
 
 @contextlib.contextmanager
@@ -90,7 +105,7 @@ def timed_parts(acc: dict, captures: dict, capture: list):
 
 def isolated(captured: list, calls: int = 10) -> float:
     """Median seconds of a kernel called back to back on the arguments captured in the step
-    (``(kernel, args)`` pairs, one per timed block), each call on the arguments as the step
+    (``(kernel, args)`` pairs, one per capturing round), each call on the arguments as the step
     gave them: the arrays a call writes (found by one trial call) are restored before each
     call, outside the timing."""
     times = []
@@ -109,8 +124,8 @@ def isolated(captured: list, calls: int = 10) -> float:
 
 
 def measure(step, threads: list[int], steps: int, repeats: int) -> dict:
-    """Per kernel thread count: the step's wall ms and each part's (medians over the blocks),
-    and each kernel's isolated ms."""
+    """Per kernel thread count: the step's wall ms and each part's (each block's parts, then
+    their medians over the blocks), and each kernel's isolated ms."""
     out = {t: {"blocks": []} for t in threads}
     acc, captures, capture = {}, {}, [False]
     with timed_parts(acc, captures, capture):
@@ -118,10 +133,12 @@ def measure(step, threads: list[int], steps: int, repeats: int) -> dict:
             kernels.set_threads(t)
             for _ in range(5):
                 step()
+        every = max(repeats // CAPTURES, 1)
         for r in range(repeats):
             for t in threads:
                 kernels.set_threads(t)
-                capture[0] = t == threads[0]  # the kernels' arguments, once a round
+                # the kernels' arguments, in CAPTURES rounds spread over the run
+                capture[0] = t == threads[0] and r % every == 0 and r // every < CAPTURES
                 step()
                 capture[0] = False
                 acc.clear()
@@ -132,16 +149,9 @@ def measure(step, threads: list[int], steps: int, repeats: int) -> dict:
                 out[t]["blocks"].append({"step": wall, **dict(acc)})
     for t in threads:
         kernels.set_threads(t)
-        blocks = out[t].pop("blocks")
+        blocks = [_parts(b, steps) for b in out[t].pop("blocks")]
         labels = sorted({k for b in blocks for k in b})
-        med = {k: 1e3 * statistics.median(b.get(k, 0.0) for b in blocks) / steps for k in labels}
-        inner = {"press kernel": "press_into", "maps kernel": "maps transform"}
-        parts = dict(med)
-        for kern, outer in inner.items():  # the wrappers less the kernels inside them
-            if kern in parts and outer in parts:
-                parts[outer + " (Python)"] = parts.pop(outer) - parts[kern]
-        parts["serial rest"] = med["step"] - sum(v for k, v in parts.items() if k != "step")
-        out[t]["ms"] = parts
+        out[t]["ms"] = {k: statistics.median(b.get(k, 0.0) for b in blocks) for k in labels}
         out[t]["isolated_ms"] = {k: 1e3 * isolated(v) for k, v in captures.items()}
     kernels.set_threads(0)
     return out
@@ -159,6 +169,11 @@ def main(argv: list[str] | None = None) -> int:
                    help="kernel thread counts, taking turns block by block")
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
+    for name in ("envs", "steps", "repeats"):
+        if getattr(args, name) < 1:
+            p.error(f"--{name} must be at least 1, got {getattr(args, name)}")
+    if min(args.threads) < 1:
+        p.error(f"--threads takes thread counts of at least 1, got {args.threads}")
     logging.basicConfig(level=logging.WARNING)
     torch.set_num_threads(1)
     cfg = compose_config([f"object={args.object}", f"contact={args.contact}",

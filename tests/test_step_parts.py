@@ -35,10 +35,21 @@ def test_isolated_calls_see_the_captured_inputs():
         a += b
 
     a, b = np.array([1.0, 2.0]), np.array([10.0, 20.0])
-    snap = sp._snapshot([a, b])
-    assert snap[0] is not a and np.array_equal(snap[0], a)
+    snap = sp._snapshot([a, b, 3])
+    assert snap[0] is not a and np.array_equal(snap[0], a) and snap[2] == 3
     t = sp.isolated([(add, [a, b])], calls=4)
     assert t >= 0.0
     assert len(seen) == 5  # the trial call, then 4 timed ones
     assert all(np.array_equal(s, [1.0, 2.0]) for s in seen)
     assert np.array_equal(b, [10.0, 20.0])
+
+
+def test_parts_of_a_block_by_hand():
+    """Two steps: 4 ms in all, 1 ms in the press kernel inside 1.5 ms of press_into, 0.5 ms of
+    observation: per step 2, 0.5, 0.25 of press_into's own Python, 0.25, and 1 ms left."""
+    parts = sp._parts({"step": 4e-3, "press kernel": 1e-3, "press_into": 1.5e-3,
+                       "observation": 0.5e-3}, steps=2)
+    expect = {"step": 2.0, "press kernel": 0.5, "press_into (Python)": 0.25,
+              "observation": 0.25, "serial rest": 1.0}
+    assert parts.keys() == expect.keys()
+    assert all(abs(parts[k] - v) < 1e-12 for k, v in expect.items())
