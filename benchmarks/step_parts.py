@@ -6,8 +6,9 @@
 Runs the env with full observations (egocentric maps, 4 scales of 32 x 32, factor 4, R = 128)
 as ``throughput.py`` does, and times, within each timed block of ``--steps`` steps, the
 calls the step makes (their wall time, summed): the fused press kernel and its Python wrapper
-(``press_into``), the maps kernel and its wrappers, the observation, the reward terms, the
-kinematic step and the action check; ``serial rest`` is the step's wall time less all of them
+(``press_into``), the maps kernel and its wrappers, the observation (built by the torch
+path and at resets), the reward terms, the turn (with the action check) and the move;
+``serial rest`` is the step's wall time less all of them
 (TorchRL's step machinery, the env's own Python and torch ops, the loop). Then each kernel
 alone, called back to back on the arguments it had in the step (copied in four rounds spread
 over the run; the arrays it writes restored before each call: ``isolated``): the gap
@@ -47,8 +48,8 @@ PARTS = [
     ("maps kernel", kernels, "_maps_kernel"),
     ("observation", coverage_mod.CoverageEnv, "_observation"),
     ("reward terms", kernels, "step_terms"),
-    ("advance", kernels, "advance"),
-    ("action check", kernels, "finite"),
+    ("turn", kernels, "turn"),
+    ("move", kernels, "move"),
 ]
 
 

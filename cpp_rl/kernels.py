@@ -35,9 +35,10 @@ not meant to be called from several Python threads at once (they share scratch a
   backend's outline tables have the same (:meth:`cpp_rl.contact.sponge.SpongeContact.press_into`).
   One parallel loop does what several kernels and the Python between them did, so the second
   core takes a share of it;
-- :func:`advance` (the kinematic step after the turn, with the inside test) and
-  :func:`step_terms` (the TV, the reward terms and the done flags) are the env step's
-  remaining torch ops, in the same float32 arithmetic.
+- :func:`turn` (the heading's turn and wrap), :func:`move` (the kinematic step after it, with
+  the inside test) and :func:`step_terms` (the TV, the ratio, the step count, the reward terms
+  and the done flags) are the env step's remaining torch ops, in the same float32 arithmetic,
+  written into the env's state in place; they return fresh copies for the observation.
 
 The maps kernel keeps the valid layer's work (its bits, 4 x 4 counts and pooled planes) between
 calls with the same valid tensor, which the env passes unchanged every step (see
@@ -126,10 +127,10 @@ def threads() -> int:
     """Threads the parallel kernels use in this process (1 when they are serial)."""
     return numba.get_num_threads() if PARALLEL else 1
 
-__all__ = ["ENABLED", "PARALLEL", "advance", "available", "egocentric_maps", "finite",
-           "inside", "maps_supported", "operators", "press_blocks", "press_operators",
+__all__ = ["ENABLED", "PARALLEL", "available", "egocentric_maps", "finite", "inside",
+           "maps_supported", "move", "operators", "press_blocks", "press_operators",
            "press_rise", "set_threads", "step_terms", "threads", "tool_frames",
-           "touched_blocks", "update_blocks"]
+           "touched_blocks", "turn", "update_blocks"]
 
 
 def available(*tensors: torch.Tensor) -> bool:
@@ -182,9 +183,13 @@ if numba is not None:
         then every scale sampled into ``out``. The 4-pixel level goes to ``quads`` (its 2 x 2
         neighbourhoods packed, :func:`_level_quads`) instead of ``lev``. ``valid_kept``: the
         valid layer's bits, counts and pooled planes are already those of ``val8`` (from the
-        last call): not computed again."""
+        last call): not computed again. False, with nothing written, where a position or a
+        heading is not finite."""
         n, r = cov8.shape[0], cov8.shape[1]
         nw = r // 64
+        for e in range(n):
+            if not (np.isfinite(uv[e, 0]) and np.isfinite(uv[e, 1]) and np.isfinite(heading[e])):
+                return False
         for e in prange(n):
             c, v, f = bits[e, 0], bits[e, 1], bits[e, 2]
             for i in range(r):
@@ -267,6 +272,7 @@ if numba is not None:
                 else:
                     _sample_level(out[e], 3 * s, pxs[s], r // ks[s], size, cs, sn, uv[e, 0],
                                   uv[e, 1], lev[e], offs[s], fx, fy, idx)
+        return True
 
     @njit(cache=True, inline="always", error_model="numpy")
     def _span(c0, d, lo, hi, size):
@@ -1086,31 +1092,55 @@ def inside(valid: torch.Tensor, obj: torch.Tensor, uv: torch.Tensor) -> torch.Te
 
 if numba is not None:
     @njit(cache=True, error_model="numpy")
-    def _advance_kernel(uv, cos, sin, step, valid, obj, out, ok):
+    def _turn_kernel(heading, omega, max_turn):
+        for e in range(omega.shape[0]):
+            if not np.isfinite(omega[e]):
+                return False  # nothing written
+        f32 = np.float32
+        pi, two_pi, top = f32(math.pi), f32(2.0 * math.pi), f32(max_turn)
+        for e in range(omega.shape[0]):
+            # kinematics.advance's turn and wrap_angle in torch's float32 operations: clamp,
+            # add, then remainder (fmod, moved to the divisor's sign) of a + pi, less pi
+            a = heading[e] + min(max(omega[e], -top), top) + pi
+            m = np.fmod(a, two_pi)
+            if m != f32(0.0) and m < f32(0.0):
+                m += two_pi
+            heading[e] = m - pi
+        return True
+
+    @njit(cache=True, error_model="numpy")
+    def _move_kernel(uv, heading, cos, sin, step, valid, obj, ok, uv_obs, heading_obs, poses):
         for e in range(uv.shape[0]):
             # kinematics.advance's float32 step, then the inside test of its end
             u = uv[e, 0] + step * cos[e]
             v = uv[e, 1] + step * sin[e]
             ok[e] = _inside_at(u, v, valid, obj[e])
-            out[e, 0], out[e, 1] = (u, v) if ok[e] else (uv[e, 0], uv[e, 1])
+            if ok[e]:
+                uv[e, 0], uv[e, 1] = u, v
+            uv_obs[e, 0], uv_obs[e, 1], heading_obs[e, 0] = uv[e, 0], uv[e, 1], heading[e]
+            poses[e, 0], poses[e, 1], poses[e, 2] = uv[e, 0], uv[e, 1], heading[e]
 
     @njit(cache=True, error_model="numpy")
-    def _terms_kernel(new_area, new_count, tv_e, tv_b, tv_prev, ratio, steps, ok, failure,
-                      weighted, w_cov, w_tv, r_const, r_coll, target, max_steps, tv, terms,
-                      reward, flags):
+    def _terms_kernel(new_area, new_count, tv_e, tv_b, tv, ratio, steps, ok, failure,
+                      weighted, w_cov, w_tv, r_const, r_coll, target, max_steps, f32_out,
+                      step_obs, flags):
         f32 = np.float32
         c2 = f32(math.sqrt(2.0) - 1.0)
         for e in range(tv.shape[0]):
             # tv_from_counts, then CoverageEnv._step's reward and flags, in float32 as there
-            tv[e] = f32(tv_e[e]) + c2 * f32(tv_b[e])
+            tv_new = f32(tv_e[e]) + c2 * f32(tv_b[e])
             ratio[e] = ratio[e] + new_area[e]
+            steps[e] += 1
             gain = new_area[e] if weighted else new_count[e]
-            terms[0, e, 0] = f32(w_cov) * gain
-            terms[1, e, 0] = f32(-w_tv) * (tv[e] - tv_prev[e])
-            terms[2, e, 0] = f32(r_const)
-            terms[3, e, 0] = f32(0.0) if ok[e] else f32(r_coll)
-            reward[e, 0] = (((terms[0, e, 0] + f32(0.0)) + terms[1, e, 0]) + terms[2, e, 0]) \
-                + terms[3, e, 0]  # sum() of the terms, from 0
+            f32_out[0, e, 0] = f32(w_cov) * gain
+            f32_out[1, e, 0] = f32(-w_tv) * (tv_new - tv[e])
+            f32_out[2, e, 0] = f32(r_const)
+            f32_out[3, e, 0] = f32(0.0) if ok[e] else f32(r_coll)
+            f32_out[4, e, 0] = (((f32_out[0, e, 0] + f32(0.0)) + f32_out[1, e, 0])
+                                + f32_out[2, e, 0]) + f32_out[3, e, 0]  # sum(), from 0
+            f32_out[5, e, 0] = ratio[e]
+            tv[e] = tv_new
+            step_obs[e, 0] = steps[e]
             term = (ratio[e] >= f32(target)) or failure[e]
             trunc = steps[e] >= max_steps and not term
             flags[0, e, 0], flags[1, e, 0], flags[2, e, 0] = term, trunc, term or trunc
@@ -1123,45 +1153,61 @@ def finite(x: torch.Tensor) -> bool:
     return bool(np.isfinite(x.detach().contiguous().numpy()).all())
 
 
-def advance(uv: torch.Tensor, heading: torch.Tensor, step: float, valid: torch.Tensor,
-            obj: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """:func:`cpp_rl.envs.kinematics.advance` after the turn, with
-    :func:`inside` as its test: the step of ``step`` UV units along the new headings (N,)
-    float32 from ``uv`` (N, 2) float32, taken where its end is inside (``valid`` (K, R, R),
-    ``obj`` (N,)). The cosines and sines are torch's (the reference's); returns the new uv
-    (N, 2) and ok (N,) bool."""
+def turn(heading: torch.Tensor, omega: torch.Tensor, max_turn: float) -> bool:
+    """Turn the headings ``heading`` (N,) float32, in place, by the angular velocities
+    ``omega`` (N,) float32 clipped to ``[-max_turn, max_turn]``, wrapped to [-pi, pi):
+    :func:`cpp_rl.envs.kinematics.advance`'s turn in torch's float32 operations, bit for bit.
+    False, with nothing written, when ``omega`` holds NaN or inf."""
+    return bool(_turn_kernel(heading.numpy(), omega.detach().contiguous().numpy(),
+                             float(max_turn)))
+
+
+def move(uv: torch.Tensor, heading: torch.Tensor, step: float, valid: torch.Tensor,
+         obj: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    """:func:`cpp_rl.envs.kinematics.advance` after the turn, in place on ``uv`` (N, 2)
+    float32, with :func:`inside` as its test: the step of ``step`` UV units along the
+    headings ``heading`` (N,) float32, taken where its end is inside (``valid`` (K, R, R),
+    ``obj`` (N,)). The cosines and sines are torch's (the reference's). Returns ok (N,) bool,
+    copies of the new uv (N, 2) and heading (N, 1) (for an observation: the state goes on
+    changing in place) and the poses (N, 3) float64 (u, v, heading)."""
     n = len(uv)
-    out, ok = np.empty((n, 2), np.float32), np.empty(n, np.bool_)
-    _advance_kernel(uv.contiguous().numpy(), torch.cos(heading).numpy(),
-                    torch.sin(heading).numpy(), np.float32(step), valid.numpy(),
-                    obj.contiguous().numpy(), out, ok)
-    return torch.from_numpy(out), torch.from_numpy(ok)
+    ok, uv_obs = np.empty(n, np.bool_), np.empty((n, 2), np.float32)
+    heading_obs, poses = np.empty((n, 1), np.float32), np.empty((n, 3), np.float64)
+    _move_kernel(uv.numpy(), heading.numpy(), torch.cos(heading).numpy(),
+                 torch.sin(heading).numpy(), np.float32(step), valid.numpy(),
+                 obj.contiguous().numpy(), ok, uv_obs, heading_obs, poses)
+    return (torch.from_numpy(ok), torch.from_numpy(uv_obs), torch.from_numpy(heading_obs),
+            torch.from_numpy(poses))
+
+
+_TERMS = ("reward_coverage", "reward_tv", "reward_const", "reward_collision", "reward",
+          "coverage_ratio")
+_FLAGS = ("terminated", "truncated", "done", "collision", "sim_failure")
 
 
 def step_terms(new_area: torch.Tensor, new_count: torch.Tensor, tv_e: torch.Tensor,
-               tv_b: torch.Tensor, tv_prev: torch.Tensor, ratio: torch.Tensor,
-               steps: torch.Tensor, ok: torch.Tensor, failure: torch.Tensor | None, reward_cfg,
-               target: float, max_steps: int) -> tuple[torch.Tensor, torch.Tensor, dict]:
-    """A coverage step's total variation (:func:`cpp_rl.transforms.maps.tv_from_counts` of
-    the counts ``tv_e``, ``tv_b``), the new ratio (``ratio`` (N,) float32 plus the new area)
-    and its outputs: the reward terms, the reward, terminated, truncated, done, collision and
-    sim_failure, each (N, 1), as :meth:`cpp_rl.envs.coverage.CoverageEnv._step` computes them
-    with torch ops (the same float32 operations in the same order). Returns (tv, ratio,
-    outputs)."""
+               tv_b: torch.Tensor, tv: torch.Tensor, ratio: torch.Tensor, steps: torch.Tensor,
+               ok: torch.Tensor, failure: torch.Tensor | None, reward_cfg, target: float,
+               max_steps: int) -> dict[str, torch.Tensor]:
+    """A coverage step's end, in place on the env's state: the total variation ``tv`` (N,)
+    float32 (:func:`cpp_rl.transforms.maps.tv_from_counts` of the counts ``tv_e``, ``tv_b``),
+    the ratio ``ratio`` (N,) float32 plus the new area, and the step count ``steps`` (N,)
+    int64 plus one; returns the step's outputs, each (N, 1): the reward terms, the reward,
+    terminated, truncated, done, collision, sim_failure, and copies of the new ratio
+    (``coverage_ratio``) and count (``step_count``). The same float32 operations in the same
+    order as :meth:`cpp_rl.envs.coverage.CoverageEnv._step`'s torch ops."""
     n, r = len(tv_e), reward_cfg
-    tv, new_ratio = np.empty(n, np.float32), ratio.numpy().copy()
-    terms, reward = np.empty((4, n, 1), np.float32), np.empty((n, 1), np.float32)
-    flags = np.empty((5, n, 1), np.bool_)
+    f32_out, flags = np.empty((6, n, 1), np.float32), np.empty((5, n, 1), np.bool_)
+    step_obs = np.empty((n, 1), np.int64)
     fail = np.zeros(n, np.bool_) if failure is None else failure.contiguous().numpy()
-    _terms_kernel(new_area.numpy(), new_count.numpy(), tv_e.numpy(), tv_b.numpy(),
-                  tv_prev.numpy(), new_ratio, steps.numpy(), ok.numpy(), fail,
-                  bool(r.area_weighted), float(r.coverage), float(r.tv), float(r.const),
-                  float(r.collision), float(target), int(max_steps), tv, terms, reward, flags)
-    t, f = torch.from_numpy(terms), torch.from_numpy(flags)
-    out = {"reward_coverage": t[0], "reward_tv": t[1], "reward_const": t[2],
-           "reward_collision": t[3], "reward": torch.from_numpy(reward), "terminated": f[0],
-           "truncated": f[1], "done": f[2], "collision": f[3], "sim_failure": f[4]}
-    return torch.from_numpy(tv), torch.from_numpy(new_ratio), out
+    _terms_kernel(new_area.numpy(), new_count.numpy(), tv_e.numpy(), tv_b.numpy(), tv.numpy(),
+                  ratio.numpy(), steps.numpy(), ok.numpy(), fail, bool(r.area_weighted),
+                  float(r.coverage), float(r.tv), float(r.const), float(r.collision),
+                  float(target), int(max_steps), f32_out, step_obs, flags)
+    out = dict(zip(_TERMS, torch.from_numpy(f32_out).unbind(0)))
+    out.update(zip(_FLAGS, torch.from_numpy(flags).unbind(0)))
+    out["step_count"] = torch.from_numpy(step_obs)
+    return out
 
 
 _MARK: dict[tuple, np.ndarray] = {}
@@ -1236,8 +1282,6 @@ def egocentric_maps(cov: torch.Tensor, val: torch.Tensor, uv: torch.Tensor,
     # numpy views (cheaper than torch's): the bytes (n, R, R) and their row words (n, R, R / 8)
     cov1, val1 = cov.contiguous().numpy().view(np.uint8), val.contiguous().numpy().view(np.uint8)
     uv_np, heading_np = uv.contiguous().numpy(), heading.reshape(n).contiguous().numpy()
-    if not (np.isfinite(uv_np).all() and np.isfinite(heading_np).all()):
-        raise ValueError(NONFINITE_POSES)
     pxs_np, ks_np, offs, levels, pooled, quads = _maps_layout(r, tuple(ks), tuple(pxs))
     key = (n, r, levels, pooled, quads)
     bits, counts, lev, quad = _scratch(*key)
@@ -1249,7 +1293,9 @@ def egocentric_maps(cov: torch.Tensor, val: torch.Tensor, uv: torch.Tensor,
     seen = (val.data_ptr(), val.shape, val.stride(), val._version)
     last = _VALID_OF.get(key)
     kept = last is not None and last[1] == seen
+    if not _maps_kernel(cov1.view(np.uint64), val1.view(np.uint64), cov1, val1, uv_np,
+                        heading_np, out.numpy(), pxs_np, ks_np, offs, int(size), bits, counts,
+                        lev, quad, kept):  # (the kernel checks the poses first)
+        raise ValueError(NONFINITE_POSES)
     _VALID_OF[key] = (val, seen)
-    _maps_kernel(cov1.view(np.uint64), val1.view(np.uint64), cov1, val1, uv_np, heading_np,
-                 out.numpy(), pxs_np, ks_np, offs, int(size), bits, counts, lev, quad, kept)
     return out

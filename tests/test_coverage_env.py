@@ -350,3 +350,52 @@ def test_inside_kernel_by_hand():
     assert torch.equal(kernels.inside(valid, obj, uv), want)
     ref = torch.stack([inside_valid(valid[k], p[None])[0] for k, p in zip(obj, uv)])
     assert torch.equal(ref, want)
+
+
+@pytest.mark.skipif(not kernels.ENABLED, reason="numba kernels disabled")
+def test_turn_kernel_equals_the_torch_turn():
+    """kernels.turn is the torch path's clamp, add and wrap_angle bit for bit (random angles,
+    the wrap's edges, turns past the bound); with a NaN or inf it writes nothing."""
+    from cpp_rl.envs.kinematics import wrap_angle
+
+    g = torch.Generator().manual_seed(5)
+    top = math.radians(45.0)
+    for n in (1, 7, 64, 301):
+        heading = (torch.rand(n, generator=g) * 2 - 1) * math.pi
+        heading[: min(n, 4)] = torch.tensor([math.pi, -math.pi, 0.0, -3.1415925])[: min(n, 4)]
+        omega = (torch.rand(n, generator=g) * 2 - 1) * 2.0  # some beyond the bound
+        want = wrap_angle(heading + omega.clamp(-top, top))
+        got = heading.clone()
+        assert kernels.turn(got, omega, top) is True
+        assert torch.equal(got, want)
+        assert float(got.min()) >= -math.pi and float(got.max()) < math.pi
+    for bad in (float("nan"), float("inf")):
+        got = torch.zeros(3)
+        assert kernels.turn(got, torch.tensor([0.1, bad, 0.2]), top) is False
+        assert torch.equal(got, torch.zeros(3))
+
+
+@pytest.mark.parametrize("kernel", [False, True] if kernels.ENABLED else [False])
+def test_a_step_returns_copies_of_the_state(kernel):
+    """The kernel step writes the env's state in place: the tensors a step returns are copies,
+    unchanged by later steps, and writing into them leaves the env alone (as the torch path's
+    clones do)."""
+    env = plate_env(3, start="random", speed=0.05)
+    env.kernel = kernel
+    td = env.reset()
+    keys = ("uv", "heading", "coverage", "coverage_ratio", "step_count")
+    first = env.step(td.set("action", torch.full((3, 1), 0.3)))["next"]
+    kept = {k: first[k].clone() for k in keys}
+    state = (env.uv.clone(), env.heading.clone(), env.ratio.clone(), env.steps.clone())
+    for k in keys:  # a careless caller writes into the outputs
+        first[k].zero_() if first[k].dtype != torch.bool else first[k].fill_(True)
+    assert torch.equal(env.uv, state[0]) and torch.equal(env.heading, state[1])
+    assert torch.equal(env.ratio, state[2]) and torch.equal(env.steps, state[3])
+    second = env.step(first.set("action", torch.full((3, 1), -0.2)))["next"]
+    assert torch.equal(second["step_count"], torch.full((3, 1), 2))
+    assert not torch.equal(second["uv"], kept["uv"])
+    torch.testing.assert_close(second["uv"], env.uv)
+    torch.testing.assert_close(second["heading"], env.heading.unsqueeze(-1))
+    third = env.step(second.clone().set("action", torch.zeros(3, 1)))["next"]
+    assert torch.equal(second["step_count"], torch.full((3, 1), 2))  # unchanged by the step
+    assert torch.equal(third["step_count"], torch.full((3, 1), 3))

@@ -14,14 +14,16 @@ from cpp_rl.envs.coverage import CoverageEnv  # noqa: E402
 
 
 def test_timed_parts_times_the_calls_and_puts_them_back():
-    finite, observation = kernels.finite, CoverageEnv.__dict__["_observation"]
+    turn, observation = kernels.turn, CoverageEnv.__dict__["_observation"]
     acc, captures, capture = {}, {}, [True]
     with sp.timed_parts(acc, captures, capture):
-        assert kernels.finite is not finite
-        assert kernels.finite(torch.zeros(3)) is True
-        assert kernels.finite(torch.tensor([0.0, float("nan")])) is False
-    assert kernels.finite is finite and CoverageEnv.__dict__["_observation"] is observation
-    assert set(acc) == {"action check"} and acc["action check"] > 0.0
+        assert kernels.turn is not turn
+        heading = torch.zeros(2)
+        assert kernels.turn(heading, torch.tensor([0.25, -0.5]), 1.0) is True
+        assert kernels.turn(heading, torch.tensor([0.0, float("nan")]), 1.0) is False
+        assert torch.equal(heading, torch.tensor([0.25, -0.5]))
+    assert kernels.turn is turn and CoverageEnv.__dict__["_observation"] is observation
+    assert set(acc) == {"turn"} and acc["turn"] > 0.0
     assert captures == {}  # only kernels are captured
 
 

@@ -391,3 +391,46 @@ def test_kernel_keeps_the_valid_layer_only_while_it_is_the_same():
     other = ~valid
     assert torch.equal(maps(other), maps(other.clone()))
     assert torch.equal(maps(valid), moved)
+    # a call that fails on a NaN pose writes nothing and keeps nothing
+    assert torch.equal(maps(valid), moved)
+    with pytest.raises(ValueError, match="NaN or inf"):
+        egocentric_maps(cov, other, uv.index_fill(0, torch.tensor([2]), float("nan")), heading,
+                        n_scales=4, factor=4.0, size=32)
+    assert torch.equal(maps(other), maps(other.clone()))  # (other's layer was not kept)
+    assert torch.equal(maps(valid), moved)
+
+
+def test_partial_reset_maps_only_the_reset_rows():
+    """On a partial reset the transform maps the reset rows only (zeros elsewhere, which
+    TorchRL's reset replaces by the input's rows): through the env, the reset rows hold the
+    maps of their new observation and the others keep the input's."""
+    from cpp_rl.config import EnvConfig
+    from cpp_rl.contact.footprint import FootprintContact
+    from cpp_rl.envs.coverage import CoverageEnv
+    from tests.conftest import geometry
+
+    g = geometry("plate")
+    base = CoverageEnv([g.raster], FootprintContact([g.raster], [g.uvmap]),
+                       EnvConfig(num_envs=4, start="random", speed=0.05))
+    t = EgocentricMaps(n_scales=2, factor=4.0, size=16)
+    env = TransformedEnv(base, t)
+    td = env.reset()
+    for _ in range(3):
+        td = env.step(td.set("action", torch.full((4, 1), 0.2)))["next"]
+    reset = torch.tensor([[False], [True], [False], [True]])
+
+    def want(obs):
+        return egocentric_maps(obs["coverage"], obs["valid"], obs["uv"], obs["heading"],
+                               n_scales=2, factor=4.0, size=16)
+
+    out = env.reset(td.clone().set("_reset", reset))
+    torch.testing.assert_close(out["maps"][1::2], want(out)[1::2], rtol=0, atol=1e-5)
+    assert torch.equal(out["maps"][0::2], td["maps"][0::2])
+    assert not torch.equal(out["maps"][1::2], td["maps"][1::2])
+    obs = base.reset()  # the transform alone: zeros in the rows not reset
+    part = t._reset(TensorDict({"_reset": reset}, batch_size=[4]), obs.clone())
+    torch.testing.assert_close(part["maps"][1::2], want(obs)[1::2], rtol=0, atol=1e-5)
+    assert float(part["maps"][0::2].abs().max()) == 0.0
+    for mask in (torch.ones(4, 1, dtype=torch.bool), None):  # a whole reset: every row
+        src = TensorDict({} if mask is None else {"_reset": mask}, batch_size=[4])
+        assert torch.equal(t._reset(src, obs.clone())["maps"], want(obs))

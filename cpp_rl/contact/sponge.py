@@ -238,6 +238,7 @@ def _press_loop(p, obj, R, fpos, fnrm, fjac, fseat, work, S, T, tables, stride, 
         for bi in range(nb):
             for bj in range(nb):
                 skip[e, bi, bj] = done[e * nb2 + bi * nb + bj] == 64
+                flags[e, bi, bj] = False  # (kept between calls: the rule only sets its blocks)
         _patch_env(e, pts, on, S, T, S, reach, bcentre, bradius, bplane, obj, pos, valid, band,
                    pitch, skip, out, flags)
         m = _take_env(e, out, flags, cand[e], hits[e])
@@ -614,6 +615,7 @@ class SpongeContact:
         self.kernel = ReducedKernel(self.model, self.grids) if basis is not None else None
         # the seated tool frames, sampled on the raster as the footprint model samples them
         self.frames = FootprintContact.from_config(cfgs[0], geometries)
+        self._press_work: dict[int, tuple] = {}  # press_into's kernel arguments per batch size
         self.pos = np.stack([np.asarray(g.raster.position, np.float64) for g in geometries])
         self.valid = np.stack([np.asarray(g.raster.valid) for g in geometries])
         self.hull = np.stack([t.raster.position + t.raster.normal * t.hull_lift[..., None]
@@ -677,6 +679,7 @@ class SpongeContact:
              for k, cfg in enumerate(cfgs)]))
         self.table_stride, self.table_iterations = int(stride), int(iterations)
         self.table_partial, self.table_outline = poses is not None, int(outline)
+        self._press_work.clear()  # press_into's arguments name the tables
 
     # ------------------------------------------------------------------ poses
     def targets(self, obj: np.ndarray, poses: np.ndarray
@@ -867,6 +870,32 @@ class SpongeContact:
         return self._patches(*pressed, skip=sk, blocks=True)
 
 
+    def _press_args(self, n: int) -> tuple:
+        """:meth:`press_into`'s kernel arguments for ``n`` envs other than the poses and the
+        env's state, kept per backend and batch size (built once: a step's call then costs a
+        lookup, not some 20 array views and allocations): the frames' arrays, the outline
+        tables, the pixel rule's and the block cut's. Their scratch arrays are written before
+        they are read in each call, except the rule's raster and the cut's marks, which the
+        kernel leaves clear, and the touched-block flags, which it clears per env."""
+        args = self._press_work.get(n)
+        if args is None:
+            R, K, fr = self.resolution, self.table_outline, self.frames
+            nb = self.blocks[1].shape[1]
+            seat = np.zeros((0, 3)) if fr._seat64 is None else fr._seat64.numpy()
+            head = (R, fr._pos64.numpy(), fr._nrm64.numpy(), fr._jac64.numpy(), seat)
+            work = (np.empty((n, 6, 3)), np.empty((n, 3)), np.empty((n, 3, 3)), self.tables,
+                    self.table_stride, K, np.empty((n, K, 3)), np.empty((n, K), bool))
+            rule = (float(self.reach), *self.blocks, self.pos, self.valid,
+                    float(self.contact.contact_band), self.pitch)
+            blockwork = (np.empty((n, nb, nb), bool), _patch_scratch(n, R),
+                         np.empty((n, nb, nb), bool), np.empty((n, nb * nb), np.int64),
+                         _hits_scratch(n, nb * nb))
+            if len(self._press_work) > 4:
+                self._press_work.clear()
+            args = self._press_work[n] = (head, work, rule, blockwork,
+                                          _mark_scratch(n, nb * nb))
+        return args
+
     def press_into(self, object_index: torch.Tensor, poses: torch.Tensor,
                    state: tuple) -> tuple[torch.Tensor, torch.Tensor] | None:
         """Press every pose straight into a coverage env's block state, as
@@ -884,20 +913,11 @@ class SpongeContact:
         p = poses.to(torch.float64).contiguous().numpy()
         if self.table_partial:
             self._check_built(obj, p)
-        R, K, fr = self.resolution, self.table_outline, self.frames
-        nb = self.blocks[1].shape[1]
         cov, valid, done, tv_blk, tv_e, tv_b, area_b = (t.numpy() for t in state)
         new_area, new_count = np.zeros(n, np.float32), np.zeros(n, np.float32)
-        _press_kernel(p, obj, R, fr._pos64.numpy(), fr._nrm64.numpy(), fr._jac64.numpy(),
-                      np.zeros((0, 3)) if fr._seat64 is None else fr._seat64.numpy(),
-                      np.empty((n, 6, 3)), np.empty((n, 3)), np.empty((n, 3, 3)), self.tables,
-                      self.table_stride, K, np.empty((n, K, 3)), np.empty((n, K), bool),
-                      float(self.reach), *self.blocks, self.pos, self.valid,
-                      float(self.contact.contact_band), self.pitch,
-                      np.empty((n, nb, nb), bool), _patch_scratch(n, R),
-                      np.zeros((n, nb, nb), bool), np.empty((n, nb * nb), np.int64),
-                      _hits_scratch(n, nb * nb), cov, valid, done, tv_blk, tv_e, tv_b, area_b,
-                      new_area, new_count, _mark_scratch(n, nb * nb))
+        head, work, rule, blockwork, mark = self._press_args(n)
+        _press_kernel(p, obj, *head, *work, *rule, *blockwork, cov, valid, done, tv_blk, tv_e,
+                      tv_b, area_b, new_area, new_count, mark)
         return torch.from_numpy(new_area), torch.from_numpy(new_count)
 
 

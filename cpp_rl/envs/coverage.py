@@ -34,7 +34,9 @@ CPU the block update runs in a fused numba kernel (:func:`cpp_rl.kernels.update_
 torch code when ``CPP_RL_NUMBA=0``), with the same result; a backend with ``press_into`` (the
 footprint model, the sponge backend's outline tables) writes its press into that state itself,
 in one kernel with the update. The kinematic step and the reward terms then run in kernels too
-(:func:`cpp_rl.kernels.advance`, :func:`cpp_rl.kernels.step_terms`).
+(:func:`cpp_rl.kernels.turn`, :func:`cpp_rl.kernels.move`, :func:`cpp_rl.kernels.step_terms`),
+which write the state (uv, heading, TV, ratio, step count) in place and hand the observation
+fresh copies; the torch path replaces the state's tensors instead and clones them.
 """
 
 from __future__ import annotations
@@ -57,6 +59,7 @@ from cpp_rl.transforms.maps import tv_counts, tv_from_counts
 
 BLOCK = 8  # the incremental updates work on 8 x 8 pixel blocks: one int64 word per block row
 BLOCKED_MIN_PIXELS = 4 * 128 * 128  # below (N R^2), the plain full-raster update is as fast
+NONFINITE_ACTION = "the action (angular velocity) holds NaN or inf; check the policy"
 
 
 class CoverageEnv(EnvBase):
@@ -121,6 +124,9 @@ class CoverageEnv(EnvBase):
         self._valid_obj, self._valid_n = None, None
         self.kernel = kernels.ENABLED  # the fused numba kernels (cpp_rl.kernels): the
         # block update and the inside test
+        # ... and the step's kinematics and reward (not for steps in metres, or off the CPU)
+        self._kernel_step = (kernels.ENABLED and self.cfg.speed_unit != "metres"
+                             and torch.device(device).type == "cpu")
         self._make_specs()
         self.set_seed(seed)
         self._state_init()
@@ -278,47 +284,30 @@ class CoverageEnv(EnvBase):
         })
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        omega = tensordict.get("action").reshape(-1).to(self.device)
-        # the kinematics' step and the reward in kernels (the same float32 operations)
-        fast = (self.kernel and self.cfg.speed_unit != "metres" and omega.dtype == torch.float32
-                and self.uv.dtype == torch.float32 and kernels.available(omega, self.uv))
-        if not (kernels.finite(omega) if fast else bool(torch.isfinite(omega).all())):
-            raise ConfigError("the action (angular velocity) holds NaN or inf; check the policy")
+        omega = tensordict.get("action")
+        if (self.kernel and self._kernel_step and omega.dtype == torch.float32
+                and omega.device.type == "cpu" and omega.numel() == len(self.uv)):
+            return self._step_kernels(omega.reshape(-1))
+        omega = omega.reshape(-1).to(self.device)
+        if not bool(torch.isfinite(omega).all()):
+            raise ConfigError(NONFINITE_ACTION)
         obj = self.object_index
         step = self.cfg.speed  # UV units a step (a scalar for every env)
-        if fast:
+        if self.cfg.speed_unit == "metres":
+            # The UV step of `speed` metres along the new heading: speed / |J d|.
             heading = wrap_angle(self.heading + omega.clamp(-self.max_turn, self.max_turn))
-            self.uv, ok = kernels.advance(self.uv, heading, step, self.valid_k, obj)
-        else:
-            if self.cfg.speed_unit == "metres":
-                # The UV step of `speed` metres along the new heading: speed / |J d|.
-                heading = wrap_angle(self.heading + omega.clamp(-self.max_turn, self.max_turn))
-                d = torch.stack([torch.cos(heading), torch.sin(heading)], dim=-1)
-                ij = self._pixel(self.uv)
-                jac = self.jac_k[obj, ij[:, 0], ij[:, 1]]  # (N, 3, 2)
-                stretch = torch.linalg.vector_norm(jac @ d.unsqueeze(-1), dim=(-2, -1))
-                step = self.cfg.speed / stretch.clamp_min(1e-6)
-            self.uv, heading, ok = advance(self.uv, self.heading, omega, step,
-                                           lambda p: self._inside(obj, p), self.max_turn)
+            d = torch.stack([torch.cos(heading), torch.sin(heading)], dim=-1)
+            ij = self._pixel(self.uv)
+            jac = self.jac_k[obj, ij[:, 0], ij[:, 1]]  # (N, 3, 2)
+            stretch = torch.linalg.vector_norm(jac @ d.unsqueeze(-1), dim=(-2, -1))
+            step = self.cfg.speed / stretch.clamp_min(1e-6)
+        self.uv, heading, ok = advance(self.uv, self.heading, omega, step,
+                                       lambda p: self._inside(obj, p), self.max_turn)
         self.heading = heading
         self.steps += 1
-        poses = torch.cat([self.uv, heading.unsqueeze(-1)], dim=-1)
-        if self._blocked:
-            new_area, new_count = self._update_blocks(obj, poses)
-        else:
-            touched = self.backend.touched(obj, poses).to(self.device) & self.valid_k[obj]
-            new = touched & ~self.coverage
-            self.coverage |= touched
-            self._tv_e, self._tv_b = tv_counts(self.coverage)
-            new_area = (self.area_k[obj] * new).sum(dim=(-2, -1))
-            new_count = new.sum(dim=(-2, -1)).float()
-        failure = getattr(self.backend, "failures", None)
-        sim_failure = failure(len(obj)) if callable(failure) else None
-        if fast and new_area.dtype == torch.float32:
-            self.tv, self.ratio, out = kernels.step_terms(
-                new_area, new_count, self._tv_e, self._tv_b, self.tv, self.ratio, self.steps,
-                ok, sim_failure, self.rcfg, self.cfg.target_coverage, self.cfg.max_steps)
-            return self._observation(out)
+        new_area, new_count = self._press_state(obj, torch.cat([self.uv, heading.unsqueeze(-1)],
+                                                               dim=-1))
+        sim_failure = self._failures(len(obj))
         if sim_failure is None:
             sim_failure = torch.zeros(len(obj), dtype=torch.bool, device=self.device)
         tv = tv_from_counts(self._tv_e, self._tv_b)
@@ -345,6 +334,45 @@ class CoverageEnv(EnvBase):
             "truncated": truncated.unsqueeze(-1),
             "done": (terminated | truncated).unsqueeze(-1),
         })
+
+    def _step_kernels(self, omega: torch.Tensor) -> TensorDictBase:
+        """:meth:`_step` in the numba kernels (float32 actions on the CPU, UV speed): the
+        same float32 operations, bit for bit (tested). The turn, the move and the step's end
+        write the state in place and return fresh copies for the observation, so a step makes
+        no torch ops beyond the coverage's clone and the cosines."""
+        if not kernels.turn(self.heading, omega, self.max_turn):
+            raise ConfigError(NONFINITE_ACTION)
+        obj = self.object_index
+        ok, uv, heading, poses = kernels.move(self.uv, self.heading, self.cfg.speed,
+                                              self.valid_k, obj)
+        new_area, new_count = self._press_state(obj, poses)
+        out = kernels.step_terms(new_area, new_count, self._tv_e, self._tv_b, self.tv,
+                                 self.ratio, self.steps, ok, self._failures(len(obj)), self.rcfg,
+                                 self.cfg.target_coverage, self.cfg.max_steps)
+        out.update(coverage=self.coverage.clone(), valid=self._valid_envs(), uv=uv,
+                   heading=heading)
+        # every value is a fresh tensor of the env's batch size on its device (the specs
+        # say so): skip TensorDict's per-key checks
+        return TensorDict._new_unsafe(out, batch_size=self.batch_size, device=self.device)
+
+    def _press_state(self, obj: torch.Tensor, poses: torch.Tensor
+                     ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Press every env at ``poses`` (N, 3): float32, or float64 holding float32 values
+        (:func:`cpp_rl.kernels.move`'s); update the coverage and its TV counts. Returns the
+        new area (N,) and new pixel count (N,) float32."""
+        if self._blocked:
+            return self._update_blocks(obj, poses)
+        touched = self.backend.touched(obj, poses.float()).to(self.device) & self.valid_k[obj]
+        new = touched & ~self.coverage
+        self.coverage |= touched
+        self._tv_e, self._tv_b = tv_counts(self.coverage)
+        return (self.area_k[obj] * new).sum(dim=(-2, -1)), new.sum(dim=(-2, -1)).float()
+
+    def _failures(self, n: int) -> torch.Tensor | None:
+        """(N,) bool: the stateful backend's failed simulations this step; None for a
+        stateless one."""
+        failure = getattr(self.backend, "failures", None)
+        return failure(n) if callable(failure) else None
 
     # ------------------------------------------------------------------ incremental update
     def _tables(self, device) -> None:
@@ -426,7 +454,7 @@ class CoverageEnv(EnvBase):
             out = press(obj, poses, self._block_state())
             if out is not None:
                 return out
-        env, block, hit = self._touched_blocks(obj, poses)
+        env, block, hit = self._touched_blocks(obj, poses.float())
         if self.kernel and kernels.available(self.coverage):  # the same update, one loop
             return kernels.update_blocks(self.coverage, self.valid_k, obj, env, block,
                                          hit.view(torch.bool).view(-1, BLOCK * BLOCK),

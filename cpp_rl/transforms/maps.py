@@ -168,6 +168,18 @@ def egocentric_maps(coverage: torch.Tensor, valid: torch.Tensor, uv: torch.Tenso
         (..., n_scales * 3, size, size) float32 in [0, 1], channel ``3 * s + k`` = layer k
         (coverage, border, frontier) of scale s.
     """
+    if (_KERNEL and coverage.dtype == torch.bool and valid.dtype == torch.bool
+            and uv.dtype == torch.float32 and heading.dtype == torch.float32
+            and coverage.dim() == 3 and coverage.shape == valid.shape and coverage.is_cpu
+            and valid.is_cpu and uv.is_cpu and heading.is_cpu):
+        # the env's layout ((N, R, R) bool, float32 poses on the CPU): straight to the kernel
+        n, r = coverage.shape[0], coverage.shape[-1]
+        ks, pxs, supported = _scales(size * 2.0 / r if base_extent is None else base_extent,
+                                     factor, size, r, n_scales)
+        if (n and supported and _FAST_PATH and _PACKING_OK and coverage.shape[1] == r
+                and uv.shape == (n, 2) and heading.shape == (n, 1)):
+            out = torch.empty(n, n_scales * 3, size, size, dtype=torch.float32)
+            return kernels.egocentric_maps(coverage, valid, uv, heading, out, pxs, ks, size)
     if coverage.shape != valid.shape:
         coverage, valid = torch.broadcast_tensors(coverage, valid)
     batch, r = coverage.shape[:-2], coverage.shape[-1]
@@ -539,7 +551,29 @@ class EgocentricMaps(Transform):
 
     def _reset(self, tensordict: TensorDictBase,
                tensordict_reset: TensorDictBase) -> TensorDictBase:
-        return self._call(tensordict_reset)
+        """The maps of the reset tensordict. On a partial reset (a ``"_reset"`` mask in
+        ``tensordict`` with some rows False) only the reset rows are computed and the others
+        are zeros: TorchRL's reset keeps the input's rows there (or pads them with zeros), so
+        their values are never read; a partial reset of one env then costs one env's maps."""
+        reset = None if tensordict is None else tensordict.get("_reset", None)
+        batch = tensordict_reset.batch_size
+        if reset is None or reset.numel() != batch.numel() or not batch.numel():
+            return self._call(tensordict_reset)
+        reset = reset.reshape(batch)
+        if bool(reset.all()):
+            return self._call(tensordict_reset)
+        rows = reset.nonzero(as_tuple=True)
+        values = [tensordict_reset.get(key, None) for key in self.in_keys]
+        if any(v is None for v in values) or any(v.shape[:len(batch)] != batch for v in values):
+            return self._call(tensordict_reset)  # (its errors)
+        part = egocentric_maps(*(v[rows] for v in values), n_scales=self.n_scales,
+                               factor=self.factor, size=self.size, base_extent=self.base_extent)
+        maps = part.new_zeros((*batch, *part.shape[1:]))
+        maps[rows] = part
+        tensordict_reset.set(self.out_keys[0], maps)
+        if self.del_keys:
+            tensordict_reset.exclude(*self.in_keys, inplace=True)
+        return tensordict_reset
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         cov = observation_spec[self.in_keys[0]]
