@@ -9,7 +9,6 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from cpp_rl import kernels
-from cpp_rl.contact import sponge as sponge_module
 from cpp_rl.contact.quasistatic import HullSurface, task_patch
 from cpp_rl.contact.sponge import (
     SpongeContact,
@@ -281,8 +280,6 @@ def test_blocks_equal_the_full_masks(plate):
     rebuilt = rebuilt.view(n, nb, nb, 8, 8).permute(0, 1, 3, 2, 4).reshape(full.shape)
     keep = ~skip.view(n, nb, 1, nb, 1).expand(n, nb, 8, nb, 8).reshape(full.shape)
     assert torch.equal(rebuilt, full & keep) and bool(hit.any(1).all())
-    # the blocks come out of a scratch raster kept between calls: it is left clear
-    assert not any(a.any() for a in sponge_module._PATCH_OUT.values())
 
 
 def test_the_full_torch_solve_agrees_with_the_reduced_one(plate):
@@ -353,7 +350,7 @@ def test_the_cached_hull_grid_is_the_built_one(plate):
 
 
 def test_patch_blocks_needs_whole_blocks():
-    """patch_blocks cuts 8 x 8 blocks out of its scratch raster: a side that is not a multiple
+    """patch_blocks returns whole 8 x 8 blocks: a raster side that is not a multiple
     of 8 is refused with the function to use instead."""
     z = np.zeros
     with pytest.raises(CppRLError, match="multiple of 8.*patch_pixels"):

@@ -266,7 +266,7 @@ def test_coverage_env_on_a_table(bowl, outline):
 def test_fused_outline_press_equals_the_block_path(bowl):
     """On outline tables the backend presses the env's state itself (SpongeContact.press_into,
     one kernel): the same steps, bit for bit, as its blocks (touched_blocks) cut into the state
-    by the env, through resets; the scratch raster is left clear."""
+    by the env, through resets."""
     from cpp_rl.contact import sponge
     from cpp_rl.envs.coverage import CoverageEnv
     from tests.test_coverage_env import _BlocksBackend
@@ -287,7 +287,6 @@ def test_fused_outline_press_equals_the_block_path(bowl):
     if sponge._press_kernel is not None:
         assert backend.press_into(env.object_index, torch.zeros(4, 3),
                                   env._block_state()) is not None
-    assert not sponge._patch_scratch(4, 32).any()
     assert bool(cut["truncated"].any()) and float(cut["coverage_ratio"].max()) > 0.05
     for key in cut.keys(True, True):
         assert torch.equal(fused[key], cut[key]), key

@@ -87,11 +87,13 @@ def _z_extent(plane, rad, rot, e):
 
 
 def _patch_env(e, pts, on, origin, rot, S, reach, bcentre, bradius, bplane, obj, pos, valid,
-               band, pitch, skip, out, flags):
+               band, pitch, skip, cand, hits):
     """:func:`patch_pixels` for env e: the contacts' convex outline in the tool plane
     (Andrew's monotone chain), then the valid pixels (of the 8 x 8 blocks that come within
     ``reach`` of S, less the ``skip`` ones) inside it or within ``pitch`` of a contact, and
-    within ``band`` of the contacts' depth range; ``flags`` marks the blocks touched."""
+    within ``band`` of the contacts' depth range. The touched blocks go, in increasing order,
+    to ``cand[e, :j]`` (bi nb + bj) and their 64 pixels (row-major) to ``hits[e, :j]``;
+    returns j. (Rows rather than a raster: a step touches a few blocks of the env's.)"""
     V = on.shape[1]
     R = valid.shape[1]
     nb = bradius.shape[1]
@@ -108,7 +110,7 @@ def _patch_env(e, pts, on, origin, rot, S, reach, bcentre, bradius, bplane, obj,
             zlo, zhi = min(zlo, pts[e, v, 2]), max(zhi, pts[e, v, 2])
             m += 1
     if m == 0:
-        return
+        return 0
     order = np.argsort(xs[:m] + 1e-9 * ys[:m])  # by x, then y (ties within 1e-9 m)
     hx, hy = np.empty(2 * m), np.empty(2 * m)
     h = 0
@@ -140,7 +142,7 @@ def _patch_env(e, pts, on, origin, rot, S, reach, bcentre, bradius, bplane, obj,
     # the blocks that may lie within reach of S, in one pass without branches (squared
     # distances with a hair of slack: a superset), then the exact tests on those only
     near, dist2 = np.empty(nb * nb, np.int64), np.empty(nb * nb)
-    nn = 0
+    nn, j = 0, 0
     for bi in range(nb):
         for bj in range(nb):
             g = 0.0
@@ -173,63 +175,51 @@ def _patch_env(e, pts, on, origin, rot, S, reach, bcentre, bradius, bplane, obj,
                     inner = False
                     break
             if inner:
+                row = hits[e, j]
+                for p in range(64):
+                    row[p] = False
                 for r in range(8 * bi, min(8 * bi + 8, R)):
                     for c in range(8 * bj, min(8 * bj + 8, R)):
-                        if valid[k, r, c]:
-                            out[e, r, c] = True
-                flags[e, bi, bj] = True
+                        row[(r - 8 * bi) * 8 + c - 8 * bj] = valid[k, r, c]
+                cand[e, j] = bi * nb + bj
+                j += 1
                 continue
-        flags[e, bi, bj] = _patch_block(e, k, bi, bj, R, xs, ys, m, hx, hy, hl, h,
-                                        solid, zlo, zhi, lo_x, hi_x, lo_y, hi_y, origin,
-                                        rot, pos, valid, band, pitch, out, bx, by,
-                                        rad, act, px, py, ok, inside, far)
-
-
-def _patch_loop(pts, on, origin, rot, S, reach, bcentre, bradius, bplane, obj, pos, valid, band,
-                pitch, skip, out, flags):
-    """:func:`_patch_env` for every env."""
-    for e in prange(on.shape[0]):
-        _patch_env(e, pts, on, origin, rot, S, reach, bcentre, bradius, bplane, obj, pos, valid,
-                   band, pitch, skip, out, flags)
-
-
-def _take_env(e, out, flags, block, hit):
-    """The blocks ``flags[e]`` (nb, nb) marks, cut out of ``out[e]`` (R, R) in order: their
-    index (bi nb + bj) to ``block`` and their 64 pixels (row-major) to ``hit``, each block then
-    cleared in ``out``; returns how many."""
-    nb = flags.shape[1]
-    j = 0
-    for bi in range(nb):
-        for bj in range(nb):
-            if not flags[e, bi, bj]:
-                continue
-            block[j] = bi * nb + bj
-            for p in range(64):
-                r, c = 8 * bi + p // 8, 8 * bj + p % 8
-                hit[j, p] = out[e, r, c]
-                out[e, r, c] = False
+        if _patch_block(e, k, bi, bj, R, xs, ys, m, hx, hy, hl, h, solid, zlo, zhi, lo_x,
+                        hi_x, lo_y, hi_y, origin, rot, pos, valid, band, pitch, hits[e, j], bx,
+                        by, rad, act, px, py, ok, inside, far):
+            cand[e, j] = bi * nb + bj
             j += 1
     return j
 
 
-def _take_loop(out, flags, env, block, hit):
-    """:func:`_take_env` for every env, into env (P,), block (P,) and hit (P, 64) in order."""
-    j = 0
-    for e in range(flags.shape[0]):
-        m = _take_env(e, out, flags, block[j:], hit[j:])
-        env[j:j + m] = e
-        j += m
+def _patch_loop(pts, on, origin, rot, S, reach, bcentre, bradius, bplane, obj, pos, valid, band,
+                pitch, skip, cand, hits, count):
+    """:func:`_patch_env` for every env (its touched blocks' count to ``count[e]``)."""
+    for e in prange(on.shape[0]):
+        count[e] = _patch_env(e, pts, on, origin, rot, S, reach, bcentre, bradius, bplane, obj,
+                              pos, valid, band, pitch, skip, cand, hits)
+
+
+def _rows_loop(cand, hits, count, out, flags):
+    """The touched blocks' rows (:func:`_patch_loop`'s) into rasters ``out`` (N, R, R) and
+    block flags ``flags`` (N, nb, nb), both all False before."""
+    R, nb = out.shape[1], flags.shape[1]
+    for e in prange(count.shape[0]):
+        for j in range(count[e]):
+            bi, bj = cand[e, j] // nb, cand[e, j] % nb
+            flags[e, bi, bj] = True
+            for r in range(8 * bi, min(8 * bi + 8, R)):
+                for c in range(8 * bj, min(8 * bj + 8, R)):
+                    out[e, r, c] = hits[e, j, (r - 8 * bi) * 8 + c - 8 * bj]
 
 
 def _press_loop(p, obj, R, fpos, fnrm, fjac, fseat, work, S, T, tables, stride, K, pts, on,
-                reach, bcentre, bradius, bplane, pos, valid, band, pitch, skip, out, flags, cand,
-                hits, cov, env_valid, done, tv_blk, tv_e, tv_b, area_b, new_area, new_count,
-                mark):
+                reach, bcentre, bradius, bplane, pos, valid, band, pitch, skip, cand, hits, cov,
+                env_valid, done, tv_blk, tv_e, tv_b, area_b, new_area, new_count, mark):
     """:meth:`SpongeContact.press_into` on the outline tables, env by env: the seated frame
     (:func:`cpp_rl.kernels.tool_frames`), the contact outline (:func:`_outline_all`), the
-    pixel rule (:func:`_patch_env`) on the blocks not finished (``done`` < 64), the touched
-    blocks cut out of the scratch raster ``out`` (:func:`_take_env`) and pressed into the env's
-    state (:func:`cpp_rl.kernels.update_blocks`)."""
+    pixel rule (:func:`_patch_env`) on the blocks not finished (``done`` < 64), its touched
+    blocks pressed into the env's state (:func:`cpp_rl.kernels.update_blocks`)."""
     nb = bradius.shape[1]
     nb2 = nb * nb
     for e in prange(p.shape[0]):
@@ -238,18 +228,17 @@ def _press_loop(p, obj, R, fpos, fnrm, fjac, fseat, work, S, T, tables, stride, 
         for bi in range(nb):
             for bj in range(nb):
                 skip[e, bi, bj] = done[e * nb2 + bi * nb + bj] == 64
-                flags[e, bi, bj] = False  # (kept between calls: the rule only sets its blocks)
-        _patch_env(e, pts, on, S, T, S, reach, bcentre, bradius, bplane, obj, pos, valid, band,
-                   pitch, skip, out, flags)
-        m = _take_env(e, out, flags, cand[e], hits[e])
+        m = _patch_env(e, pts, on, S, T, S, reach, bcentre, bradius, bplane, obj, pos, valid,
+                       band, pitch, skip, cand, hits)
         _update_one(e, cov, env_valid, obj, cand[e], hits[e], 0, m, done, tv_blk, tv_e, tv_b,
                     area_b, new_area, new_count, mark[e])
 
 
 def _patch_block(e, k, bi, bj, R, xs, ys, m, hx, hy, hl, h, solid, zlo, zhi, lo_x, hi_x, lo_y,
-                 hi_y, origin, rot, pos, valid, band, pitch, out, bx, by, rad, act, px, py, ok,
+                 hi_y, origin, rot, pos, valid, band, pitch, row, bx, by, rad, act, px, py, ok,
                  inside, far):
-    """The pixels of block (bi, bj) for :func:`_patch_loop`; whether any is touched. The
+    """The pixels of block (bi, bj) for :func:`_patch_env`, to ``row`` (64, row-major);
+    whether any is touched. The
     block's pixels are taken together, in passes without branches (which vectorise): their
     tool-frame coordinates ``px``, ``py`` and whether they lie in the band and the contacts'
     box (``ok``), then edge by edge whether they lie inside the outline and whether they lie
@@ -269,6 +258,8 @@ def _patch_block(e, k, bi, bj, R, xs, ys, m, hx, hy, hl, h, solid, zlo, zhi, lo_
             if dist <= rad + 1e-9:
                 act[na] = a
                 na += 1
+    for p in range(64):
+        row[p] = False
     r0, c0 = 8 * bi, 8 * bj
     nc = min(8, R - c0)
     n = min(8, R - r0) * nc
@@ -305,7 +296,7 @@ def _patch_block(e, k, bi, bj, R, xs, ys, m, hx, hy, hl, h, solid, zlo, zhi, lo_
                     hit = True
                     break
         if hit:
-            out[e, r0 + p // nc, c0 + p % nc] = True
+            row[(p // nc) * 8 + p % nc] = True
             any_hit = True
     return any_hit
 
@@ -433,34 +424,38 @@ try:
         _z_extent = njit(cache=True, inline="always")(_z_extent)  # noqa: F811
         _patch_block = njit(cache=True, error_model="numpy")(_patch_block)  # called jitted
         _patch_env = njit(cache=True, inline="always", error_model="numpy")(_patch_env)
-        _take_env = njit(cache=True, inline="always", error_model="numpy")(_take_env)
         _patch_kernel = njit(**_par)(_patch_loop)
         _retreat_kernel = njit(**_par)(_retreat_loop)
-        _take_kernel = njit(cache=True, error_model="numpy")(_take_loop)
+        _rows_kernel = njit(**_par)(_rows_loop)
         from cpp_rl.contact.sponge_kernel import _outline_one
         from cpp_rl.kernels import _frame_one, _update_one
 
         _press_kernel = njit(**_par)(_press_loop)
     else:
-        _patch_kernel, _retreat_kernel, _take_kernel = _patch_loop, _retreat_loop, _take_loop
+        _patch_kernel, _retreat_kernel, _rows_kernel = _patch_loop, _retreat_loop, _rows_loop
         _press_kernel = None  # press_into needs the kernels
 except ImportError:  # pragma: no cover - numba is a dependency
-    _patch_kernel, _retreat_kernel, _take_kernel = _patch_loop, _retreat_loop, _take_loop
+    _patch_kernel, _retreat_kernel, _rows_kernel = _patch_loop, _retreat_loop, _rows_loop
     _press_kernel = None
 
 
-def _patch_into(out, flags, points, on, origin, rot, S, reach, blocks, obj, pos, valid, band,
-                pitch, skip) -> None:
-    """Run the pixel rule's kernel for :func:`patch_pixels` / :func:`patch_blocks` into
-    ``out`` (N, R, R) and ``flags`` (N, nb, nb) bool."""
-    if skip is None:
-        skip = np.zeros_like(flags)
-    if len(points):
+def _patch_into(points, on, origin, rot, S, reach, blocks, obj, pos, valid, band, pitch,
+                skip) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Run the pixel rule's kernel for :func:`patch_pixels` / :func:`patch_blocks`: per env
+    its touched blocks (cand (N, nb^2) int64 and hits (N, nb^2, 64) bool, the first count (N,)
+    rows of each env filled; the rows are a scratch kept between calls)."""
+    n, nb = len(points), blocks[1].shape[1]
+    cand, count = np.empty((n, nb * nb), np.int64), np.zeros(n, np.int64)
+    hits = _hits_scratch(n, nb * nb)
+    if n:
+        if skip is None:
+            skip = np.zeros((n, nb, nb), bool)
         f64 = lambda a: np.ascontiguousarray(a, np.float64)  # noqa: E731
         _patch_kernel(f64(points), np.ascontiguousarray(on), f64(origin), f64(rot), f64(S),
                       float(reach), *blocks, np.ascontiguousarray(obj, np.int64),
-                      pos, valid, float(band), f64(pitch), np.ascontiguousarray(skip), out,
-                      flags)
+                      pos, valid, float(band), f64(pitch), np.ascontiguousarray(skip), cand,
+                      hits, count)
+    return cand, hits, count
 
 
 def patch_pixels(points: np.ndarray, on: np.ndarray, origin: np.ndarray, rot: np.ndarray,
@@ -481,22 +476,9 @@ def patch_pixels(points: np.ndarray, on: np.ndarray, origin: np.ndarray, rot: np
     nb = blocks[1].shape[1]
     out = np.zeros((n, R, R), bool)
     flags = np.zeros((n, nb, nb), bool)
-    _patch_into(out, flags, points, on, origin, rot, S, reach, blocks, obj, pos, valid, band,
-                pitch, skip)
+    _rows_kernel(*_patch_into(points, on, origin, rot, S, reach, blocks, obj, pos, valid, band,
+                              pitch, skip), out, flags)
     return out, flags
-
-
-_PATCH_OUT: dict[tuple, np.ndarray] = {}
-
-
-def _patch_scratch(n: int, R: int) -> np.ndarray:
-    """The pixel rule's scratch raster (n, R, R) bool, all False between calls (the blocks
-    cut out of it are cleared)."""
-    if (n, R) not in _PATCH_OUT:
-        if len(_PATCH_OUT) > 8:
-            _PATCH_OUT.clear()
-        _PATCH_OUT[(n, R)] = np.zeros((n, R, R), bool)
-    return _PATCH_OUT[(n, R)]
 
 
 def patch_blocks(points: np.ndarray, on: np.ndarray, origin: np.ndarray, rot: np.ndarray,
@@ -505,23 +487,17 @@ def patch_blocks(points: np.ndarray, on: np.ndarray, origin: np.ndarray, rot: np
                  pitch: np.ndarray, skip: np.ndarray | None = None
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`patch_pixels` as the 8 x 8 blocks that hold a touched pixel (R a multiple of
-    8): env (P,), block (P,) int64 (bi nb + bj), in increasing order, and hit (P, 64) bool.
-    The masks go to a scratch raster kept between calls, from which the blocks are cut and
-    cleared (no (N, R, R) raster to zero and index per call)."""
+    8): env (P,), block (P,) int64 (bi nb + bj), in increasing order, and hit (P, 64) bool
+    (the kernel writes each env's touched blocks as rows: no (N, R, R) raster per call)."""
     n, R = len(points), valid.shape[1]
-    nb = blocks[1].shape[1]
     if R % 8:
         raise CppRLError(f"patch_blocks needs a raster side that is a multiple of 8, got {R}; "
                          f"use patch_pixels")
-    out = _patch_scratch(n, R)
-    flags = np.zeros((n, nb, nb), bool)
-    _patch_into(out, flags, points, on, origin, rot, S, reach, blocks, obj, pos, valid, band,
-                pitch, skip)
-    total = int(flags.sum())
-    env, block = np.empty(total, np.int64), np.empty(total, np.int64)
-    hit = np.empty((total, 64), bool)
-    _take_kernel(out, flags, env, block, hit)
-    return env, block, hit
+    cand, hits, count = _patch_into(points, on, origin, rot, S, reach, blocks, obj, pos, valid,
+                                    band, pitch, skip)
+    filled = np.arange(cand.shape[1]) < count[:, None]  # (N, nb^2): env by env, in order
+    env = np.repeat(np.arange(n, dtype=np.int64), count)
+    return env, cand[filled], hits[filled]
 
 
 def hull_grid(cfg, parts, h: float) -> HullGrid:
@@ -874,21 +850,20 @@ class SpongeContact:
         """:meth:`press_into`'s kernel arguments for ``n`` envs other than the poses and the
         env's state, kept per backend and batch size (built once: a step's call then costs a
         lookup, not some 20 array views and allocations): the frames' arrays, the outline
-        tables, the pixel rule's and the block cut's. Their scratch arrays are written before
-        they are read in each call, except the rule's raster and the cut's marks, which the
-        kernel leaves clear, and the touched-block flags, which it clears per env."""
+        tables, the pixel rule's and the block update's. Their scratch arrays are written
+        before they are read in each call, except the update's marks, which the kernel leaves
+        clear."""
         args = self._press_work.get(n)
         if args is None:
-            R, K, fr = self.resolution, self.table_outline, self.frames
+            K, fr = self.table_outline, self.frames
             nb = self.blocks[1].shape[1]
             seat = np.zeros((0, 3)) if fr._seat64 is None else fr._seat64.numpy()
-            head = (R, fr._pos64.numpy(), fr._nrm64.numpy(), fr._jac64.numpy(), seat)
+            head = (self.resolution, fr._pos64.numpy(), fr._nrm64.numpy(), fr._jac64.numpy(), seat)
             work = (np.empty((n, 6, 3)), np.empty((n, 3)), np.empty((n, 3, 3)), self.tables,
                     self.table_stride, K, np.empty((n, K, 3)), np.empty((n, K), bool))
             rule = (float(self.reach), *self.blocks, self.pos, self.valid,
                     float(self.contact.contact_band), self.pitch)
-            blockwork = (np.empty((n, nb, nb), bool), _patch_scratch(n, R),
-                         np.empty((n, nb, nb), bool), np.empty((n, nb * nb), np.int64),
+            blockwork = (np.empty((n, nb, nb), bool), np.empty((n, nb * nb), np.int64),
                          _hits_scratch(n, nb * nb))
             if len(self._press_work) > 4:
                 self._press_work.clear()
