@@ -127,7 +127,7 @@ def threads() -> int:
     """Threads the parallel kernels use in this process (1 when they are serial)."""
     return numba.get_num_threads() if PARALLEL else 1
 
-__all__ = ["ENABLED", "PARALLEL", "available", "egocentric_maps", "finite", "inside",
+__all__ = ["ENABLED", "PARALLEL", "available", "egocentric_maps", "inside",
            "maps_supported", "move", "operators", "press_blocks", "press_operators",
            "press_rise", "set_threads", "step_terms", "threads", "tool_frames",
            "touched_blocks", "turn", "update_blocks"]
@@ -1145,12 +1145,6 @@ if numba is not None:
             trunc = steps[e] >= max_steps and not term
             flags[0, e, 0], flags[1, e, 0], flags[2, e, 0] = term, trunc, term or trunc
             flags[3, e, 0], flags[4, e, 0] = not ok[e], failure[e]
-
-
-def finite(x: torch.Tensor) -> bool:
-    """Whether every value of the CPU tensor ``x`` is finite (numpy's test: cheaper than
-    torch's for a few values)."""
-    return bool(np.isfinite(x.detach().contiguous().numpy()).all())
 
 
 def turn(heading: torch.Tensor, omega: torch.Tensor, max_turn: float) -> bool:
