@@ -5,11 +5,12 @@
 
 Runs the env with full observations (egocentric maps, 4 scales of 32 x 32, factor 4, R = 128)
 as ``throughput.py`` does, and times, within each timed block of ``--steps`` steps, the
-calls the step makes (their wall time, summed): the fused press kernel and its Python wrapper
-(``press_into``), the maps kernel and its wrappers, the observation (built by the torch
-path and at resets), the reward terms, the turn (with the action check) and the move;
-``serial rest`` is the step's wall time less all of them
-(TorchRL's step machinery, the env's own Python and torch ops, the loop). Then each kernel
+calls the step makes (their wall time, summed, each less the timed calls inside it): the fused
+press kernel and its Python wrapper (``press_into``), the maps kernel and its wrapper, the
+observation (built by the torch path and at resets), the reward terms, the turn (with the
+action check) and the move, and the partial resets of the envs that finish (the env's, the
+maps', TorchRL's merge); ``serial rest`` is the step's wall time less all of them (TorchRL's
+step machinery, the env's own Python and torch ops, the loop). Then each kernel
 alone, called back to back on the arguments it had in the step (copied in four rounds spread
 over the run; the arrays it writes restored before each call: ``isolated``): the gap
 to its time inside the step is what the step around it costs it (caches, the second thread
@@ -29,6 +30,7 @@ import numpy as np
 import torch
 from _common import compose_config, markdown, report_json
 from throughput_sponge import env_stepper
+from torchrl.envs.transforms import _base as torchrl_transforms
 
 from cpp_rl import kernels
 from cpp_rl.contact import footprint as footprint_mod
@@ -38,23 +40,28 @@ from cpp_rl.envs.coverage import make_backend
 from cpp_rl.geometry.objects import build_geometry
 from cpp_rl.transforms import maps as maps_mod
 
-# (label, module, attribute): the calls timed; a kernel's label ends in "kernel"
+# (label, module, attribute): the calls timed, each less the timed calls inside it (so that
+# "press_into (Python)" is the wrapper without its kernel); a kernel's label ends in "kernel"
 PARTS = [
-    ("press_into", sponge_mod.SpongeContact, "press_into"),
-    ("press_into", footprint_mod.FootprintContact, "press_into"),
+    ("press_into (Python)", sponge_mod.SpongeContact, "press_into"),
+    ("press_into (Python)", footprint_mod.FootprintContact, "press_into"),
     ("press kernel", sponge_mod, "_press_kernel"),
     ("press kernel", kernels, "_press_kernel"),
-    ("maps transform", maps_mod.EgocentricMaps, "_call"),
+    ("maps transform (Python)", maps_mod.EgocentricMaps, "_call"),
     ("maps kernel", kernels, "_maps_kernel"),
     ("observation", coverage_mod.CoverageEnv, "_observation"),
     ("reward terms", kernels, "step_terms"),
     ("turn", kernels, "turn"),
     ("move", kernels, "move"),
+    # the partial resets of the envs that finish (summed over the block, so per step they are
+    # the resets' share): the env's own, the maps' and TorchRL's merge of the reset tensordict
+    ("env reset", coverage_mod.CoverageEnv, "_reset"),
+    ("maps reset (Python)", maps_mod.EgocentricMaps, "_reset"),
+    ("reset merge (TorchRL)", torchrl_transforms, "_update_during_reset"),
 ]
 
 
 CAPTURES = 4  # the kernels' arguments are captured (copied whole) in this many rounds
-INNER = {"press kernel": "press_into", "maps kernel": "maps transform"}  # kernel: its wrapper
 
 
 def _snapshot(args) -> list:
@@ -64,34 +71,36 @@ def _snapshot(args) -> list:
 
 
 def _parts(block: dict, steps: int) -> dict:
-    """One timed block's ms a step per part: each wrapper less the kernel inside it (its
-    Python), and the step less every part (``serial rest``)."""
+    """One timed block's ms a step per part (each already less the timed parts inside it), and
+    the step less every part (``serial rest``)."""
     parts = {k: 1e3 * v / steps for k, v in block.items()}
-    for kern, outer in INNER.items():
-        if kern in parts and outer in parts:
-            parts[outer + " (Python)"] = parts.pop(outer) - parts[kern]
     parts["serial rest"] = parts["step"] - sum(v for k, v in parts.items() if k != "step")
     return parts
 
 
 @contextlib.contextmanager
-def timed_parts(acc: dict, captures: dict, capture: list):
-    """Wrap the calls of :data:`PARTS` so that each adds its wall time to ``acc[label]``; while
-    ``capture[0]`` is set, a kernel's call also appends ``(kernel, its arguments before the
-    call)`` to ``captures[label]`` (the wrappers are removed on exit)."""
-    saved = []
+def timed_parts(acc: dict, captures: dict, capture: list, parts: list | None = None):
+    """Wrap the calls of ``parts`` (default :data:`PARTS`) so that each adds its wall time,
+    less that of the wrapped calls it makes, to ``acc[label]``; while ``capture[0]`` is set, a
+    kernel's call also appends ``(kernel, its arguments before the call)`` to
+    ``captures[label]`` (the wrappers are removed on exit)."""
+    saved, inner = [], [0.0]  # inner[-1]: the wrapped calls' time inside the current one
 
     def wrap(label, fn):
         def timed(*args, **kw):
             if capture[0] and label.endswith("kernel"):
                 captures.setdefault(label, []).append((fn, _snapshot(args)))
+            inner.append(0.0)
             t0 = time.perf_counter()
-            out = fn(*args, **kw)
-            acc[label] = acc.get(label, 0.0) + time.perf_counter() - t0
-            return out
+            try:
+                return fn(*args, **kw)
+            finally:
+                dt = time.perf_counter() - t0
+                acc[label] = acc.get(label, 0.0) + dt - inner.pop()
+                inner[-1] += dt
         return timed
 
-    for label, owner, name in PARTS:
+    for label, owner, name in PARTS if parts is None else parts:
         fn = owner.__dict__.get(name) if isinstance(owner, type) else getattr(owner, name, None)
         if fn is None:
             continue

@@ -47,11 +47,27 @@ def test_isolated_calls_see_the_captured_inputs():
 
 
 def test_parts_of_a_block_by_hand():
-    """Two steps: 4 ms in all, 1 ms in the press kernel inside 1.5 ms of press_into, 0.5 ms of
-    observation: per step 2, 0.5, 0.25 of press_into's own Python, 0.25, and 1 ms left."""
-    parts = sp._parts({"step": 4e-3, "press kernel": 1e-3, "press_into": 1.5e-3,
+    """Two steps: 4 ms in all, 1 ms in the press kernel, 0.5 ms of press_into's own Python,
+    0.5 ms of observation: per step 2, 0.5, 0.25, 0.25, and 1 ms left."""
+    parts = sp._parts({"step": 4e-3, "press kernel": 1e-3, "press_into (Python)": 0.5e-3,
                        "observation": 0.5e-3}, steps=2)
     expect = {"step": 2.0, "press kernel": 0.5, "press_into (Python)": 0.25,
               "observation": 0.25, "serial rest": 1.0}
     assert parts.keys() == expect.keys()
     assert all(abs(parts[k] - v) < 1e-12 for k, v in expect.items())
+
+
+def test_a_wrapped_call_inside_another_counts_once():
+    """An outer call of 0.02 s that makes an inner one of 0.03 s: the inner gets its 0.03 s,
+    the outer only its own 0.02 s (the time outside the inner call)."""
+    import time
+    from types import SimpleNamespace
+
+    ns = SimpleNamespace()
+    ns.inner = lambda: time.sleep(0.03)
+    ns.outer = lambda: (time.sleep(0.02), ns.inner())
+    acc = {}
+    with sp.timed_parts(acc, {}, [False], [("outer", ns, "outer"), ("inner", ns, "inner")]):
+        ns.outer()
+    assert 0.03 <= acc["inner"] < 0.045
+    assert 0.02 <= acc["outer"] < 0.03
