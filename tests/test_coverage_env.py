@@ -399,3 +399,17 @@ def test_a_step_returns_copies_of_the_state(kernel):
     third = env.step(second.clone().set("action", torch.zeros(3, 1)))["next"]
     assert torch.equal(second["step_count"], torch.full((3, 1), 2))  # unchanged by the step
     assert torch.equal(third["step_count"], torch.full((3, 1), 3))
+
+
+@pytest.mark.parametrize("kernel", [False, True] if kernels.ENABLED else [False])
+def test_a_nan_action_is_a_clear_error_and_moves_nothing(kernel):
+    from cpp_rl.errors import ConfigError
+
+    env = plate_env(2, start="random")
+    env.kernel = kernel
+    td = env.reset()
+    before = (env.uv.clone(), env.heading.clone(), env.steps.clone())
+    with pytest.raises(ConfigError, match="NaN or inf; check the policy"):
+        env.step(td.set("action", torch.tensor([[0.1], [float("nan")]])))
+    assert torch.equal(env.uv, before[0]) and torch.equal(env.heading, before[1])
+    assert torch.equal(env.steps, before[2])
