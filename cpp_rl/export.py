@@ -2,18 +2,16 @@
 
 Conventions (fixed project-wide)
 --------------------------------
-- Tool frame: ``z_tool = -normal`` (into the surface, the pressing direction); ``y_tool`` = the
-  direction of motion, the 3D image ``t = J (cos h, sin h)`` of the UV heading ``h`` projected onto
-  the tangent plane (``t - (t.n) n``) and normalised; ``x_tool = y_tool x z_tool`` (right-handed),
-  so the sponge's long edge (tool x) is perpendicular to the motion. ``T = [x_tool y_tool z_tool]``
-  (columns, world coordinates).
+- Tool frame ``T = [x_tool y_tool z_tool]``: :mod:`cpp_rl.geometry.frames` (tool z into the
+  surface, tool y along the UV heading's 3D direction, tool x the sponge's long edge; UV heading
+  0 = +u, pi/2 = +v).
 - Euler angles: intrinsic X-Y-Z, ``T = Rx(alpha) Ry(beta) Rz(gamma)`` (scipy ``"XYZ"``): gamma
   turns about the tool's own z axis; the tool z axis depends on alpha, beta only. alpha and gamma
   are unwrapped along the path (``np.unwrap``), so consecutive values never jump by 2 pi.
   Quaternions are scalar-first ``(w, x, y, z)``, signs chosen continuous along the path.
 - Control point: ``p = S(u, v) + T (0, 0, delta)``: the sponge contact point, ``delta`` metres into
   the surface (the press offset).
-- UV heading: 0 = +u, pi/2 = +v. Units: metres, radians, seconds.
+- Units: metres, radians, seconds.
 
 On a flat plate seen from above (normal +z, uv ~ xy) ``gamma = -pi/2 - h`` (mod 2 pi): a
 counter-clockwise turn in UV is a rotation about world +z, i.e. about the tool's -z.
@@ -27,32 +25,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from cpp_rl.errors import CppRLError
+from cpp_rl.geometry.frames import check_heading, check_uv, tool_frames
 from cpp_rl.geometry.uv import UVMap
 
 CSV_COLUMNS = ("x", "y", "z", "alpha", "beta", "gamma", "u", "v", "qw", "qx", "qy", "qz")
-
-
-def _check_uv(uv: np.ndarray) -> np.ndarray:
-    uv = np.asarray(uv, np.float64)
-    if uv.ndim != 2 or uv.shape[1] != 2 or len(uv) == 0:
-        raise CppRLError(f"uv has shape {uv.shape}; pass a non-empty (N, 2) array of UV points")
-    if not np.isfinite(uv).all():
-        raise CppRLError("uv contains NaN or inf; remove the non-finite points from the path")
-    return uv
-
-
-def _check_heading(heading: np.ndarray, n: int) -> np.ndarray:
-    heading = np.asarray(heading, np.float64)
-    if heading.shape != (n,):
-        raise CppRLError(f"heading has shape {heading.shape} but uv has {n} points; "
-                         f"pass one heading (radians) per UV point")
-    if not np.isfinite(heading).all():
-        raise CppRLError("heading contains NaN or inf; pass finite headings in radians")
-    return heading
 
 
 def heading_from_path(uv: np.ndarray) -> np.ndarray:
@@ -69,7 +48,7 @@ def heading_from_path(uv: np.ndarray) -> np.ndarray:
         heading, a zero-length step keeps the heading before it (the first nonzero one at the
         start), and a single point (or a path that never moves) gets 0.
     """
-    uv = _check_uv(uv)
+    uv = check_uv(uv)
     if len(uv) == 1:
         return np.zeros(1)
     d = np.diff(uv, axis=0)
@@ -82,85 +61,6 @@ def heading_from_path(uv: np.ndarray) -> np.ndarray:
     idx[idx < 0] = np.flatnonzero(moving)[0]             # leading still steps: first move
     h = h[idx]
     return np.append(h, h[-1])
-
-
-def seated_normals(uvmap: UVMap, uv: np.ndarray, radius: float) -> np.ndarray:
-    """The surface normal a compliant wrist seats the sponge on: the area-weighted mean normal
-    of the ROI faces whose centroid lies within ``radius`` of S(u, v).
-
-    Parameters
-    ----------
-    uvmap : UVMap
-    uv : (N, 2) float
-    radius : float
-        Metres; 0 (or less) gives the point normal ``uvmap.normal(uv)`` (the paper's pose).
-
-    Returns
-    -------
-    normals : (N, 3) float
-        Unit normals towards the wiped side. Faces that fill holes (``uvmap.virtual``) are left
-        out; where fewer than 3 real faces are that close, the point normal.
-    """
-    uv = _check_uv(uv)
-    out = uvmap.normal(uv)
-    if not radius > 0:
-        return out
-    if "seat" not in uvmap._trees:  # the map's own cache of derived per-face data
-        tri = uvmap.vertices[uvmap.faces[~np.asarray(uvmap.virtual, bool)]]
-        # Face normal times area (winding towards the viewer, like uvmap.normal).
-        weighted = 0.5 * np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        uvmap._trees["seat"] = (cKDTree(tri.mean(axis=1)), weighted)
-    tree, weighted = uvmap._trees["seat"]
-    for k, idx in enumerate(tree.query_ball_point(uvmap.point(uv), float(radius))):
-        if len(idx) >= 3:
-            n = weighted[idx].sum(axis=0)
-            if (norm := np.linalg.norm(n)) > 1e-12:
-                out[k] = n / norm
-    return out
-
-
-def tool_frames(uvmap: UVMap, uv: np.ndarray, heading: np.ndarray,
-                normal_radius: float = 0.0) -> np.ndarray:
-    """Tool rotation matrices ``T = [x_tool y_tool z_tool]`` (see the module conventions).
-
-    Parameters
-    ----------
-    uvmap : UVMap
-    uv : (N, 2) float
-    heading : (N,) float
-        UV heading, radians (0 = +u, pi/2 = +v).
-    normal_radius : float
-        Metres. 0: the tool z is minus the point normal at S(u, v) (the paper's pose). > 0: minus
-        the :func:`seated_normals` within that radius (the simulation's compliant wrist,
-        ``contact.normal_radius``), with y the point-normal heading direction projected onto
-        the seated plane (the point-normal frame where the heading is along the seated normal).
-
-    Returns
-    -------
-    T : (N, 3, 3) float
-        Proper rotations; columns are the tool axes in world coordinates.
-    """
-    uv = _check_uv(uv)
-    heading = _check_heading(heading, len(uv))
-    n = uvmap.normal(uv)
-    t = np.einsum("kij,kj->ki", uvmap.jacobian(uv),
-                  np.stack([np.cos(heading), np.sin(heading)], axis=1))
-    t -= np.sum(t * n, axis=1, keepdims=True) * n
-    norm = np.linalg.norm(t, axis=1)
-    if (bad := norm < 1e-12).any():
-        raise CppRLError(f"the heading has no tangent direction at UV {uv[bad][0].tolist()}; "
-                         f"check the UV map (degenerate face) or the path")
-    y = t / norm[:, None]
-    if normal_radius > 0:
-        m = seated_normals(uvmap, uv, normal_radius)
-        y_seat = y - np.sum(y * m, axis=1, keepdims=True) * m
-        ok = np.linalg.norm(y_seat, axis=1) > 1e-9
-        n = np.where(ok[:, None], m, n)
-        y = np.where(ok[:, None], y_seat / np.maximum(np.linalg.norm(y_seat, axis=1), 1e-300)[
-            :, None], y)
-    z = -n
-    x = np.cross(y, z)
-    return np.stack([x, y, z], axis=2)
 
 
 def s_dgamma(gamma: np.ndarray) -> float:
@@ -236,11 +136,12 @@ def end_effector_path(uvmap: UVMap, uv: np.ndarray, heading: np.ndarray | None =
     dt : float
         Time per step, seconds (> 0).
     normal_radius : float
-        Metres; the tool orientation of :func:`tool_frames` (0: the paper's point normal; pass
-        ``contact.normal_radius`` for the poses the simulation of record presses with).
+        Metres; the tool orientation of :func:`~cpp_rl.geometry.frames.tool_frames` (0: the
+        paper's point normal; pass ``contact.normal_radius`` for the poses the simulation of
+        record presses with).
     """
-    uv = _check_uv(uv)
-    heading = heading_from_path(uv) if heading is None else _check_heading(heading, len(uv))
+    uv = check_uv(uv)
+    heading = heading_from_path(uv) if heading is None else check_heading(heading, len(uv))
     if not (np.isfinite(dt) and dt > 0):
         raise CppRLError(f"dt = {dt} is not a positive time step; pass dt > 0 seconds")
     if not np.isfinite(delta):

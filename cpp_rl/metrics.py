@@ -7,7 +7,8 @@
   is the raster's own quadrature of the ROI area (the sum of its valid pixels' areas, within
   0.3 % of the mesh's ROI area), so a fully covered raster is exactly 100 %;
 - S_|dgamma| = sum_i |gamma_{i+1} - gamma_i|: the summed change of the tool's yaw gamma, the
-  third intrinsic XYZ Euler angle of the tool frame (:mod:`cpp_rl.export`), radians;
+  third intrinsic XYZ Euler angle of the tool frame (:mod:`cpp_rl.geometry.frames`, Euler
+  angles as :mod:`cpp_rl.export` writes them), radians;
 - path length to reach 90 % and 95 % coverage (None when never reached);
 - coverage efficiency = covered area / (path length x swept width): 1 for a sponge that never
   wipes a point twice and never hangs over the border; the swept width is the sponge's long edge

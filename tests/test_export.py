@@ -20,10 +20,9 @@ from cpp_rl.export import (
     path_length,
     read_path_csv,
     s_dgamma,
-    seated_normals,
-    tool_frames,
     write_path_csv,
 )
+from cpp_rl.geometry.frames import seated_normals, tool_frames
 from tests.conftest import geometry
 
 ATOL = 1e-12

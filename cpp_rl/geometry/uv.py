@@ -12,8 +12,10 @@ counter-clockwise in UV, and so does every triangle of a bijective map.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import igl
 import numpy as np
@@ -168,7 +170,16 @@ class UVMap:
     weights: str
     n_flipped: int
     cotangent_flips: int = 0
-    _trees: dict = field(default_factory=dict, repr=False, compare=False)
+    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def cached(self, key: Hashable, build: Callable[[], Any]) -> Any:
+        """The map's own cache of derived data: the value stored under ``key``, built once by
+        ``build()`` (no arguments) on the first call. Keys are any hashable; the geometry
+        modules use short strings or tuples starting with one (``"jac"``, ``("seat", ...)``).
+        The cache lives as long as the map and is not part of its equality or repr."""
+        if key not in self._cache:
+            self._cache[key] = build()
+        return self._cache[key]
 
     # ---- per-face quantities
     @property
@@ -195,34 +206,32 @@ class UVMap:
     @property
     def face_jacobians(self) -> np.ndarray:
         """(m, 3, 2) dS/d(u, v) of each face (constant per face)."""
-        if "jac" not in self._trees:
+        def build() -> np.ndarray:
             p, q = self.vertices[self.faces], self.uv[self.faces]
             dp = np.stack([p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]], axis=2)  # (m, 3, 2)
             dq = np.stack([q[:, 1] - q[:, 0], q[:, 2] - q[:, 0]], axis=2)  # (m, 2, 2)
-            self._trees["jac"] = dp @ np.linalg.inv(dq)
-        return self._trees["jac"]
+            return dp @ np.linalg.inv(dq)
+
+        return self.cached("jac", build)
 
     @property
     def vertex_normals(self) -> np.ndarray:
         """(n, 3) unit vertex normals (area-weighted), towards the viewer."""
-        if "vn" not in self._trees:
-            self._trees["vn"] = igl.per_vertex_normals(
-                self.vertices, self.faces, igl.PER_VERTEX_NORMALS_WEIGHTING_TYPE_AREA)
-        return self._trees["vn"]
+        return self.cached("vn", lambda: igl.per_vertex_normals(
+            self.vertices, self.faces, igl.PER_VERTEX_NORMALS_WEIGHTING_TYPE_AREA))
 
     # ---- queries
     def _tree(self, key: str, points: np.ndarray) -> igl.AABB:
-        if key not in self._trees:
+        def build() -> igl.AABB:
             tree = igl.AABB()
             tree.init(points, self.faces)
-            self._trees[key] = tree
-        return self._trees[key]
+            return tree
+
+        return self.cached(key, build)
 
     @property
     def _uv3(self) -> np.ndarray:
-        if "uv3" not in self._trees:
-            self._trees["uv3"] = np.hstack([self.uv, np.zeros((len(self.uv), 1))])
-        return self._trees["uv3"]
+        return self.cached("uv3", lambda: np.hstack([self.uv, np.zeros((len(self.uv), 1))]))
 
     def locate(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Face and barycentric coordinates of UV points (clamped to the domain).

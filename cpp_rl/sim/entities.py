@@ -1,8 +1,9 @@
 """Composer entities of the wiping scene: the deformable sponge and the target object.
 
-Tool frame (the convention of :mod:`cpp_rl.export`): z points into the surface (the pressing
-direction), x along the sponge's long edge, y along the motion. The sponge entity is built in
-that frame: its top face, pinned to the handle, lies at z = 0 and its bottom at z = +height.
+Tool frame (the convention of :mod:`cpp_rl.geometry.frames`): z points into the surface (the
+pressing direction), x along the sponge's long edge, y along the motion. The sponge entity is
+built in that frame: its top face, pinned to the handle, lies at z = 0 and its bottom at
+z = +height.
 """
 
 from __future__ import annotations

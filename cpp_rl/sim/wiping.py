@@ -34,7 +34,7 @@ from scipy.spatial import ConvexHull, Delaunay, QhullError, cKDTree
 from scipy.spatial.transform import Rotation, Slerp
 
 from cpp_rl.config import ContactConfig, SpongeConfig
-from cpp_rl.export import tool_frames
+from cpp_rl.geometry.frames import tool_frames
 from cpp_rl.geometry.objects import Geometry
 from cpp_rl.geometry.raster import uv_to_pixel
 from cpp_rl.sim.entities import Sponge, TargetObject
@@ -224,7 +224,7 @@ class WipingTask(composer.Task):
         With ``contact.normal_radius`` > 0 the tool z follows the area-weighted mean normal of
         the surface within that radius of S(u, v) instead of the point normal (the paper's
         pose): a compliant wrist that seats the sponge on the patch it covers. The same
-        function (:func:`cpp_rl.export.tool_frames`) gives the exported end-effector poses.
+        function (:func:`cpp_rl.geometry.frames.tool_frames`) gives the exported end-effector poses.
         """
         pose = np.asarray(pose, np.float64).reshape(-1, 3)
         return tool_frames(self.uvmap, pose[:, :2], pose[:, 2], self.sim.normal_radius)[0]
