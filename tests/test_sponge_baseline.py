@@ -2,8 +2,8 @@
 
 The unit tests train on patches of the footprint model (milliseconds a press) on the procedural
 bowl, since a MuJoCo press costs about a second; the shipped model is trained on MuJoCo presses
-(``python -m cpp_rl.sponge generate && python -m cpp_rl.sponge train``), and the slow test
-below runs the MuJoCo generation itself.
+(``python -m cpp_rl.policies.sponge generate && python -m cpp_rl.policies.sponge train``), and
+the slow test below runs the MuJoCo generation itself.
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ def bowl():
 
 @pytest.fixture(scope="module")
 def data(bowl):
-    from cpp_rl.sponge.dataset import make_samples, press_poses
+    from cpp_rl.policies.sponge.dataset import make_samples, press_poses
 
     cfg, geo = bowl
     poses = press_poses(geo, N_TRAIN + N_TEST, seed=1)
@@ -50,7 +50,7 @@ def data(bowl):
 
 @pytest.fixture(scope="module")
 def trained(data):
-    from cpp_rl.sponge.train import TrainConfig, fit
+    from cpp_rl.policies.sponge.train import TrainConfig, fit
 
     _, _, samples = data
     train = samples.subset(np.arange(len(samples)) < N_TRAIN)
@@ -59,7 +59,7 @@ def trained(data):
 
 
 def test_press_poses_cover_the_roi_and_yaw_range(bowl):
-    from cpp_rl.sponge.dataset import press_poses
+    from cpp_rl.policies.sponge.dataset import press_poses
 
     _, geo = bowl
     p = press_poses(geo, 500, seed=0)
@@ -73,7 +73,7 @@ def test_press_poses_cover_the_roi_and_yaw_range(bowl):
 
 
 def test_press_set_round_trip(tmp_path, data):
-    from cpp_rl.sponge.dataset import PressSet
+    from cpp_rl.policies.sponge.dataset import PressSet
 
     poses, touched, _ = data
     fail = np.array([""] * (len(poses) - 1) + ["tracking"])
@@ -85,7 +85,7 @@ def test_press_set_round_trip(tmp_path, data):
 
 
 def test_local_cloud_is_in_the_tool_frame(bowl, data):
-    from cpp_rl.sponge.dataset import CROP_RADIUS, XYZ_SCALE, ObjectCloud
+    from cpp_rl.policies.sponge.dataset import CROP_RADIUS, XYZ_SCALE, ObjectCloud
 
     _, geo = bowl
     poses, _, samples = data
@@ -105,7 +105,7 @@ def test_local_cloud_is_in_the_tool_frame(bowl, data):
 
 
 def test_pointnet_beats_constant_predictor(data, trained):
-    from cpp_rl.sponge.train import constant_scores, score
+    from cpp_rl.policies.sponge.train import constant_scores, score
 
     _, _, samples = data
     pred, hist = trained
@@ -121,7 +121,7 @@ def test_pointnet_beats_constant_predictor(data, trained):
 
 
 def test_predictor_save_load_and_masked_batches(tmp_path, data, trained):
-    from cpp_rl.sponge.pointnet import ContactPredictor
+    from cpp_rl.policies.sponge.pointnet import ContactPredictor
 
     _, _, samples = data
     pred, _ = trained
@@ -133,12 +133,12 @@ def test_predictor_save_load_and_masked_batches(tmp_path, data, trained):
     for x, y in zip(a, b):
         assert np.allclose(x, y, atol=1e-5)
     assert back.threshold == pred.threshold
-    with pytest.raises(CppRLError, match="python -m cpp_rl.sponge generate"):
+    with pytest.raises(CppRLError, match="python -m cpp_rl.policies.sponge generate"):
         ContactPredictor.load(tmp_path / "missing.pt")
 
 
 def test_tour_poses_hand_case():
-    from cpp_rl.policies.sponge import tour_poses
+    from cpp_rl.policies.sponge.planner import tour_poses
 
     centres = np.array([[0.0, 0.0], [0.1, 0.0]])
     p = tour_poses(centres, np.array([0.0, 0.0]), 0.02, math.radians(15))
@@ -186,18 +186,18 @@ def test_sponge_policy_through_the_evaluation_loop(tmp_path, bowl, trained):
 
 def test_sponge_policy_missing_model(tmp_path, bowl):
     from cpp_rl.policies.base import PolicyContext
-    from cpp_rl.policies.sponge import SpongePolicy
+    from cpp_rl.policies.sponge.planner import SpongePolicy
 
     cfg, geo = bowl
     cfg.policy.model_path = str(tmp_path / "nope.pt")
-    with pytest.raises(CppRLError, match="python -m cpp_rl.sponge train"):
+    with pytest.raises(CppRLError, match="python -m cpp_rl.policies.sponge train"):
         SpongePolicy(cfg).reset(PolicyContext(geo, cfg, 0))
 
 
 @pytest.mark.slow
 def test_mujoco_generation_resumes(tmp_path):
     from cpp_rl.geometry.objects import build_geometry
-    from cpp_rl.sponge.dataset import generate_presses, press_file
+    from cpp_rl.policies.sponge.dataset import generate_presses, press_file
 
     cfg = compose_cfg("object=bowl_procedural")
     geo = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
@@ -210,8 +210,20 @@ def test_mujoco_generation_resumes(tmp_path):
 
 
 def test_training_needs_generated_presses(tmp_path, bowl):
-    from cpp_rl.sponge.dataset import generate_presses
+    from cpp_rl.policies.sponge.dataset import generate_presses
 
     cfg, geo = bowl
-    with pytest.raises(CppRLError, match="python -m cpp_rl.sponge generate"):
+    with pytest.raises(CppRLError, match="python -m cpp_rl.policies.sponge generate"):
         generate_presses(cfg, geo, 5, seed=0, cache_dir=tmp_path, simulate=False)
+
+
+def test_registry_and_command_line(capsys):
+    from cpp_rl.policies.registry import policy_class
+    from cpp_rl.policies.sponge.__main__ import main
+
+    assert policy_class("sponge").__module__ == "cpp_rl.policies.sponge.planner"
+    with pytest.raises(SystemExit) as exit_:
+        main(["--help"])
+    assert exit_.value.code == 0
+    out = capsys.readouterr().out
+    assert "python -m cpp_rl.policies.sponge" in out and "generate,train,evaluate" in out

@@ -1,8 +1,8 @@
-# SPONGE baseline (Le et al., 2023; cpp_rl/policies/sponge.py): a PointNet predicts the contact
+# SPONGE baseline (Le et al., 2023; cpp_rl/policies/sponge/): a PointNet predicts the contact
 # patch of a press on the ROI's point cloud; presses are picked until fewer than
 # sponge_min_uncovered points remain uncovered, then ordered by a TSP solver and joined by
 # straight UV moves. Train the PointNet first (MuJoCo data, a few minutes):
-#   python -m cpp_rl.sponge generate && python -m cpp_rl.sponge train
+#   python -m cpp_rl.policies.sponge generate && python -m cpp_rl.policies.sponge train
 name: sponge
 model_path: null          # the PointNet file; null: $CPP_RL_CACHE/sponge/pointnet.pt
 sponge_points: 2048       # ROI point cloud to cover (raster pixels drawn uniformly)

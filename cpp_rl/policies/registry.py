@@ -17,7 +17,7 @@ from cpp_rl.policies.base import Policy
 _REGISTRY: dict[str, str] = {
     "zigzag": "cpp_rl.policies.zigzag:ZigzagPolicy",
     "spiral": "cpp_rl.policies.spiral:SpiralPolicy",
-    "sponge": "cpp_rl.policies.sponge:SpongePolicy",
+    "sponge": "cpp_rl.policies.sponge.planner:SpongePolicy",
     "random": "cpp_rl.policies.random:RandomPolicy",
     "sac": "cpp_rl.policies.sac:SACPolicy",
 }

@@ -29,22 +29,23 @@ import numpy as np
 import torch
 from torch import nn
 
-from cpp_rl.sponge.dataset import (
+from cpp_rl.policies.sponge.dataset import (
     CROP_RADIUS,
     Samples,
     concat_samples,
     generate_presses,
+    load_object,
     make_samples,
     sponge_cache,
 )
-from cpp_rl.sponge.pointnet import ContactPredictor, PointNetSeg
+from cpp_rl.policies.sponge.pointnet import ContactPredictor, PointNetSeg
 
 log = logging.getLogger(__name__)
 
 
 @dataclass
 class TrainConfig:
-    """Training settings (CLI: ``python -m cpp_rl.sponge train --help``)."""
+    """Training settings (CLI: ``python -m cpp_rl.policies.sponge train --help``)."""
 
     epochs: int = 30
     points: int = 512  # points drawn from each crop per step
@@ -153,7 +154,7 @@ def footprint_scores(geometry, cfg, poses: np.ndarray, samples: Samples,
                      radius: float = CROP_RADIUS, pos_weight: float = 1.0) -> dict:
     """The footprint model's patches at ``poses`` (N, 3), scored on the samples' crops."""
     from cpp_rl.contact.footprint import FootprintContact
-    from cpp_rl.sponge.dataset import ObjectCloud
+    from cpp_rl.policies.sponge.dataset import ObjectCloud
 
     fc = FootprintContact.from_config(cfg, [geometry])
     touched = fc.touched(torch.zeros(len(poses), dtype=torch.long),
@@ -168,9 +169,7 @@ def footprint_scores(geometry, cfg, poses: np.ndarray, samples: Samples,
 def load_object_samples(names: Sequence[str], presses: int, seed: int, overrides: Sequence[str],
                         cache_dir=None) -> list[tuple]:
     """Per object ``(cfg, geometry, sane poses, Samples, PressSet)`` from the cached MuJoCo
-    presses (``python -m cpp_rl.sponge generate``; missing ones raise a CppRLError)."""
-    from cpp_rl.sponge.__main__ import load_object
-
+    presses (``python -m cpp_rl.policies.sponge generate``; missing ones raise a CppRLError)."""
     out = []
     for name in names:
         cfg, geo = load_object(name, list(overrides))

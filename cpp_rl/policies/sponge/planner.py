@@ -8,14 +8,14 @@ Planning, at :meth:`SpongePolicy.reset` (open loop):
 2. Greedy patch selection (SPONGE's first stage): while at least ``policy.sponge_min_uncovered``
    points are uncovered (SPONGE: 10), draw ``policy.sponge_candidates`` uncovered points at
    random (seeded) as press points; for each and each of ``policy.sponge_yaws`` yaws evenly
-   over [-90, 90) degrees (SPONGE's range) the PointNet (:mod:`cpp_rl.sponge.pointnet`)
+   over [-90, 90) degrees (SPONGE's range) the PointNet (:mod:`cpp_rl.policies.sponge.pointnet`)
    predicts the patch on the cloud around the point; the press with the largest newly covered
    area is kept and its patch marked covered. A press point whose best prediction covers
    nothing new is marked covered itself (unreachable for the sponge) and no press is added.
-   FACTS.md records only that SPONGE "picks uncovered points"; the random draw with a
-   best-of-a-few choice of point and yaw is ours.
+   SPONGE is described only as picking uncovered points; the random draw with a best-of-a-few
+   choice of point and yaw is ours.
 3. The press centres S(u, v) are ordered by an open TSP path with a free start (3D Euclidean
-   distances; :func:`cpp_rl.policies.tsp.solve_tsp`, LKH-3 by default; SPONGE: 2-opt).
+   distances; :func:`cpp_rl.policies.sponge.tsp.solve_tsp`, LKH-3 by default; SPONGE: 2-opt).
 4. Poses: straight UV moves between consecutive centres resampled at ``policy.step`` (default
    ``env.speed``), heading along the motion (long edge across it, as every policy); with
    ``policy.sponge_turn_at_centres`` the tool turns in place at each centre to the press's
@@ -39,7 +39,7 @@ import numpy as np
 from cpp_rl.errors import ConfigError, CppRLError
 from cpp_rl.geometry.raster import pixel_centers
 from cpp_rl.policies.base import PolicyContext
-from cpp_rl.policies.tsp import distance_matrix, solve_tsp, tour_length
+from cpp_rl.policies.sponge.tsp import distance_matrix, solve_tsp, tour_length
 from cpp_rl.policies.zigzag import PlannedPolicy, _wrap, resample
 
 
@@ -49,9 +49,9 @@ def plan_presses(cloud, predictor, uv: np.ndarray, n_yaws: int = 6, n_candidates
 
     Parameters
     ----------
-    cloud : cpp_rl.sponge.dataset.ObjectCloud
+    cloud : cpp_rl.policies.sponge.dataset.ObjectCloud
         The ROI's points (P of them).
-    predictor : cpp_rl.sponge.pointnet.ContactPredictor
+    predictor : cpp_rl.policies.sponge.pointnet.ContactPredictor
     uv : (P, 2) float
         UV of each point (the press pose of a point).
     n_yaws, n_candidates, min_uncovered, max_presses, seed : see the module docstring.
@@ -194,7 +194,7 @@ class SpongePolicy(PlannedPolicy):
 
     def model_path(self) -> Path:
         """``policy.model_path``, else ``$CPP_RL_CACHE/sponge/pointnet.pt``."""
-        from cpp_rl.sponge.train import default_model_path
+        from cpp_rl.policies.sponge.train import default_model_path
 
         p = self.cfg.policy.model_path
         return Path(p).expanduser() if p else default_model_path(self.cfg.cache_dir)
@@ -203,21 +203,21 @@ class SpongePolicy(PlannedPolicy):
     def predictor(self):
         """The contact predictor (loaded on first use)."""
         if self._predictor is None:
-            from cpp_rl.sponge.pointnet import ContactPredictor
+            from cpp_rl.policies.sponge.pointnet import ContactPredictor
 
             path = self.model_path()
             if not path.is_file():
                 raise CppRLError(
                     f"the sponge policy needs its trained contact model, not found at {path}; "
-                    f"create it with: python -m cpp_rl.sponge generate && python -m "
-                    f"cpp_rl.sponge train --out {path} (MuJoCo presses, a few minutes), or set "
-                    f"policy.model_path")
+                    f"create it with: python -m cpp_rl.policies.sponge generate && python -m "
+                    f"cpp_rl.policies.sponge train --out {path} (MuJoCo presses, a few minutes), "
+                    f"or set policy.model_path")
             self._predictor = ContactPredictor.load(path)
         return self._predictor
 
     def sample_cloud(self, geometry, seed: int):
         """The ROI cloud: ``policy.sponge_points`` valid, non-hole pixels drawn uniformly."""
-        from cpp_rl.sponge.dataset import ObjectCloud
+        from cpp_rl.policies.sponge.dataset import ObjectCloud
 
         r = geometry.raster
         ok = np.flatnonzero((r.valid & ~r.hole).ravel())
@@ -238,7 +238,7 @@ class SpongePolicy(PlannedPolicy):
         t1 = time.perf_counter()
         if len(res["uv"]) == 0:
             raise CppRLError(f"the SPONGE predictor covers nothing on '{ctx.geometry.name}'; "
-                             f"retrain it (python -m cpp_rl.sponge train)")
+                             f"retrain it (python -m cpp_rl.policies.sponge train)")
         points = ctx.geometry.uvmap.point(res["uv"])
         dist = distance_matrix(points)
         order = solve_tsp(dist, closed=False, method=p.sponge_tsp)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from cpp_rl.errors import ConfigError
-from cpp_rl.policies.tsp import brute_force_tsp, distance_matrix, solve_tsp, tour_length
+from cpp_rl.policies.sponge.tsp import brute_force_tsp, distance_matrix, solve_tsp, tour_length
 
 
 def _instance(seed: int, n: int = 8, dim: int = 2) -> np.ndarray:

@@ -37,14 +37,15 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from cpp_rl.errors import CppRLError
-from cpp_rl.export import tool_frames
-from cpp_rl.geometry.objects import Geometry
+from cpp_rl.geometry.frames import tool_frames
+from cpp_rl.geometry.objects import Geometry, build_geometry
 from cpp_rl.geometry.raster import pixel_centers
 from cpp_rl.io import cache_root, digest, save_npz_atomic
 
 log = logging.getLogger(__name__)
 
-# SPONGE objects whose still presses are stable in our simulation (README: bowl1, 4, 6 fold).
+# SPONGE objects whose still presses are stable in our simulation (the sponge folds in the
+# floor-to-wall crease of bowl1, 4 and 6).
 TRAIN_OBJECTS = ("bowl2", "bowl3", "bowl5", "bowl7", "bowl10")
 HELD_OUT_OBJECTS = ("bowl8",)
 CROP_RADIUS = 0.08  # m: the local cloud around the press point (the sponge reaches ~6.5 cm)
@@ -153,6 +154,25 @@ def press_file(cfg, seed: int, cache_dir: str | Path | None = None) -> Path:
     return sponge_cache(cache_dir) / f"presses-{cfg.object.name}-{key}.npz"
 
 
+def compose(name: str, overrides: Sequence[str] = ()):
+    """The typed config of object ``name`` with the Hydra ``overrides``."""
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from cpp_rl.config import CONF_DIR
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        return OmegaConf.to_object(hydra_compose(config_name="config",
+                                                 overrides=[f"object={name}", *overrides]))
+
+
+def load_object(name: str, overrides: Sequence[str] = ()) -> tuple:
+    """``(cfg, geometry)`` of object ``name`` with the Hydra ``overrides``."""
+    cfg = compose(name, overrides)
+    return cfg, build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
+
+
 def generate_presses(cfg, geometry: Geometry, n: int, seed: int = 0,
                      cache_dir: str | Path | None = None, save_every: int = 10,
                      progress: Callable[[int], None] | None = None,
@@ -200,9 +220,9 @@ def generate_presses(cfg, geometry: Geometry, n: int, seed: int = 0,
     have = 0 if done is None else min(len(done.poses), n)
     if have < n and not simulate:
         raise CppRLError(f"{cfg.object.name}: {have} of {n} presses are cached in {path} for "
-                         f"this config; simulate them first: python -m cpp_rl.sponge generate "
-                         f"--objects {cfg.object.name} --held-out --presses {n} --seed {seed} "
-                         f"(with the same overrides)")
+                         f"this config; simulate them first: python -m cpp_rl.policies.sponge "
+                         f"generate --objects {cfg.object.name} --held-out --presses {n} "
+                         f"--seed {seed} (with the same overrides)")
     touched = np.zeros((n, R, R), bool)
     failure = np.full(n, "", dtype=object)
     seconds = 0.0 if done is None else done.seconds

@@ -1,8 +1,10 @@
-"""``python -m cpp_rl.sponge``: generate contact-patch data, train and score the predictor.
+"""``python -m cpp_rl.policies.sponge``: generate SPONGE's contact-patch data, train and score
+its predictor.
 
-    python -m cpp_rl.sponge generate [--objects bowl2 bowl3 ...] [--presses 120] [--seed 0]
-    python -m cpp_rl.sponge train [--objects ...] [--held-out bowl8] [--epochs 30] [--out PATH]
-    python -m cpp_rl.sponge evaluate [--model PATH] [--held-out bowl8]
+    python -m cpp_rl.policies.sponge generate [--objects bowl2 ...] [--presses 120] [--seed 0]
+    python -m cpp_rl.policies.sponge train [--objects ...] [--held-out bowl8] [--epochs 30]
+                                            [--out PATH]
+    python -m cpp_rl.policies.sponge evaluate [--model PATH] [--held-out bowl8]
 
 ``generate`` still-presses the MuJoCo sponge (the simulation of record) on each object and caches
 the touched patches in ``$CPP_RL_CACHE/sponge/`` (resumable). ``train`` fits the PointNet on the
@@ -24,33 +26,18 @@ import time
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from cpp_rl.errors import CppRLError
-from cpp_rl.sponge.dataset import HELD_OUT_OBJECTS, TRAIN_OBJECTS, sponge_cache
-
-
-def compose(name: str, overrides: list[str]):
-    """The typed config of object ``name`` with ``overrides``."""
-    from hydra import compose as hydra_compose
-    from hydra import initialize_config_dir
-    from omegaconf import OmegaConf
-
-    from cpp_rl.config import CONF_DIR
-
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
-        return OmegaConf.to_object(hydra_compose(config_name="config",
-                                                 overrides=[f"object={name}", *overrides]))
-
-
-def load_object(name: str, overrides: list[str]):
-    from cpp_rl.geometry.objects import build_geometry
-
-    cfg = compose(name, overrides)
-    return cfg, build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
+from cpp_rl.policies.sponge.dataset import (
+    HELD_OUT_OBJECTS,
+    TRAIN_OBJECTS,
+    load_object,
+    sponge_cache,
+)
 
 
 def cmd_generate(args) -> None:
     from tqdm import tqdm
 
-    from cpp_rl.sponge.dataset import generate_presses
+    from cpp_rl.policies.sponge.dataset import generate_presses
 
     objects = list(args.objects) + list(args.held_out)
     t0 = time.perf_counter()
@@ -67,7 +54,7 @@ def cmd_generate(args) -> None:
 
 
 def cmd_train(args) -> None:
-    from cpp_rl.sponge.train import TrainConfig, run_training
+    from cpp_rl.policies.sponge.train import TrainConfig, run_training
 
     tc = TrainConfig(epochs=args.epochs, points=args.points, batch=args.batch, lr=args.lr,
                      hidden=args.hidden, seed=args.seed, threads=args.threads)
@@ -84,7 +71,7 @@ def cmd_train(args) -> None:
 
 
 def cmd_evaluate(args) -> None:
-    from cpp_rl.sponge.train import run_evaluation
+    from cpp_rl.policies.sponge.train import run_evaluation
 
     report = run_evaluation(list(args.held_out), args.presses, args.seed, args.overrides,
                             args.cache, args.model)
@@ -92,7 +79,7 @@ def cmd_evaluate(args) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m cpp_rl.sponge", description=__doc__,
+    p = argparse.ArgumentParser(prog="python -m cpp_rl.policies.sponge", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="cmd", required=True)
     for name in ("generate", "train", "evaluate"):

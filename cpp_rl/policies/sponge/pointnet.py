@@ -1,12 +1,12 @@
 """SPONGE's contact predictor: a PointNet segmentation network (Qi et al., 2017).
 
 Per point the input is its position and normal in the press's tool frame
-(:mod:`cpp_rl.sponge.dataset`), joined with the press's condition vector (gravity's direction in
-the tool frame, sin and cos of the yaw: SPONGE's yaw input). A shared per-point MLP gives local
-features; a second MLP and a max over the points (masked, so clouds of different sizes batch
-together) give the global feature; the segmentation head sees ``[local, global, condition]`` per
-point and outputs the logit of "this point is touched". No input/feature transform nets (T-Nets):
-the tool frame already fixes the pose.
+(:mod:`cpp_rl.policies.sponge.dataset`), joined with the press's condition vector (gravity's
+direction in the tool frame, sin and cos of the yaw: SPONGE's yaw input). A shared per-point MLP
+gives local features; a second MLP and a max over the points (masked, so clouds of different
+sizes batch together) give the global feature; the segmentation head sees
+``[local, global, condition]`` per point and outputs the logit of "this point is touched". No
+input/feature transform nets (T-Nets): the tool frame already fixes the pose.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import torch
 from torch import nn
 
 from cpp_rl.errors import CppRLError
-from cpp_rl.sponge.dataset import CROP_RADIUS, NUM_COND, NUM_FEATURES, XYZ_SCALE
+from cpp_rl.policies.sponge.dataset import CROP_RADIUS, NUM_COND, NUM_FEATURES, XYZ_SCALE
 
 
 def _mlp(sizes: list[int], last_act: bool = True) -> nn.Sequential:
@@ -143,7 +143,8 @@ class ContactPredictor:
         path = Path(path)
         if not path.is_file():
             raise CppRLError(f"no SPONGE contact model at {path}; generate data and train it: "
-                             f"python -m cpp_rl.sponge generate && python -m cpp_rl.sponge train")
+                             f"python -m cpp_rl.policies.sponge generate && "
+                             f"python -m cpp_rl.policies.sponge train")
         blob = torch.load(path, map_location="cpu", weights_only=True)
         if abs(float(blob.get("xyz_scale", XYZ_SCALE)) - XYZ_SCALE) > 1e-12:
             raise CppRLError(f"{path} was trained with another feature scale; retrain it")
