@@ -10,8 +10,8 @@ range; the rectangle is symmetric under a half turn). Presses whose stability gu
 A *sample* is the press seen as SPONGE's network sees it: the ROI's point cloud (raster pixel
 centres, their 3D points and normals) within ``radius`` of the press point S, expressed in the
 press's tool frame (x along the long edge, y along the heading, z into the surface; origin S;
-:func:`cpp_rl.export.tool_frames`), plus a per-press condition vector (gravity's direction in the
-tool frame and SPONGE's sin / cos of the yaw). The crop makes the problem local (the sponge
+:func:`cpp_rl.geometry.frames.tool_frames`), plus a per-press condition vector (gravity's
+direction in the tool frame and SPONGE's sin / cos of the yaw). The crop makes the problem local (the sponge
 touches nothing farther than ~7 cm from S); :func:`crop_coverage` reports how much of each
 patch lies inside it.
 
