@@ -30,7 +30,7 @@ test-all: setup
 	$(PY) -m pytest -n 2 -m ""
 
 bench: setup
-	$(PY) benchmarks/geometry.py --json benchmarks/geometry.json
+	$(PY) -m benchmarks.calibration.geometry --json benchmarks/records/geometry.json
 
 clean:
 	rm -rf outputs multirun .pytest_cache

@@ -1,16 +1,11 @@
-"""The footprint calibration's objective (benchmarks/calibrate_footprint.py), by hand."""
-
-import sys
-from pathlib import Path
+"""The footprint calibration's objective (benchmarks/calibration/calibrate_footprint.py), by hand."""
 
 import numpy as np
 import pytest
 import torch
 
-sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
-import calibrate_footprint as cf  # noqa: E402
-
-from cpp_rl.contact.footprint import FootprintParams  # noqa: E402
+from benchmarks.calibration import calibrate_footprint as cf
+from cpp_rl.contact.footprint import FootprintParams
 
 
 def test_objective_penalises_the_area_ratio_beyond_its_tolerance():

@@ -1,10 +1,8 @@
-"""notebooks/analysis.ipynb executes on a small benchmarks/results_table.py run."""
+"""notebooks/analysis.ipynb executes on a small benchmarks/paper/results_table.py run."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
 
 import pytest
 
@@ -14,18 +12,10 @@ nbformat = pytest.importorskip("nbformat", reason="notebook deps: pip install -e
 nbclient = pytest.importorskip("nbclient", reason="notebook deps: pip install -e '.[dev]'")
 
 
-def _results_table():
-    sys.path.insert(0, str(REPO / "benchmarks"))  # results_table imports its sibling _common
-    spec = importlib.util.spec_from_file_location("results_table",
-                                                  REPO / "benchmarks" / "results_table.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_results_table_and_notebook(tmp_path, monkeypatch):
+    from benchmarks.paper import results_table as rt  # sets MuJoCo's env defaults on import
+
     out = tmp_path / "results"
-    rt = _results_table()
     assert rt.main(["--objects", "plate", "--methods", "zigzag", "random", "sac",
                     "--contact", "footprint", "--set", "env.max_steps=60", "--out", str(out),
                     "--no-progress", "--cell-figures"]) == 0

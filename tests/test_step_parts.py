@@ -1,16 +1,11 @@
-"""The timing harness of benchmarks/step_parts.py: wrappers restored, inputs restored."""
-
-import sys
-from pathlib import Path
+"""The timing harness of benchmarks/speed/step_parts.py: wrappers restored, inputs restored."""
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
-import step_parts as sp  # noqa: E402
-
-from cpp_rl import kernels  # noqa: E402
-from cpp_rl.envs.coverage import CoverageEnv  # noqa: E402
+from benchmarks.speed import step_parts as sp
+from cpp_rl import kernels
+from cpp_rl.envs.coverage import CoverageEnv
 
 
 def test_timed_parts_times_the_calls_and_puts_them_back():

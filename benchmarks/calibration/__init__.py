@@ -1,0 +1,1 @@
+"""The contact backends and the geometry pipeline scored against the simulation of record."""

@@ -1,0 +1,43 @@
+"""Shared pieces of the benchmark scripts: config composition, Markdown tables, outputs."""
+
+from __future__ import annotations
+
+import json
+from typing import Any, Sequence
+
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from cpp_rl.config import CONF_DIR, Config
+
+
+def compose_config(overrides: Sequence[str] = (), config_name: str = "config") -> Config:
+    """The typed config for ``overrides``, composed like the command line does."""
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        return OmegaConf.to_object(compose(config_name=config_name, overrides=list(overrides)))
+
+
+def markdown(rows: list[dict], columns: Sequence[tuple[str, str]]) -> str:
+    """A Markdown table of ``rows`` with ``columns`` = (key, format) pairs."""
+    head = "| " + " | ".join(c for c, _ in columns) + " |"
+    sep = "|" + "|".join("---" for _ in columns) + "|"
+    body = ["| " + " | ".join(f.format(r[c]) for c, f in columns) + " |" for r in rows]
+    return "\n".join([head, sep, *body])
+
+
+def report_json(result: Any, path: str | None) -> None:
+    """Print ``result`` as JSON and write it to ``path`` when given."""
+    print(json.dumps(result, indent=2))
+    if path:
+        with open(path, "w") as fh:
+            json.dump(result, fh, indent=2)
+
+
+def write_outputs(rows: Any, table: str, json_path: str | None, md_path: str | None) -> None:
+    """Write the rows as JSON and the table as Markdown, where asked."""
+    if json_path:
+        with open(json_path, "w") as fh:
+            json.dump(rows, fh, indent=2)
+    if md_path:
+        with open(md_path, "w") as fh:
+            fh.write(table + "\n")

@@ -1,0 +1,1 @@
+"""The paper's Tables I and II in every contact backend, and their outputs (``results/``)."""

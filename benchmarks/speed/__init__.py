@@ -1,0 +1,1 @@
+"""Speed of the environments, the simulation of record and training; two revisions side by side."""
