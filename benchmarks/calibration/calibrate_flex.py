@@ -108,7 +108,7 @@ def plot(runs: list[dict], i: int, j: int, result: dict, path: str,
     a = fig.add_subplot(2, 2, 1)
     held = np.concatenate([r["iou"][i, j, 1::2] for r in runs])
     a.hist(held, bins=np.linspace(0, 1, 26), color="tab:blue")
-    a.axvline(0.8, color="r", lw=1, label="issue bound 0.8 (on the mean)")
+    a.axvline(0.8, color="r", lw=1, label="bound 0.8 (on the mean)")
     a.axvline(held.mean(), color="k", ls="--", label=f"mean {held.mean():.3f}")
     a.set(xlabel="IoU with MuJoCo's patch", ylabel="held-out presses",
           title="sponge backend, held-out presses")

@@ -1,8 +1,9 @@
 """Calibrate the footprint contact model against the MuJoCo still press (simulation of record).
 
-    python -m benchmarks.calibration.calibrate_footprint [--poses 200] [--objects bowl1 ... bowl10]
-        [--json FILE] [--seed 0] [--cache DIR] [--check-objects plate ...] [--check-poses 10]
-        [--set KEY=VALUE ...] [--head NPZ] [--ratio-tol 0.03]
+    python -m benchmarks.calibration.calibrate_footprint [--poses 200]
+        [--objects bowl1 ... bowl10] [--json FILE] [--seed 0] [--cache DIR]
+        [--check-objects plate ...] [--check-poses 10] [--set KEY=VALUE ...] [--head NPZ]
+        [--ratio-tol 0.03]
 
 1. Random poses over the objects (uv uniform in [-0.7, 0.7]^2, heading uniform; the same poses
    for the same seed), each pressed still in MuJoCo (reset at the pose, one control step);
@@ -403,7 +404,7 @@ def main(argv: list[str] | None = None) -> int:
                         "(HEAD_PARAMS)")
     p.add_argument("--ratio-tol", type=float, default=RATIO_TOL,
                    help="the fit's objective penalises a mean area ratio (footprint / MuJoCo) "
-                        "outside 1 +- this (default %(default)s; the issue's bound is 0.1)")
+                        "outside 1 +- this (default %(default)s; the calibration's bound is 0.1)")
     args = p.parse_args(argv)
     if not 0.0 <= args.ratio_tol < 1.0:
         p.error(f"--ratio-tol must be in [0, 1), got {args.ratio_tol}")

@@ -1,7 +1,7 @@
 """Geometry pipeline benchmark: per object, faces, ROI area, build times and UV distortion.
 
-    python -m benchmarks.calibration.geometry [--objects bowl1 car_door ...] [--boundary square disk]
-                                  [--resolution 128] [--json FILE] [--markdown FILE]
+    python -m benchmarks.calibration.geometry [--objects bowl1 car_door ...]
+        [--boundary square disk] [--resolution 128] [--json FILE] [--markdown FILE]
 
 Builds every object from scratch (no cache) and prints one table row per object and boundary.
 SPONGE objects need the data directory ($CPP_RL_DATA or --data-dir).

@@ -1,1 +1,1 @@
-"""Reference models no product path needs: what bounds the footprint model, the quasi-static press."""
+"""Reference models no product path needs: the footprint's bounds, the quasi-static press."""

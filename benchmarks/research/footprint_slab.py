@@ -35,7 +35,7 @@ S(u, v), z into the surface) satisfies ``top - band < z < deepest + band`` (``ba
 - ``model_with_head``: the footprint model itself with a depth head
   (:mod:`cpp_rl.contact.depth_head`, :data:`HEAD_PARAMS`) trained on the fit poses
   (:func:`train_head`); ``--save-head`` trains one on every press of the run and writes it
-  (how ``cpp_rl/contact/depth_head.npz`` was made: ``--poses 3000 --seed 1``), ``--head``
+  (``--poses 3000 --seed 1`` for ``cpp_rl/contact/depth_head.npz``), ``--head``
   scores a given one (``model_with_given_head``).
 
 The area-weighted IoU is averaged per pose, as in the calibration. ``--set`` presses with config
@@ -488,7 +488,7 @@ def plot(result: dict, path: str) -> None:
     for key, style in (("shipped", "k:"), ("constant", "g--"), ("learned_deepest", "m-."),
                        ("learned_deepest_cnn", "c-.")):
         a.axhline(rules[key]["held_out"], ls=style[1:], color=style[0], label=key)
-    a.axhline(0.8, color="r", lw=0.8, label="issue bound 0.8")
+    a.axhline(0.8, color="r", lw=0.8, label="bound 0.8")
     a.set(xlabel="error in the deepest contact (mm)", ylabel="held-out mean IoU",
           title="IoU against the task's patches")
     a.legend(fontsize=7)
@@ -497,7 +497,7 @@ def plot(result: dict, path: str) -> None:
     b.set_xticks([r["fit_poses"] for r in cu], [str(r["fit_poses"]) for r in cu])
     b.minorticks_off()
     b.axhline(rules["oracle_deepest"]["held_out"], color="b", ls="--", label="deepest known")
-    b.axhline(0.8, color="r", lw=0.8, label="issue bound 0.8")
+    b.axhline(0.8, color="r", lw=0.8, label="bound 0.8")
     b.set(xlabel="fit poses", ylabel="held-out mean IoU", title="learned deepest contact (MLP)")
     b.legend(fontsize=7)
     fig.tight_layout()

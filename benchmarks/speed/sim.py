@@ -1,17 +1,17 @@
 """Simulation-of-record benchmark: per object, coacd hulls and the speed of the MuJoCo sponge.
 
-    python -m benchmarks.speed.sim [--objects bowl1 ...] [--set contact.KEY=VALUE ...] [--json FILE]
-                             [--markdown FILE]
+    python -m benchmarks.speed.sim [--objects bowl1 ...] [--set contact.KEY=VALUE ...]
+        [--json FILE] [--markdown FILE]
 
 For each object: coacd hull count and decomposition time (from scratch unless --use-cache),
 the hulls' protrusion above the true surface at the raster's pixel centres (max and 95th
 percentile), then a zigzag-like sweep over the UV square (5 lanes, |u|, |v| <= 0.8, ``--step``
 UV units a control step, default 0.02) pressed with the default sponge and press (``--set``
 overrides the config, e.g. ``contact.max_compression=0`` for the paper's unlimited press):
-physics steps/s and control steps/s on one core (MuJoCo runs single-threaded), the coverage it reached, contacts and the summed normal contact force (median over
-the control steps: single steps spike to kN when a vertex crosses a seam between hulls), and
-how far the press limit backed the handle off (median and max over the poses, mm), the most
-inverted tetrahedra seen at once, and whether the stability guard fired (sim_failure).
+physics steps/s and control steps/s on one core (MuJoCo runs single-threaded), the coverage it
+reached, contacts and the summed normal contact force (median over the control steps: single
+steps spike to kN when a vertex crosses a seam between hulls), how far the press limit backed
+the handle off (median and max over the poses, mm), the most inverted tetrahedra seen at once, and whether the stability guard fired (sim_failure).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """SAC training speed per preset: env frames/s, SAC updates/s, time per phase.
 
     python -m benchmarks.speed.train_speed [--object bowl1] [--threads 1] [--updates 20]
-                                     [--variants] [--compile] [--json FILE] [--md FILE]
+        [--variants] [--compile] [--json FILE] [--md FILE]
 
 For each preset (``cpu32`` = model=cpu32 algo=sac_cpu, ``paper64`` = model=paper64
 algo=sac_paper; the footprint backend, env.num_envs from the preset, 16 by default), in one
