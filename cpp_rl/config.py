@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
-from typing import Any, Dict, List, Optional
+from typing import Any, Dict, List, Optional, Sequence
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
@@ -293,7 +293,7 @@ class EnvConfig:
             raise ConfigError("env.speed, env.max_steps and env.num_envs must be positive")
 
 
-# ---------------------------------------------------------------- learning (issue 5: train.py)
+# ---------------------------------------------------------------- learning (train.py)
 @dataclass
 class MapsConfig:
     """Egocentric multi-scale maps (:class:`cpp_rl.transforms.EgocentricMaps`)."""
@@ -372,7 +372,7 @@ class TrainConfig:
     progress: bool = True
 
 
-# ---------------------------------------------------------------- planning (issue 6: plan.py)
+# ---------------------------------------------------------------- planning (plan.py)
 @dataclass
 class PolicyConfig:
     """A registered policy and its options (``conf/policy/``; :mod:`cpp_rl.policies`)."""
@@ -474,3 +474,87 @@ def to_container(node: Any) -> Any:
     if dataclasses.is_dataclass(node):
         node = OmegaConf.structured(node)
     return OmegaConf.to_container(node, resolve=True, enum_to_str=True)
+
+
+def explain_compose_error(err: BaseException, overrides: Sequence[str]) -> str:
+    """One line for a Hydra/OmegaConf composition error: the unknown object, group option, key
+    or value it names, and the fix."""
+    import re
+
+    text = " ".join(str(err).split())
+    cause = err.__cause__ or err.__context__
+    cause_text = " ".join(str(cause).split()) if cause else ""
+    m = re.search(r"Could not find '([\w/]+)/(\S+?)'", text)
+    if m and m.group(1) == "object":
+        return (f"unknown object '{m.group(2)}'; known objects: {', '.join(known_objects())} "
+                f"(or object=mesh object.path=FILE for your own mesh)")
+    if m:
+        group = CONF_DIR / m.group(1)
+        options = sorted(p.stem for p in group.glob("*.yaml")) if group.is_dir() else []
+        return f"unknown {m.group(1)} '{m.group(2)}'; known: {', '.join(options) or 'none'}"
+    both = text + " " + cause_text
+    m = re.search(r"Key '([^']+)' (?:is )?not in (?:struct|'(\w+)')", both)
+    if m:
+        full = re.search(r"full_key: (\S+)", both)
+        key = full.group(1) if full else m.group(1)
+        return (f"unknown config key '{key}'; check its spelling "
+                f"(list every key with: --cfg job)")
+    m = re.search(r"Invalid value '([^']*)', expected one of \[([^\]]*)\]", both)
+    if m:
+        full = re.search(r"full_key: (\S+)", both)
+        return (f"invalid value '{m.group(1)}' for {full.group(1) if full else 'a key'}; "
+                f"use one of {m.group(2)}")
+    m = re.search(r"Value '([^']*)' (?:of type '[^']*' )?could not be converted to (\w+)", both)
+    if m:
+        full = re.search(r"full_key: (\S+)", both)
+        return (f"invalid value '{m.group(1)}' for {full.group(1) if full else 'a key'}; "
+                f"it must be of type {m.group(2)}")
+    first = (text.split(". ")[0] or cause_text)[:300]
+    return f"invalid configuration: {first}; check the overrides {' '.join(overrides)}"
+
+
+def compose(overrides: Sequence[str] = (), config_name: str = "config") -> Config:
+    """The typed config of ``conf/<config_name>.yaml`` with Hydra ``overrides``, composed as the
+    command line composes it (the ``hydra`` node left out).
+
+    Parameters
+    ----------
+    overrides : sequence of str
+        Hydra overrides, e.g. ``["object=bowl3", "contact=mujoco", "env.num_envs=8"]``.
+    config_name : str
+        A primary config in ``conf/``: ``config`` (inspect, render), ``train`` or ``plan``.
+
+    Returns
+    -------
+    Config
+        The structured object (enums, lists, the schema's checks run).
+
+    Raises
+    ------
+    ConfigError
+        With one line naming the unknown object, group option, key or value and the fix, or the
+        schema's own message for a value out of range.
+    """
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+    from omegaconf import OmegaConf
+
+    from cpp_rl.errors import ConfigError, CppRLError
+
+    overrides = list(overrides)
+    gh = GlobalHydra.instance()
+    outer = gh.hydra if gh.is_initialized() else None  # a running Hydra app: set it aside
+    gh.clear()
+    try:
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+            return OmegaConf.to_object(hydra_compose(config_name=config_name,
+                                                     overrides=overrides))
+    except CppRLError:
+        raise
+    except Exception as err:  # hydra and omegaconf raise many exception types
+        raise ConfigError(explain_compose_error(err, overrides)) from err
+    finally:
+        if outer is not None:
+            GlobalHydra.instance().clear()
+            GlobalHydra.instance().initialize(outer)

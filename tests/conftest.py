@@ -36,20 +36,16 @@ needs_sponge = pytest.mark.skipif(sponge_dir() is None,
 
 def compose_cfg(*overrides: str):
     """The typed config for ``overrides``, composed like the command line does."""
-    from hydra import compose, initialize_config_dir
-    from omegaconf import OmegaConf
+    from cpp_rl.config import compose
 
-    from cpp_rl.config import CONF_DIR
-
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
-        return OmegaConf.to_object(compose(config_name="config", overrides=list(overrides)))
+    return compose(overrides)
 
 
 _GEOMETRY: dict = {}
 
 
 def geometry(name: str, boundary: str = "square", *extra: str):
-    """Build (once per session) the geometry of a catalog object."""
+    """Build (once per test run) the geometry of a catalog object."""
     from cpp_rl.geometry.objects import build_geometry
 
     key = (name, boundary, extra)

@@ -29,13 +29,9 @@ TINY = ["object=plate", "model.channels=[4,8,8,8]", "model.features=16", "model.
 
 def train_cfg(*overrides: str):
     """The typed config of ``conf/train.yaml`` with ``overrides``."""
-    from hydra import compose, initialize_config_dir
-    from omegaconf import OmegaConf
+    from cpp_rl.config import compose
 
-    from cpp_rl.config import CONF_DIR
-
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
-        return OmegaConf.to_object(compose(config_name="train", overrides=list(overrides)))
+    return compose(overrides, "train")
 
 
 def run(tmp: Path, *overrides: str) -> dict:
