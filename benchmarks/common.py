@@ -1,20 +1,10 @@
-"""Shared pieces of the benchmark scripts: config composition, Markdown tables, outputs."""
+"""Shared pieces of the benchmark scripts: Markdown tables and outputs. (Configs are composed by
+:func:`cpp_rl.config.compose`, as on the command line.)"""
 
 from __future__ import annotations
 
 import json
 from typing import Any, Sequence
-
-from hydra import compose, initialize_config_dir
-from omegaconf import OmegaConf
-
-from cpp_rl.config import CONF_DIR, Config
-
-
-def compose_config(overrides: Sequence[str] = (), config_name: str = "config") -> Config:
-    """The typed config for ``overrides``, composed like the command line does."""
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
-        return OmegaConf.to_object(compose(config_name=config_name, overrides=list(overrides)))
 
 
 def markdown(rows: list[dict], columns: Sequence[tuple[str, str]]) -> str:

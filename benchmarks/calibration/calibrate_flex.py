@@ -42,7 +42,6 @@ from benchmarks.research.quasi_static_press import (  # noqa: E402
     iou_of,
     print_grid,
 )
-
 from cpp_rl.contact.sponge import SpongeContact, load_basis  # noqa: E402
 from cpp_rl.contact.sponge_kernel import ReducedKernel  # noqa: E402
 

@@ -58,8 +58,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from benchmarks.common import compose_config  # noqa: E402
-from cpp_rl.config import to_container  # noqa: E402
+from cpp_rl.config import compose, to_container  # noqa: E402
 from cpp_rl.contact.depth_head import DepthHead  # noqa: E402
 from cpp_rl.contact.footprint import (  # noqa: E402
     HEAD_PARAMS,
@@ -112,7 +111,7 @@ OVERRIDES: list[str] = []  # --set: config overrides for every object (simulatio
 
 def compose_cfg(*overrides: str):
     """The config with ``--set``'s overrides (:data:`OVERRIDES`), then ``overrides``."""
-    return compose_config((*OVERRIDES, *overrides))
+    return compose((*OVERRIDES, *overrides))
 
 
 # the contact keys the simulation does not read (the models' own)

@@ -29,7 +29,6 @@ from scipy.spatial.transform import Rotation  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from benchmarks.calibration import calibrate_footprint as cf  # noqa: E402
-
 from cpp_rl.contact.sponge_solve import SHIPPED_BASIS, BatchedSponge, HullGrid  # noqa: E402
 
 GRAVITY = np.array([0.0, 0.0, -9.81])  # the arena's (MuJoCo's default)

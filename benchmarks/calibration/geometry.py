@@ -16,9 +16,8 @@ import time
 
 from tqdm import tqdm
 
-from benchmarks.common import compose_config, markdown, write_outputs
-
-from cpp_rl.config import known_objects
+from benchmarks.common import markdown, write_outputs
+from cpp_rl.config import compose, known_objects
 from cpp_rl.geometry.objects import build_geometry
 
 COLUMNS = [("object", "{}"), ("boundary", "{}"), ("n_faces", "{}"), ("roi_faces", "{}"),
@@ -62,8 +61,8 @@ def main(argv: list[str] | None = None) -> int:
     jobs = [(o, b) for o in args.objects for b in args.boundary]
     t0 = time.perf_counter()
     for name, boundary in tqdm(jobs, desc="geometry", unit="map", file=sys.stderr):
-        cfg = compose_config([f"object={name}", f"uv={boundary}",
-                              f"uv.resolution={args.resolution}"])
+        cfg = compose([f"object={name}", f"uv={boundary}",
+                       f"uv.resolution={args.resolution}"])
         g = build_geometry(cfg.object, cfg.uv, args.data_dir or cfg.data_dir, use_cache=False)
         rows.append({k: g.info.get(k) for k, _ in COLUMNS}
                     | {"build_seconds": g.info["build_seconds"]})

@@ -2,7 +2,7 @@
 numbers.
 
     python -m benchmarks.paper.results_table [--objects bowl1 ...] [--methods zigzag spiral ...]
-        [--contact mujoco|footprint|sponge] [--checkpoint SAC_CKPT] [--out DIR] [--json FILE]
+        [--contact mujoco|footprint|flex|...] [--checkpoint SAC_CKPT] [--out DIR] [--json FILE]
         [--resume] [--set KEY=VALUE ...]
 
 Each (object, method) cell is one episode of :func:`cpp_rl.evaluate.evaluate` (the same loop
@@ -15,7 +15,7 @@ available), ``random`` on the square (``env.max_steps`` steps, omega within
 not available is reported as such, not run; a cell whose simulation fails (the stability guard's
 ``sim_failure``) keeps the figures up to the failure, marked with a dagger.
 
-Writes into ``DIR`` (default ``benchmarks/results/<contact>``): ``table1.md`` / ``table1.csv``
+Writes into ``DIR`` (default ``benchmarks/paper/results/<contact>``): ``table1.md`` / ``table1.csv``
 (path length m, coverage %), ``table2.md`` / ``table2.csv`` (S_|dgamma| rad), ``extra.md``
 (length to 90 / 95 %, coverage efficiency, steps, stop reason), ``results.json`` (every cell's
 metrics, the paper's numbers, the run's settings), ``cells/<object>/<method>/`` (the
@@ -43,8 +43,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from tqdm import tqdm  # noqa: E402
 
-from benchmarks.common import compose_config  # noqa: E402
-
+from cpp_rl.config import CONF_DIR, compose  # noqa: E402
 from cpp_rl.errors import CppRLError  # noqa: E402
 
 log = logging.getLogger("results_table")
@@ -145,8 +144,8 @@ def run_cell(obj: str, method: str, args, geometries: dict) -> dict:
         m = json.loads((cell_dir / "metrics.json").read_text())
         m.pop("config", None)
         return m
-    cfg = compose_config(overrides_for(obj, method, args.contact, args.checkpoint, args.set,
-                                       args.random_turn_deg))
+    cfg = compose(overrides_for(obj, method, args.contact, args.checkpoint, args.set,
+                                args.random_turn_deg))
     geometry = get_geometry(cfg, geometries)
     policy = make_policy(cfg)
     episode = evaluate(policy, geometry, cfg, seed=cfg.seed)
@@ -173,9 +172,9 @@ def path_figures(objects: list[str], methods: list[str], cells: dict, args,
             npz = out / "cells" / obj / method / "episode.npz"
             if not m or "error" in m or not npz.is_file():
                 continue
-            g = get_geometry(compose_config(overrides_for(obj, method, args.contact,
-                                                          args.checkpoint, args.set,
-                                                          args.random_turn_deg)), geometries)
+            g = get_geometry(compose(overrides_for(obj, method, args.contact,
+                                                   args.checkpoint, args.set,
+                                                   args.random_turn_deg)), geometries)
             flag = "†" if m.get("sim_failure") else ""
             panels.append((g, np.load(npz)["points"],
                            f"{LABELS[method]}: {m['path_length_m']:.2f} m, "
@@ -349,11 +348,16 @@ def code_version() -> dict:
 
     root = Path(cpp_rl.__file__).resolve().parents[1]
     h = hashlib.sha256()
-    files = sorted([*root.glob("cpp_rl/sim/*.py"), *root.glob("cpp_rl/contact/*.py"),
+    files = sorted([*root.glob("cpp_rl/sim/*.py"), *root.glob("cpp_rl/contact/**/*.py"),
                     *root.glob("conf/contact/*.yaml"), *root.glob("conf/sponge/*.yaml")])
     for f in files:
         h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
     return {"package": str(root), "sim_digest": h.hexdigest()[:16], "files": len(files)}
+
+
+def contact_backends() -> list[str]:
+    """The contact configs of ``conf/contact/``: what ``--contact`` takes."""
+    return sorted(p.stem for p in (CONF_DIR / "contact").glob("*.yaml"))
 
 
 def main(argv=None) -> int:
@@ -361,9 +365,10 @@ def main(argv=None) -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--objects", nargs="+", default=OBJECTS)
     p.add_argument("--methods", nargs="+", default=METHODS, choices=METHODS)
-    p.add_argument("--contact", default="mujoco", choices=("mujoco", "footprint", "sponge"))
+    p.add_argument("--contact", default="mujoco", choices=contact_backends(),
+                   help="a contact config (conf/contact/); default %(default)s")
     p.add_argument("--checkpoint", default=None, help="SAC checkpoint for the RL row")
-    p.add_argument("--out", default=None, help="output folder (benchmarks/results/<contact>)")
+    p.add_argument("--out", default=None, help="output folder (benchmarks/paper/results/<contact>)")
     p.add_argument("--json", default=None, help="also write results.json here")
     p.add_argument("--resume", action="store_true", help="reuse finished cells in --out")
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",

@@ -40,7 +40,6 @@ from tqdm import tqdm  # noqa: E402
 
 from benchmarks.calibration import calibrate_footprint as cf  # noqa: E402
 from benchmarks.common import report_json  # noqa: E402
-
 from cpp_rl.contact.footprint import FootprintParams, footprint_mask, half_extent  # noqa: E402
 
 MARGIN = 0.02  # candidate pixels: within this of the nominal rectangle (m) ...

@@ -67,7 +67,6 @@ from tqdm import tqdm  # noqa: E402
 
 from benchmarks.calibration import calibrate_footprint as cf  # noqa: E402
 from benchmarks.common import report_json  # noqa: E402
-
 from cpp_rl.config import to_container  # noqa: E402
 from cpp_rl.contact.depth_head import DepthHead  # noqa: E402
 from cpp_rl.contact.footprint import (  # noqa: E402

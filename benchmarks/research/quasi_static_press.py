@@ -44,7 +44,6 @@ from tqdm import tqdm  # noqa: E402
 
 from benchmarks.calibration import calibrate_footprint as cf  # noqa: E402
 from benchmarks.common import report_json  # noqa: E402
-
 from cpp_rl.contact.quasistatic import (  # noqa: E402
     REACH,
     HullSurface,

@@ -43,10 +43,10 @@ def measure(root: str, backend: str, n: int, blocks: int, steps: int) -> dict:
     from torchrl.envs import TransformedEnv
 
     try:
-        from benchmarks.common import compose_config
+        from cpp_rl.config import compose
     except ImportError as err:
-        raise RuntimeError(f"{root} has no benchmarks package (benchmarks/common.py): pass a "
-                           f"--base revision with this layout") from err
+        raise RuntimeError(f"{root} has no cpp_rl.config.compose: pass a --base revision "
+                           f"that has it") from err
 
     import cpp_rl
     from cpp_rl.contact.footprint import FootprintContact
@@ -58,8 +58,8 @@ def measure(root: str, backend: str, n: int, blocks: int, steps: int) -> dict:
     if not cpp_rl.__file__.startswith(root):
         raise RuntimeError(f"imported cpp_rl from {cpp_rl.__file__}, not from {root}")
     torch.set_num_threads(1)
-    cfg = compose_config(["object=bowl_procedural"]
-                         + (["contact=sponge_outline"] if backend == "outline" else []))
+    cfg = compose(["object=bowl_procedural"]
+                  + (["contact=sponge_outline"] if backend == "outline" else []))
     cfg.env.num_envs = n
     g = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
     be = (make_sponge_contact(cfg, [g], [0] * n) if backend == "outline"

@@ -28,9 +28,8 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from benchmarks.common import compose_config, markdown, write_outputs  # noqa: E402
-
-from cpp_rl.config import known_objects  # noqa: E402
+from benchmarks.common import markdown, write_outputs  # noqa: E402
+from cpp_rl.config import compose, known_objects  # noqa: E402
 from cpp_rl.geometry.objects import build_geometry  # noqa: E402
 from cpp_rl.geometry.raster import uv_to_pixel  # noqa: E402
 from cpp_rl.sim.build import object_hulls  # noqa: E402
@@ -50,7 +49,7 @@ def run(name: str, use_cache: bool, data_dir: str | None, sweep: bool = True,
         step: float = 0.02, overrides: tuple[str, ...] = (), walk: int | None = None) -> dict:
     from dm_control import composer
 
-    cfg = compose_config([f"object={name}", *overrides])
+    cfg = compose([f"object={name}", *overrides])
     cfg.use_cache = use_cache
     geometry = build_geometry(cfg.object, cfg.uv, data_dir or cfg.data_dir)
     hulls, _, how = object_hulls(cfg)

@@ -30,10 +30,10 @@ import numpy as np
 import torch
 from torchrl.envs.transforms import _base as torchrl_transforms
 
-from benchmarks.common import compose_config, markdown, report_json
+from benchmarks.common import markdown, report_json
 from benchmarks.speed.throughput_flex import env_stepper
-
 from cpp_rl import kernels
+from cpp_rl.config import compose
 from cpp_rl.contact import footprint as footprint_mod
 from cpp_rl.contact import sponge as sponge_mod
 from cpp_rl.envs import coverage as coverage_mod
@@ -187,8 +187,8 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--threads takes thread counts of at least 1, got {args.threads}")
     logging.basicConfig(level=logging.WARNING)
     torch.set_num_threads(1)
-    cfg = compose_config([f"object={args.object}", f"contact={args.contact}",
-                          f"env.num_envs={args.envs}"])
+    cfg = compose([f"object={args.object}", f"contact={args.contact}",
+                   f"env.num_envs={args.envs}"])
     g = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
     backend = make_backend(cfg, [g], [0] * args.envs)
     step, _ = env_stepper(cfg, g, backend, {"n_scales": 4, "factor": 4.0, "size": 32})

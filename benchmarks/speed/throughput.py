@@ -36,9 +36,9 @@ import time
 import torch
 from torchrl.envs import TransformedEnv
 
-from benchmarks.common import compose_config, report_json
-
+from benchmarks.common import report_json
 from cpp_rl import kernels
+from cpp_rl.config import compose
 from cpp_rl.contact.footprint import FootprintContact
 from cpp_rl.envs.coverage import CoverageEnv
 from cpp_rl.geometry.objects import build_geometry
@@ -155,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     kernels.set_threads(args.kernel_threads)
     kernel_threads = kernels.threads()
-    cfg = compose_config([f"object={args.object}", *args.set])
+    cfg = compose([f"object={args.object}", *args.set])
     g = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
     backend = FootprintContact.from_config(cfg, [g], threads=args.threads)
     maps = {"n_scales": 4, "factor": 4.0, "size": 32}
@@ -171,11 +171,11 @@ def main(argv: list[str] | None = None) -> int:
               f"{phases[n]['maps_ms']:.2f} (+ transform overhead)", file=sys.stderr)
     # what the press limit costs: the same model without it (contact.max_compression = 0),
     # timed on the same random poses
-    unlimited = FootprintContact.from_config(compose_config([f"object={args.object}", *args.set,
-                                                             "contact.max_compression=0"]),
+    unlimited = FootprintContact.from_config(compose([f"object={args.object}", *args.set,
+                                                      "contact.max_compression=0"]),
                                              [g], threads=args.threads)
     # and what the learned depth head costs: the shipped head against the fitted curl
-    head_cfg = {h: compose_config([f"object={args.object}", *args.set, f"contact.depth_head={h}"])
+    head_cfg = {h: compose([f"object={args.object}", *args.set, f"contact.depth_head={h}"])
                 for h in ("shipped", "null")}
     with_head = FootprintContact.from_config(head_cfg["shipped"], [g], threads=args.threads)
     curl = FootprintContact.from_config(head_cfg["null"], [g], threads=args.threads)

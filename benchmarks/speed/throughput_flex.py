@@ -35,10 +35,10 @@ import numpy as np
 import torch
 from torchrl.envs import TransformedEnv
 
-from benchmarks.common import compose_config, report_json
+from benchmarks.common import report_json
 from benchmarks.speed.throughput import mujoco_control_rate, timed
-
 from cpp_rl import kernels
+from cpp_rl.config import compose
 from cpp_rl.contact.footprint import FootprintContact
 from cpp_rl.contact.sponge import make_sponge_contact
 from cpp_rl.envs.coverage import CoverageEnv
@@ -150,9 +150,9 @@ def main(argv: list[str] | None = None) -> int:
     over = [f"object={args.object}", "contact=sponge"]
     if args.iterations is not None:
         over.append(f"contact.sponge_iterations={args.iterations}")
-    cfg = compose_config(over)
+    cfg = compose(over)
     g = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
-    fcfg = compose_config([f"object={args.object}", "contact=footprint"])
+    fcfg = compose([f"object={args.object}", "contact=footprint"])
     footprint = FootprintContact.from_config(fcfg, [g])
     maps = {"n_scales": 4, "factor": 4.0, "size": 32}
     rates, best, contact, phases, fp_rates, table_rates = {}, {}, {}, {}, {}, {}

@@ -32,11 +32,8 @@ import time
 
 import torch
 
-from benchmarks.common import compose_config, markdown, write_outputs
-
-
-def train_config(overrides: list[str]):
-    return compose_config(overrides, config_name="train")
+from benchmarks.common import markdown, write_outputs
+from cpp_rl.config import compose
 
 
 PRESETS = {
@@ -54,9 +51,9 @@ def measure(name: str, overrides: list[str], args) -> dict:
 
     from cpp_rl.train import Trainer
 
-    cfg = train_config([f"object={args.object}", "logger=none", "train.progress=false",
-                        f"train.threads={args.threads}", f"device={args.device}",
-                        *overrides])
+    cfg = compose([f"object={args.object}", "logger=none", "train.progress=false",
+                   f"train.threads={args.threads}", f"device={args.device}", *overrides],
+                  config_name="train")
     cfg.algo.buffer_size = max(4 * cfg.algo.batch_size, 4096)
     with tempfile.TemporaryDirectory() as tmp:
         tr = Trainer(cfg, tmp)
