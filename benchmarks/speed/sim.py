@@ -11,7 +11,8 @@ overrides the config, e.g. ``contact.max_compression=0`` for the paper's unlimit
 physics steps/s and control steps/s on one core (MuJoCo runs single-threaded), the coverage it
 reached, contacts and the summed normal contact force (median over the control steps: single
 steps spike to kN when a vertex crosses a seam between hulls), how far the press limit backed
-the handle off (median and max over the poses, mm), the most inverted tetrahedra seen at once, and whether the stability guard fired (sim_failure).
+the handle off (median and max over the poses, mm), the most inverted tetrahedra seen at once,
+and whether the stability guard fired (sim_failure).
 """
 
 from __future__ import annotations
