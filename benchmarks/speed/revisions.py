@@ -1,6 +1,6 @@
 """Env throughput of two revisions of this repository, measured side by side on one machine.
 
-    python -m benchmarks.speed.revisions [--base REV] [--head DIR] [--backends footprint outline]
+    python -m benchmarks.speed.revisions [--base REV] [--head DIR] [--backends footprint flex]
         [--n 64] [--rounds 4] [--blocks 10] [--steps 60] [--turns] [--json FILE]
 
 On a shared machine the absolute steps/s swing by 30% and more from one minute to the next,
@@ -16,8 +16,8 @@ fastest block. The script prints, per backend, the medians over rounds and the h
 ratios of each round and overall: what the change gives one core. ``--turns`` runs the two
 one after the other instead, on all cores (the env's own setting; the ratios then carry the
 machine's drift). A first untimed run per revision compiles its kernels (numba caches them in
-the worktree). ``outline`` is ``contact=sponge_outline`` (its table is built once into
-``CPP_RL_CACHE`` if missing); ``footprint`` the default backend.
+the worktree). ``flex`` is the flex backend on outline tables (``contact=sponge_outline``; its
+table is built once into ``CPP_RL_CACHE`` if missing), ``footprint`` the default backend.
 """
 
 from __future__ import annotations
@@ -59,10 +59,10 @@ def measure(root: str, backend: str, n: int, blocks: int, steps: int) -> dict:
         raise RuntimeError(f"imported cpp_rl from {cpp_rl.__file__}, not from {root}")
     torch.set_num_threads(1)
     cfg = compose(["object=bowl_procedural"]
-                  + (["contact=sponge_outline"] if backend == "outline" else []))
+                  + (["contact=sponge_outline"] if backend == "flex" else []))
     cfg.env.num_envs = n
     g = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
-    be = (make_sponge_contact(cfg, [g], [0] * n) if backend == "outline"
+    be = (make_sponge_contact(cfg, [g], [0] * n) if backend == "flex"
           else FootprintContact.from_config(cfg, [g], threads=1))
     env = TransformedEnv(CoverageEnv([g.raster], be, cfg.env, cfg.reward),
                          EgocentricMaps(n_scales=4, factor=4.0, size=32))
@@ -112,8 +112,8 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--base", default="HEAD~1", help="git revision to compare against")
     p.add_argument("--head", default=str(REPO), help="checkout of the new code")
-    p.add_argument("--backends", nargs="+", default=["footprint", "outline"],
-                   choices=["footprint", "outline"])
+    p.add_argument("--backends", nargs="+", default=["footprint", "flex"],
+                   choices=["footprint", "flex"])
     p.add_argument("--n", type=int, default=64)
     p.add_argument("--rounds", type=int, default=4)
     p.add_argument("--blocks", type=int, default=10)
