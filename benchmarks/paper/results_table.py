@@ -104,7 +104,7 @@ def availability(method: str, checkpoint: str | None) -> str | None:
             return "no checkpoint yet (pass --checkpoint)"
         if not Path(checkpoint).exists():
             return f"checkpoint {checkpoint} not found"
-    module = {"sponge": "cpp_rl.policies.sponge", "sac": "cpp_rl.policies.sac"}.get(method)
+    module = {"sponge": "cpp_rl.policies.sponge.planner", "sac": "cpp_rl.policies.sac"}.get(method)
     if module and importlib.util.find_spec(module) is None:
         return f"{module} not implemented yet"
     return None

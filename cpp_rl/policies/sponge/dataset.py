@@ -154,22 +154,12 @@ def press_file(cfg, seed: int, cache_dir: str | Path | None = None) -> Path:
     return sponge_cache(cache_dir) / f"presses-{cfg.object.name}-{key}.npz"
 
 
-def compose(name: str, overrides: Sequence[str] = ()):
-    """The typed config of object ``name`` with the Hydra ``overrides``."""
-    from hydra import compose as hydra_compose
-    from hydra import initialize_config_dir
-    from omegaconf import OmegaConf
-
-    from cpp_rl.config import CONF_DIR
-
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
-        return OmegaConf.to_object(hydra_compose(config_name="config",
-                                                 overrides=[f"object={name}", *overrides]))
-
-
 def load_object(name: str, overrides: Sequence[str] = ()) -> tuple:
-    """``(cfg, geometry)`` of object ``name`` with the Hydra ``overrides``."""
-    cfg = compose(name, overrides)
+    """``(cfg, geometry)`` of object ``name``: the typed config with the Hydra ``overrides``
+    (:func:`cpp_rl.config.compose`) and the object's geometry."""
+    from cpp_rl.config import compose
+
+    cfg = compose([f"object={name}", *overrides])
     return cfg, build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
 
 
