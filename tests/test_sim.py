@@ -180,7 +180,7 @@ def test_zigzag_sweep_without_sim_failure(name):
     run(env, path)
     assert env.task.failure is None, env.task.failure_detail
     # The fixed 429-pose sweep spans the middle 80 % of the UV square; on the 60 dm² car door it
-    # covers 43 % (benchmarks/RESULTS.md, "Zigzag sweep"), on every other object over 75 %.
+    # covers 43 % (benchmarks/RESULTS.md, "Simulation of record"), on every other object over 75 %.
     floor = 0.35 if name == "car_door" else 0.5
     assert env.task.raster.coverage(env.task.coverage) > floor
 
