@@ -36,12 +36,6 @@ from tqdm import tqdm  # noqa: E402
 
 from benchmarks.calibration import calibrate_footprint as cf  # noqa: E402
 from benchmarks.common import report_json  # noqa: E402
-from benchmarks.research.quasi_static_press import (  # noqa: E402
-    choose,
-    gather,
-    iou_of,
-    print_grid,
-)
 from cpp_rl.contact.sponge import SpongeContact, load_basis  # noqa: E402
 from cpp_rl.contact.sponge_kernel import ReducedKernel  # noqa: E402
 
@@ -77,7 +71,7 @@ def score_object(name: str, quota: int, seed: int, cache: Path, basis, stiffness
             masks = sc.press(obj, poses).numpy()
             seconds.append((time.perf_counter() - t) / len(poses))
             for p, (mask, ref) in enumerate(zip(masks, d["masks"])):
-                iou[i, j, p] = iou_of(mask, ref, area)
+                iou[i, j, p] = cf.iou_of(mask, ref, area)
                 ratio[i, j, p] = (area * mask).sum() / max((area * ref).sum(), 1e-12)
             example[i, j] = masks[1]  # the first held-out press, for the plot
     mujoco_seconds = []
@@ -198,9 +192,9 @@ def main(argv: list[str] | None = None) -> int:
             for n in tqdm(args.objects, desc="objects", unit="object")]
     checks = [score_object(n, args.check_poses, args.seed, cache, basis, args.stiffness, margins,
                            0, table, args.whole_table) for n in args.check_objects]
-    iou, ratio, obj, fit = gather(runs)
+    iou, ratio, obj, fit = cf.gather(runs)
     held = ~fit
-    grid, (i, j) = choose(iou, ratio, fit, args.stiffness, args.margins, args.ratio_tol)
+    grid, (i, j) = cf.choose(iou, ratio, fit, args.stiffness, args.margins, args.ratio_tol)
     mujoco = np.concatenate([r["mujoco_seconds"] for r in runs]) if args.time_mujoco else []
     result = dict(
         backend="sponge", basis=args.basis, table=args.table, outline=args.outline,
@@ -235,7 +229,7 @@ def main(argv: list[str] | None = None) -> int:
                                                   for n, v in result["per_object"].items()))
     for n, c in result["checks"].items():
         print(f"  check {n}: IoU {c['mean_iou']:.3f}, area ratio {c['area_ratio_mean']:.3f}")
-    print_grid(grid)
+    cf.print_grid(grid)
     if args.plot:
         plot(runs, i, j, result, args.plot)
     report_json(result, args.json)

@@ -239,6 +239,44 @@ def objective(iou: torch.Tensor, ratio: torch.Tensor, ratio_tol: float = RATIO_T
     return float(iou.mean()) - RATIO_WEIGHT * max(0.0, dev - ratio_tol)
 
 
+def iou_of(mask: np.ndarray, ref: np.ndarray, area: np.ndarray) -> float:
+    """Area-weighted IoU of two (R, R) masks."""
+    return float((area * (mask & ref)).sum() / max((area * (mask | ref)).sum(), 1e-12))
+
+
+def gather(runs: list[dict]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The objects' runs as one: IoU and area ratio (S, M, poses), each pose's object, and
+    the fit half (the even poses of each object; the odd ones are held out)."""
+    iou = np.concatenate([r["iou"] for r in runs], axis=2)
+    ratio = np.concatenate([r["ratio"] for r in runs], axis=2)
+    obj = np.concatenate([[r["name"]] * r["iou"].shape[2] for r in runs])
+    fit = np.concatenate([np.arange(r["iou"].shape[2]) % 2 == 0 for r in runs])
+    return iou, ratio, obj, fit
+
+
+def choose(iou: np.ndarray, ratio: np.ndarray, fit: np.ndarray, stiffness: list[float],
+           margins: list[float], ratio_tol: float) -> tuple[dict, tuple[int, int]]:
+    """The grid's figures per (stiffness, margin) of ``iou`` and ``ratio`` (S, M, poses) and
+    the point the calibration's objective picks on the ``fit`` poses (the rest held out)."""
+    grid, best, best_score = {}, (0, 0), -np.inf
+    for i, k in enumerate(stiffness):
+        for j, m in enumerate(margins):
+            score = objective(iou[i, j, fit], ratio[i, j, fit], ratio_tol)
+            grid[f"{k:g}/{m:g}"] = dict(fit_mean_iou=float(iou[i, j, fit].mean()),
+                                        held_out_mean_iou=float(iou[i, j, ~fit].mean()),
+                                        area_ratio_mean=float(ratio[i, j].mean()))
+            if score > best_score:
+                best, best_score = (i, j), score
+    return grid, best
+
+
+def print_grid(grid: dict) -> None:
+    """One line per grid point: fit and held-out mean IoU, mean area ratio."""
+    for key, g in grid.items():
+        print(f"  {key:>12}: fit {g['fit_mean_iou']:.3f}  held out {g['held_out_mean_iou']:.3f}"
+              f"  area ratio {g['area_ratio_mean']:.3f}")
+
+
 def fit(q: torch.Tensor, valid: torch.Tensor, down_x: torch.Tensor, ref: torch.Tensor,
         area: torch.Tensor, size, start: FootprintParams, restarts: int = 3, rounds: int = 6,
         seed: int = 0, retreat: torch.Tensor | float = 0.0, grids: dict | None = None,

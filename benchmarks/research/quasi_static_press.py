@@ -54,11 +54,6 @@ from cpp_rl.contact.quasistatic import (  # noqa: E402
 GRAVITY = np.array([0.0, 0.0, -9.81])  # the arena's (MuJoCo's default)
 
 
-def iou_of(mask: np.ndarray, ref: np.ndarray, area: np.ndarray) -> float:
-    """Area-weighted IoU of two (R, R) masks."""
-    return float((area * (mask & ref)).sum() / max((area * (mask | ref)).sum(), 1e-12))
-
-
 def solve_object(name: str, quota: int, seed: int, cache: str, stiffness: list[float],
                  margins: list[float], engage: float | None = None, law: str = "penalty",
                  time_mujoco: int = 2,
@@ -96,7 +91,7 @@ def solve_object(name: str, quota: int, seed: int, cache: str, stiffness: list[f
                 if len(pts):
                     deepest[i, j, p] = pts[:, 2].max()
                 mask = task_patch(task, pos + pts @ rot.T, pos, rot)
-                iou[i, j, p] = iou_of(mask, ref, area)
+                iou[i, j, p] = cf.iou_of(mask, ref, area)
                 ratio[i, j, p] = (area * mask).sum() / max((area * ref).sum(), 1e-12)
     mujoco_seconds, ceiling_iou = [], np.full((len(margins), len(d["poses"])), np.nan)
     mujoco_deepest = np.full(len(d["poses"]), np.nan)
@@ -121,43 +116,10 @@ def solve_object(name: str, quota: int, seed: int, cache: str, stiffness: list[f
                 for j, margin in enumerate(margins):
                     pts = models[0].contacts(state, local, margin, rule)
                     mask = task_patch(task, pos + pts @ rot.T, pos, rot)
-                    ceiling_iou[j, p] = iou_of(mask, ref, area)
+                    ceiling_iou[j, p] = cf.iou_of(mask, ref, area)
     return dict(name=name, iou=iou, ratio=ratio, seconds=seconds, residual=residual,
                 mujoco_seconds=mujoco_seconds, ceiling_iou=ceiling_iou, deepest=deepest,
                 mujoco_deepest=mujoco_deepest)
-
-
-def gather(runs: list[dict]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The objects' runs as one: IoU and area ratio (S, M, poses), each pose's object, and
-    the fit half (the even poses of each object; the odd ones are held out)."""
-    iou = np.concatenate([r["iou"] for r in runs], axis=2)
-    ratio = np.concatenate([r["ratio"] for r in runs], axis=2)
-    obj = np.concatenate([[r["name"]] * r["iou"].shape[2] for r in runs])
-    fit = np.concatenate([np.arange(r["iou"].shape[2]) % 2 == 0 for r in runs])
-    return iou, ratio, obj, fit
-
-
-def choose(iou: np.ndarray, ratio: np.ndarray, fit: np.ndarray, stiffness: list[float],
-           margins: list[float], ratio_tol: float) -> tuple[dict, tuple[int, int]]:
-    """The grid's figures per (stiffness, margin) of ``iou`` and ``ratio`` (S, M, poses) and
-    the point the calibration's objective picks on the ``fit`` poses (the rest held out)."""
-    grid, best, best_score = {}, (0, 0), -np.inf
-    for i, k in enumerate(stiffness):
-        for j, m in enumerate(margins):
-            score = cf.objective(iou[i, j, fit], ratio[i, j, fit], ratio_tol)
-            grid[f"{k:g}/{m:g}"] = dict(fit_mean_iou=float(iou[i, j, fit].mean()),
-                                        held_out_mean_iou=float(iou[i, j, ~fit].mean()),
-                                        area_ratio_mean=float(ratio[i, j].mean()))
-            if score > best_score:
-                best, best_score = (i, j), score
-    return grid, best
-
-
-def print_grid(grid: dict) -> None:
-    """One line per grid point: fit and held-out mean IoU, mean area ratio."""
-    for key, g in grid.items():
-        print(f"  {key:>12}: fit {g['fit_mean_iou']:.3f}  held out {g['held_out_mean_iou']:.3f}"
-              f"  area ratio {g['area_ratio_mean']:.3f}")
 
 
 def deepest_error(runs: list[dict], i: int, j: int, held: np.ndarray) -> dict:
@@ -217,9 +179,9 @@ def main(argv: list[str] | None = None) -> int:
                             args.time_mujoco, args.ceiling, args.rule)
                 for name in args.objects]
         runs = [j.result() for j in tqdm(jobs, desc="objects", unit="object")]
-    iou, ratio, obj, fit = gather(runs)
+    iou, ratio, obj, fit = cf.gather(runs)
     held = ~fit
-    grid, (i, j) = choose(iou, ratio, fit, args.stiffness, args.margins, args.ratio_tol)
+    grid, (i, j) = cf.choose(iou, ratio, fit, args.stiffness, args.margins, args.ratio_tol)
     result = dict(
         n_poses=int(iou.shape[2]), objects=args.objects, seed=args.seed,
         law=args.law, rule=args.rule,
@@ -256,7 +218,7 @@ def main(argv: list[str] | None = None) -> int:
               f"(median {e['median_abs']:.2f}, bias {e['bias']:+.2f})")
         print("  the contact rule on MuJoCo's own sponge state (all presses): "
               + ", ".join(f"{m} mm {v:.3f}" for m, v in result["ceiling_mean_iou"].items()))
-    print_grid(grid)
+    cf.print_grid(grid)
     report_json(result, args.json)
     return 0
 
