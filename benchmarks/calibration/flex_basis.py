@@ -1,7 +1,7 @@
-"""Build the reduced basis of the batched sponge solve from full solves (POD).
+"""Build the reduced basis of the flex backends' batched solve from full solves (POD).
 
     python -m benchmarks.calibration.flex_basis [--objects bowl1 ... wavy] [--poses 60]
-        [--seed 1] [--modes 16] [--grid 0.002] [--out cpp_rl/contact/sponge_basis.npz]
+        [--seed 1] [--modes 16] [--grid 0.002] [--out NPZ (default: the shipped basis)]
 
 Presses ``--poses`` random poses per object (the calibration's pose sampler with another
 seed, so the calibration's own presses stay held out) with the full batched solve
