@@ -103,11 +103,12 @@ class Episode:
 
 
 def make_backend(cfg, geometry, device: str = "cpu"):
-    """The contact backend ``cfg.contact.backend`` (``footprint`` | ``sponge`` | ``mujoco``)
-    for one object, as the training env builds it (:func:`cpp_rl.envs.coverage.make_backend`)."""
-    from cpp_rl.envs.coverage import make_backend as env_backend
+    """The contact backend ``cfg.contact.backend`` (``mujoco`` | ``footprint`` | ``flex`` |
+    ``flex_solve``) for one object and one env slot, from the registry the training env uses
+    too (:func:`cpp_rl.contact.make_backend`)."""
+    from cpp_rl import contact
 
-    return env_backend(cfg, [geometry], [0], device)
+    return contact.make_backend(cfg, [geometry], [0], device)
 
 
 def _check_pose(pose, name: str, step: int) -> np.ndarray:
@@ -216,3 +217,14 @@ def evaluate(policy, geometry, cfg, backend=None, seed: int = 0,
                    stop_reason=reason, sim_failure=failed, failure_cause=cause,
                    failure_detail=detail, wall_time_s=wall,
                    tool_pose=None if tools[0] is None else np.stack(tools))
+
+
+def evaluate_episodes(policy, geometry, cfg, seeds, backend=None,
+                      stop_coverage: Optional[float] = None, max_steps: Optional[int] = None
+                      ) -> list[Episode]:
+    """:func:`evaluate` once per seed of ``seeds``, in order, on one backend (built once from
+    ``cfg.contact.backend`` when None; a stateful backend is reset at each episode's start).
+    The other arguments are :func:`evaluate`'s."""
+    backend = backend if backend is not None else make_backend(cfg, geometry)
+    return [evaluate(policy, geometry, cfg, backend, int(seed), stop_coverage, max_steps)
+            for seed in seeds]

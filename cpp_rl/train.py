@@ -132,27 +132,13 @@ def env_restore(env, snap: dict, collector) -> None:
         del env._reset
 
 
-def path_length_3d(positions: torch.Tensor, valid_steps: torch.Tensor) -> torch.Tensor:
-    """Sum of ``|S(uv_t+1) - S(uv_t)|`` over the taken steps.
-
-    Args:
-        positions: (T + 1, N, 3) 3D points of the tool along the episodes (metres).
-        valid_steps: (T, N) bool, the steps that belong to the episode.
-
-    Returns:
-        (N,) float, metres.
-    """
-    seg = torch.linalg.vector_norm(positions[1:] - positions[:-1], dim=-1)
-    return (seg * valid_steps).sum(0)
-
-
 # ---------------------------------------------------------------------------- state
 @dataclass
 class Counters:
     frames: int = 0
     updates: int = 0
     episodes: int = 0
-    elapsed_s: float = 0.0  # wall time over all sessions of the run
+    elapsed_s: float = 0.0  # wall time over every segment of the run (a resume starts one)
     update_debt: float = 0.0  # fractional updates owed (utd_ratio * frames - updates)
     last_eval_frames: int = 0
     last_log_frames: int = 0
@@ -349,54 +335,33 @@ class Trainer:
     # ------------------------------------------------------------------ evaluation
     @torch.no_grad()
     def evaluate(self) -> dict[str, float]:
-        """Deterministic episodes on a separate env (``train.eval_episodes`` envs, fixed
-        seed): mean coverage, steps and 3D path length (metres). Leaves the training RNG
-        untouched."""
-        from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
-
-        from cpp_rl.envs.coverage import make_coverage_env
-        from cpp_rl.envs.kinematics import pixel_of
+        """The current actor as the ``sac`` policy (:class:`cpp_rl.policies.sac.SACPolicy`,
+        its mean action) through the one evaluation loop
+        (:func:`cpp_rl.evaluate.evaluate_episodes`): ``train.eval_episodes`` episodes from the
+        start poses of seeds ``seed + 10_000 + i`` (the same at every evaluation), each until
+        ``env.target_coverage`` or ``train.eval_max_steps`` steps (0: ``env.max_steps``).
+        Mean and least coverage, mean steps and mean 3D path length (metres,
+        :func:`cpp_rl.export.path_length` of the contact points S(u, v)). Leaves the training
+        RNG untouched."""
+        from cpp_rl.evaluate import evaluate_episodes
+        from cpp_rl.export import path_length
+        from cpp_rl.policies.sac import SACPolicy
 
         cfg = self.cfg
-        n = cfg.train.eval_episodes
         max_steps = cfg.train.eval_max_steps or cfg.env.max_steps
-        ecfg = _replace_env(cfg, num_envs=n, max_steps=max_steps, seed=cfg.seed + 10_000)
+        seeds = [cfg.seed + 10_000 + i for i in range(cfg.train.eval_episodes)]
         t0 = time.perf_counter()
         with torch.random.fork_rng(devices=[]):
-            if getattr(self, "_eval_env", None) is None:
-                self._eval_env = make_coverage_env(ecfg, [self.geometry], device=self.device)
-            env = self._eval_env
-            env.set_seed(ecfg.seed)  # the same start poses at every evaluation
-            position = torch.as_tensor(self.geometry.raster.position, dtype=torch.float32,
-                                       device=self.device)
-            td = env.reset()
-            R = self.geometry.raster.resolution
-
-            def where(uv):
-                ij = pixel_of(uv, R)
-                return position[ij[:, 0], ij[:, 1]]
-
-            points = [where(td["uv"])]
-            alive_steps, coverage = [], td["coverage_ratio"].reshape(n).clone()
-            alive = torch.ones(n, dtype=torch.bool, device=self.device)
-            steps = torch.zeros(n, dtype=torch.long, device=self.device)
-            with set_exploration_type(ExplorationType.DETERMINISTIC):
-                for _ in range(max_steps):
-                    td = self.agent.policy(td)
-                    td = env.step(td)
-                    nxt = td["next"]
-                    points.append(where(nxt["uv"]))
-                    alive_steps.append(alive.clone())
-                    steps += alive.long()
-                    coverage = torch.where(alive, nxt["coverage_ratio"].reshape(n), coverage)
-                    alive &= ~nxt["done"].reshape(n)
-                    if not bool(alive.any()):
-                        break
-                    td = step_mdp(td)
-            length = path_length_3d(torch.stack(points), torch.stack(alive_steps))
+            policy = SACPolicy(cfg, agent=self.agent, deterministic=True)
+            episodes = evaluate_episodes(policy, self.geometry, cfg, seeds,
+                                         stop_coverage=cfg.env.target_coverage,
+                                         max_steps=max_steps)
         self.timing["eval"] += time.perf_counter() - t0
-        return {"eval/coverage": float(coverage.mean()), "eval/steps": float(steps.float().mean()),
-                "eval/path_length_m": float(length.mean()),
+        coverage = np.array([ep.coverage_ratio[-1] for ep in episodes])
+        return {"eval/coverage": float(coverage.mean()),
+                "eval/steps": float(np.mean([ep.n_steps for ep in episodes])),
+                "eval/path_length_m": float(np.mean([path_length(ep.points)
+                                                     for ep in episodes])),
                 "eval/coverage_min": float(coverage.min())}
 
     # ------------------------------------------------------------------ the loop
@@ -441,7 +406,7 @@ class Trainer:
             else:
                 collector.reset()
         bar = self._progress(stop)
-        session_t0 = time.perf_counter()
+        segment_t0 = time.perf_counter()
         elapsed0 = c.elapsed_s
         last_ckpt_t = time.perf_counter()
         episode_cov: list[float] = []
@@ -471,7 +436,7 @@ class Trainer:
                         self.timing["sample"] += t1 - t0
                         self.timing["update"] += time.perf_counter() - t1
                         c.update_debt -= 1.0
-                c.elapsed_s = elapsed0 + time.perf_counter() - session_t0
+                c.elapsed_s = elapsed0 + time.perf_counter() - segment_t0
                 if c.frames - c.last_log_frames >= cfg.logger.log_every_frames:
                     values = {k: float(v) for k, v in stats.items()}
                     if episode_cov:
@@ -493,7 +458,7 @@ class Trainer:
                                     cov=f"{batch.get(('next', 'coverage_ratio')).mean():.2f}",
                                     eval=f"{self.last_eval.get('eval/coverage', float('nan')):.2f}")
                 out_of_time = (cfg.train.max_minutes > 0 and
-                               time.perf_counter() - session_t0 >= 60 * cfg.train.max_minutes)
+                               time.perf_counter() - segment_t0 >= 60 * cfg.train.max_minutes)
                 due = (time.perf_counter() - last_ckpt_t >= 60 * cfg.train.checkpoint_every_min
                        or (cfg.train.checkpoint_every_frames and
                            c.frames - c.last_ckpt_frames >= cfg.train.checkpoint_every_frames))
@@ -543,13 +508,6 @@ class Trainer:
 
         return tqdm(total=total, initial=self.counters.frames, unit="frame",
                     dynamic_ncols=True, mininterval=1.0)
-
-
-def _replace_env(cfg: Config, seed: int, **env: Any) -> Config:
-    """A shallow copy of ``cfg`` with some ``env`` fields and the seed replaced."""
-    import dataclasses
-
-    return dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, **env), seed=seed)
 
 
 def train(cfg: Config, run_dir: str | Path,

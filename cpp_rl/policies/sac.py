@@ -58,14 +58,23 @@ class SACPolicy:
 
     name = "sac"
 
-    def __init__(self, cfg) -> None:
+    def __init__(self, cfg, agent=None, deterministic: bool | None = None) -> None:
+        """``agent``: act with this :class:`~cpp_rl.models.actor_critic.Agent` (a training
+        run's current one, as :meth:`cpp_rl.train.Trainer.evaluate` does) instead of loading
+        ``cfg.policy.checkpoint``; ``deterministic``: None follows ``cfg.policy.deterministic``.
+        """
         self.cfg = cfg
-        if not cfg.policy.checkpoint:
+        if agent is not None:
+            self.agent, self.train_cfg = agent, None
+        elif not cfg.policy.checkpoint:
             raise ConfigError("policy=sac needs policy.checkpoint=PATH (the checkpoint.pt of a "
                               "`python -m cpp_rl.train` run)")
-        self.agent, self.train_cfg = load_agent(cfg.policy.checkpoint)
+        else:
+            self.agent, self.train_cfg = load_agent(cfg.policy.checkpoint)
+        self.device = next(self.agent.actor.parameters()).device
         self.max_turn = math.radians(cfg.env.max_turn_deg)
-        self.deterministic = bool(cfg.policy.deterministic)
+        self.deterministic = bool(cfg.policy.deterministic if deterministic is None
+                                  else deterministic)
         self.rng = np.random.default_rng(0)
         self._gen = torch.Generator().manual_seed(0)
         self._valid: torch.Tensor | None = None
@@ -106,7 +115,7 @@ class SACPolicy:
             valid=torch.as_tensor(np.asarray(state.valid, bool))[None],
             uv=torch.as_tensor(np.asarray(state.uv, np.float32)).reshape(1, 2),
             heading=torch.tensor([[float(state.heading)]], dtype=torch.float32),
-            batch_size=[1])
+            batch_size=[1]).to(self.device)
         td = self.agent.maps(td)
         td = self.agent.trunk(td)
         dist = self.agent.actor.get_dist(td)
