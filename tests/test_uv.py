@@ -126,3 +126,21 @@ def test_rectangular_region_with_corner_snapping():
         on_corners = np.allclose(np.abs(m.uv[idx]), 1.0, atol=1e-9)
         assert on_corners == expect
     assert snap.area_ratio().max() < plain.area_ratio().max()
+
+
+def test_cached_builds_once_per_map_and_key():
+    """``UVMap.cached``: the map's cache of derived data builds a value on first use only and
+    keeps keys apart; the map's own derived data lives there too."""
+    uvmap = geometry("plate").uvmap
+    calls = []
+
+    def build():
+        calls.append(1)
+        return np.arange(3)
+
+    a = uvmap.cached(("test", 1), build)
+    b = uvmap.cached(("test", 1), build)
+    assert a is b and len(calls) == 1
+    uvmap.cached(("test", 2), build)
+    assert len(calls) == 2
+    assert uvmap.cached("jac", lambda: None) is uvmap.face_jacobians  # the map's own entries
