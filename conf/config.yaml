@@ -3,7 +3,8 @@
 #   uv/      the harmonic UV map (square | disk) and its raster resolution
 #   sponge/  the deformable sponge (size, flex grid, elasticity, mass, friction)
 #   contact/ the contact backend: mujoco (the simulation of record) | footprint (fast model) |
-#            sponge (the flex sponge solved quasi-statically: within the calibration bounds)
+#            flex (the calibrated flex sponge on outline tables) | flex_solve (the same sponge
+#            solved every step); cpp_rl/contact/__init__.py is the registry
 #   env/     the batched coverage environment: speed, turn bound, termination, start poses
 #   reward/  reward weights: paper | coverage_only | area
 #   model/   SGCNN layout and its input maps: cpu32 | paper64

@@ -1,7 +1,8 @@
 # Primary config of `python -m cpp_rl.train` (cpp_rl/train.py): conf/config.yaml plus
 #   - the footprint contact backend (the fastest; calibrated against MuJoCo, IoU 0.65);
-#     contact=sponge selects the calibrated quasi-static sponge (IoU 0.835, 3x slower) and
-#     contact=mujoco the simulation of record;
+#     contact=flex selects the calibrated flex sponge on outline tables (IoU 0.809, about
+#     the footprint's speed; tables built once per object), contact=flex_solve the same sponge
+#     solved every step (IoU 0.835, 3-4x slower) and contact=mujoco the simulation of record;
 #   - a real run directory: checkpoint.pt, logs/, .hydra/ (composed config), summary.json.
 #     A run directory that holds a checkpoint is resumed (train.resume=false starts afresh).
 # Presets: model=cpu32|paper64, algo=sac_cpu|sac_paper, logger=csv|wandb|none,

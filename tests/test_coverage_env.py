@@ -228,7 +228,7 @@ def test_fused_press_equals_the_block_path_with_the_press_limit():
         return env_rollout(env, 30, 3), env
 
     fused, env = rollout(fc)
-    assert fc.press_into(env.object_index, torch.zeros(6, 3), env._block_state()) is not None
+    assert fc.press_into(env.object_index, torch.zeros(6, 3), env.block_state()) is not None
     cut, _ = rollout(_BlocksBackend(fc))
     assert bool(fused["truncated"].any())
     for key in fused.keys(True, True):

@@ -95,7 +95,7 @@ def test_bad_poses_are_reported(pose, match):
 def test_unknown_backend():
     cfg = compose_cfg("object=plate")
     cfg.contact.backend = "nope"
-    with pytest.raises(CppRLError, match="footprint, sponge or mujoco"):
+    with pytest.raises(CppRLError, match="use one of flex, flex_solve, footprint, mujoco"):
         make_backend(cfg, geometry("plate"))
 
 

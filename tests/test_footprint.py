@@ -12,7 +12,7 @@ from cpp_rl import kernels
 from cpp_rl.contact import ContactBackend
 from cpp_rl.contact.footprint import FootprintContact, FootprintParams, footprint_mask
 from cpp_rl.errors import CppRLError
-from cpp_rl.export import tool_frames
+from cpp_rl.geometry.frames import tool_frames
 from tests.conftest import compose_cfg, geometry
 
 SIZE = (0.105, 0.065, 0.02)
@@ -143,16 +143,13 @@ def test_bad_input_is_a_one_line_error():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("head", [False, True])
-def test_mujoco_still_press_on_the_plate_matches(head):
-    """The default model and the one with its learned depth head press a flat plate as MuJoCo
-    does (IoU >= 0.8 at five poses)."""
+def test_mujoco_still_press_on_the_plate_matches():
+    """The model presses a flat plate as MuJoCo does (IoU >= 0.8 at five poses)."""
     from cpp_rl.sim.build import make_environment
 
     cfg = compose_cfg("object=plate")
     g = geometry("plate")
-    fc = FootprintContact.from_config(compose_cfg("object=plate", "contact.depth_head=shipped"),
-                                      [g]) if head else backend("plate")
+    fc = backend("plate")
     poses = np.array([[0.0, 0.0, 0.0], [0.3, -0.2, 0.7], [-0.4, 0.35, 2.0], [0.2, 0.4, -1.2],
                       [-0.25, -0.3, -2.8]])
     env = make_environment(cfg, g, start=poses[0])
@@ -235,7 +232,7 @@ def test_seated_tool_frames_match_the_simulation():
     """With normal_radius the model's tool frames are the simulation's seated frames
     (export.tool_frames(..., normal_radius)) at pixel centres, where its interpolation is exact;
     on a flat plate seating changes nothing."""
-    from cpp_rl.export import tool_frames
+    from cpp_rl.geometry.frames import tool_frames
 
     g = geometry("bowl_procedural")
     R = g.raster.resolution
@@ -343,117 +340,3 @@ def test_touched_blocks_rejects_a_bad_skip_mask():
                 torch.zeros(3, nb2)):
         with pytest.raises(CppRLError, match="skip has shape"):
             fc.touched_blocks(k, poses, skip=bad)
-
-
-def random_head(seed: int = 0, hidden: int = 8, low: float = -0.002, high: float = 0.008):
-    from cpp_rl.contact.depth_head import FEATURES, DepthHead
-
-    rng = np.random.default_rng(seed)
-    return DepthHead(np.zeros(FEATURES), np.full(FEATURES, 0.01), rng.normal(0, 0.3, (FEATURES,
-                     hidden)), rng.normal(0, 0.3, hidden), rng.normal(0, 0.004, hidden), 0.003,
-                     low, high)
-
-
-def test_depth_head_profile_on_the_plate_is_flat():
-    """On a flat plate pressed at its centre every profile cell holds the plate, at minus the
-    press depth below the pressed bottom; the features end with the back-off and gravity."""
-    from cpp_rl.contact.depth_head import GRID, SPAN
-    from cpp_rl.contact.footprint import HEAD_PARAMS
-
-    fc = backend(BIG_PLATE, params=HEAD_PARAMS, head=random_head())
-    f = fc.head_features(torch.zeros(1, dtype=torch.long), torch.zeros(1, 3))
-    cells = GRID[0] * GRID[1]
-    depth = HEAD_PARAMS.press_depth
-    torch.testing.assert_close(f[0, :2 * cells], torch.full((2 * cells,), -depth,
-                                                            dtype=torch.float64), rtol=0,
-                               atol=1e-6)
-    assert float(f[0, -2]) == 0.0 and abs(float(f[0, -1])) < 1e-9  # no back-off, level tool
-    # a pose whose rectangle leaves the plate: the outer cells are empty
-    g = fc.head_features(torch.zeros(1, dtype=torch.long), torch.tensor([[1.0, 0.0, 0.0]]))
-    assert float(g[0, :cells].min()) == -SPAN and float(g[0, cells:2 * cells].max()) == SPAN
-
-
-@pytest.mark.skipif(not kernels.ENABLED, reason="numba kernels disabled")
-def test_depth_head_kernel_equals_torch_and_reference():
-    """With a depth head the fused profile kernel gives the torch profile, and the touched
-    pixels agree between the kernel, the torch blocks and the float64 reference."""
-    from cpp_rl.contact.footprint import HEAD_PARAMS
-
-    params = replace(HEAD_PARAMS, max_compression=0.006)
-    fc = backend("bowl_procedural", "plate", params=params, mode="block", normal_radius=0.04,
-                 head=random_head(1))
-    n = 48
-    k, p = torch.arange(n) % 2, random_poses(n, seed=3, lim=1.0)
-    out = {}
-    for kernel in (True, False):
-        fc.kernel = kernel
-        out[kernel] = fc.head_features(k, p), fc.touched(k, p)
-    # (the back-off agrees to 1e-7 m between the paths: test_numba_kernels_equal_the_torch_paths)
-    torch.testing.assert_close(out[True][0], out[False][0], rtol=0, atol=1e-7)
-    shift = fc.head.predict(out[True][0])
-    assert float(shift.std()) > 1e-4  # the head moves the bottom from pose to pose
-    ref = fc.touched_reference(k, p)
-    assert torch.equal(out[True][1], out[False][1]) and bool(ref.any())
-    agree = (out[True][1] == ref).float().mean()
-    assert float(agree) > 0.9999
-
-
-def test_depth_head_moves_the_slab():
-    """A head that predicts the deepest contact deeper marks pixels deeper: on the bowl the
-    touched area grows with the predicted depth (the slab's lower edge moves down), and on the
-    plate a bottom 5 mm above the surface (beyond the 4 mm band) touches nothing."""
-    from cpp_rl.contact.footprint import HEAD_PARAMS
-
-    k, p = torch.zeros(16, dtype=torch.long), random_poses(16, seed=4, lim=0.5)
-    areas = []
-    g = geometry("bowl_procedural")
-    for depth in (-0.012, -0.009, -0.006):
-        head = replace(random_head(), w2=np.zeros(8), b2=depth, low=-0.01, high=0.01)
-        fc = FootprintContact([g.raster], [g.uvmap], SIZE, HEAD_PARAMS, head=head)
-        areas.append(float((fc.touched(k, p).double() * torch.as_tensor(g.raster.area)).sum()))
-    assert areas[0] < areas[1] < areas[2]
-    plate = FootprintContact([geometry("plate").raster], [geometry("plate").uvmap], SIZE,
-                             HEAD_PARAMS, head=replace(random_head(), w2=np.zeros(8), low=-0.01,
-                                                       b2=-HEAD_PARAMS.press_depth - 0.005))
-    assert not plate.touched(k[:1], torch.zeros(1, 3)).any()
-
-
-def test_depth_head_errors_name_the_fix(tmp_path):
-    from cpp_rl.contact.depth_head import DepthHead
-
-    with pytest.raises(CppRLError, match="no depth head at"):
-        DepthHead.load(tmp_path / "missing.npz")
-    (tmp_path / "bad.npz").write_bytes(b"not a zip")
-    with pytest.raises(CppRLError, match="is not a depth head"):
-        DepthHead.load(tmp_path / "bad.npz")
-    h = random_head()
-    with pytest.raises(CppRLError, match="NaN"):
-        replace(h, b2=float("nan"))
-    h.save(tmp_path / "h.npz")
-    back = DepthHead.load(tmp_path / "h.npz")
-    f = torch.randn(5, h.w1.shape[0], dtype=torch.float64) * 0.01
-    assert torch.equal(back.predict(f), h.predict(f))
-
-
-def test_depth_head_from_config(tmp_path):
-    """contact.depth_head=shipped loads the shipped head with HEAD_PARAMS (press depth and
-    limit from the config); a path loads that head; a missing one is a clear error."""
-    from cpp_rl.contact.footprint import HEAD_PARAMS
-
-    g = geometry("plate")
-    cfg = compose_cfg("contact=footprint", "contact.depth_head=shipped")
-    fc = FootprintContact.from_config(cfg, [g])
-    assert fc.head is not None and fc.head.info.get("presses", 0) >= 1000
-    assert fc.params.margin_x == HEAD_PARAMS.margin_x and fc.params.curl == HEAD_PARAMS.curl
-    assert fc.params.max_compression == cfg.contact.max_compression
-    # the flat plate pressed at its centre: the head's bottom lies on the plate, which is touched
-    mask = fc.touched(torch.zeros(1, dtype=torch.long), torch.zeros(1, 3))
-    assert mask.sum() > 0.5 * (0.105 * 0.065) / float(np.median(g.raster.area))
-    random_head().save(tmp_path / "h.npz")
-    other = FootprintContact.from_config(
-        compose_cfg("contact=footprint", f"contact.depth_head={tmp_path / 'h.npz'}"), [g])
-    assert other.head.w1.shape == random_head().w1.shape
-    assert FootprintContact.from_config(compose_cfg("contact=footprint"), [g]).head is None
-    with pytest.raises(CppRLError, match="no depth head at"):
-        FootprintContact.from_config(
-            compose_cfg("contact=footprint", f"contact.depth_head={tmp_path / 'no.npz'}"), [g])

@@ -64,25 +64,23 @@ def test_train_defaults_to_footprint_and_mujoco_stays_selectable():
     assert smoke.algo.total_frames == 2048 and smoke.model.name == "cpu32"
 
 
-def test_training_runs_on_the_sponge_backend(tmp_path):
-    """The calibrated sponge backend behind the same trainer: collection, updates, eval."""
-    out = run(tmp_path, "contact=sponge")
+def test_training_runs_on_the_flex_solve_backend(tmp_path):
+    """The calibrated flex sponge, solved every step, behind the same trainer: collection,
+    updates, eval."""
+    out = run(tmp_path, "contact=flex_solve")
     assert out["frames"] == 96 and out["updates"] > 0
     assert 0.0 < out["eval/coverage"] <= 1.0
-    assert load(tmp_path)["config"]["contact"]["backend"] == "sponge"
+    assert load(tmp_path)["config"]["contact"]["backend"] == "flex_solve"
 
 
-@pytest.mark.parametrize("preset", ["sponge_table", "sponge_outline"])
-def test_training_runs_on_press_tables(tmp_path, preset):
-    """The sponge backend read from press tables or outline tables (coarse ones, built
-    here) trains too."""
-    out = run(tmp_path, f"contact={preset}", "contact.sponge_table_stride=16",
-              "contact.sponge_table_headings=8")
+def test_training_runs_on_outline_tables(tmp_path):
+    """The flex backend read from outline tables (coarse ones, built here) trains too."""
+    out = run(tmp_path, "contact=flex", "contact.flex.table_stride=16",
+              "contact.flex.table_headings=8")
     assert out["frames"] == 96 and out["updates"] > 0
     assert 0.0 < out["eval/coverage"] <= 1.0
     saved = load(tmp_path)["config"]["contact"]
-    assert saved["sponge_table"] is True
-    assert saved["sponge_table_outline"] == (16 if preset == "sponge_outline" else 0)
+    assert saved["backend"] == "flex" and saved["flex"]["table_outline"] == 16
 
 
 def test_device_auto():

@@ -1,5 +1,8 @@
-# The simulation of record: dm-control composer task, flex sponge (sponge/ group) pressed onto
-# the object's coacd hulls. Every reported figure is measured with this backend.
+# The simulation of record (cpp_rl/contact/mujoco.py): a dm-control composer task, the flex
+# sponge (sponge/ group) pressed onto the object's coacd hulls, one simulation per env slot.
+# Every reported figure is measured with it: use it to evaluate and plan (22-28 control steps/s
+# on one core). The keys below are the simulation's; the other backends read them as it does
+# (footprint.yaml and flex.yaml say which).
 backend: mujoco
 physics_step: 0.002       # s; the discrete integrator is stable here with the default sponge
 control_step: 0.02        # s; a whole multiple of physics_step
@@ -21,14 +24,3 @@ max_tracking_angle_deg: 30.0  # ... or turned farther than this fails the episod
 max_turn_per_control_deg: 15.0  # the MuJoCo backend splits a larger turn between two poses over
                                 # several control steps (the tool turns in place; same path)
 solver_iterations: 100
-depth_head: null          # footprint backend only: its learned depth of the deepest contact
-                          # (null: the fitted curl; shipped: cpp_rl/contact/depth_head.npz; a path)
-sponge_basis: shipped      # sponge backend only: reduced basis of its quasi-static solve
-                          # (shipped: cpp_rl/contact/sponge_basis.npz; a path; null: full solve)
-sponge_iterations: 3      # sponge backend only: Newton steps a control step from the last state
-sponge_table: false       # sponge backend only: read the presses from tables of solved presses
-                          # (cpp_rl/contact/sponge_table.py, built once per object and cached)
-sponge_table_stride: 4    # ... on every 4th pixel centre in u and v
-sponge_table_headings: 32 # ... and 32 headings, interpolated trilinearly
-sponge_table_iterations: 0 # ... then this many Newton steps at the pose from the state read
-sponge_table_outline: 0   # ... or K > 0: outline tables of the contacts (K support points)

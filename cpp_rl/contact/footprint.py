@@ -1,8 +1,9 @@
 """Batched geometric contact model: the pressed sponge's footprint on UV rasters (torch).
 
 A pixel of an object's UV raster is touched by the sponge pressed at a UV pose ``(u, v, h)`` if
-its surface point, in the tool frame of that pose (:func:`cpp_rl.export.tool_frames`: x along
-the long edge, y along the motion, z into the surface, origin at the contact point S(u, v)),
+its surface point, in the tool frame of that pose (:func:`cpp_rl.geometry.frames.tool_frames`:
+x along the long edge, y along the motion, z into the surface, origin at the contact point
+S(u, v)),
 
 - lies inside the sponge's rectangle: ``|x'| <= L/2 + margin_x`` and ``|y| <= W/2 + margin_y``
   with ``x' = x - sag * g_x``, where ``g_x`` is the component of gravity's direction (world -z)
@@ -18,12 +19,6 @@ the long edge, y along the motion, z into the surface, origin at the contact poi
   (:meth:`FootprintParams.curl_at`: the free ends lift unless the press backs off);
 - faces the sponge: ``n_pixel . n_tool >= min_cos``;
 - is valid (in the UV domain).
-
-With a depth head (``head``, ``contact.depth_head``; :mod:`cpp_rl.contact.depth_head`) the
-pressed bottom moves, per pose, from ``press_depth - retreat`` to the deepest contact that a
-small network predicts from the surface under the sponge (the lower edge of the MuJoCo patch's
-depth slab, ``benchmarks/footprint_slab.py``); the curl and the rest apply as before, with
-their own calibrated values (:data:`HEAD_PARAMS`).
 
 The pose quantities are sampled on the raster itself: S and the normal bilinearly between pixel
 centres (the normal renormalised), the Jacobian dS/d(u, v) at the nearest pixel; the heading's
@@ -63,15 +58,18 @@ import hashlib
 import math
 from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
 from cpp_rl import kernels
-from cpp_rl.contact.depth_head import GRID, SHIPPED, SPAN, DepthHead, profile_reference
 from cpp_rl.errors import CppRLError
 from cpp_rl.geometry.raster import UVRaster, pixel_centers
 from cpp_rl.geometry.uv import UVMap
+
+if TYPE_CHECKING:
+    from cpp_rl.contact import BlockState
 
 _FAR = 1e9  # position (m) given to invalid pixels in the fast features: never inside
 _COS_SLACK = 1e-3  # the normal cosine test is min_cos <= cos <= 1 + slack (float rounding)
@@ -84,7 +82,7 @@ _BLOCK_SLACK = 1e-3  # slack of the block culling test (normalised units; float3
 @dataclass(frozen=True)
 class FootprintParams:
     """Parameters of the footprint model (metres; defaults calibrated against the MuJoCo
-    still press by ``benchmarks/calibrate_footprint.py``).
+    still press by ``benchmarks/calibration/calibrate_footprint.py``).
 
     Attributes
     ----------
@@ -114,7 +112,7 @@ class FootprintParams:
         :meth:`FootprintContact.from_config` (what the environments use) takes it, the press
         depth and the seated tool from the contact config; the other defaults were fitted with
         them (what the limit costs in contact speed: ``press_limit_cost`` of
-        benchmarks/throughput.py).
+        benchmarks/speed/throughput.py).
     free_curl : float
         Extra curl (1/m) of the free ends where the press does not back off, fading out
         linearly as the back-off grows to ``free_curl_span`` (m): the curl at a pose is
@@ -166,20 +164,18 @@ def half_extent(sponge_size: Sequence[float], params: FootprintParams) -> tuple[
             0.5 * float(sponge_size[1]) + params.margin_y)
 
 
-def reach(sponge_size: Sequence[float], params: FootprintParams, shift: float = 0.0) -> float:
-    """Largest 3D distance (m) from the contact point to a pixel the model can mark touched;
-    ``shift``: how far (m) a depth head can move the pressed bottom, either way."""
+def reach(sponge_size: Sequence[float], params: FootprintParams) -> float:
+    """Largest 3D distance (m) from the contact point to a pixel the model can mark touched."""
     hx, hy = half_extent(sponge_size, params)
     hx += abs(params.sag)
     # The press limit raises the bottom by at most the rise under the sponge (bounded here by
     # its long edge: steeper rises fold any sponge).
     back = float(sponge_size[0]) if params.max_compression > 0 else 0.0
-    back += abs(shift)
     z_max = 0.0
     for curl in (params.curl, params.curl + params.free_curl):  # the curl's extremes
         lift = curl * hx * hx  # the bottom's bend at the rectangle's ends
         z_max = max(z_max, abs(params.press_depth - back - params.band_above + min(-lift, 0.0)),
-                    abs(params.press_depth + abs(shift) + params.band_below + max(-lift, 0.0)))
+                    abs(params.press_depth + params.band_below + max(-lift, 0.0)))
     return math.sqrt(max(hx, 0.0) ** 2 + max(hy, 0.0) ** 2 + z_max ** 2)
 
 
@@ -234,8 +230,7 @@ def press_retreat(q: torch.Tensor, valid: torch.Tensor, sponge_size: Sequence[fl
 
 def footprint_mask(q: torch.Tensor, valid: torch.Tensor, half: tuple[float, float],
                    params: FootprintParams, down_x: torch.Tensor | float = 0.0,
-                   retreat: torch.Tensor | float = 0.0,
-                   shift: torch.Tensor | float = 0.0) -> torch.Tensor:
+                   retreat: torch.Tensor | float = 0.0) -> torch.Tensor:
     """Classify pixels from their tool-frame coordinates (the model's definition).
 
     Parameters
@@ -251,16 +246,13 @@ def footprint_mask(q: torch.Tensor, valid: torch.Tensor, half: tuple[float, floa
         Gravity's direction (world -z) dotted with the tool x of each pose.
     retreat : float or tensor broadcastable to ``q[..., 0]``
         The press limit's back-off (:func:`press_retreat`), metres.
-    shift : float or tensor broadcastable to ``q[..., 0]``
-        How much deeper the bottom lies (m): a depth head's deepest contact below
-        ``press_depth - retreat`` (:class:`DepthHead`); the curl still follows ``retreat``.
 
     Returns
     -------
     (...) bool
     """
     x = q[..., 0] - params.sag * down_x
-    height = (params.press_depth - retreat + shift - q[..., 2]
+    height = (params.press_depth - retreat - q[..., 2]
               - params.curl_at(retreat) * x * x)  # above the pressed bottom
     return ((x.abs() <= half[0]) & (q[..., 1].abs() <= half[1])
             & (height <= params.band_above) & (height >= -params.band_below)
@@ -278,21 +270,23 @@ def _pixel_jacobians(raster: UVRaster, uvmap: UVMap) -> np.ndarray:
 
 
 def _pixel_seated_normals(raster: UVRaster, uvmap: UVMap, radius: float) -> np.ndarray:
-    """The seated normals (:func:`cpp_rl.export.seated_normals`) at every pixel centre
+    """The seated normals (:func:`cpp_rl.geometry.frames.seated_normals`) at every pixel centre
     (R, R, 3); invalid pixels keep their point normal."""
-    from cpp_rl.export import seated_normals
+    from cpp_rl.geometry.frames import seated_normals
 
     # A few seconds on a dense mesh (hundreds of faces within 4 cm of each pixel): memoised on
     # the map's own cache of derived data, so every backend over the same object shares it.
     key = ("seat_pixels", raster.resolution, float(radius),
            hashlib.sha1(np.asarray(raster.valid).tobytes()).hexdigest())
-    if key not in uvmap._trees:
+
+    def build() -> np.ndarray:
         out = np.array(raster.normal, np.float64, copy=True)
         if raster.valid.any():
             out[raster.valid] = seated_normals(
                 uvmap, pixel_centers(raster.resolution)[raster.valid], radius)
-        uvmap._trees[key] = out
-    return uvmap._trees[key]
+        return out
+
+    return uvmap.cached(key, build)
 
 
 _WINDOWS: dict[tuple, int] = {}
@@ -361,15 +355,6 @@ def _threads(n: int | None) -> Iterator[None]:
         torch.set_num_threads(old)
 
 
-# The parameters that go with the shipped depth head (cpp_rl/contact/depth_head.npz):
-# the rectangle's margins, the height band about the predicted deepest contact, the curl and
-# the free ends' lift, fitted by benchmarks/calibrate_footprint.py --head with --ratio-tol 0.07
-# (a mean area ratio within 7 % costs nothing; at the default 3 %: margin_x 2 mm, band above
-# 25 mm, min_cos 0.3, held-out IoU 0.715 against 0.746).
-HEAD_PARAMS = FootprintParams(margin_x=0.004, margin_y=0.001, band_above=0.03, band_below=0.004,
-                              min_cos=0.2, sag=0.0, curl=0.0, free_curl=3.0, free_curl_span=0.005)
-
-
 class FootprintContact:
     """The footprint model as a :class:`cpp_rl.contact.ContactBackend`.
 
@@ -394,14 +379,9 @@ class FootprintContact:
         Poses per GEMM in the dense evaluation (keeps the intermediates in cache).
     normal_radius : float
         Metres. The tool z is minus the mean surface normal within this radius (the
-        simulation's seated tool, ``contact.normal_radius``; :func:`cpp_rl.export.tool_frames`),
-        sampled at the pixel centres and interpolated like the point normal; 0: the point
-        normal (the paper's pose).
-    head : DepthHead, optional
-        A learned depth of the deepest contact (:mod:`cpp_rl.contact.depth_head`): the pressed
-        bottom of each pose moves there from ``press_depth - retreat``, and the height band
-        (``band_above``, ``band_below``) is taken about it; the curl (the free ends' lift)
-        applies as without it (:data:`HEAD_PARAMS` are calibrated for the shipped head).
+        simulation's seated tool, ``contact.normal_radius``;
+        :func:`cpp_rl.geometry.frames.tool_frames`), sampled at the pixel centres and
+        interpolated like the point normal; 0: the point normal (the paper's pose).
 
     Attributes
     ----------
@@ -415,7 +395,7 @@ class FootprintContact:
                  sponge_size: Sequence[float] = (0.105, 0.065, 0.02),
                  params: FootprintParams = FootprintParams(), device: str | torch.device = "cpu",
                  threads: int | None = 1, mode: str = "auto", chunk: int = 8,
-                 normal_radius: float = 0.0, head: DepthHead | None = None) -> None:
+                 normal_radius: float = 0.0) -> None:
         if len(rasters) == 0 or len(rasters) != len(uvmaps):
             raise CppRLError(f"FootprintContact needs one UV map per raster, got {len(rasters)} "
                              f"rasters and {len(uvmaps)} maps; pass matching non-empty lists")
@@ -428,7 +408,6 @@ class FootprintContact:
                              f"{list(sponge_size)}")
         if mode not in ("auto", "block", "dense", "window"):
             raise CppRLError(f"unknown footprint mode '{mode}'; use auto, block, dense or window")
-        self.head = head
         self.resolution = R = res.pop()
         self.num_objects = len(rasters)
         self.sponge_size = tuple(float(s) for s in sponge_size)
@@ -462,8 +441,7 @@ class FootprintContact:
         fast = np.hstack([np.where(valid[:, None], pos, _FAR), np.where(valid[:, None], nrm, 0)])
         self._feat = torch.as_tensor(fast, dtype=torch.float32, device=dev)  # (K*R*R, 6)
         self._featT = self._feat.view(self.num_objects, R * R, 6).transpose(1, 2).contiguous()
-        shift = 0.0 if head is None else max(abs(head.low), abs(head.high))
-        radius = reach(self.sponge_size, params, shift)
+        radius = reach(self.sponge_size, params)
         self.windows = torch.tensor([safe_window(r, radius) for r in rasters], dtype=torch.long)
         self._retreat_windows = (torch.tensor(
             [safe_window(r, _retreat_ball(self.sponge_size)) for r in rasters],
@@ -474,11 +452,6 @@ class FootprintContact:
                              f"{BLOCK}, got {R}; use mode=auto or another uv.resolution")
         if self.has_blocks:
             self._init_blocks(pos, valid)
-        # the depth head's profile pixels (even rows and columns) for the torch path
-        grid = np.arange(0, R, 2)
-        even = (grid[:, None] * R + grid[None, :]).ravel()
-        self._profile_idx = torch.as_tensor(
-            (np.arange(self.num_objects)[:, None] * R * R + even[None]).ravel(), device=dev)
 
     @classmethod
     def from_config(cls, cfg, geometries: Sequence, params: FootprintParams | None = None,
@@ -486,16 +459,9 @@ class FootprintContact:
         """The model that stands in for the simulation of record ``cfg.contact`` on
         ``geometries`` (objects with ``raster`` and ``uvmap``): its press depth, press limit
         (``max_compression``) and seated tool (``normal_radius``) on the calibrated
-        :class:`FootprintParams` (or ``params``'s other fields); with ``contact.depth_head``
-        (``shipped`` or a path) the learned depth head on :data:`HEAD_PARAMS`; ``kwargs`` go to
-        the constructor."""
-        choice = getattr(cfg.contact, "depth_head", None)
-        if "head" not in kwargs and choice:
-            kwargs["head"] = DepthHead.load(SHIPPED if choice == "shipped" else choice)
-        if params is not None:
-            base = params
-        else:
-            base = HEAD_PARAMS if kwargs.get("head") is not None else FootprintParams()
+        :class:`FootprintParams` (or ``params``'s other fields); ``kwargs`` go to the
+        constructor."""
+        base = params if params is not None else FootprintParams()
         params = dataclasses.replace(base, press_depth=float(cfg.contact.press_depth),
                                      max_compression=float(cfg.contact.max_compression))
         kwargs.setdefault("normal_radius", float(cfg.contact.normal_radius))
@@ -601,44 +567,14 @@ class FootprintContact:
         x, y, z in world coordinates), float64."""
         return self._frames(*self._check(object_index, poses))
 
-    def _head_inputs(self, k: torch.Tensor, s: torch.Tensor, T: torch.Tensor,
-                     retreat: torch.Tensor) -> torch.Tensor:
-        """The depth head's features (N, F) float64 (:mod:`cpp_rl.contact.depth_head`): the
-        surface profile about the model's pressed bottom, the back-off, gravity along x."""
-        bottom = self.params.press_depth - retreat.to(torch.float64)
-        half = (0.5 * self.sponge_size[0], 0.5 * self.sponge_size[1])
-        if self.kernel and self.has_blocks and kernels.available(s) and len(k):
-            prof = kernels.surface_profile(s, T, k, bottom, self._bcentre, self._bradius,
-                                           self._bvalid, self._featB, *half, SPAN, GRID)
-        else:
-            m = len(self._profile_idx) // self.num_objects
-            idx = self._profile_idx.view(self.num_objects, m)
-            parts = []
-            for i in range(0, len(k), 64):  # chunks bound the (64, M, 3) intermediates
-                rows = idx[k[i:i + 64]]
-                parts.append(profile_reference(self._feat[rows, :3], self._valid[rows],
-                                               s[i:i + 64], T[i:i + 64], bottom[i:i + 64], half))
-            prof = torch.cat(parts) if parts else torch.zeros(0, 2 * GRID[0] * GRID[1],
-                                                             dtype=torch.float64)
-        down_x = -T[:, 2, 0].to(torch.float64)
-        return torch.cat([prof.to(s.device), retreat.to(torch.float64)[:, None],
-                          down_x[:, None]], 1)
-
-    def head_features(self, object_index: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:
-        """The depth head's features of each pose (N, F) float64: what a head (this one's or
-        one to be trained, ``benchmarks/footprint_slab.py --save-head``) sees; column
-        ``F - 2`` is the press limit's back-off (m), so the model's pressed bottom is
-        ``press_depth - features[:, -2]``."""
-        with _threads(self.threads), torch.no_grad():
-            k, p = self._check(object_index, poses)
-            s, T = self._frames(k, p)
-            return self._head_inputs(k, s, T, self._retreat_or_zero(k, p, s, T))
-
-    def _retreat_or_zero(self, k: torch.Tensor, p: torch.Tensor, s: torch.Tensor,
-                         T: torch.Tensor) -> torch.Tensor:
-        """:meth:`_retreat`, zeros (N,) where the press limit is off."""
-        retreat = self._retreat(k, p, s, T)
-        return torch.zeros(len(k), dtype=s.dtype, device=s.device) if retreat is None else retreat
+    @property
+    def frame_terms(self) -> tuple:
+        """What the frames kernels (:func:`cpp_rl.kernels.tool_frames`,
+        :func:`cpp_rl.kernels.press.frame_one`) take after the poses and objects: the raster
+        side R and, per pixel of every object (K R R rows, float64), its point (., 3), normal
+        (., 3), Jacobian dS/d(u, v) (., 3, 2) and seated normal (., 3; None without a seated
+        tool)."""
+        return (self.resolution, self._pos64, self._nrm64, self._jac64, self._seat64)
 
     def _retreat(self, k: torch.Tensor, p: torch.Tensor, s: torch.Tensor, T: torch.Tensor
                  ) -> torch.Tensor | None:
@@ -861,11 +797,6 @@ class FootprintContact:
                         ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
         """Each pose's frame, press-limit back-off, operators ``A``, ``b`` and curl ``ck``."""
         s, T = self._frames(k, p)
-        if self.head is not None:  # the bottom moves to the head's deepest contact
-            retreat = self._retreat_or_zero(k, p, s, T)
-            shift = self.head.predict(self._head_inputs(k, s, T, retreat)).to(s.dtype)
-            A, b = self._operators(s, T, retreat - shift)
-            return A, b, self._curl_coeffs(retreat, len(k))
         if (self.kernel and kernels.available(s) and self.has_blocks and len(k)
                 and self._retreat_windows is not None):
             # the same steps in two kernels: the press limit's rise, then the back-off, the
@@ -927,10 +858,10 @@ class FootprintContact:
             return env, block, self._eval_blocks(k, A, b, env, block, ck)
 
     def press_into(self, object_index: torch.Tensor, poses: torch.Tensor,
-                   state: tuple) -> tuple[torch.Tensor, torch.Tensor] | None:
+                   state: BlockState) -> tuple[torch.Tensor, torch.Tensor] | None:
         """Press every pose straight into a coverage env's block state, or None where this
-        model cannot (no numba kernels, a depth head, or a raster that is not in blocks): the
-        env then takes :meth:`touched_blocks` and updates its state itself.
+        model cannot (no numba kernels, or a raster that is not in blocks): the env then takes
+        :meth:`touched_blocks` and updates its state itself.
 
         The fused kernel (:func:`cpp_rl.kernels.press_blocks`) runs, per env, what
         :meth:`touched_blocks` runs (frame, press limit, operators, blocks; finished blocks
@@ -940,18 +871,17 @@ class FootprintContact:
 
         Args:
             object_index: (N,) long; poses: (N, 3) float.
-            state: ``(coverage, valid, done, tv_blk, tv_e, tv_b, area_b)`` as
-                :func:`cpp_rl.kernels.update_blocks` takes them.
+            state: the env's :class:`~cpp_rl.contact.BlockState` (coverage, valid, done,
+                tv_blk, tv_e, tv_b, area_b), as :func:`cpp_rl.kernels.update_blocks` takes it.
 
         Returns:
             The new area (N,) and new pixel count (N,) float32, or None.
         """
         n = len(object_index)
-        if not (self.kernel and self.head is None and self.has_blocks and n
-                and kernels.available(poses)):
+        if not (self.kernel and self.has_blocks and n and kernels.available(poses)):
             return None
         q = self.params
-        frames = (self.resolution, self._pos64, self._nrm64, self._jac64, self._seat64)
+        frames = self.frame_terms
         limited = self._retreat_windows is not None  # the press limit (_pose_operators)
         limit = (q.press_depth, q.max_compression, q.curl, q.free_curl, q.free_curl_span,
                  self._curl_scale) if limited else None
@@ -1037,10 +967,12 @@ class FootprintContact:
         n = q.shape[0]
         retreat = press_retreat(q.view(n, -1, 4), valid.reshape(n, -1), self.sponge_size,
                                 self.params)
-        shift = torch.zeros_like(retreat)
-        if self.head is not None:
-            k, p = self._check(object_index, poses)
-            s, T = self._frames(k, p)
-            shift = self.head.predict(self._head_inputs(k, s, T, retreat)).to(retreat.dtype)
-        return footprint_mask(q, valid, self.half, self.params, down_x, retreat.view(-1, 1, 1),
-                              shift.view(-1, 1, 1))
+        return footprint_mask(q, valid, self.half, self.params, down_x, retreat.view(-1, 1, 1))
+
+
+def make_footprint(cfg, geometries: Sequence, object_index: Sequence[int],
+                   device: str = "cpu") -> FootprintContact:
+    """The backend of ``contact=footprint`` (the registry's factory): the model standing in
+    for the simulation ``cfg.contact`` on ``geometries`` (:meth:`FootprintContact.from_config`);
+    stateless, so ``object_index`` is not needed."""
+    return FootprintContact.from_config(cfg, geometries, device=device)

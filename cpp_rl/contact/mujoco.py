@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from cpp_rl.config import Config
+from cpp_rl.errors import ConfigError, CppRLError
 from cpp_rl.geometry.objects import Geometry
 
 
@@ -47,7 +48,7 @@ class MujocoContact:
               ) -> torch.Tensor:
         """Press the sponge of slots ``env_ids`` (M,) at ``poses`` (M, 3). (M, R, R) bool."""
         out = []
-        for i, pose in zip(env_ids.tolist(), poses.detach().cpu().numpy()):
+        for i, pose in zip(env_ids.tolist(), _finite(poses)):
             env = self.envs[i]
             env.task.start = pose.astype(np.float64)
             env.reset()
@@ -60,7 +61,7 @@ class MujocoContact:
     def touched(self, object_index: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:
         """Step every slot to its pose (N, 3). (N, R, R) bool; a failed slot touches nothing."""
         out = []
-        for i, pose in enumerate(poses.detach().cpu().numpy()):
+        for i, pose in enumerate(_finite(poses)):
             task = self.envs[i].task
             if task.failure is None:
                 mask = np.zeros((self.resolution, self.resolution), bool)
@@ -93,3 +94,22 @@ class MujocoContact:
     def failures(self, n: int) -> torch.Tensor:
         """(N,) bool: slots whose stability guard fired."""
         return torch.tensor([e.task.failure is not None for e in self.envs[:n]])
+
+
+def _finite(poses: torch.Tensor) -> np.ndarray:
+    """``poses`` (N, 3) as numpy, or :class:`~cpp_rl.errors.CppRLError` if one is not finite
+    (before any slot moves)."""
+    p = torch.as_tensor(poses).detach().cpu().numpy().reshape(-1, 3)
+    if not np.isfinite(p).all():
+        raise CppRLError("poses contain NaN or inf; pass finite (u, v, heading) poses")
+    return p
+
+
+def make_mujoco(cfg, geometries: Sequence[Geometry], object_index: Sequence[int],
+                device: str = "cpu") -> MujocoContact:
+    """The backend of ``contact=mujoco`` (the registry's factory): one simulation per env slot
+    of the one object in ``geometries`` (CPU; ``device`` is not used)."""
+    if len(geometries) > 1:
+        raise ConfigError("the MuJoCo backend takes one object per env; build one env per "
+                          "object or use contact=footprint")
+    return MujocoContact([cfg], geometries, object_index)

@@ -2,8 +2,9 @@
 
 N environments step together; each holds one of K objects (its UV raster) and its own state:
 UV position, heading, coverage raster, total variation, step count. Which pixels a pose touches
-comes from a contact backend (:class:`cpp_rl.contact.ContactBackend`): the calibrated footprint
-model for training, or the MuJoCo simulation of record.
+comes from a contact backend (:class:`cpp_rl.contact.ContactBackend`, built by
+:func:`cpp_rl.contact.make_backend`): the footprint model or the flex sponge for training, or
+the MuJoCo simulation of record.
 
 Action: the angular velocity omega (radians per step, in [-max_turn, max_turn], paper
 Sec. III-D: 45 degrees). The heading turns by omega, then the tool moves a fixed step along it:
@@ -32,11 +33,12 @@ neighbours only. Small batches (N R^2 below ``BLOCKED_MIN_PIXELS``) use the plai
 update, as fast there; both give the same state (the covered area to float32 rounding). On the
 CPU the block update runs in a fused numba kernel (:func:`cpp_rl.kernels.update_blocks`; the
 torch code when ``CPP_RL_NUMBA=0``), with the same result; a backend with ``press_into`` (the
-footprint model, the sponge backend's outline tables) writes its press into that state itself,
-in one kernel with the update. The kinematic step and the reward terms then run in kernels too
-(:func:`cpp_rl.kernels.turn`, :func:`cpp_rl.kernels.move`, :func:`cpp_rl.kernels.step_terms`),
-which write the state (uv, heading, TV, ratio, step count) in place and hand the observation
-fresh copies; the torch path replaces the state's tensors instead and clones them.
+footprint model, the flex backend on outline tables) writes its press into that state itself
+(:meth:`CoverageEnv.block_state`), in one kernel with the update. The kinematic step and the
+reward terms then run in kernels too (:func:`cpp_rl.kernels.turn`, :func:`cpp_rl.kernels.move`,
+:func:`cpp_rl.kernels.step_terms`), which write the state (uv, heading, TV, ratio, step count)
+in place and hand the observation fresh copies; the torch path replaces the state's tensors
+instead and clones them.
 """
 
 from __future__ import annotations
@@ -52,6 +54,7 @@ from torchrl.envs import EnvBase
 
 from cpp_rl import kernels
 from cpp_rl.config import EnvConfig, RewardConfig
+from cpp_rl.contact import BlockState, make_backend
 from cpp_rl.envs.kinematics import advance, pixel_of, wrap_angle
 from cpp_rl.errors import ConfigError
 from cpp_rl.geometry.raster import UVRaster
@@ -434,12 +437,14 @@ class CoverageEnv(EnvBase):
         terms = torch.stack([(di | dj) & mask, (di & dj) & mask], 1)  # (Q, 2, 8) words
         return terms.view(torch.uint8).view(len(flat), 2, BLOCK * BLOCK).sum(dim=2)
 
-    def _block_state(self) -> tuple[torch.Tensor, ...]:
-        """The block state a backend's ``press_into`` writes, as
-        :func:`cpp_rl.kernels.update_blocks` takes it: coverage, valid masks, finished-pixel
-        and TV counts per block, TV counts per env, pixel areas per block."""
-        return (self.coverage, self.valid_k, self._done, self._tv_blk, self._tv_e, self._tv_b,
-                self._area_b)
+    def block_state(self) -> BlockState:
+        """The env's state on 8 x 8 blocks (:class:`cpp_rl.contact.BlockState`: coverage,
+        valid masks, finished-pixel and TV counts per block, TV counts per env, pixel areas
+        per block), the tensors themselves: a backend's ``press_into`` writes a step's press
+        into them in place, as :func:`cpp_rl.kernels.update_blocks` does. Only with the
+        block updates (R a multiple of 8); take it afresh for each press."""
+        return BlockState(self.coverage, self.valid_k, self._done, self._tv_blk, self._tv_e,
+                          self._tv_b, self._area_b)
 
     def _update_blocks(self, obj: torch.Tensor, poses: torch.Tensor
                        ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -451,7 +456,7 @@ class CoverageEnv(EnvBase):
         press = getattr(self.backend, "press_into", None)
         if (self.kernel and press is not None and self.backend.resolution == R
                 and kernels.available(self.coverage)):  # the backend presses the state itself
-            out = press(obj, poses, self._block_state())
+            out = press(obj, poses, self.block_state())
             if out is not None:
                 return out
         env, block, hit = self._touched_blocks(obj, poses.float())
@@ -494,9 +499,9 @@ class CoverageEnv(EnvBase):
         return zeros.index_add(0, env, area), zeros.index_add(0, env, count.float())
 
 def make_coverage_env(cfg, geometries=None, device="cpu") -> CoverageEnv:
-    """The coverage env of ``cfg`` (its ``object``, ``env``, ``reward``, ``contact``): the
-    footprint backend for ``contact.backend: footprint``, the MuJoCo simulation of record for
-    ``mujoco``. ``geometries`` (a list) puts several objects in one batch (round robin)."""
+    """The coverage env of ``cfg`` (its ``object``, ``env``, ``reward``, ``contact``) on the
+    contact backend ``contact.backend`` (:func:`cpp_rl.contact.make_backend`). ``geometries``
+    (a list) puts several objects in one batch (round robin)."""
     from cpp_rl.geometry.objects import build_geometry
 
     if geometries is None:
@@ -507,28 +512,3 @@ def make_coverage_env(cfg, geometries=None, device="cpu") -> CoverageEnv:
     index = [i % len(geometries) for i in range(cfg.env.num_envs)]
     backend = make_backend(cfg, geometries, index, device)
     return CoverageEnv(rasters, backend, cfg.env, cfg.reward, index, jacobians, cfg.seed, device)
-
-
-def make_backend(cfg, geometries, object_index=None, device="cpu"):
-    """The contact backend ``cfg.contact.backend`` for ``geometries`` (a list; one object per
-    env slot ``object_index``, default one slot on the first): the footprint model
-    (``footprint``), the batched quasi-static sponge (``sponge``) or the MuJoCo simulation of
-    record (``mujoco``, one object)."""
-    index = [0] if object_index is None else list(object_index)
-    if cfg.contact.backend == "footprint":
-        from cpp_rl.contact.footprint import FootprintContact
-
-        return FootprintContact.from_config(cfg, geometries, device=device)
-    if cfg.contact.backend == "mujoco":
-        from cpp_rl.contact.mujoco import MujocoContact
-
-        if len(geometries) > 1:
-            raise ConfigError("the MuJoCo backend takes one object per env; build one env per "
-                              "object or use contact=footprint")
-        return MujocoContact([cfg], geometries, index)
-    if cfg.contact.backend == "sponge":
-        from cpp_rl.contact.sponge import make_sponge_contact
-
-        return make_sponge_contact(cfg, geometries, index)
-    raise ConfigError(f"unknown contact.backend '{cfg.contact.backend}'; use footprint, sponge "
-                      f"or mujoco")

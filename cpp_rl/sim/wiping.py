@@ -123,6 +123,12 @@ class WipingTask(composer.Task):
     def task_observables(self):
         return self._observables
 
+    @property
+    def pitch(self) -> float:
+        """The raster's typical pixel size (m): the square root of the median valid pixel's
+        area. :meth:`touched_pixels` also marks the pixels within this of a contact."""
+        return self._pitch
+
     def _build_observables(self) -> None:
         obs = {
             "coverage": observable.Generic(lambda p: self.coverage.astype(np.uint8)),

@@ -1,4 +1,5 @@
-"""The batched sponge solve: MuJoCo's elasticity in closed form, the hull grid, a flat press."""
+"""The flex model's batched solve: MuJoCo's elasticity in closed form, the hull grid, a flat
+press against the single-press reference (benchmarks/research/quasistatic.py)."""
 
 from __future__ import annotations
 
@@ -6,21 +7,27 @@ import numpy as np
 import pytest
 import torch
 
+from benchmarks.research.quasistatic import QuasiStaticSponge
 from cpp_rl.config import SpongeConfig
-from cpp_rl.contact.quasistatic import HullSurface, QuasiStaticSponge
-from cpp_rl.contact.sponge_solve import (
+from cpp_rl.contact.flex.model import FlexModel, HullSurface
+from cpp_rl.contact.flex.solve import (
     BatchedSponge,
     FlexElasticity,
     HullGrid,
     centre_gradients,
     polar_rotation,
 )
-from tests.test_quasistatic import cube
+from tests.test_flex_model import cube
 
 
 @pytest.fixture(scope="module")
 def reference() -> QuasiStaticSponge:
     return QuasiStaticSponge(SpongeConfig())
+
+
+@pytest.fixture(scope="module")
+def flex() -> FlexModel:
+    return FlexModel(SpongeConfig())
 
 
 @pytest.fixture(scope="module")
@@ -53,26 +60,26 @@ def test_polar_rotation_recovers_the_rotation():
     assert torch.linalg.det(flip) == pytest.approx(1.0)  # a proper rotation, never a mirror
 
 
-def test_closed_form_elasticity_is_mujocos(reference):
+def test_closed_form_elasticity_is_mujocos(flex):
     """The corotational closed form against MuJoCo's own qfrc_passive, from small strains to a
     turned and strongly bent flex."""
-    el = FlexElasticity.of_model(reference._physics.model, reference.spec)
+    el = FlexElasticity.of_model(flex.physics.model, flex.spec)
     rng = np.random.default_rng(1)
     for trial in range(5):
         a = rng.uniform(-0.4, 0.4)
         turn = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
-        x = reference.rest @ turn.T + rng.normal(scale=0.0015 * (trial + 1),
-                                                 size=reference.rest.shape)
-        x[reference.pinned] = reference.rest[reference.pinned]
-        want = reference.elastic(x)[reference.free]
-        got = el.force(torch.as_tensor(x)[None])[0].numpy()[reference.free]
+        x = flex.rest @ turn.T + rng.normal(scale=0.0015 * (trial + 1), size=flex.rest.shape)
+        x[flex.pinned] = flex.rest[flex.pinned]
+        want = flex.elastic(x)[flex.free]
+        got = el.force(torch.as_tensor(x)[None])[0].numpy()[flex.free]
         assert np.abs(got - want).max() < 1e-7 * np.abs(want).max()
     # the exact Jacobian (the rotation's turn included) against MuJoCo's force differences
     # at the last, turned and bent, state; holding the rotation is 9 % off there
     X = torch.as_tensor(x)[None]
-    J = el.jacobian(X, el.rotation(X), torch.as_tensor(reference._dofs))[0].numpy()
-    fd = reference._jacobian(x, reference.elastic(x), eps=1e-7)
+    J = el.jacobian(X, el.rotation(X), torch.as_tensor(flex.dofs))[0].numpy()
+    fd = flex.elastic_jacobian(x, flex.elastic(x), eps=1e-7)
     assert np.abs(J - fd).max() < 1e-4 * np.abs(fd).max()
+
 
 def test_hull_grid_by_hand():
     box = HullSurface.from_hulls([cube([-0.05, -0.05, -0.05], [0.05, 0.05, 0.0])])

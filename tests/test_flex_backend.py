@@ -1,5 +1,6 @@
-"""The sponge backend: the task's handle targets and pixel rule batched, the compiled reduced
-solve equal to the torch one, a still press on the plate, the coverage env on top."""
+"""The flex backend (``contact=flex_solve``): the task's handle targets and pixel rule batched,
+the compiled reduced solve equal to the torch one, a still press on the plate, the coverage env
+on top."""
 
 from __future__ import annotations
 
@@ -9,21 +10,22 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from cpp_rl import kernels
-from cpp_rl.contact.quasistatic import HullSurface, task_patch
-from cpp_rl.contact.sponge import (
-    SpongeContact,
+from cpp_rl.contact.flex.backend import (
+    FlexContact,
     block_planes,
     block_spheres,
     handle_targets,
     load_basis,
     patch_blocks,
     patch_pixels,
+    task_patch,
 )
-from cpp_rl.contact.sponge_kernel import ReducedKernel
-from cpp_rl.contact.sponge_solve import BatchedSponge, HullGrid
+from cpp_rl.contact.flex.kernel import ReducedKernel
+from cpp_rl.contact.flex.model import HullSurface
+from cpp_rl.contact.flex.solve import BatchedSponge, HullGrid
 from cpp_rl.errors import ConfigError, CppRLError
 from tests.conftest import compose_cfg
-from tests.test_quasistatic import cube
+from tests.test_flex_model import cube
 
 POSES = np.array([[0.0, 0.0, 0.0], [0.3, -0.2, 0.7], [-0.5, 0.4, 2.5], [0.6, 0.6, -1.2]])
 
@@ -32,9 +34,9 @@ POSES = np.array([[0.0, 0.0, 0.0], [0.3, -0.2, 0.7], [-0.5, 0.4, 2.5], [0.6, 0.6
 def plate():
     from cpp_rl.geometry.objects import build_geometry
 
-    cfg = compose_cfg("object=plate", "contact=sponge")
+    cfg = compose_cfg("object=plate", "contact=flex_solve")
     geometry = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
-    return cfg, geometry, SpongeContact([cfg], [geometry], [0] * len(POSES),
+    return cfg, geometry, FlexContact([cfg], [geometry], [0] * len(POSES),
                                         basis=load_basis("shipped"))
 
 
@@ -58,13 +60,13 @@ def test_handle_targets_are_the_tasks(plate):
 def test_press_limit_is_the_tasks():
     """The batched press-limit back-off equals the task's where it acts (the procedural
     bowl's walls rise under the sponge) and where it does not."""
-    from cpp_rl.export import tool_frames
+    from cpp_rl.geometry.frames import tool_frames
     from cpp_rl.geometry.objects import build_geometry
     from cpp_rl.geometry.raster import uv_to_pixel
 
-    cfg = compose_cfg("object=bowl_procedural", "contact=sponge")
+    cfg = compose_cfg("object=bowl_procedural", "contact=flex_solve")
     geometry = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
-    sc = SpongeContact([cfg], [geometry], [0], basis=load_basis("shipped"))
+    sc = FlexContact([cfg], [geometry], [0], basis=load_basis("shipped"))
     task = sc.tasks[0]
     rng = np.random.default_rng(0)
     poses = np.c_[rng.uniform(-0.9, 0.9, (40, 2)), rng.uniform(-np.pi, np.pi, 40)]
@@ -199,31 +201,33 @@ def test_reset_then_still_steps_keep_the_patch(plate):
 
 def test_bad_backend_inputs_name_the_problem(plate):
     cfg, geometry, sc = plate
-    full = compose_cfg("object=plate", "contact=sponge", "sponge.dof=full")
+    full = compose_cfg("object=plate", "contact=flex_solve", "sponge.dof=full")
     with pytest.raises(ConfigError, match="sponge.dof"):
-        SpongeContact([full], [geometry], [0])
+        FlexContact([full], [geometry], [0])
     with pytest.raises(ConfigError, match="does not fit this sponge"):
-        SpongeContact([cfg], [geometry], [0], basis=torch.zeros(10, 4, dtype=torch.float64))
+        FlexContact([cfg], [geometry], [0], basis=torch.zeros(10, 4, dtype=torch.float64))
     with pytest.raises(Exception, match="env slots"):
         sc.touched(torch.zeros(5, dtype=torch.long), torch.zeros(5, 3))
 
 
 def test_bad_configs_name_the_problem(tmp_path):
-    with pytest.raises(ConfigError, match="sponge_basis"):
+    with pytest.raises(ConfigError, match="contact.flex.basis"):
         load_basis(str(tmp_path / "missing.npz"))
-    with pytest.raises(ConfigError, match="sponge_iterations"):
-        compose_cfg("contact=sponge", "contact.sponge_iterations=0")
+    with pytest.raises(ConfigError, match="contact.flex.iterations"):
+        compose_cfg("contact=flex_solve", "contact.flex.iterations=0")
+    with pytest.raises(ConfigError, match="contact.flex.basis"):
+        compose_cfg("contact=flex", "contact.flex.basis=null")
 
 
-def test_coverage_env_on_the_sponge_backend():
-    """The env's contract with the sponge backend: the footprint env's specs, a rollout that
-    covers, and the same trajectory from the same seed."""
+def test_coverage_env_on_the_flex_solve_backend():
+    """The env's contract with the flex_solve backend: the footprint env's specs, a rollout
+    that covers, and the same trajectory from the same seed."""
     from torchrl.envs.utils import check_env_specs
 
     from cpp_rl.envs.coverage import make_coverage_env
 
-    env = make_coverage_env(compose_cfg("object=plate", "contact=sponge", "env.num_envs=2"))
-    assert type(env.backend).__name__ == "SpongeContact"
+    env = make_coverage_env(compose_cfg("object=plate", "contact=flex_solve", "env.num_envs=2"))
+    assert type(env.backend).__name__ == "FlexContact" and env.backend.tables is None
     ref = make_coverage_env(compose_cfg("object=plate", "contact=footprint", "env.num_envs=2"))
     assert env.observation_spec == ref.observation_spec and env.action_spec == ref.action_spec
     check_env_specs(env)
@@ -239,14 +243,14 @@ def test_coverage_env_on_the_sponge_backend():
 
 @pytest.mark.skipif(not kernels.ENABLED, reason="numba kernels off")
 def test_kernels_are_compiled():
-    from cpp_rl.contact import sponge
+    from cpp_rl.contact.flex import backend
 
-    assert hasattr(sponge._patch_kernel, "py_func") and hasattr(sponge._retreat_kernel,
-                                                                "py_func")
+    assert hasattr(backend._patch_kernel, "py_func") and hasattr(backend._retreat_kernel,
+                                                                 "py_func")
 
 
 @pytest.mark.slow
-def test_sponge_patch_matches_mujoco_on_the_plate(plate):
+def test_flex_patch_matches_mujoco_on_the_plate(plate):
     """Meaning test against the simulation of record: the still press at two poses of the
     flat plate (never used to build the basis or choose the constants)."""
     from cpp_rl.sim.build import make_environment, still_press
@@ -283,10 +287,10 @@ def test_blocks_equal_the_full_masks(plate):
 
 
 def test_the_full_torch_solve_agrees_with_the_reduced_one(plate):
-    """``contact.sponge_basis=null``: all 72 node coordinates, solved in torch (the reference
+    """``contact.flex.basis=null``: all 72 node coordinates, solved in torch (the reference
     of the compiled reduced solve), on the same still press and a warm step."""
     cfg, geometry, sc = plate
-    full = SpongeContact([cfg], [geometry], [0], basis=None)
+    full = FlexContact([cfg], [geometry], [0], basis=None)
     obj, pose = torch.zeros(1, dtype=torch.long), torch.as_tensor(POSES[1:2])
     a, b = full.press(obj, pose)[0], sc.press(obj, pose)[0]
     area = torch.as_tensor(geometry.raster.area)
@@ -301,10 +305,10 @@ def test_two_objects_in_one_batch_press_as_each_alone(plate):
     from cpp_rl.geometry.objects import build_geometry
 
     cfg, geometry, sc = plate
-    bcfg = compose_cfg("object=bowl_procedural", "contact=sponge")
+    bcfg = compose_cfg("object=bowl_procedural", "contact=flex_solve")
     bowl = build_geometry(bcfg.object, bcfg.uv, bcfg.data_dir, bcfg.cache_dir, bcfg.use_cache)
-    both = SpongeContact([cfg, bcfg], [geometry, bowl], [0, 1, 1, 0], basis=load_basis("shipped"))
-    alone = SpongeContact([bcfg], [bowl], [0, 0], basis=load_basis("shipped"))
+    both = FlexContact([cfg, bcfg], [geometry, bowl], [0, 1, 1, 0], basis=load_basis("shipped"))
+    alone = FlexContact([bcfg], [bowl], [0, 0], basis=load_basis("shipped"))
     obj = torch.tensor([0, 1, 1, 0])
     got = both.press(obj, torch.as_tensor(POSES))
     assert torch.equal(got[[0, 3]], sc.press(torch.zeros(2, dtype=torch.long),
@@ -320,14 +324,14 @@ def test_a_raster_side_that_is_not_a_multiple_of_8():
     the backend offers no block interface (the env then takes its full masks)."""
     from cpp_rl.geometry.objects import build_geometry
 
-    cfg = compose_cfg("object=plate", "contact=sponge", "uv.resolution=100")
+    cfg = compose_cfg("object=plate", "contact=flex_solve", "uv.resolution=100")
     geometry = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
-    sc = SpongeContact([cfg], [geometry], [0], basis=load_basis("shipped"))
+    sc = FlexContact([cfg], [geometry], [0], basis=load_basis("shipped"))
     assert not sc.has_blocks
     pose = np.array([[0.85, -0.8, 0.4]])  # near a corner: the edge blocks are partial
     obj = np.zeros(1, np.int64)
     origin, rot, S = sc.targets(obj, pose)
-    pts, on = sc._solve(obj, origin, rot, None, warm=False)
+    pts, on = sc.still_contacts(obj, origin, rot)
     got = sc._patches(obj, S, origin, rot, pts, on)[0][0].numpy()
     want = task_patch(sc.tasks[0], origin[0] + pts[0][on[0]] @ rot[0].T, origin[0], rot[0])
     assert want.sum() > 0
@@ -335,7 +339,7 @@ def test_a_raster_side_that_is_not_a_multiple_of_8():
 
 
 def test_the_cached_hull_grid_is_the_built_one(plate):
-    from cpp_rl.contact.sponge import hull_grid
+    from cpp_rl.contact.flex.backend import hull_grid
     from cpp_rl.sim.build import object_hulls
 
     cfg, geometry, sc = plate

@@ -1,9 +1,7 @@
-"""Batched quasi-static solve of the simulation's flex sponge (torch): many presses at once.
+"""The flex sponge solved for static equilibrium, many presses at once (torch).
 
-:mod:`cpp_rl.contact.quasistatic` solves one press at a time with MuJoCo computing the flex's
-elastic force and the hulls' face planes giving the distances: a reference, slower than the
-simulation. This module solves the same equilibrium for a batch of presses with three changes
-that make it cheap, none of which changes the physics:
+The equilibrium of :class:`~cpp_rl.contact.flex.model.FlexModel` held at the task's handle
+pose, solved for a batch of presses:
 
 - **MuJoCo's elastic force in closed form.** MuJoCo's interpolated flex (``dof`` quadratic or
   trilinear) is corotational with one rotation for the whole flex: with ``x`` the nodes, ``c``
@@ -14,7 +12,7 @@ that make it cheap, none of which changes the physics:
   MuJoCo's ``qfrc_passive`` to 1e-9 relative at large deformations (tested), with no MuJoCo
   call.
 - **The hulls as a signed-distance grid** (:class:`HullGrid`): the union of the coacd hulls'
-  plane distances (:class:`~cpp_rl.contact.quasistatic.HullSurface`, exact inside, the face
+  plane distances (:class:`~cpp_rl.contact.flex.model.HullSurface`, exact inside, the face
   plane's distance outside) sampled once per object on a regular grid near the surface,
   looked up trilinearly; the contact normal is the grid's central-difference gradient,
   blended the same way (continuous, so the solve does not stall where hulls meet).
@@ -23,13 +21,15 @@ that make it cheap, none of which changes the physics:
   in a reduced basis optionally the rest shape's; per-press damping that grows when a step
   does not lower the force, so a press that has converged just stays put). The approach
   follows the task's: ``steps`` increments down from ``approach_height``
-  (:meth:`BatchedSponge.press`); a moving tool can warm-start from the last state instead
-  (:meth:`BatchedSponge.solve`).
+  (:meth:`BatchedSponge.press`): in a bowl the sponge's ends meet the walls first and stay
+  curled up, an equilibrium that a solve from the rest shape at the final pose misses. A
+  moving tool warm-starts from the last state instead (:meth:`BatchedSponge.solve`).
 
-The penalty contact and the contact points are the reference model's (vertices within the
-margin, at the middle of the gap; its ``STIFFNESS`` and ``MARGIN`` by default). The sponge
-backend (:mod:`cpp_rl.contact.sponge`) sets its own constants, calibrated with it, and runs
-the reduced solve compiled (:mod:`cpp_rl.contact.sponge_kernel`).
+The penalty contact and the contact points are the flex model's (vertices within the margin,
+at the middle of the gap; :data:`~cpp_rl.contact.flex.model.STIFFNESS` and
+:data:`~cpp_rl.contact.flex.model.MARGIN` by default). The flex backend
+(:mod:`cpp_rl.contact.flex.backend`) sets its own constants, calibrated with it, and runs the
+reduced solve compiled (:mod:`cpp_rl.contact.flex.kernel`).
 """
 
 from __future__ import annotations
@@ -42,17 +42,17 @@ import numpy as np
 import torch
 
 from cpp_rl.config import SpongeConfig
-from cpp_rl.contact.quasistatic import (
+from cpp_rl.contact.flex.model import (
     INTERP_ORDER,
     MARGIN,
     REACH,
     STIFFNESS,
+    FlexModel,
     HullSurface,
-    QuasiStaticSponge,
     lagrange,
 )
 
-SHIPPED_BASIS = Path(__file__).with_name("sponge_basis.npz")  # benchmarks/sponge_basis.py
+SHIPPED_BASIS = Path(__file__).with_name("basis.npz")  # benchmarks/calibration/flex_basis.py
 # The task's press, solved: the approach in APPROACH_STEPS increments of STEP_ITERATIONS
 # Newton steps, FINAL_ITERATIONS at the pose; no node coordinate moves more than MAX_STEP (m)
 # in one step.
@@ -60,7 +60,7 @@ APPROACH_STEPS, STEP_ITERATIONS, FINAL_ITERATIONS, MAX_STEP = 20, 10, 40, 2e-3
 
 
 def lagrange_slope(s: np.ndarray, order: int) -> np.ndarray:
-    """(len(s), order + 1) derivatives of :func:`~cpp_rl.contact.quasistatic.lagrange`."""
+    """(len(s), order + 1) derivatives of :func:`~cpp_rl.contact.flex.model.lagrange`."""
     s = np.asarray(s, np.float64)
     if order == 1:
         return np.stack([-np.ones_like(s), np.ones_like(s)], -1)
@@ -178,7 +178,8 @@ class HullGrid:
     reach: float = REACH
 
     def __post_init__(self) -> None:
-        self._gflat = [c.reshape(-1) for c in torch.gradient(self.values, spacing=self.h)]
+        # the central-difference gradient, flat, one tensor per axis (the normals' source)
+        self.gradients = [c.reshape(-1) for c in torch.gradient(self.values, spacing=self.h)]
 
     @staticmethod
     def _offsets(sy: int, sz: int) -> list[int]:
@@ -238,7 +239,7 @@ class HullGrid:
         # hulls meet, turns over within a cell: the solve then stalls, 0.81 against 0.83
         # held-out IoU on the calibration's presses).
         grad = torch.stack([sum(wk * g[base + o] for wk, o in zip(w, offs))
-                            for g in self._gflat], -1)
+                            for g in self.gradients], -1)
         grad = grad / grad.norm(dim=-1, keepdim=True).clamp(min=1e-12)
         sd = torch.where(inside, sd, torch.full_like(sd, self.reach))
         up = torch.zeros_like(grad)
@@ -265,32 +266,49 @@ class BatchState:
 class BatchedSponge:
     """The simulation's flex sponge solved for static equilibrium, a batch of presses at once.
 
-    Parameters as :class:`~cpp_rl.contact.quasistatic.QuasiStaticSponge` (penalty law only):
-    ``contact_stiffness`` (N/m), ``onset`` (m), ``engage`` (m, default the sponge's
-    ``touch_margin``)."""
+    Parameters
+    ----------
+    sponge : SpongeConfig, optional
+        The sponge (``dof`` quadratic or trilinear; default the default sponge).
+    contact_stiffness : float
+        Penalty stiffness (N/m) of a vertex closer than ``engage`` to the hulls.
+    onset : float
+        Depth (m) over which the penalty's stiffness rises from 0 (:meth:`contact_force`).
+    engage : float, optional
+        Gap (m) between a vertex's sphere and the hulls below which the contact pushes
+        (default the sponge's ``touch_margin``: MuJoCo's flex contacts push within their whole
+        margin).
+    """
 
     def __init__(self, sponge: SpongeConfig | None = None, contact_stiffness: float = STIFFNESS,
                  onset: float = 5e-4, engage: float | None = None,
                  dtype: torch.dtype = torch.float64) -> None:
-        ref = QuasiStaticSponge(sponge, contact_stiffness, onset, engage)
-        self.spec, self.dtype = ref.spec, dtype
-        self.contact_stiffness, self.onset, self.engage = (ref.contact_stiffness, ref.onset,
-                                                           ref.engage)
-        self.elastic = FlexElasticity.of_model(ref._physics.model, self.spec, dtype=dtype)
+        flex = FlexModel(sponge)
+        self.spec, self.dtype = flex.spec, dtype
+        if contact_stiffness <= 0:
+            raise ValueError(f"contact_stiffness={contact_stiffness}: must be > 0 (N/m)")
+        if onset <= 0:
+            raise ValueError(f"onset={onset}: must be > 0 (m)")
+        self.contact_stiffness, self.onset = float(contact_stiffness), float(onset)
+        self.engage = float(self.spec.touch_margin if engage is None else engage)
+        if not 0 <= self.engage < REACH - self.spec.radius:
+            raise ValueError(f"engage={self.engage}: must lie in [0, {REACH - self.spec.radius}) "
+                             f"m (the hull distances are searched {REACH} m out)")
+        self.elastic = FlexElasticity.of_model(flex.physics.model, self.spec, dtype=dtype)
         as_t = lambda a: torch.as_tensor(np.asarray(a), dtype=dtype)  # noqa: E731
-        self.rest = as_t(ref.rest)
+        self.rest = as_t(flex.rest)
         if not torch.allclose(self.rest, self.elastic.rest, atol=1e-12):
             raise RuntimeError("the flex's compiled rest nodes differ from the model's layout")
-        self.free = torch.as_tensor(ref.free)
-        self.dofs = torch.as_tensor(ref._dofs)
-        self.mass = as_t(ref.mass)
-        self.W = as_t(ref.W)
+        self.free = torch.as_tensor(flex.free)
+        self.dofs = torch.as_tensor(flex.dofs)
+        self.mass = as_t(flex.mass)
+        self.W = as_t(flex.W)
         self.basis: torch.Tensor | None = None  # (3 n_free, m) orthonormal: a reduced solve
         self.rest_jacobian = False  # reduced solve: the elastic Jacobian of the rest shape
 
     def contact_force(self, sunk: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """The reference model's penalty law (quadratic over ``onset``, then linear) and its
-        slope, per vertex; 0 where ``sunk`` <= 0."""
+        """The penalty law (quadratic over ``onset``, then linear with slope
+        ``contact_stiffness``) and its slope, per vertex; 0 where ``sunk`` <= 0."""
         p = sunk.clamp(min=0.0)
         w, k = self.onset, self.contact_stiffness
         f = torch.where(p < w, k * p * p / (2 * w), k * (p - w / 2))
@@ -411,8 +429,8 @@ class BatchedSponge:
     def contacts(self, state: BatchState, margin: float = MARGIN
                  ) -> tuple[torch.Tensor, torch.Tensor]:
         """Contact points (B, V, 3, handle frame) of every vertex, at the middle of its gap,
-        and which of them count (B, V): the vertices within ``margin`` of the hulls (the
-        reference model's ``rule="vertices"``)."""
+        and which of them count (B, V): the vertices within ``margin`` of the hulls (as MuJoCo
+        reports its flex contacts)."""
         n = state.normal / state.normal.norm(dim=-1, keepdim=True).clamp(min=1e-12)
         pts = state.vertices - n * (self.spec.radius + state.gap[..., None] / 2)
         return pts, state.gap < margin

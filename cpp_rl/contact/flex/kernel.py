@@ -1,15 +1,19 @@
-"""The reduced sponge solve as one compiled loop over the presses (numba).
+"""The flex model's reduced solve and its outline-table reads as compiled loops (numba).
 
-:class:`~cpp_rl.contact.sponge_solve.BatchedSponge` with a :attr:`basis` and
+:class:`~cpp_rl.contact.flex.solve.BatchedSponge` with a :attr:`basis` and
 :attr:`rest_jacobian` set solves every press in ``m`` modal coordinates ``q`` (the free nodes'
 displacement from rest is ``basis @ q``); in torch that is still a few hundred small batched
 operations an iteration, whose fixed costs dominate at the env's batch sizes. This kernel runs
 the same arithmetic press by press (in parallel over the presses): the hull grid's trilinear
 distance and blended normal at the 105 vertices, the penalty contact, MuJoCo's corotational
 elastic force in closed form and the Levenberg-Marquardt step on the ``m x m`` reduced
-system (the pixel rule that follows is :func:`cpp_rl.contact.sponge.patch_pixels`).
+system (the pixel rule that follows is :func:`cpp_rl.contact.flex.backend.patch_pixels`).
 Hand-written because no library fuses a tiny per-press nonlinear solve; the torch path stays
 the reference (the tests check that both give the same presses).
+
+The outline tables (:mod:`cpp_rl.contact.flex.tables`) are read here too: :func:`_table_q`
+interpolates one pose's row of a table trilinearly over its lattice of poses, and
+:func:`_outline_all` turns the rows into the contact outline that the pixel rule takes.
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ import numpy as np
 import torch
 
 from cpp_rl import kernels
-from cpp_rl.contact.sponge_solve import MAX_STEP
+from cpp_rl.contact.flex.solve import MAX_STEP
 
 try:
     from numba import njit
@@ -122,7 +126,7 @@ def _inv3(X, out):
 def _polar(F):
     """The rotation of the polar decomposition of ``F`` (3 x 3): Higham's scaled Newton
     iteration ``X <- (z X + X^-T / z) / 2`` (quadratic, a few iterations to round-off);
-    the SVD (:func:`~cpp_rl.contact.sponge_solve.polar_rotation`) where ``det F <= 0``."""
+    the SVD (:func:`~cpp_rl.contact.flex.solve.polar_rotation`) where ``det F <= 0``."""
     X = F.copy()
     inv = np.empty((3, 3))
     for _ in range(30):
@@ -288,10 +292,10 @@ def _solve_all(q, lam, res, origin, rot, grav, lift, iters, obj, c, grid4, shape
 
 @_jit(inline="always")
 def _table_q(table, stride, R, pose, q):
-    """``q`` (m,): the modal coordinates of ``pose`` (u, v, heading) interpolated in one
-    object's press table ``table`` (L, L, H, m) (:mod:`cpp_rl.contact.sponge_table`):
-    trilinear over the lattice (every ``stride``-th pixel centre of an R x R raster, clamped
-    at its edges) and the H headings (periodic)."""
+    """``q`` (m,): the row of ``pose`` (u, v, heading) interpolated in one object's table
+    ``table`` (L, L, H, m) (:mod:`cpp_rl.contact.flex.tables`): trilinear over the lattice
+    (every ``stride``-th pixel centre of an R x R raster, clamped at its edges) and the H
+    headings (periodic)."""
     L, H, m = table.shape[0], table.shape[2], table.shape[3]
     a0, b0 = 0, 0
     ta, tb = 0.0, 0.0
@@ -324,46 +328,6 @@ def _table_q(table, stride, R, pose, q):
 
 
 @_jit(inline="always")
-def _far(grid, shape, origin, h, p, bound):
-    """Whether the trilinear distance at ``p`` (3,) surely exceeds ``bound``: the grid's
-    node nearest to ``p`` (one read) exceeds it by more than 1.5 h. The grid samples a
-    1-Lipschitz distance, so each axis slope of the interpolant is at most 1 and the value at
-    ``p`` is within the L1 distance to that node (at most 3 h / 2) of the node's. Outside the
-    grid: not far (the caller's full lookup handles it)."""
-    ix = int(np.floor((p[0] - origin[0]) / h + 0.5))
-    iy = int(np.floor((p[1] - origin[1]) / h + 0.5))
-    iz = int(np.floor((p[2] - origin[2]) / h + 0.5))
-    if not (0 <= ix < shape[0] and 0 <= iy < shape[1] and 0 <= iz < shape[2]):
-        return False
-    return grid[(ix * shape[1] + iy) * shape[2] + iz, 0] > bound + 1.5 * h
-
-
-@_jit(parallel=kernels.PARALLEL)
-def _table_all(tables, stride, R, poses, obj, origin, rot, c, grid4, shapes, origins, hs,
-               offs, near, Q, Vv, SD, NH):
-    """Every press's modal coordinates from its object's table (:func:`_table_q`), then its
-    vertices, distances and normals (:func:`_vertex`), the handle at its target. A vertex
-    surely farther than ``near`` from the hulls (:func:`_far`) skips the full lookup: its
-    distance is left at ``near`` + 1 and its normal at zero (it is no contact)."""
-    A, V0, reach = c[2], c[3], c[8][4]
-    for e in prange(poses.shape[0]):
-        k = obj[e]
-        q, v, sd, nh = Q[e], Vv[e], SD[e], NH[e]
-        _table_q(tables[k], stride, R, poses[e], q)
-        pw = np.empty(3)
-        out = np.empty(4)
-        grid = grid4[offs[k]:offs[k + 1]]
-        for vi in range(V0.shape[0]):
-            _vertex_position(vi, q, origin[e], rot[e], 0.0, A, V0, v, pw)
-            if _far(grid, shapes[k], origins[k], hs[k], pw, near):
-                sd[vi] = near + 1.0
-                nh[vi, 0] = nh[vi, 1] = nh[vi, 2] = 0.0
-                continue
-            _vertex_lookup(vi, rot[e], grid, shapes[k], origins[k], hs[k], reach, sd, nh, pw,
-                           out)
-
-
-@_jit(inline="always")
 def _outline_one(e, tables, stride, R, poses, obj, K, pts, on):
     """Press e's contact outline (:func:`_outline_all`)."""
     row = np.empty(tables.shape[-1])
@@ -380,7 +344,7 @@ def _outline_one(e, tables, stride, R, poses, obj, K, pts, on):
 @_jit(parallel=kernels.PARALLEL)
 def _outline_all(tables, stride, R, poses, obj, K, pts, on):
     """Every press's contact outline read from its object's outline table
-    (:func:`cpp_rl.contact.sponge_table.outline_rows`: rows ``has * (x (K), y (K), z low,
+    (:func:`cpp_rl.contact.flex.tables.outline_rows`: rows ``has * (x (K), y (K), z low,
     z high)`` and ``has``), as the points the pixel rule takes (tool frame, relative to S):
     ``pts`` (N, K, 3) the K support points, the first at the depth range's low end and the
     others at its high end (the rule reads only the range of the points' depths), ``on``
@@ -417,7 +381,7 @@ class ReducedKernel:
         sizes = [g.values.numel() for g in grids]
         self.offs = np.cumsum([0, *sizes]).astype(np.int64)
         self.grid4 = np.ascontiguousarray(np.concatenate(
-            [np.stack([g.values.reshape(-1).numpy(), *[c.numpy() for c in g._gflat]], 1)
+            [np.stack([g.values.reshape(-1).numpy(), *[c.numpy() for c in g.gradients]], 1)
              for g in grids]), np.float64)
         self.shapes = np.array([g.values.shape for g in grids], np.int64)
         self.origins = np.stack([g.origin.numpy() for g in grids]).astype(np.float64)
@@ -442,18 +406,3 @@ class ReducedKernel:
                    np.ascontiguousarray(obj, np.int64), self.c, self.grid4, self.shapes,
                    self.origins, self.hs, self.offs, self.H0, float(max_step), X, Vv, SD, NH)
         return res, X, Vv, SD, NH
-
-    def from_table(self, tables, stride, R, poses, obj, origin, rot, near=np.inf):
-        """The presses of ``poses`` (B, 3) read from the objects' press tables ``tables``
-        (K, L, L, H, m) float32 (:func:`_table_q`) instead of solved: modal coordinates
-        (B, m), vertices (B, V, 3), distances (B, V), handle-frame normals (B, V, 3); the
-        vertices surely farther than ``near`` (m) from the hulls are only marked so
-        (distance ``near`` + 1, :func:`_table_all`)."""
-        B = len(poses)
-        Q = np.empty((B, self.m))
-        Vv, SD, NH = np.empty((B, self.V, 3)), np.empty((B, self.V)), np.empty((B, self.V, 3))
-        _table_all(tables, int(stride), int(R), np.ascontiguousarray(poses, np.float64),
-                   np.ascontiguousarray(obj, np.int64), np.ascontiguousarray(origin, np.float64),
-                   np.ascontiguousarray(rot, np.float64), self.c, self.grid4, self.shapes,
-                   self.origins, self.hs, self.offs, float(near), Q, Vv, SD, NH)
-        return Q, Vv, SD, NH

@@ -1,38 +1,45 @@
-"""The batched quasi-static sponge as a contact backend (``contact.backend: sponge``).
+"""The flex backends: the quasi-static flex sponge behind the contact-backend interface.
 
 Each pose is pressed the way the simulation of record presses it, without MuJoCo:
 
-1. the handle goes to the task's target (:meth:`SpongeContact.targets`: the seated tool frame
+1. the handle goes to the task's target (:meth:`FlexContact.targets`: the seated tool frame
    sampled on the raster as the footprint model samples it, the hulls' lift at S, the press
    limit's back-off, batched; :func:`handle_targets` is the task's own
    :meth:`~cpp_rl.sim.wiping.WipingTask.mocap_target`, pose by pose, for the tests);
 2. the flex sponge held there is solved for static equilibrium against the object's coacd
-   hulls (:class:`~cpp_rl.contact.sponge_solve.BatchedSponge` on a
-   :class:`~cpp_rl.contact.sponge_solve.HullGrid`): a reset presses along the task's approach,
-   a step starts from the slot's last state (the sponge moves with the handle) and takes
-   ``step_iterations`` Newton steps;
+   hulls (:class:`~cpp_rl.contact.flex.solve.BatchedSponge` on a
+   :class:`~cpp_rl.contact.flex.solve.HullGrid`, compiled in the reduced basis by
+   :class:`~cpp_rl.contact.flex.kernel.ReducedKernel`): a reset presses along the task's
+   approach, a step starts from the slot's last state (the sponge moves with the handle) and
+   takes ``step_iterations`` Newton steps;
 3. the vertices within the contact margin are the contacts (as MuJoCo reports its flex
    contacts), and the pixels they mark follow the task's own rule (:func:`patch_pixels`:
    inside their outline in the tool plane, within ``contact.contact_band`` of their depth, or
    within a pixel of one of them), batched in one compiled loop.
 
-The backend keeps each slot's sponge state, like the MuJoCo backend (``reset`` presses,
-``touched`` moves on); :meth:`SpongeContact.press` is the stateless still press of a batch of
-poses that the calibration scores (``benchmarks/calibrate_sponge.py``).
+That is ``contact=flex_solve`` (:func:`make_flex_solve`): stateful like the MuJoCo backend
+(``reset`` presses, ``touched`` moves on), held-out IoU 0.835 and area ratio 1.04 against
+MuJoCo's still presses. ``contact=flex`` reads each still press from outline tables instead
+(:meth:`FlexContact.use_tables`, :mod:`cpp_rl.contact.flex.tables`): the contacts' outline
+interpolated at the pose, then the same pixel rule; no solve, no press limit, no state per
+env, and a fused press into the coverage env's state (:meth:`FlexContact.press_into`):
+held-out IoU 0.809, area ratio 0.99. :meth:`FlexContact.press` is the stateless still press
+of a batch of poses that the calibration scores (``benchmarks/calibration/calibrate_flex.py``).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
 from cpp_rl import kernels
-from cpp_rl.contact.quasistatic import INTERP_ORDER, HullSurface
-from cpp_rl.contact.sponge_kernel import ReducedKernel, _outline_all
-from cpp_rl.contact.sponge_solve import (
+from cpp_rl.contact.flex.kernel import ReducedKernel, _outline_all
+from cpp_rl.contact.flex.model import INTERP_ORDER, HullSurface
+from cpp_rl.contact.flex.solve import (
     APPROACH_STEPS,
     FINAL_ITERATIONS,
     SHIPPED_BASIS,
@@ -42,14 +49,18 @@ from cpp_rl.contact.sponge_solve import (
 )
 from cpp_rl.errors import ConfigError, CppRLError
 from cpp_rl.geometry.raster import uv_to_pixel
-from cpp_rl.kernels import _hits_scratch, _mark_scratch
+from cpp_rl.kernels.base import hits_scratch, mark_scratch
+
+if TYPE_CHECKING:
+    from cpp_rl.contact import BlockState
+    from cpp_rl.contact.flex.tables import OutlineTables
 
 prange = range  # numba's prange where the kernels are compiled (below)
 
 GRAVITY = np.array([0.0, 0.0, -9.81])  # the arena's (MuJoCo's default)
 # The contact's penalty stiffness (N/m) and margin (m), chosen on the fit half of the
 # calibration's presses with this backend as the environments build it
-# (benchmarks/calibrate_sponge.py, benchmarks/calibrate_sponge.json: held-out IoU 0.835).
+# (benchmarks/calibration/calibrate_flex.py: held-out IoU 0.835).
 STIFFNESS, MARGIN = 200.0, 0.0045
 GRID_VERSION = 1  # bump to rebuild the cached hull grids after a change of HullGrid
 
@@ -58,7 +69,7 @@ def handle_targets(task, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Handle positions (N, 3) and axes (N, 3, 3, columns) that ``task`` (a
     :class:`~cpp_rl.sim.wiping.WipingTask`) would press at the UV ``poses`` (N, 3): its
     :meth:`~cpp_rl.sim.wiping.WipingTask.mocap_target`, the frames and points batched."""
-    from cpp_rl.export import tool_frames
+    from cpp_rl.geometry.frames import tool_frames
 
     poses = np.asarray(poses, np.float64).reshape(-1, 3)
     rot = tool_frames(task.uvmap, poses[:, :2], poses[:, 2], task.sim.normal_radius)
@@ -68,6 +79,27 @@ def handle_targets(task, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     retreat = np.array([task.press_retreat(c, r, a) for c, r, a in zip(contact, rot, lift)])
     depth = task.sim.press_depth - lift - retreat
     return contact + rot[:, :, 2] * (depth - task.sponge_spec.thickness)[:, None], rot
+
+
+def task_patch(task, points: np.ndarray, origin: np.ndarray, rot: np.ndarray) -> np.ndarray:
+    """(R, R) bool: the pixels the simulation's task marks for contact ``points`` (k, 3, world)
+    of a sponge held at ``origin`` (3,) with axes ``rot`` (3, 3): the task's own
+    :meth:`~cpp_rl.sim.wiping.WipingTask.touched_pixels`, fed these points instead of MuJoCo's
+    (the rule is not copied, so it cannot drift from the simulation's): what
+    :func:`patch_pixels` batches, pose by pose, for the tests."""
+    from types import SimpleNamespace
+
+    held = SimpleNamespace(xmat=np.asarray(rot).ravel(), xpos=np.asarray(origin))
+    physics = SimpleNamespace(bind=lambda _: held)
+    saved = task.__dict__.get("sponge_contacts")
+    task.sponge_contacts = lambda _: (np.asarray(points), np.zeros(len(points)), 0)
+    try:
+        return task.touched_pixels(physics) & task.raster.valid
+    finally:
+        if saved is None:
+            del task.sponge_contacts
+        else:
+            task.sponge_contacts = saved
 
 
 def _to_tool(dx, dy, dz, rot, e):
@@ -216,22 +248,22 @@ def _rows_loop(cand, hits, count, out, flags):
 def _press_loop(p, obj, R, fpos, fnrm, fjac, fseat, work, S, T, tables, stride, K, pts, on,
                 reach, bcentre, bradius, bplane, pos, valid, band, pitch, skip, cand, hits, cov,
                 env_valid, done, tv_blk, tv_e, tv_b, area_b, new_area, new_count, mark):
-    """:meth:`SpongeContact.press_into` on the outline tables, env by env: the seated frame
-    (:func:`cpp_rl.kernels.tool_frames`), the contact outline (:func:`_outline_all`), the
+    """:meth:`FlexContact.press_into` on the outline tables, env by env: the seated frame
+    (:func:`cpp_rl.kernels.press.frame_one`), the contact outline (:func:`_outline_all`), the
     pixel rule (:func:`_patch_env`) on the blocks not finished (``done`` < 64), its touched
-    blocks pressed into the env's state (:func:`cpp_rl.kernels.update_blocks`)."""
+    blocks pressed into the env's state (:func:`cpp_rl.kernels.press.update_one`)."""
     nb = bradius.shape[1]
     nb2 = nb * nb
     for e in prange(p.shape[0]):
-        _frame_one(e, p, obj, R, fpos, fnrm, fjac, fseat, S, T, work)
+        frame_one(e, p, obj, R, fpos, fnrm, fjac, fseat, S, T, work)
         _outline_one(e, tables, stride, R, p, obj, K, pts, on)
         for bi in range(nb):
             for bj in range(nb):
                 skip[e, bi, bj] = done[e * nb2 + bi * nb + bj] == 64
         m = _patch_env(e, pts, on, S, T, S, reach, bcentre, bradius, bplane, obj, pos, valid,
                        band, pitch, skip, cand, hits)
-        _update_one(e, cov, env_valid, obj, cand[e], hits[e], 0, m, done, tv_blk, tv_e, tv_b,
-                    area_b, new_area, new_count, mark[e])
+        update_one(e, cov, env_valid, obj, cand[e], hits[e], 0, m, done, tv_blk, tv_e, tv_b,
+                   area_b, new_area, new_count, mark[e])
 
 
 def _patch_block(e, k, bi, bj, R, xs, ys, m, hx, hy, hl, h, solid, zlo, zhi, lo_x, hi_x, lo_y,
@@ -427,8 +459,8 @@ try:
         _patch_kernel = njit(**_par)(_patch_loop)
         _retreat_kernel = njit(**_par)(_retreat_loop)
         _rows_kernel = njit(**_par)(_rows_loop)
-        from cpp_rl.contact.sponge_kernel import _outline_one
-        from cpp_rl.kernels import _frame_one, _update_one
+        from cpp_rl.contact.flex.kernel import _outline_one
+        from cpp_rl.kernels.press import frame_one, update_one
 
         _press_kernel = njit(**_par)(_press_loop)
     else:
@@ -446,7 +478,7 @@ def _patch_into(points, on, origin, rot, S, reach, blocks, obj, pos, valid, band
     rows of each env filled; the rows are a scratch kept between calls)."""
     n, nb = len(points), blocks[1].shape[1]
     cand, count = np.empty((n, nb * nb), np.int64), np.zeros(n, np.int64)
-    hits = _hits_scratch(n, nb * nb)
+    hits = hits_scratch(n, nb * nb)
     if n:
         if skip is None:
             skip = np.zeros((n, nb, nb), bool)
@@ -519,19 +551,24 @@ def hull_grid(cfg, parts, h: float) -> HullGrid:
 
 
 def load_basis(choice: str | None) -> torch.Tensor | None:
-    """The reduced basis (3 n_free, m) of ``contact.sponge_basis``: ``shipped`` (the file
-    ``benchmarks/sponge_basis.py`` writes), a path, or None (the full solve)."""
+    """The reduced basis (3 n_free, m) of ``contact.flex.basis``: ``shipped``
+    (``cpp_rl/contact/flex/basis.npz``, the file ``benchmarks/calibration/flex_basis.py``
+    writes), a path, or None (the full solve)."""
     if not choice:
         return None
     path = SHIPPED_BASIS if choice == "shipped" else Path(choice)
     if not path.is_file():
-        raise ConfigError(f"contact.sponge_basis: no basis file {path}; build one with "
-                          f"`python benchmarks/sponge_basis.py --out {path}` or use 'shipped'")
+        raise ConfigError(f"contact.flex.basis: no basis file {path}; build one with "
+                          f"`python -m benchmarks.calibration.flex_basis --out {path}` or use "
+                          f"'shipped'")
     return torch.as_tensor(np.load(path)["basis"], dtype=torch.float64)
 
 
-class SpongeContact:
+class FlexContact:
     """Contact backend: the batched quasi-static flex sponge (module docstring).
+
+    Solves each press (``contact=flex_solve``) until :meth:`use_tables` gives it outline
+    tables to read instead (``contact=flex``).
 
     Args:
         cfgs: one config per object (its ``object``, ``sponge`` and ``contact`` groups).
@@ -543,32 +580,27 @@ class SpongeContact:
         grid_spacing: the hull grid's spacing (m).
         margin: vertices this close (m) to the hulls are contacts.
         stiffness: the contact's penalty stiffness (N/m).
-        table: (stride, headings[, iterations[, outline]]): read the presses from press
-            tables on that lattice (:mod:`cpp_rl.contact.sponge_table`, built or loaded here;
-            needs ``basis``), then take ``iterations`` (default 0) Newton steps at the pose
-            from the state read, or (``outline`` K > 0) read the contacts' outline from
-            outline tables (:meth:`set_table`); None solves from each slot's last state.
     """
 
     def __init__(self, cfgs: Sequence, geometries: Sequence, object_index: Sequence[int],
                  basis: torch.Tensor | None = None, step_iterations: int = 3,
                  grid_spacing: float = 0.002, margin: float = MARGIN,
-                 stiffness: float = STIFFNESS, table: tuple[int, ...] | None = None) -> None:
+                 stiffness: float = STIFFNESS) -> None:
         from cpp_rl.contact.footprint import FootprintContact
         from cpp_rl.sim.build import object_hulls
         from cpp_rl.sim.wiping import WipingTask
 
         if len(cfgs) != len(geometries) or not cfgs:
-            raise ConfigError("SpongeContact needs one config per geometry (and at least one)")
+            raise ConfigError("FlexContact needs one config per geometry (and at least one)")
         if step_iterations < 1:
-            raise ConfigError(f"contact.sponge_iterations={step_iterations}: at least one "
+            raise ConfigError(f"contact.flex.iterations={step_iterations}: at least one "
                               f"Newton step a control step")
         spec, contact = cfgs[0].sponge, cfgs[0].contact
         if spec.dof not in INTERP_ORDER:
-            raise ConfigError(f"sponge.dof={spec.dof!r}: the sponge backend solves MuJoCo's "
+            raise ConfigError(f"sponge.dof={spec.dof!r}: the flex backends solve MuJoCo's "
                               f"interpolated flex; use sponge.dof=quadratic or trilinear")
         if any(c.sponge != spec or c.contact != contact for c in cfgs):
-            raise ConfigError("the sponge backend presses one sponge the same way on every "
+            raise ConfigError("the flex backends press one sponge the same way on every "
                               "object: give the objects the same sponge and contact configs")
         self.resolution = geometries[0].raster.resolution
         if any(g.raster.resolution != self.resolution for g in geometries):
@@ -583,9 +615,10 @@ class SpongeContact:
             self.grids.append(hull_grid(cfg, parts, grid_spacing))
         self.model = BatchedSponge(spec, contact_stiffness=stiffness)
         if basis is not None and (basis.ndim != 2 or basis.shape[0] != len(self.model.dofs)):
-            raise ConfigError(f"contact.sponge_basis: a basis of shape {tuple(basis.shape)} does "
+            raise ConfigError(f"contact.flex.basis: a basis of shape {tuple(basis.shape)} does "
                               f"not fit this sponge ({len(self.model.dofs)} free node "
-                              f"coordinates); rebuild it with benchmarks/sponge_basis.py")
+                              f"coordinates); rebuild it with benchmarks/calibration/"
+                              f"flex_basis.py")
         self.model.basis = basis
         self.model.rest_jacobian = basis is not None
         self.kernel = ReducedKernel(self.model, self.grids) if basis is not None else None
@@ -597,7 +630,7 @@ class SpongeContact:
         self.hull = np.stack([t.raster.position + t.raster.normal * t.hull_lift[..., None]
                               for t in self.tasks]).astype(np.float64)
         self.lift = np.stack([t.hull_lift for t in self.tasks]).astype(np.float64)
-        self.pitch = np.array([t._pitch for t in self.tasks])
+        self.pitch = np.array([t.pitch for t in self.tasks])
         self.half = np.asarray(spec.size[:2], np.float64) / 2
         self.ball = float(np.linalg.norm(self.half)) + 1e-3  # the task's press-limit ball
         # every pixel the patch can reach lies within the sponge's half diagonal (grown by its
@@ -617,44 +650,20 @@ class SpongeContact:
             self.q, self.lam = np.zeros((n, self.kernel.m)), np.full(n, 1e-6)
         else:
             self.nodes = self.model.rest.expand(n, -1, -1).clone()
-        self.tables, self.table_stride, self.table_iterations = None, 0, 0
-        self.table_partial, self.table_outline = False, 0
-        if table is not None:
-            self.set_table(cfgs, *table)
+        self.tables: OutlineTables | None = None
 
-    def set_table(self, cfgs: Sequence, stride: int, headings: int, iterations: int = 0,
-                  outline: int = 0, poses: Sequence[np.ndarray] | None = None) -> None:
-        """Read the presses from the objects' press tables on a lattice of every ``stride``-th
-        pixel and ``headings`` headings (built, or loaded from the cache of ``cfgs``), then
-        take ``iterations`` Newton steps at each pose from the state read.
-
-        ``outline`` K > 0: read the contacts' outline instead, from outline tables of its
-        support in K directions and its depth range (:func:`~cpp_rl.contact.sponge_table.
-        outline_rows`); a press then needs neither the press limit nor the sponge's
-        vertices, and takes no Newton steps.
-
-        ``poses``: per object, the only poses (N_k, 3) to be pressed: partial tables of just
-        the entries these read (:func:`~cpp_rl.contact.sponge_table.build_table`), not
-        cached; pressing any other pose is then an error."""
-        from cpp_rl.contact.sponge_table import build_table, directions, press_table
-
-        if self.kernel is None:
-            raise ConfigError("contact.sponge_table needs the reduced solve: set "
-                              "contact.sponge_basis (e.g. 'shipped')")
-        if poses is not None and len(poses) != len(cfgs):
-            raise ConfigError(f"set_table: {len(poses)} pose sets for {len(cfgs)} objects")
-        if outline and iterations:
-            raise ConfigError("contact.sponge_table_outline reads the contacts, not the "
-                              "sponge's state, so it takes no Newton steps: set "
-                              "contact.sponge_table_iterations=0")
-        if outline:
-            directions(outline)  # a clear error for a bad count
-        self.tables = np.ascontiguousarray(np.stack(
-            [press_table(cfg, self, k, stride, headings, outline) if poses is None
-             else build_table(self, k, stride, headings, poses=poses[k], outline=outline)
-             for k, cfg in enumerate(cfgs)]))
-        self.table_stride, self.table_iterations = int(stride), int(iterations)
-        self.table_partial, self.table_outline = poses is not None, int(outline)
+    def use_tables(self, tables: OutlineTables | None) -> None:
+        """Read every press from ``tables``, the outline tables of this backend's objects
+        (:func:`cpp_rl.contact.flex.tables.outline_tables`): the contacts' outline interpolated
+        at each pose and the pixel rule on it; a press then needs neither the press limit nor
+        the sponge's state, so the slots keep none. None: solve each press again."""
+        if tables is not None and len(tables.values) != len(self.tasks):
+            raise ConfigError(f"outline tables of {len(tables.values)} objects for a backend of "
+                              f"{len(self.tasks)}; build them for this backend")
+        if tables is not None and tables.resolution != self.resolution:
+            raise ConfigError(f"outline tables of a {tables.resolution}-pixel raster for a "
+                              f"backend of {self.resolution}; build them for this backend")
+        self.tables = tables
         self._press_work.clear()  # press_into's arguments name the tables
 
     # ------------------------------------------------------------------ poses
@@ -713,14 +722,12 @@ class SpongeContact:
                           FINAL_ITERATIONS if i == APPROACH_STEPS else STEP_ITERATIONS, obj)
         return q, lam, out
 
-    def approach(self, obj: np.ndarray, origin: np.ndarray, rot: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray]:
-        """Still presses of handles at ``origin`` (N, 3) with axes ``rot`` (N, 3, 3) on
-        objects ``obj`` (N,), solved along the approach: their modal coordinates (N, m) and
-        Levenberg-Marquardt damping (N,), to go on from (:meth:`ReducedKernel.solve`)."""
-        grav = np.einsum("bji,j->bi", rot, GRAVITY)
-        q, lam, _ = self._approach(obj, origin, rot, grav)
-        return q, lam
+    def still_contacts(self, obj: np.ndarray, origin: np.ndarray, rot: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray]:
+        """The still presses of handles at ``origin`` (N, 3) with axes ``rot`` (N, 3, 3) on
+        objects ``obj`` (N,), solved along the task's approach, no slot's state touched: their
+        contact points (N, V, 3, handle frame) and which of them count (N, V)."""
+        return self._solve(np.asarray(obj, np.int64), origin, rot, None, warm=False)
 
     def _contacts(self, v, sd, nh):
         """Contact points (N, V, 3) and which count (N, V) of vertices ``v`` (handle frame)
@@ -749,30 +756,23 @@ class SpongeContact:
         return pts.numpy(), on.numpy()
 
     def _press(self, object_index, poses, slots: np.ndarray | None, warm: bool):
-        """Targets, solve and contacts of ``poses`` (:meth:`_solve`): (obj, S, origin, rot,
-        pts, on), everything :meth:`_patches` needs."""
+        """Targets, solve and contacts of ``poses`` (:meth:`_solve`), or the contacts' outline
+        read from the tables: (obj, S, origin, rot, pts, on), everything :meth:`_patches`
+        needs."""
         obj, p = self._check(object_index, poses)
-        if self.tables is not None and self.table_partial:
-            self._check_built(obj, p)
-        if self.table_outline:  # the outline, relative to S: no handle target needed
+        if self.tables is not None:  # the outline, relative to S: no handle target needed
+            tables = self.tables
+            if tables.partial:
+                tables.check(obj, p)
             S, T = (t.numpy() for t in self.frames.tool_frames(torch.as_tensor(obj),
                                                                torch.as_tensor(p)))
-            n, K = len(obj), self.table_outline
+            n, K = len(obj), tables.outline
             pts, on = np.empty((n, K, 3)), np.empty((n, K), bool)
-            _outline_all(self.tables, self.table_stride, self.resolution,
+            _outline_all(tables.values, tables.stride, self.resolution,
                          np.ascontiguousarray(p), obj, K, pts, on)
             return obj, S, S, np.ascontiguousarray(T, np.float64), pts, on
         origin, rot, S = self.targets(obj, p)
-        if self.tables is not None:  # read from the press tables: no state
-            read = self.kernel.from_table(self.tables, self.table_stride, self.resolution, p,
-                                          obj, origin, rot, near=self.spec.radius + self.margin)
-            if self.table_iterations:  # Newton steps at the pose from the table's state
-                grav = np.einsum("bji,j->bi", rot, GRAVITY)
-                read = self.kernel.solve(read[0], np.full(len(obj), 1e-6), origin, rot, grav,
-                                         np.zeros(len(obj)), self.table_iterations, obj)[1:]
-            pts, on = self._contacts(*read[1:])
-        else:
-            pts, on = self._solve(obj, origin, rot, slots, warm)
+        pts, on = self._solve(obj, origin, rot, slots, warm)
         return obj, S, origin, rot, pts, on
 
     def _patches(self, obj, S, origin, rot, pts, on, skip=None, blocks=False) -> tuple:
@@ -794,17 +794,6 @@ class SpongeContact:
         if len(obj) and (obj.min() < 0 or obj.max() >= len(self.tasks)):
             raise CppRLError(f"object index out of range 0..{len(self.tasks) - 1}")
         return obj, p
-
-    def _check_built(self, obj: np.ndarray, poses: np.ndarray) -> None:
-        """Raise unless partial tables hold every entry that ``poses`` read."""
-        from cpp_rl.contact.sponge_table import corners
-
-        c = corners(self.resolution, self.table_stride, self.tables.shape[3], poses)
-        row = self.tables[obj[:, None], c[..., 0], c[..., 1], c[..., 2], 0]
-        if not np.isfinite(row).all():
-            raise CppRLError("these poses read press-table entries that were not built: the "
-                             "tables were built for other poses only (set_table(poses=...)); "
-                             "call set_table without poses for whole tables")
 
     def _slots(self, poses) -> np.ndarray:
         """The slots a step of ``poses`` (N, 3) moves: the first N."""
@@ -845,7 +834,6 @@ class SpongeContact:
         pressed = self._press(object_index, poses, self._slots(poses), warm=True)
         return self._patches(*pressed, skip=sk, blocks=True)
 
-
     def _press_args(self, n: int) -> tuple:
         """:meth:`press_into`'s kernel arguments for ``n`` envs other than the poses and the
         env's state, kept per backend and batch size (built once: a step's call then costs a
@@ -855,39 +843,41 @@ class SpongeContact:
         clear."""
         args = self._press_work.get(n)
         if args is None:
-            K, fr = self.table_outline, self.frames
+            tables = self.tables
+            K = tables.outline
             nb = self.blocks[1].shape[1]
-            seat = np.zeros((0, 3)) if fr._seat64 is None else fr._seat64.numpy()
-            head = (self.resolution, fr._pos64.numpy(), fr._nrm64.numpy(), fr._jac64.numpy(), seat)
-            work = (np.empty((n, 6, 3)), np.empty((n, 3)), np.empty((n, 3, 3)), self.tables,
-                    self.table_stride, K, np.empty((n, K, 3)), np.empty((n, K), bool))
+            R, pos, nrm, jac, seat = self.frames.frame_terms
+            seat = np.zeros((0, 3)) if seat is None else seat.numpy()
+            head = (R, pos.numpy(), nrm.numpy(), jac.numpy(), seat)
+            work = (np.empty((n, 6, 3)), np.empty((n, 3)), np.empty((n, 3, 3)), tables.values,
+                    tables.stride, K, np.empty((n, K, 3)), np.empty((n, K), bool))
             rule = (float(self.reach), *self.blocks, self.pos, self.valid,
                     float(self.contact.contact_band), self.pitch)
             blockwork = (np.empty((n, nb, nb), bool), np.empty((n, nb * nb), np.int64),
-                         _hits_scratch(n, nb * nb))
+                         hits_scratch(n, nb * nb))
             if len(self._press_work) > 4:
                 self._press_work.clear()
             args = self._press_work[n] = (head, work, rule, blockwork,
-                                          _mark_scratch(n, nb * nb))
+                                          mark_scratch(n, nb * nb))
         return args
 
     def press_into(self, object_index: torch.Tensor, poses: torch.Tensor,
-                   state: tuple) -> tuple[torch.Tensor, torch.Tensor] | None:
+                   state: BlockState) -> tuple[torch.Tensor, torch.Tensor] | None:
         """Press every pose straight into a coverage env's block state, as
-        :meth:`~cpp_rl.contact.footprint.FootprintContact.press_into` does, on the outline
-        tables (``contact.sponge_table_outline``; None otherwise, or without the numba
-        kernels: the env then takes :meth:`touched_blocks`). One parallel pass over the envs
-        runs what :meth:`touched_blocks` runs (frame, outline, pixel rule; the env's finished
-        blocks skipped) and the env's update, with the same results bit for bit. The poses
-        are the env's own (finite, indices in range): only partial tables are checked."""
+        :meth:`~cpp_rl.contact.footprint.FootprintContact.press_into` does, on outline tables
+        (:meth:`use_tables`; None otherwise, or without the numba kernels: the env then takes
+        :meth:`touched_blocks`). One parallel pass over the envs runs what
+        :meth:`touched_blocks` runs (frame, outline, pixel rule; the env's finished blocks
+        skipped) and the env's update, with the same results bit for bit. The poses are the
+        env's own (finite, indices in range): only partial tables are checked."""
         n = len(object_index)
-        if not (self.table_outline and _press_kernel is not None and self.has_blocks and n
+        if not (self.tables is not None and _press_kernel is not None and self.has_blocks and n
                 and kernels.available(poses)):
             return None
         obj = object_index.long().contiguous().numpy()
         p = poses.to(torch.float64).contiguous().numpy()
-        if self.table_partial:
-            self._check_built(obj, p)
+        if self.tables.partial:
+            self.tables.check(obj, p)
         cov, valid, done, tv_blk, tv_e, tv_b, area_b = (t.numpy() for t in state)
         new_area, new_count = np.zeros(n, np.float32), np.zeros(n, np.float32)
         head, work, rule, blockwork, mark = self._press_args(n)
@@ -896,17 +886,15 @@ class SpongeContact:
         return torch.from_numpy(new_area), torch.from_numpy(new_count)
 
 
-def make_sponge_contact(cfg, geometries, object_index) -> SpongeContact:
-    """The backend of ``contact.backend: sponge`` for ``geometries`` (one config for all):
-    ``contact.sponge_basis`` and ``contact.sponge_iterations``."""
-    c = cfg.contact
-    table = (int(c.sponge_table_stride), int(c.sponge_table_headings),
-             int(c.sponge_table_iterations), int(c.sponge_table_outline)
-             ) if c.sponge_table else None
-    return SpongeContact([cfg] * len(geometries), geometries, object_index,
-                         basis=load_basis(c.sponge_basis),
-                         step_iterations=int(c.sponge_iterations), table=table)
+def make_flex_solve(cfg, geometries: Sequence, object_index: Sequence[int],
+                    device: str = "cpu") -> FlexContact:
+    """The backend of ``contact=flex_solve`` (the registry's factory) for ``geometries`` (one
+    config for all): the solve in ``contact.flex.basis`` with ``contact.flex.iterations``
+    Newton steps a control step. It runs on the CPU (``device`` is not used)."""
+    flex = cfg.contact.flex
+    return FlexContact([cfg] * len(geometries), geometries, object_index,
+                       basis=load_basis(flex.basis), step_iterations=int(flex.iterations))
 
 
-__all__ = ["SpongeContact", "block_planes", "block_spheres", "handle_targets", "hull_grid",
-           "load_basis", "make_sponge_contact", "patch_blocks", "patch_pixels"]
+__all__ = ["FlexContact", "block_planes", "block_spheres", "handle_targets", "hull_grid",
+           "load_basis", "make_flex_solve", "patch_blocks", "patch_pixels", "task_patch"]
