@@ -158,11 +158,47 @@ class SpongeConfig:
 
 
 @dataclass
-class ContactConfig:
-    """The contact backend (``conf/contact/``): for ``mujoco`` the simulation of record's
-    parameters; lengths in metres, times in seconds."""
+class FlexConfig:
+    """The flex backends' own keys (``contact.flex``; :mod:`cpp_rl.contact.flex`):
+    ``contact=flex`` reads outline tables of the quasi-static solve, ``contact=flex_solve``
+    runs the solve every step."""
 
-    backend: str = "mujoco"
+    # the reduced basis of the quasi-static solve: "shipped" (cpp_rl/contact/flex/basis.npz),
+    # a path, or null (all node coordinates, solved in torch: flex_solve only, slow)
+    basis: Optional[str] = "shipped"
+    iterations: int = 3  # flex_solve: Newton steps a control step from the slot's last state
+    table_stride: int = 2  # flex: table points on every table_stride-th pixel centre in u, v
+    table_headings: int = 64  # flex: ... and this many headings, interpolated trilinearly
+    table_outline: int = 16  # flex: each still press kept as its contacts' support points (>= 8)
+
+    def __post_init__(self) -> None:
+        from cpp_rl.errors import ConfigError
+
+        if self.basis is not None and not isinstance(self.basis, str):
+            raise ConfigError(f"contact.flex.basis must be null, 'shipped' or the path of a "
+                              f"basis (.npz), got {self.basis!r}")
+        if not (isinstance(self.iterations, int) and self.iterations >= 1):
+            raise ConfigError(f"contact.flex.iterations must be an integer >= 1 (Newton steps "
+                              f"a control step), got {self.iterations!r}")
+        if not (isinstance(self.table_stride, int) and self.table_stride >= 1):
+            raise ConfigError(f"contact.flex.table_stride must be an integer >= 1 (pixels "
+                              f"between table points), got {self.table_stride!r}")
+        if not (isinstance(self.table_headings, int) and self.table_headings >= 4):
+            raise ConfigError(f"contact.flex.table_headings must be an integer >= 4, got "
+                              f"{self.table_headings!r}")
+        if not (isinstance(self.table_outline, int) and self.table_outline >= 8):
+            raise ConfigError(f"contact.flex.table_outline must be an integer >= 8 (support "
+                              f"directions of the contact outline), got {self.table_outline!r}")
+
+
+@dataclass
+class ContactConfig:
+    """The contact backend (``conf/contact/``, :func:`cpp_rl.contact.make_backend`): its name
+    and the simulation of record's parameters, which every model reads as the simulation does
+    (press depth, press limit, seated tool, approach, contact band; the flex models also the
+    hulls and the sponge's contacts); lengths in metres, times in seconds."""
+
+    backend: str = "mujoco"  # mujoco | footprint | flex | flex_solve (cpp_rl.contact)
 
     physics_step: float = 0.002
     control_step: float = 0.02
@@ -182,59 +218,20 @@ class ContactConfig:
     max_tracking_angle_deg: float = 30.0
     max_turn_per_control_deg: float = 15.0  # larger turns between poses: several control steps
     solver_iterations: int = 100
-    # footprint backend only: its learned depth of the deepest contact (cpp_rl/contact/
-    # depth_head.py): null (the fitted curl), "shipped" (cpp_rl/contact/depth_head.npz) or a path
-    depth_head: str | None = None
-    # sponge backend only (cpp_rl/contact/sponge.py): the reduced basis of its quasi-static
-    # solve ("shipped": cpp_rl/contact/sponge_basis.npz, a path, or null: the full torch solve)
-    # and its Newton steps per control step from the last state; or its presses read from
-    # tables of solved presses (cpp_rl/contact/sponge_table.py) on a lattice of every
-    # sponge_table_stride-th pixel and sponge_table_headings headings
-    sponge_basis: str | None = "shipped"
-    sponge_iterations: int = 3
-    sponge_table: bool = False
-    sponge_table_stride: int = 4
-    sponge_table_headings: int = 32
-    sponge_table_iterations: int = 0  # Newton steps at the pose from the table's state
-    # 0: tabulate the sponge's state (its modal coordinates); K >= 8: tabulate the contacts'
-    # outline instead (its support in K directions and depth range; no press limit, no lookups)
-    sponge_table_outline: int = 0
+    flex: FlexConfig = field(default_factory=FlexConfig)  # the flex backends' own keys
+    # set by a deprecated config name (conf/contact/sponge*.yaml): make_backend warns once
+    deprecated_name: Optional[str] = None
 
     def __post_init__(self) -> None:
+        from cpp_rl.contact import known_backends
         from cpp_rl.errors import ConfigError
 
-        if self.depth_head is not None and not isinstance(self.depth_head, str):
-            raise ConfigError(f"contact.depth_head must be null, 'shipped' or the path of a "
-                              f"head (.npz), got {self.depth_head!r}")
-        if self.sponge_basis is not None and not isinstance(self.sponge_basis, str):
-            raise ConfigError(f"contact.sponge_basis must be null, 'shipped' or the path of a "
-                              f"basis (.npz), got {self.sponge_basis!r}")
-        if not (isinstance(self.sponge_iterations, int) and self.sponge_iterations >= 1):
-            raise ConfigError(f"contact.sponge_iterations must be an integer >= 1 (Newton steps "
-                              f"a control step), got {self.sponge_iterations!r}")
-        if not (isinstance(self.sponge_table_stride, int) and self.sponge_table_stride >= 1):
-            raise ConfigError(f"contact.sponge_table_stride must be an integer >= 1 (pixels "
-                              f"between press-table points), got {self.sponge_table_stride!r}")
-        if not (isinstance(self.sponge_table_headings, int) and self.sponge_table_headings >= 4):
-            raise ConfigError(f"contact.sponge_table_headings must be an integer >= 4, got "
-                              f"{self.sponge_table_headings!r}")
-        if not (isinstance(self.sponge_table_iterations, int)
-                and self.sponge_table_iterations >= 0):
-            raise ConfigError(f"contact.sponge_table_iterations must be an integer >= 0 (Newton "
-                              f"steps from the table's state), got "
-                              f"{self.sponge_table_iterations!r}")
-        if not (isinstance(self.sponge_table_outline, int) and (
-                self.sponge_table_outline == 0 or self.sponge_table_outline >= 8)):
-            raise ConfigError(f"contact.sponge_table_outline must be 0 (tabulate the sponge's "
-                              f"state) or an integer >= 8 (support directions of the contact "
-                              f"outline), got {self.sponge_table_outline!r}")
-        if self.sponge_table_outline and self.sponge_table_iterations:
-            raise ConfigError("contact.sponge_table_outline reads the contacts, not the "
-                              "sponge's state, so it takes no Newton steps: set "
-                              "contact.sponge_table_iterations=0")
-        if self.sponge_table and self.sponge_basis is None:
-            raise ConfigError("contact.sponge_table needs the reduced solve: set "
-                              "contact.sponge_basis (e.g. 'shipped') or sponge_table=false")
+        if self.backend not in known_backends():
+            raise ConfigError(f"contact.backend={self.backend!r} is not a contact backend; use "
+                              f"one of {', '.join(known_backends())}")
+        if self.backend == "flex" and self.flex.basis is None:
+            raise ConfigError("contact=flex builds its outline tables with the reduced solve: "
+                              "set contact.flex.basis (e.g. 'shipped') or use contact=flex_solve")
 
         # No upper bound on press_depth: an absurd press is the stability guard's to report.
         if not self.normal_radius >= 0:
