@@ -8,9 +8,8 @@ both in one run); no library offers these loops. By what they compute:
 
 - :mod:`cpp_rl.kernels.maps`: the egocentric maps (:func:`egocentric_maps`);
 - :mod:`cpp_rl.kernels.press`: the footprint contact model's press (:func:`tool_frames`,
-  :func:`press_rise`, :func:`operators`, :func:`press_operators`, :func:`surface_profile`,
-  :func:`touched_blocks`), the env's block update (:func:`update_blocks`), and both in one
-  pass (:func:`press_blocks`);
+  :func:`press_rise`, :func:`operators`, :func:`press_operators`, :func:`touched_blocks`), the
+  env's block update (:func:`update_blocks`), and both in one pass (:func:`press_blocks`);
 - :mod:`cpp_rl.kernels.step`: the step's kinematics and reward terms (:func:`turn`,
   :func:`move`, :func:`inside`, :func:`step_terms`);
 - :mod:`cpp_rl.kernels.base`: numba's setup, the threads, the compile options
@@ -28,10 +27,10 @@ layer (:data:`PARALLEL`; serial without it): :func:`set_threads`, ``CPP_RL_NUMBA
 from cpp_rl.kernels.base import ENABLED, PARALLEL, available, prange, set_threads, threads
 from cpp_rl.kernels.maps import NONFINITE_POSES, egocentric_maps, maps_supported
 from cpp_rl.kernels.press import (operators, press_blocks, press_operators, press_rise,
-                                  surface_profile, tool_frames, touched_blocks, update_blocks)
+                                  tool_frames, touched_blocks, update_blocks)
 from cpp_rl.kernels.step import inside, move, step_terms, turn
 
 __all__ = ["ENABLED", "NONFINITE_POSES", "PARALLEL", "available", "egocentric_maps", "inside",
            "maps_supported", "move", "operators", "prange", "press_blocks", "press_operators",
-           "press_rise", "set_threads", "step_terms", "surface_profile", "threads", "tool_frames",
-           "touched_blocks", "turn", "update_blocks"]
+           "press_rise", "set_threads", "step_terms", "threads", "tool_frames", "touched_blocks",
+           "turn", "update_blocks"]

@@ -9,8 +9,6 @@ code, pose by pose, in the order of a press:
 - :func:`operators` and :func:`press_operators`: the per-pose operators, the latter with the
   press limit's back-off and the curl that follows from it (``FootprintContact._operators``,
   ``FootprintContact._pose_operators``);
-- :func:`surface_profile`: the depth head's surface profile
-  (:func:`cpp_rl.contact.depth_head.profile_reference`);
 - :func:`touched_blocks`: block culling and block evaluation
   (:meth:`cpp_rl.contact.footprint.FootprintContact.touched_blocks`);
 - :func:`update_blocks`: the touched blocks pressed into the coverage environment's state
@@ -33,7 +31,7 @@ import torch
 from cpp_rl.kernels.base import PARALLEL, hits_scratch, jit, mark_scratch, prange
 
 __all__ = ["frame_one", "operators", "press_blocks", "press_operators", "press_rise",
-           "surface_profile", "tool_frames", "touched_blocks", "update_blocks", "update_one"]
+           "tool_frames", "touched_blocks", "update_blocks", "update_one"]
 
 
 @jit(inline="always")
@@ -311,63 +309,6 @@ def press_operators(s: torch.Tensor, T: torch.Tensor, rise: torch.Tensor, press_
                             float(z_mid), float(c_mid), float(c_half), retreat, A, b, ck)
     return (torch.from_numpy(retreat), torch.from_numpy(A.astype(np.float32)),
             torch.from_numpy(b.astype(np.float32)), torch.from_numpy(ck))
-
-
-@jit(parallel=PARALLEL)
-def _profile_kernel(s, T, obj, bottom, centre, radius, bvalid, feat, hx, hy, span, gx, gy,
-                    out):
-    n, nb = s.shape[0], centre.shape[2]
-    cells = gx * gy
-    for e in prange(n):
-        k = obj[e]
-        for c in range(cells):
-            out[e, c] = -span
-            out[e, cells + c] = span
-        for blk in range(nb):
-            q0, q1, q2 = _tool_xyz(centre[k, 0, blk] - s[e, 0], centre[k, 1, blk] - s[e, 1],
-                                   centre[k, 2, blk] - s[e, 2], T, e)
-            r = radius[k, blk] + 1e-4
-            if not (bvalid[k, blk] and abs(q0) <= hx + r and abs(q1) <= hy + r
-                    and abs(q2 - bottom[e]) <= span + r):
-                continue
-            f = feat[k * nb + blk]
-            for row in range(0, 8, 2):  # the even rows and columns of the block
-                for col in range(0, 8, 2):
-                    px = 8 * row + col
-                    x, y, z = _tool_xyz(f[0, px] - s[e, 0], f[1, px] - s[e, 1],
-                                        f[2, px] - s[e, 2], T, e)
-                    h = z - bottom[e]
-                    if abs(x) <= hx and abs(y) <= hy and abs(h) < span:
-                        cx = min(max(int(math.floor((x + hx) / (2 * hx) * gx)), 0), gx - 1)
-                        cy = min(max(int(math.floor((y + hy) / (2 * hy) * gy)), 0), gy - 1)
-                        c = cx * gy + cy
-                        out[e, c] = max(out[e, c], h)
-                        out[e, cells + c] = min(out[e, cells + c], h)
-
-
-def surface_profile(s: torch.Tensor, T: torch.Tensor, obj: torch.Tensor, bottom: torch.Tensor,
-                    centre: torch.Tensor, radius: torch.Tensor, bvalid: torch.Tensor,
-                    feat: torch.Tensor, hx: float, hy: float, span: float,
-                    grid: tuple[int, int]) -> torch.Tensor:
-    """The depth head's surface profile (:func:`cpp_rl.contact.depth_head.profile_reference`:
-    the same cells and pixels, float64 from the float32 block features), over the 8 x 8 blocks
-    whose bounding sphere can reach the rectangle within ``span`` of the bottom.
-
-    Args:
-        s: (N, 3) float64 contact points; T: (N, 3, 3) float64 tool frames; obj: (N,) long;
-            bottom: (N,) float64 the pressed bottom along the tool z; centre (K, 3, NB), radius
-            and bvalid (K, NB), feat (K * NB, 6, 64): the blocks (:func:`press_rise`).
-
-    Returns:
-        (N, 2 * cells) float64: the deepest per cell, then the highest.
-    """
-    gx, gy = grid
-    out = np.empty((len(s), 2 * gx * gy), np.float64)
-    _profile_kernel(s.contiguous().numpy(), T.contiguous().numpy(), obj.contiguous().numpy(),
-                    bottom.to(torch.float64).contiguous().numpy(), centre.numpy(),
-                    radius.numpy(), bvalid.numpy(), feat.numpy(), float(hx), float(hy),
-                    float(span), int(gx), int(gy), out)
-    return torch.from_numpy(out)
 
 
 @jit(inline="always")
