@@ -2,7 +2,7 @@
 
     python -m benchmarks.calibration.calibrate_footprint [--poses 200]
         [--objects bowl1 ... bowl10] [--json FILE] [--seed 0] [--cache DIR]
-        [--check-objects plate ...] [--check-poses 10] [--set KEY=VALUE ...] [--head NPZ]
+        [--check-objects plate ...] [--check-poses 10] [--set KEY=VALUE ...]
         [--ratio-tol 0.03]
 
 1. Random poses over the objects (uv uniform in [-0.7, 0.7]^2, heading uniform; the same poses
@@ -30,13 +30,6 @@
    (by height above the model's pressed bottom); and the model's speed
    (``contact_steps_per_s``: poses per second of ``touched`` at N = 1, 16, 64, 256 on the
    procedural bowl, R = 128, one thread).
-
-``--head NPZ`` calibrates the model with a learned depth head (:mod:`cpp_rl.contact.depth_head`;
-``cpp_rl/contact/depth_head.npz`` is the shipped one): the pressed bottom of each pose moves to
-the head's deepest contact, and stage 1 fits the margins, the band about it, min_cos and the
-curl (:data:`HEAD_GRIDS`; no sag), stage 2 the free ends as above. With ``--ratio-tol 0.07``
-(a mean area ratio within 7 % costs nothing) the result is
-:data:`cpp_rl.contact.footprint.HEAD_PARAMS`.
 """
 
 from __future__ import annotations
@@ -59,9 +52,7 @@ import torch  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from cpp_rl.config import compose, to_container  # noqa: E402
-from cpp_rl.contact.depth_head import DepthHead  # noqa: E402
 from cpp_rl.contact.footprint import (  # noqa: E402
-    HEAD_PARAMS,
     FootprintContact,
     FootprintParams,
     footprint_mask,
@@ -90,13 +81,6 @@ GRIDS = {
 FREE = ("free_curl", "free_curl_span")
 FIT_GRIDS = {k: v for k, v in GRIDS.items() if k not in FREE}
 FREE_GRIDS = {k: GRIDS[k] for k in FREE}
-# With a depth head (--head) the bottom is the head's deepest contact: no sag (the head sees
-# gravity), the band below it in finer steps; the free-end curl as without it (stage 2).
-HEAD_GRIDS = {"margin_x": GRIDS["margin_x"], "margin_y": GRIDS["margin_y"],
-              "band_above": np.array([0.02, 0.025, 0.03, 0.034, 0.037, 0.04, 0.045, 0.05]),
-              "band_below": np.round(np.arange(0.0, 0.0081, 0.0005), 4),
-              "min_cos": GRIDS["min_cos"], "curl": GRIDS["curl"]}
-HEAD_PREFER = {"min_cos": +1, "band_above": -1, "band_below": -1, "curl": -1}
 # After the descent, each of these moves to its most conservative grid value that costs at most
 # PREFER_TOL of the objective: +1 prefers larger values, -1 smaller.
 PREFER = {"min_cos": +1, "band_above": -1, "band_below": -1, "sag": -1, "curl": -1}
@@ -114,15 +98,13 @@ def compose_cfg(*overrides: str):
     return compose((*OVERRIDES, *overrides))
 
 
-# the contact keys the simulation does not read (the models' own)
-MODEL_ONLY = ("depth_head", "sponge_basis", "sponge_iterations", "sponge_table",
-              "sponge_table_stride", "sponge_table_headings", "sponge_table_iterations",
-              "sponge_table_outline")
+# the contact keys the simulation does not read (the flex models' own node, the config's name)
+MODEL_ONLY = ("flex", "deprecated_name")
 
 
 def sim_contact(cfg) -> dict:
-    """``cfg.contact`` as the simulation sees it, for the press caches' keys: the footprint
-    model's own keys (:data:`MODEL_ONLY`) left out, so that they do not re-run the presses."""
+    """``cfg.contact`` as the simulation sees it, for the press caches' keys: the models' own
+    keys (:data:`MODEL_ONLY`) left out, so that they do not re-run the presses."""
     return {k: v for k, v in to_container(cfg.contact).items() if k not in MODEL_ONLY}
 
 
@@ -280,17 +262,15 @@ def print_grid(grid: dict) -> None:
 def fit(q: torch.Tensor, valid: torch.Tensor, down_x: torch.Tensor, ref: torch.Tensor,
         area: torch.Tensor, size, start: FootprintParams, restarts: int = 3, rounds: int = 6,
         seed: int = 0, retreat: torch.Tensor | float = 0.0, grids: dict | None = None,
-        prefer: dict | None = None, shift: torch.Tensor | float = 0.0,
+        prefer: dict | None = None,
         ratio_tol: float = RATIO_TOL) -> tuple[FootprintParams, float]:
     """Coordinate descent of the objective over ``grids`` (default :data:`GRIDS`; fit poses
     only) from ``start`` and ``restarts`` random grid points, the best kept; then the
-    ``prefer`` step (default :data:`PREFER`). ``shift``: a depth head's deepest contact below
-    the pressed bottom, per pose (m); ``ratio_tol``: of :func:`objective`."""
+    ``prefer`` step (default :data:`PREFER`); ``ratio_tol``: of :func:`objective`."""
     grids = FIT_GRIDS if grids is None else grids
     prefer = PREFER if prefer is None else prefer
     def evaluate(params: FootprintParams) -> float:
-        pred = footprint_mask(q, valid, half_extent(size, params), params, down_x, retreat,
-                              shift)
+        pred = footprint_mask(q, valid, half_extent(size, params), params, down_x, retreat)
         s = scores(pred, ref, area)
         return objective(s["iou"], s["ratio"], ratio_tol)
 
@@ -344,7 +324,6 @@ def features(data: list[dict], size, start: FootprintParams, normal_radius: floa
                          for d in data])[obj]
     return {"q": q, "valid": valid, "down_x": down_x,
             "retreat": press_retreat(q, valid, size, start).view(-1, 1),
-            "shift": torch.zeros(len(obj), 1),  # a depth head's, set by main()
             "ref": torch.as_tensor(np.concatenate([d["masks"] for d in data])).view(len(obj), M),
             "areas": areas, "obj": obj, "poses": poses,
             "rank": torch.cat([torch.arange(len(d["poses"])) for d in data])}
@@ -352,7 +331,7 @@ def features(data: list[dict], size, start: FootprintParams, normal_radius: floa
 
 def score_params(f: dict, size, params: FootprintParams) -> dict[str, np.ndarray]:
     pred = footprint_mask(f["q"], f["valid"], half_extent(size, params), params, f["down_x"],
-                          f["retreat"], f["shift"])
+                          f["retreat"])
     return {k: v.numpy().astype(np.float64) for k, v in scores(pred, f["ref"], f["areas"]).items()}
 
 
@@ -364,14 +343,13 @@ def misses_by_height(f: dict, size, params: FootprintParams, sel: torch.Tensor) 
     model not) and extra (model touched, MuJoCo not) area per pose (cm²) of the pixels inside
     the model's rectangle, by their height above the model's pressed bottom (mm; negative:
     below it), in :data:`HEIGHT_BINS_MM`."""
-    q, retreat, shift = f["q"][sel], f["retreat"][sel], f["shift"][sel]
+    q, retreat = f["q"][sel], f["retreat"][sel]
     ref, area, valid = f["ref"][sel], f["areas"][sel], f["valid"][sel]
-    pred = footprint_mask(q, valid, half_extent(size, params), params, f["down_x"][sel], retreat,
-                          shift)
+    pred = footprint_mask(q, valid, half_extent(size, params), params, f["down_x"][sel], retreat)
     x = q[..., 0] - params.sag * f["down_x"][sel]
     hx, hy = half_extent(size, params)
     rect = (x.abs() <= hx) & (q[..., 1].abs() <= hy) & valid
-    height = 1e3 * (params.press_depth - retreat + shift - q[..., 2]
+    height = 1e3 * (params.press_depth - retreat - q[..., 2]
                     - params.curl_at(retreat) * x * x)
     n, out = max(int(sel.sum()), 1), []
     for lo, hi in zip(HEIGHT_BINS_MM[:-1], HEIGHT_BINS_MM[1:]):
@@ -391,13 +369,12 @@ def summary(s: dict[str, np.ndarray], sel: np.ndarray) -> dict:
             "mean_iou_pixels": float(s["iou_pixels"][sel].mean())}
 
 
-def speed(params: FootprintParams, sizes=(1, 16, 64, 256), seconds: float = 1.0,
-          head: DepthHead | None = None) -> dict:
+def speed(params: FootprintParams, sizes=(1, 16, 64, 256), seconds: float = 1.0) -> dict:
     """Poses per second of ``touched`` on the procedural bowl, R = 128, one thread."""
     cfg = compose_cfg("object=bowl_procedural")
     g = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
     backend = FootprintContact([g.raster], [g.uvmap], tuple(cfg.sponge.size), params, threads=1,
-                               normal_radius=cfg.contact.normal_radius, head=head)
+                               normal_radius=cfg.contact.normal_radius)
     rng = np.random.default_rng(0)
     out = {}
     for n in sizes:
@@ -434,18 +411,12 @@ def main(argv: list[str] | None = None) -> int:
                         "simulation's own repeatability; 0: skip)")
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                    help="config overrides for every press (e.g. sponge.pinned_length=1.0)")
-    p.add_argument("--head", default=None, metavar="NPZ",
-                   help="calibrate the model with this depth head (cpp_rl/contact/"
-                        "depth_head.npz: the shipped one): the margins, the band about the "
-                        "head's deepest contact, min_cos, the curl and the free ends "
-                        "(HEAD_PARAMS)")
     p.add_argument("--ratio-tol", type=float, default=RATIO_TOL,
                    help="the fit's objective penalises a mean area ratio (footprint / MuJoCo) "
                         "outside 1 +- this (default %(default)s; the calibration's bound is 0.1)")
     args = p.parse_args(argv)
     if not 0.0 <= args.ratio_tol < 1.0:
         p.error(f"--ratio-tol must be in [0, 1), got {args.ratio_tol}")
-    head = DepthHead.load(args.head) if args.head else None
     OVERRIDES[:] = args.set
     logging.basicConfig(level=logging.ERROR)
     t_start = time.perf_counter()
@@ -480,41 +451,28 @@ def main(argv: list[str] | None = None) -> int:
                             curl=0.0, max_compression=float(limit), free_curl=0.0)
     f = features(data, size, start, cfg.contact.normal_radius)
     fc = features(checks, size, start, cfg.contact.normal_radius) if checks else None
-    if head is not None:  # the bottom moves to the head's deepest contact
-        start = dataclasses.replace(HEAD_PARAMS, press_depth=start.press_depth,
-                                    max_compression=start.max_compression)
-        for part, items in ((f, data), (fc, checks)):
-            if part is not None:
-                model = FootprintContact([d["geometry"].raster for d in items],
-                                         [d["geometry"].uvmap for d in items], size, start,
-                                         normal_radius=cfg.contact.normal_radius, head=head)
-                part["shift"] = head.predict(model.head_features(part["obj"], part["poses"])
-                                             ).float()[:, None]
-    q, valid, down_x, retreat, shift = f["q"], f["valid"], f["down_x"], f["retreat"], f["shift"]
+    q, valid, down_x, retreat = f["q"], f["valid"], f["down_x"], f["retreat"]
     ref, areas, obj, rank = f["ref"], f["areas"], f["obj"], f["rank"]
     fit_sel, held_sel = rank % 2 == 0, rank % 2 == 1
 
     # 3. fit: stage 1 on the bowls, stage 2 (the free-end curl) on the check objects' even poses
     t_fit = time.perf_counter()
     params, _ = fit(q[fit_sel], valid[fit_sel], down_x[fit_sel], ref[fit_sel], areas[fit_sel],
-                    size, start, retreat=retreat[fit_sel], shift=shift[fit_sel],
-                    ratio_tol=args.ratio_tol,
-                    **({} if head is None else {"grids": HEAD_GRIDS, "prefer": HEAD_PREFER}))
+                    size, start, retreat=retreat[fit_sel], ratio_tol=args.ratio_tol)
     check_fit = None
     if fc is not None:
         check_fit = fc["rank"] % 2 == 0
         c = check_fit
         params, _ = fit(fc["q"][c], fc["valid"][c], fc["down_x"][c], fc["ref"][c],
                         fc["areas"][c], size, params, retreat=fc["retreat"][c],
-                        grids=FREE_GRIDS, prefer=FREE_PREFER, shift=fc["shift"][c],
-                        ratio_tol=args.ratio_tol)
+                        grids=FREE_GRIDS, prefer=FREE_PREFER, ratio_tol=args.ratio_tol)
     fit_s = time.perf_counter() - t_fit
     s = score_params(f, size, params)
     ablation = {}  # held-out mean IoU with one term switched off (others as fitted)
     for term in ("sag", "curl", "free_curl"):
         off = dataclasses.replace(params, **{term: 0.0})
-        iou = scores(footprint_mask(q, valid, half_extent(size, off), off, down_x, retreat,
-                                    shift), ref, areas)["iou"]
+        iou = scores(footprint_mask(q, valid, half_extent(size, off), off, down_x, retreat),
+                     ref, areas)["iou"]
         ablation[f"no_{term}"] = float(iou[held_sel].mean())
     shipped = dataclasses.replace(FootprintParams(), press_depth=start.press_depth,
                                   max_compression=start.max_compression)
@@ -559,8 +517,7 @@ def main(argv: list[str] | None = None) -> int:
     result["held_out_misses_by_height"] = misses_by_height(f, size, params, held_sel)
     result["mujoco_perturbation_iou"] = float(np.mean(perturbed)) if perturbed else None
     result["mujoco_perturbation_poses"] = len(perturbed)
-    result["contact_steps_per_s"] = speed(params, head=head)
-    result["head"] = None if head is None else {"path": args.head, **head.info}
+    result["contact_steps_per_s"] = speed(params)
     result["sim_seconds"] = sim_s
     result["fit_seconds"] = fit_s
     result["seconds"] = time.perf_counter() - t_start
