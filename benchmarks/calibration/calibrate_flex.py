@@ -1,15 +1,15 @@
-"""Score the sponge backend (``contact.backend: sponge``) against the MuJoCo presses.
+"""Score the flex backends (``contact=flex_solve``, ``contact=flex``) against the MuJoCo presses.
 
     python -m benchmarks.calibration.calibrate_flex [--poses 200] [--objects bowl1 ... bowl10]
         [--check-objects plate] [--stiffness 200 300 500] [--margins 4 4.5]
-        [--basis shipped|PATH|none] [--table STRIDE HEADINGS [ITERATIONS]]
-        [--outline STRIDE HEADINGS K] [--whole-table] [--seed 0] [--cache DIR]
-        [--time-mujoco 2] [--ratio-tol 0.07] [--json FILE] [--plot PNG]
+        [--basis shipped|PATH|none] [--outline STRIDE HEADINGS K] [--whole-table] [--seed 0]
+        [--cache DIR] [--time-mujoco 2] [--ratio-tol 0.07] [--json FILE] [--plot PNG]
 
 The calibration's still presses (``calibrate_footprint.py``: the same pose sequence, the same
-cached MuJoCo masks) pressed again by :class:`~cpp_rl.contact.sponge.SpongeContact`, built as
-the environments build it (its raster-sampled handle targets, the reduced compiled solve with
-the shipped basis, the batched pixel rule). The two constants of the contact (penalty
+cached MuJoCo masks) pressed again by :class:`~cpp_rl.contact.flex.backend.FlexContact`, built
+as the environments build it (its raster-sampled handle targets, the reduced compiled solve
+with the shipped basis, the batched pixel rule): ``contact=flex_solve``, or with ``--outline``
+``contact=flex`` on outline tables of that lattice. The two constants of the contact (penalty
 stiffness, contact margin) are chosen on the fit half (even poses of each object) by the
 calibration's objective (mean IoU, penalised when the mean area ratio leaves 1 +-
 ``--ratio-tol``) and scored on the held-out half (odd); the check objects (flat, never used
@@ -36,22 +36,23 @@ from tqdm import tqdm  # noqa: E402
 
 from benchmarks.calibration import calibrate_footprint as cf  # noqa: E402
 from benchmarks.common import report_json  # noqa: E402
-from cpp_rl.contact.sponge import SpongeContact, load_basis  # noqa: E402
-from cpp_rl.contact.sponge_kernel import ReducedKernel  # noqa: E402
+from cpp_rl.contact.flex.backend import FlexContact, load_basis  # noqa: E402
+from cpp_rl.contact.flex.kernel import ReducedKernel  # noqa: E402
+from cpp_rl.contact.flex.tables import outline_tables  # noqa: E402
 
 
 def score_object(name: str, quota: int, seed: int, cache: Path, basis, stiffness: list[float],
-                 margins: list[float], time_mujoco: int, table=None, whole: bool = False
+                 margins: list[float], time_mujoco: int, outline=None, whole: bool = False
                  ) -> dict:
-    """IoU and area ratio (stiffness, margin, pose) of the sponge backend on ``name``;
-    ``table`` (stride, headings, iterations, outline): its presses read from press tables
-    (built per stiffness, and per margin for outline tables): only the entries these poses
-    read (``whole``: the whole tables, cached)."""
-    cfg = cf.compose_cfg(f"object={name}", "contact=sponge")
+    """IoU and area ratio (stiffness, margin, pose) of the flex backend on ``name``;
+    ``outline`` (stride, headings, K): its presses read from outline tables (built per
+    stiffness and margin): only the entries these poses read (``whole``: the whole tables,
+    cached)."""
+    cfg = cf.compose_cfg(f"object={name}", "contact=flex_solve")
     with tqdm(total=0, disable=True) as bar:
         d = cf.collect(name, quota, seed, cache, bar)
     geometry, poses = d["geometry"], torch.as_tensor(d["poses"])
-    sc = SpongeContact([cfg], [geometry], [0] * len(poses), basis=basis)
+    sc = FlexContact([cfg], [geometry], [0] * len(poses), basis=basis)
     obj = torch.zeros(len(poses), dtype=torch.long)
     area = geometry.raster.area
     iou = np.zeros((len(stiffness), len(margins), len(poses)))
@@ -63,9 +64,9 @@ def score_object(name: str, quota: int, seed: int, cache: Path, basis, stiffness
             sc.kernel = ReducedKernel(sc.model, sc.grids)
         for j, m in enumerate(margins):
             sc.margin = float(m)
-            # a press table is read with the margin; an outline table is built with it
-            if table is not None and (j == 0 or table[3]):
-                sc.set_table([cfg], *table, poses=None if whole else [d["poses"]])
+            if outline is not None:  # the outline tables are built with the margin
+                sc.use_tables(outline_tables(cfg, sc, *outline,
+                                             poses=None if whole else [d["poses"]]))
             sc.press(obj[:1], poses[:1])  # compiled and warm
             t = time.perf_counter()
             masks = sc.press(obj, poses).numpy()
@@ -104,7 +105,7 @@ def plot(runs: list[dict], i: int, j: int, result: dict, path: str,
     a.axvline(0.8, color="r", lw=1, label="bound 0.8 (on the mean)")
     a.axvline(held.mean(), color="k", ls="--", label=f"mean {held.mean():.3f}")
     a.set(xlabel="IoU with MuJoCo's patch", ylabel="held-out presses",
-          title="sponge backend, held-out presses")
+          title="flex backend, held-out presses")
     a.legend(fontsize=7)
     b = fig.add_subplot(2, 2, 2)
     names = list(result["per_object"])
@@ -123,7 +124,7 @@ def plot(runs: list[dict], i: int, j: int, result: dict, path: str,
         ax.imshow(img, origin="lower", extent=(-1, 1, -1, 1))
         ax.set(title=f"{r['name']}: IoU {r['iou'][i, j, 1]:.2f}", xticks=[], yticks=[])
         ax.title.set_fontsize(8)
-    fig.text(0.5, 0.01, "UV patches: both (white), MuJoCo only (red), sponge backend only "
+    fig.text(0.5, 0.01, "UV patches: both (white), MuJoCo only (red), flex backend only "
              "(blue), rest of the domain (grey)", ha="center", fontsize=8)
     fig.tight_layout(rect=(0, 0.03, 1, 1))
     fig.savefig(path, dpi=110)
@@ -143,19 +144,13 @@ def main(argv: list[str] | None = None) -> int:
                     help="contact margins to try (mm)")
     ap.add_argument("--basis", default="shipped",
                     help="reduced basis: shipped, a path, or none (the full torch solve)")
-    ap.add_argument("--table", type=int, nargs="+", default=None,
-                    metavar="STRIDE HEADINGS [ITERATIONS]",
-                    help="read the presses from press tables on this lattice, then take "
-                         "ITERATIONS Newton steps (contact.sponge_table; e.g. 4 32, the "
-                         "config's)")
     ap.add_argument("--outline", type=int, nargs=3, default=None,
                     metavar=("STRIDE", "HEADINGS", "K"),
-                    help="read the contacts from outline tables on this lattice with K support "
-                         "points (contact.sponge_table_outline; e.g. 2 64 16, the "
-                         "sponge_outline preset) instead of press tables")
+                    help="contact=flex: read the contacts from outline tables on this lattice "
+                         "with K support points (contact.flex.table_stride, table_headings, "
+                         "table_outline; 2 64 16 is contact=flex's)")
     ap.add_argument("--whole-table", action="store_true",
-                    help="with --table or --outline: build (and cache) whole tables; by "
-                         "default only the "
+                    help="with --outline: build (and cache) whole tables; by default only the "
                          "entries the scored poses read are pressed, which gives the same "
                          "presses at a fraction of the cost")
     ap.add_argument("--seed", type=int, default=0)
@@ -179,26 +174,21 @@ def main(argv: list[str] | None = None) -> int:
     quota = args.poses // len(args.objects)
     cache = Path(args.cache)
     t0 = time.perf_counter()
-    if (args.table or args.outline) and basis is None:
-        ap.error("--table and --outline need the reduced basis (not --basis none)")
-    if args.table and len(args.table) not in (2, 3):
-        ap.error("--table takes STRIDE HEADINGS [ITERATIONS]")
-    if args.table and args.outline:
-        ap.error("give --table (press tables) or --outline (outline tables), not both")
-    table = ((*args.table, *[0] * (3 - len(args.table)), 0) if args.table else
-             (*args.outline[:2], 0, args.outline[2]) if args.outline else None)
+    if args.outline and basis is None:
+        ap.error("--outline needs the reduced basis (not --basis none)")
+    outline = tuple(args.outline) if args.outline else None
     runs = [score_object(n, quota, args.seed, cache, basis, args.stiffness, margins,
-                         args.time_mujoco, table, args.whole_table)
+                         args.time_mujoco, outline, args.whole_table)
             for n in tqdm(args.objects, desc="objects", unit="object")]
     checks = [score_object(n, args.check_poses, args.seed, cache, basis, args.stiffness, margins,
-                           0, table, args.whole_table) for n in args.check_objects]
+                           0, outline, args.whole_table) for n in args.check_objects]
     iou, ratio, obj, fit = cf.gather(runs)
     held = ~fit
     grid, (i, j) = cf.choose(iou, ratio, fit, args.stiffness, args.margins, args.ratio_tol)
     mujoco = np.concatenate([r["mujoco_seconds"] for r in runs]) if args.time_mujoco else []
     result = dict(
-        backend="sponge", basis=args.basis, table=args.table, outline=args.outline,
-        table_entries=None if table is None else "whole" if args.whole_table else "read",
+        backend="flex" if outline else "flex_solve", basis=args.basis, outline=args.outline,
+        table_entries=None if outline is None else "whole" if args.whole_table else "read",
         n_poses=int(iou.shape[2]),
         objects=args.objects,
         seed=args.seed, stiffness=args.stiffness[i], margin_mm=args.margins[j],
@@ -215,12 +205,10 @@ def main(argv: list[str] | None = None) -> int:
         seconds_per_press=float(np.mean(np.concatenate([r["seconds"] for r in runs]))),
         mujoco_seconds_per_press=float(np.mean(mujoco)) if len(mujoco) else None,
         seconds=time.perf_counter() - t0)
-    mode = "" if table is None else (
-        f", {'outline' if table[3] else 'press'} tables {table[0]} px x {table[1]} headings"
-        + (f" + {table[2]} Newton steps" if table[2] else "")
-        + (f", {table[3]} support points" if table[3] else ""))
-    print(f"sponge backend ({args.basis} basis{mode}), {result['n_poses']} presses: held-out mean "
-          f"IoU {result['mean_iou']:.3f} (median {result['median_iou']:.3f}, fit "
+    mode = "" if outline is None else (
+        f", outline tables {outline[0]} px x {outline[1]} headings, {outline[2]} support points")
+    print(f"{result['backend']} ({args.basis} basis{mode}), {result['n_poses']} presses: "
+          f"held-out mean IoU {result['mean_iou']:.3f} (median {result['median_iou']:.3f}, fit "
           f"{result['fit_mean_iou']:.3f}), area ratio {result['area_ratio_mean']:.3f} +- "
           f"{result['area_ratio_std']:.3f}; stiffness {result['stiffness']:g} N/m, margin "
           f"{result['margin_mm']:g} mm; {result['seconds_per_press'] * 1e3:.1f} ms a still "
