@@ -16,8 +16,9 @@ fastest block. The script prints, per backend, the medians over rounds and the h
 ratios of each round and overall: what the change gives one core. ``--turns`` runs the two
 one after the other instead, on all cores (the env's own setting; the ratios then carry the
 machine's drift). A first untimed run per revision compiles its kernels (numba caches them in
-the worktree). ``flex`` is the flex backend on outline tables (``contact=sponge_outline``; its
-table is built once into ``CPP_RL_CACHE`` if missing), ``footprint`` the default backend.
+the worktree). ``flex`` is the flex backend on outline tables (``contact=flex``, in a revision
+from before the contact registry ``contact=sponge_outline``; its table is built once into
+``CPP_RL_CACHE`` if missing), ``footprint`` the default backend.
 """
 
 from __future__ import annotations
@@ -50,19 +51,24 @@ def measure(root: str, backend: str, n: int, blocks: int, steps: int) -> dict:
 
     import cpp_rl
     from cpp_rl.contact.footprint import FootprintContact
-    from cpp_rl.contact.sponge import make_sponge_contact
     from cpp_rl.envs.coverage import CoverageEnv
     from cpp_rl.geometry.objects import build_geometry
     from cpp_rl.transforms import EgocentricMaps
 
     if not cpp_rl.__file__.startswith(root):
         raise RuntimeError(f"imported cpp_rl from {cpp_rl.__file__}, not from {root}")
+    try:
+        from cpp_rl.contact import make_backend
+        flex = "contact=flex"
+    except ImportError:  # a revision from before the contact registry and the flex names
+        from cpp_rl.envs.coverage import make_backend
+        flex = "contact=sponge_outline"
+
     torch.set_num_threads(1)
-    cfg = compose(["object=bowl_procedural"]
-                  + (["contact=sponge_outline"] if backend == "flex" else []))
+    cfg = compose(["object=bowl_procedural"] + ([flex] if backend == "flex" else []))
     cfg.env.num_envs = n
     g = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
-    be = (make_sponge_contact(cfg, [g], [0] * n) if backend == "flex"
+    be = (make_backend(cfg, [g], [0] * n) if backend == "flex"
           else FootprintContact.from_config(cfg, [g], threads=1))
     env = TransformedEnv(CoverageEnv([g.raster], be, cfg.env, cfg.reward),
                          EgocentricMaps(n_scales=4, factor=4.0, size=32))

@@ -1,25 +1,22 @@
-"""Throughput of the coverage environment on the sponge backend (``contact=sponge``).
+"""Throughput of the coverage environment on the flex backends (``contact=flex_solve``, ``flex``).
 
     python -m benchmarks.speed.throughput_flex [--object bowl_procedural] [--sizes 1 16 64 256]
-        [--iterations 3] [--kernel-threads 0] [--table STRIDE HEADINGS [ITERATIONS]]
-        [--outline STRIDE HEADINGS K]
+        [--iterations 3] [--kernel-threads 0] [--outline STRIDE HEADINGS K]
         [--warm-check] [--json FILE]
 
 Measures, in one process, as ``throughput.py`` does for the footprint backend: env steps/s
 (N environments x steps / wall time) with full observations (egocentric maps, 4 scales of
-32 x 32, factor 4, R = 128) at each N; the sponge backend alone (``touched``: poses/s) and its
-phases (handle targets, the reduced solve, the pixel rule); a reset's still press (the
-approach); the footprint backend's env at the same N, and the MuJoCo backend's control steps/s
-on the same object (one env, a straight stroke), so that the ratios hold on a shared machine.
-``--table`` also runs the env on press tables (``contact.sponge_table``: the presses
-interpolated from still presses on that lattice, built or loaded first, then optionally a few
-Newton steps at the pose) at each N; ``--outline`` also the env on outline tables
-(``contact.sponge_table_outline``: the contacts' outline read, no press limit).
+32 x 32, factor 4, R = 128) at each N on ``contact=flex_solve``; that backend alone
+(``touched``: poses/s) and its phases (handle targets, the reduced solve, the pixel rule); a
+reset's still press (the approach); the footprint backend's env at the same N, and the MuJoCo
+backend's control steps/s on the same object (one env, a straight stroke), so that the ratios
+hold on a shared machine. ``--outline`` also runs the env on ``contact=flex``'s outline tables
+on that lattice (built or loaded first; 2 64 16 is contact=flex's) at each N.
 ``--warm-check`` also scores the warm start: the patches of sponges moved on with 1 / 2 / 3 /
 12 Newton steps a control step against fresh still presses at the same poses.
 Each figure is the median of ``--repeats`` timed blocks of ``--steps`` steps; the envs at an N
-(sponge, footprint, press and outline tables) take turns block by block, so that their ratios
-hold on a shared machine.
+(flex_solve, footprint, flex) take turns block by block, so that their ratios hold on a shared
+machine.
 """
 
 from __future__ import annotations
@@ -39,8 +36,9 @@ from benchmarks.common import report_json
 from benchmarks.speed.throughput import mujoco_control_rate, timed
 from cpp_rl import kernels
 from cpp_rl.config import compose
+from cpp_rl.contact.flex.backend import FlexContact, load_basis, make_flex_solve
+from cpp_rl.contact.flex.tables import outline_tables
 from cpp_rl.contact.footprint import FootprintContact
-from cpp_rl.contact.sponge import make_sponge_contact
 from cpp_rl.envs.coverage import CoverageEnv
 from cpp_rl.geometry.objects import build_geometry
 from cpp_rl.transforms import EgocentricMaps
@@ -82,22 +80,17 @@ def interleaved(fns: dict, steps: int, repeats: int) -> tuple[dict, dict]:
 
 
 def warm_agreement(cfg, g, n: int = 16, steps: int = 40, iterations=(1, 2, 3, 12),
-                   seed: int = 0, table=None, outline=None) -> dict:
+                   seed: int = 0, outline=None) -> dict:
     """Mean IoU between the patch of a sponge moved on with k Newton steps a control step
     and a fresh still press at the same pose, over ``n`` random walks of ``steps`` steps
     (0.03 UV a step, the heading turning up to 0.4 rad): what the warm start costs; with
-    ``table`` (``--table``'s STRIDE HEADINGS [ITERATIONS]) also the press tables' (key
-    ``"table"``) and with ``outline`` (stride, headings, 0, K) the outline tables' (key
-    ``"outline"``)."""
-    from cpp_rl.contact.sponge import SpongeContact, load_basis
-
-    basis = load_basis(cfg.contact.sponge_basis)
-    models = {k: SpongeContact([cfg], [g], [0] * n, basis=basis, step_iterations=k)
+    ``outline`` (stride, headings, K) also the outline tables' (key ``"outline"``)."""
+    basis = load_basis(cfg.contact.flex.basis)
+    models = {k: FlexContact([cfg], [g], [0] * n, basis=basis, step_iterations=k)
               for k in iterations}
-    if table is not None:
-        models["table"] = SpongeContact([cfg], [g], [0] * n, basis=basis, table=tuple(table))
     if outline is not None:
-        models["outline"] = SpongeContact([cfg], [g], [0] * n, basis=basis, table=outline)
+        models["outline"] = FlexContact([cfg], [g], [0] * n, basis=basis)
+        models["outline"].use_tables(outline_tables(cfg, models["outline"], *outline))
     rng = np.random.default_rng(seed)
     uv, h = rng.uniform(-0.5, 0.5, (n, 2)), rng.uniform(-np.pi, np.pi, n)
     obj = torch.zeros(n, dtype=torch.long)
@@ -123,62 +116,49 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--object", default="bowl_procedural")
     p.add_argument("--sizes", type=int, nargs="*", default=[1, 16, 64, 256])
     p.add_argument("--iterations", type=int, default=None,
-                   help="Newton steps a control step (default: contact.sponge_iterations)")
+                   help="Newton steps a control step (default: contact.flex.iterations)")
     p.add_argument("--kernel-threads", type=int, default=0,
                    help="threads of the numba kernels (0: every core)")
     p.add_argument("--steps", type=int, default=20, help="steps per timed block")
     p.add_argument("--repeats", type=int, default=5, help="timed blocks per figure")
     p.add_argument("--mujoco-steps", type=int, default=40)
-    p.add_argument("--table", type=int, nargs="+", default=None,
-                   metavar="STRIDE HEADINGS [ITERATIONS]",
-                   help="also time the env on press tables on this lattice (e.g. 4 32), with "
-                        "ITERATIONS Newton steps at each pose from the state read (default 0)")
     p.add_argument("--outline", type=int, nargs=3, default=None,
                    metavar=("STRIDE", "HEADINGS", "K"),
-                   help="also time the env on outline tables on this lattice with K support "
-                        "points (e.g. 2 64 16, the sponge_outline preset)")
+                   help="also time the env on contact=flex's outline tables on this lattice "
+                        "with K support points (2 64 16 is contact=flex's)")
     p.add_argument("--warm-check", action="store_true",
                    help="also measure how far the warm-started patches stray from fresh still "
                         "presses with 1, 2, 3 and 12 Newton steps a control step")
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
-    if args.table and len(args.table) not in (2, 3):
-        p.error("--table takes STRIDE HEADINGS [ITERATIONS]")
     logging.basicConfig(level=logging.WARNING)
     torch.set_num_threads(1)
     kernels.set_threads(args.kernel_threads)
-    over = [f"object={args.object}", "contact=sponge"]
+    over = [f"object={args.object}", "contact=flex_solve"]
     if args.iterations is not None:
-        over.append(f"contact.sponge_iterations={args.iterations}")
+        over.append(f"contact.flex.iterations={args.iterations}")
     cfg = compose(over)
     g = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
     fcfg = compose([f"object={args.object}", "contact=footprint"])
     footprint = FootprintContact.from_config(fcfg, [g])
     maps = {"n_scales": 4, "factor": 4.0, "size": 32}
-    rates, best, contact, phases, fp_rates, table_rates = {}, {}, {}, {}, {}, {}
-    outline_rates = {}
-    outline = (*args.outline[:2], 0, args.outline[2]) if args.outline else None
-    if args.table:  # built (or loaded) once, outside the timings
-        make_sponge_contact(cfg, [g], [0]).set_table([cfg], *args.table)
-    if outline:
-        make_sponge_contact(cfg, [g], [0]).set_table([cfg], *outline)
+    rates, best, contact, phases, fp_rates, outline_rates = {}, {}, {}, {}, {}, {}
+    outline = tuple(args.outline) if args.outline else None
+    if outline:  # built (or loaded) once, outside the timings
+        outline_tables(cfg, make_flex_solve(cfg, [g], [0]), *outline)
     for n in args.sizes:
         cfg.env.num_envs = fcfg.env.num_envs = n
-        backend = make_sponge_contact(cfg, [g], [0] * n)
-        envs = {"sponge": env_stepper(cfg, g, backend, maps),
+        backend = make_flex_solve(cfg, [g], [0] * n)
+        envs = {"flex_solve": env_stepper(cfg, g, backend, maps),
                 "footprint": env_stepper(fcfg, g, footprint, maps)}
-        if args.table:
-            tb = make_sponge_contact(cfg, [g], [0] * n)
-            tb.set_table([cfg], *args.table)  # from the cache
-            envs["table"] = env_stepper(cfg, g, tb, maps)
         if outline:
-            ob = make_sponge_contact(cfg, [g], [0] * n)
-            ob.set_table([cfg], *outline)  # from the cache
+            ob = make_flex_solve(cfg, [g], [0] * n)
+            ob.use_tables(outline_tables(cfg, ob, *outline))  # from the cache
             envs["outline"] = env_stepper(cfg, g, ob, maps)
         med, fast = interleaved({k: v[0] for k, v in envs.items()}, args.steps, args.repeats)
-        rates[n], best[n], fp_rates[n] = n / med["sponge"], n / fast["sponge"], \
+        rates[n], best[n], fp_rates[n] = n / med["flex_solve"], n / fast["flex_solve"], \
             n / med["footprint"]
-        base = envs["sponge"][1]
+        base = envs["flex_solve"][1]
         poses = torch.cat([base.uv, base.heading.unsqueeze(-1)], 1).double().numpy()
         obj = np.zeros(n, np.int64)
         t_touch = timed(lambda: backend.touched(torch.as_tensor(obj), torch.as_tensor(poses)),
@@ -192,47 +172,43 @@ def main(argv: list[str] | None = None) -> int:
                                       args.steps, args.repeats),
               "patches_ms": 1e3 * timed(lambda: backend._patches(obj, S, origin, rot, pts, on),
                                         args.steps, args.repeats),
-              "still_press_ms": 1e3 * timed(lambda: backend._solve(obj, origin, rot, None,
-                                                                   False),
+              "still_press_ms": 1e3 * timed(lambda: backend.still_contacts(obj, origin, rot),
                                             1, max(1, args.repeats // 2)) / n,
               "step_ms": 1e3 * n / rates[n]}
         contact[n], phases[n] = n / t_touch, ph
-        for key, rate, name in (("table", table_rates, "press"),
-                                ("outline", outline_rates, "outline")):
-            if key not in envs:
-                continue
-            rate[n] = n / med[key]
-            be = envs[key][1].backend
-            ph[f"{key}_touched_ms"] = 1e3 * timed(
+        if "outline" in envs:
+            outline_rates[n] = n / med["outline"]
+            be = envs["outline"][1].backend
+            ph["outline_touched_ms"] = 1e3 * timed(
                 lambda: be.touched(torch.as_tensor(obj), torch.as_tensor(poses)), args.steps,
                 args.repeats)
-            print(f"N = {n:4d}: env on {name} tables {rate[n]:8.0f} steps/s, their backend "
-                  f"alone {ph[f'{key}_touched_ms']:.2f} ms a step", file=sys.stderr)
-        print(f"N = {n:4d}: env {rates[n]:8.0f} steps/s (fastest block {best[n]:.0f}; footprint "
-              f"env {fp_rates[n]:.0f}), backend alone {contact[n]:8.0f} poses/s = targets "
+            print(f"N = {n:4d}: flex env (outline tables) {outline_rates[n]:8.0f} steps/s, its "
+                  f"backend alone {ph['outline_touched_ms']:.2f} ms a step", file=sys.stderr)
+        print(f"N = {n:4d}: flex_solve env {rates[n]:8.0f} steps/s (fastest block "
+              f"{best[n]:.0f}; footprint env {fp_rates[n]:.0f}), backend alone "
+              f"{contact[n]:8.0f} poses/s = targets "
               f"{ph['targets_ms']:.2f} + solve {ph['solve_ms']:.2f} + pixels "
               f"{ph['patches_ms']:.2f} ms; a still press (reset) {ph['still_press_ms']:.2f} ms "
               f"a pose", file=sys.stderr)
-    warm = warm_agreement(cfg, g, table=args.table, outline=outline) if args.warm_check else None
+    warm = warm_agreement(cfg, g, outline=outline) if args.warm_check else None
     if warm:
-        names = {"table": "press tables", "outline": "outline tables"}
+        names = {"outline": "outline tables"}
         print("warm start against fresh still presses (mean IoU): " + ", ".join(
             f"{names[k]} {v:.3f}" if k in names else f"{k} steps {v:.3f}"
             for k, v in warm.items()), file=sys.stderr)
     mujoco_rate = mujoco_control_rate(cfg, g, args.mujoco_steps)
-    result = {"object": args.object, "backend": "sponge",
-              "sponge_iterations": int(cfg.contact.sponge_iterations),
-              "sponge_basis": cfg.contact.sponge_basis, "kernel_threads": kernels.threads(),
+    result = {"object": args.object, "backend": "flex_solve",
+              "iterations": int(cfg.contact.flex.iterations),
+              "basis": cfg.contact.flex.basis, "kernel_threads": kernels.threads(),
               "kernels_parallel": kernels.PARALLEL, "resolution": g.raster.resolution,
               "maps": maps, "env_steps_per_s": rates, "best_block_steps_per_s": best,
               "contact_steps_per_s": contact, "phases_ms": phases,
               "footprint_env_steps_per_s": fp_rates, "warm_start_iou": warm,
-              "table": args.table, "table_env_steps_per_s": table_rates or None,
               "outline": args.outline, "outline_env_steps_per_s": outline_rates or None,
               "mujoco_control_steps_per_s": mujoco_rate,
               "ratio_env64_to_mujoco": rates.get(64, float("nan")) / mujoco_rate,
               "load_average": os.getloadavg()[0]}
-    print(f"MuJoCo backend: {mujoco_rate:.1f} control steps/s; N = 64 sponge env / MuJoCo = "
+    print(f"MuJoCo backend: {mujoco_rate:.1f} control steps/s; N = 64 flex_solve env / MuJoCo = "
           f"{result['ratio_env64_to_mujoco']:.0f}x (1-minute load average "
           f"{result['load_average']:.1f} on {os.cpu_count()} cores)")
     report_json(result, args.json)
