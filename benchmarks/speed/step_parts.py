@@ -1,6 +1,6 @@
 """Where a coverage env step goes: its parts timed inside the real step loop.
 
-    python -m benchmarks.speed.step_parts [--contact sponge_outline] [--object bowl_procedural]
+    python -m benchmarks.speed.step_parts [--contact flex] [--object bowl_procedural]
         [--envs 64] [--steps 40] [--repeats 12] [--threads 2 1] [--json FILE]
 
 Runs the env with full observations (egocentric maps, 4 scales of 32 x 32, factor 4, R = 128)
@@ -35,21 +35,23 @@ from benchmarks.speed.throughput_flex import env_stepper
 from cpp_rl import kernels
 from cpp_rl.config import compose
 from cpp_rl.contact import footprint as footprint_mod
-from cpp_rl.contact import sponge as sponge_mod
+from cpp_rl.contact import make_backend
+from cpp_rl.contact.flex import backend as flex_mod
 from cpp_rl.envs import coverage as coverage_mod
-from cpp_rl.envs.coverage import make_backend
 from cpp_rl.geometry.objects import build_geometry
+from cpp_rl.kernels import maps as kernel_maps
+from cpp_rl.kernels import press as kernel_press
 from cpp_rl.transforms import maps as maps_mod
 
 # (label, module, attribute): the calls timed, each less the timed calls inside it (so that
 # "press_into (Python)" is the wrapper without its kernel); a kernel's label ends in "kernel"
 PARTS = [
-    ("press_into (Python)", sponge_mod.SpongeContact, "press_into"),
+    ("press_into (Python)", flex_mod.FlexContact, "press_into"),
     ("press_into (Python)", footprint_mod.FootprintContact, "press_into"),
-    ("press kernel", sponge_mod, "_press_kernel"),
-    ("press kernel", kernels, "_press_kernel"),
+    ("press kernel", flex_mod, "_press_kernel"),
+    ("press kernel", kernel_press, "_press_kernel"),
     ("maps transform (Python)", maps_mod.EgocentricMaps, "_call"),
-    ("maps kernel", kernels, "_maps_kernel"),
+    ("maps kernel", kernel_maps, "_maps_kernel"),
     ("observation", coverage_mod.CoverageEnv, "_observation"),
     ("reward terms", kernels, "step_terms"),
     ("turn", kernels, "turn"),
@@ -170,8 +172,8 @@ def measure(step, threads: list[int], steps: int, repeats: int) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--contact", default="sponge_outline",
-                   help="contact preset (conf/contact): sponge_outline or footprint")
+    p.add_argument("--contact", default="flex",
+                   help="contact backend (conf/contact): flex or footprint")
     p.add_argument("--object", default="bowl_procedural")
     p.add_argument("--envs", type=int, default=64)
     p.add_argument("--steps", type=int, default=40, help="steps per timed block")
