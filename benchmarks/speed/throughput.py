@@ -148,8 +148,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="alternating kernels-on / kernels-off rounds at the --compare sizes")
     p.add_argument("--json", default=None)
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
-                   help="config overrides (e.g. contact.depth_head=shipped: the footprint "
-                        "model with its learned depth head)")
+                   help="config overrides (e.g. contact.normal_radius=0: the footprint "
+                        "model on the point normal)")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
     torch.set_num_threads(args.threads)
@@ -174,13 +174,8 @@ def main(argv: list[str] | None = None) -> int:
     unlimited = FootprintContact.from_config(compose([f"object={args.object}", *args.set,
                                                       "contact.max_compression=0"]),
                                              [g], threads=args.threads)
-    # and what the learned depth head costs: the shipped head against the fitted curl
-    head_cfg = {h: compose([f"object={args.object}", *args.set, f"contact.depth_head={h}"])
-                for h in ("shipped", "null")}
-    with_head = FootprintContact.from_config(head_cfg["shipped"], [g], threads=args.threads)
-    curl = FootprintContact.from_config(head_cfg["null"], [g], threads=args.threads)
     rng = torch.Generator().manual_seed(0)
-    limit_cost, head_cost = {}, {}
+    limit_cost = {}
     for n in args.sizes:
         k = torch.zeros(n, dtype=torch.long)
         poses = torch.cat([torch.rand(n, 2, generator=rng) * 1.4 - 0.7,
@@ -191,13 +186,6 @@ def main(argv: list[str] | None = None) -> int:
                          "without_limit_poses_per_s": n / t_free, "cost": t_lim / t_free}
         print(f"N = {n:4d}: contact model on random poses {n / t_lim:9.0f} poses/s with the "
               f"press limit, {n / t_free:9.0f} without ({t_lim / t_free:.2f}x)", file=sys.stderr)
-        t_head = timed(lambda: with_head.touched(k, poses), args.steps, args.repeats)
-        t_curl = timed(lambda: curl.touched(k, poses), args.steps, args.repeats)
-        head_cost[n] = {"with_head_poses_per_s": n / t_head, "curl_poses_per_s": n / t_curl,
-                        "cost": t_head / t_curl}
-        print(f"N = {n:4d}: contact model on random poses {n / t_head:9.0f} poses/s with the "
-              f"depth head, {n / t_curl:9.0f} with the curl ({t_head / t_curl:.2f}x)",
-              file=sys.stderr)
     plain_rate, plain_phases, torch_rate, torch_phases, kernel_rounds = {}, {}, {}, {}, {}
     dense = FootprintContact.from_config(cfg, [g], threads=args.threads, mode="dense")
     for n in args.compare:
@@ -249,7 +237,7 @@ def main(argv: list[str] | None = None) -> int:
               "plain_phases_ms": plain_phases, "torch_env_steps_per_s": torch_rate,
               "torch_phases_ms": torch_phases, "numba_kernels": kernels.ENABLED,
               "kernel_rounds": kernel_rounds,
-              "press_limit_cost": limit_cost, "depth_head_cost": head_cost,
+              "press_limit_cost": limit_cost,
               "overrides": list(args.set),
               "load_average": os.getloadavg()[0]}
     print(f"MuJoCo backend: {mujoco_rate:.1f} control steps/s; N = 64 env / MuJoCo = "
