@@ -5,7 +5,7 @@
 
 Presses ``--poses`` random poses per object (the calibration's pose sampler with another
 seed, so the calibration's own presses stay held out) with the full batched solve
-(:class:`~cpp_rl.contact.sponge_solve.BatchedSponge`, all 72 free node coordinates), keeps the
+(:class:`~cpp_rl.contact.flex.solve.BatchedSponge`, all 72 free node coordinates), keeps the
 free nodes' displacement from rest after every increment of the approach, and takes the
 leading right singular vectors of the snapshot matrix (uncentred: the rest shape stays at
 q = 0). Prints the relative residual of the snapshots with 4-32 modes and writes the first
@@ -29,7 +29,7 @@ from scipy.spatial.transform import Rotation  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from benchmarks.calibration import calibrate_footprint as cf  # noqa: E402
-from cpp_rl.contact.sponge_solve import SHIPPED_BASIS, BatchedSponge, HullGrid  # noqa: E402
+from cpp_rl.contact.flex.solve import SHIPPED_BASIS, BatchedSponge, HullGrid  # noqa: E402
 
 GRAVITY = np.array([0.0, 0.0, -9.81])  # the arena's (MuJoCo's default)
 TRAIN_OBJECTS = [*cf.SPONGE_OBJECTS, "bowl_procedural", "saddle", "wavy"]
@@ -50,7 +50,7 @@ def handle_targets(task, poses: np.ndarray) -> tuple[torch.Tensor, torch.Tensor,
 
 def snapshots(name: str, poses: int, seed: int, h: float) -> np.ndarray:
     """(k, 72) free-node displacements along the approach of ``poses`` presses of ``name``."""
-    from cpp_rl.contact.quasistatic import HullSurface
+    from cpp_rl.contact.flex.model import HullSurface
     from cpp_rl.sim.build import make_task, object_hulls
 
     cfg = cf.compose_cfg(f"object={name}")
