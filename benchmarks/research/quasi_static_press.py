@@ -1,4 +1,4 @@
-"""Score the quasi-static sponge (:mod:`cpp_rl.contact.quasistatic`) against the MuJoCo presses.
+"""Score the single-press flex sponge (:mod:`benchmarks.research.quasistatic`) against MuJoCo.
 
     python -m benchmarks.research.quasi_static_press [--poses 200] [--objects bowl1 ... bowl10]
         [--law penalty|mujoco] [--rule vertices|face] [--stiffness 200 300 500]
@@ -12,7 +12,7 @@ task's handle target (:meth:`~cpp_rl.sim.wiping.WipingTask.mocap_target`), press
 ``contact.approach_height`` above against the object's coacd hulls, its contact points (the
 vertices, or the sampled bottom face, within a margin of the hulls) turned into pixels by the
 task's own rule
-(:func:`~cpp_rl.contact.quasistatic.task_patch`). The two constants (contact stiffness, margin)
+(:func:`~cpp_rl.contact.flex.backend.task_patch`). The two constants (contact stiffness, margin)
 are chosen on the fit half of the poses (even, per object) by the calibration's objective
 (mean IoU, penalised when the mean area ratio leaves 1 +- ``--ratio-tol``) and scored on the
 held-out half (odd). ``--law mujoco`` replaces the penalty stiffness by MuJoCo's soft-contact
@@ -22,7 +22,7 @@ solve's seconds a press, the force left after it (median, p90) and, timed in the
 MuJoCo's still press on the first ``--time-mujoco`` poses of each object. ``--ceiling``
 presses every pose in MuJoCo again and scores the same contact rule on MuJoCo's own sponge
 state: what a perfect solve would reach with this rule; and the chosen model's deepest contact
-point against MuJoCo's (mean absolute error, mm: the depth head's figure is about 1.2 mm).
+point against MuJoCo's (mean absolute error, mm).
 """
 
 from __future__ import annotations
@@ -44,12 +44,9 @@ from tqdm import tqdm  # noqa: E402
 
 from benchmarks.calibration import calibrate_footprint as cf  # noqa: E402
 from benchmarks.common import report_json  # noqa: E402
-from cpp_rl.contact.quasistatic import (  # noqa: E402
-    REACH,
-    HullSurface,
-    QuasiStaticSponge,
-    task_patch,
-)
+from benchmarks.research.quasistatic import QuasiStaticSponge  # noqa: E402
+from cpp_rl.contact.flex.backend import task_patch  # noqa: E402
+from cpp_rl.contact.flex.model import REACH, HullSurface  # noqa: E402
 
 GRAVITY = np.array([0.0, 0.0, -9.81])  # the arena's (MuJoCo's default)
 
