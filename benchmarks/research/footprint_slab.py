@@ -3,7 +3,6 @@
     python -m benchmarks.research.footprint_slab [--poses 1000] [--cache DIR] [--workers 2]
         [--seed 0] [--json FILE] [--plot PNG] [--set KEY=VALUE ...]
         [--against KEY=VALUE ... [--against-poses 20]] [--jitter MM DEG]
-        [--save-head NPZ] [--head NPZ]
 
 The simulation marks touched (``WipingTask.touched_pixels``) the pixels inside the outline of
 the contact points, in the tool's xy, whose depth along the tool z lies within
@@ -31,12 +30,7 @@ S(u, v), z into the surface) satisfies ``top - band < z < deepest + band`` (``ba
   from images of the surface under the sponge (24 x 16 cells over the rectangle + 8 mm: the
   deepest and the highest hull point of each cell, and whether it has one), the back-off and
   gravity;
-- ``shipped``: the shipped footprint model (:class:`FootprintParams` defaults), for reference;
-- ``model_with_head``: the footprint model itself with a depth head
-  (:mod:`cpp_rl.contact.depth_head`, :data:`HEAD_PARAMS`) trained on the fit poses
-  (:func:`train_head`); ``--save-head`` trains one on every press of the run and writes it
-  (``--poses 3000 --seed 1`` for ``cpp_rl/contact/depth_head.npz``), ``--head``
-  scores a given one (``model_with_given_head``).
+- ``shipped``: the shipped footprint model (:class:`FootprintParams` defaults), for reference.
 
 The area-weighted IoU is averaged per pose, as in the calibration. ``--set`` presses with config
 overrides (another sponge, say); ``--against`` presses the first poses of each object again with
@@ -68,14 +62,7 @@ from tqdm import tqdm  # noqa: E402
 from benchmarks.calibration import calibrate_footprint as cf  # noqa: E402
 from benchmarks.common import report_json  # noqa: E402
 from cpp_rl.config import to_container  # noqa: E402
-from cpp_rl.contact.depth_head import DepthHead  # noqa: E402
-from cpp_rl.contact.footprint import (  # noqa: E402
-    HEAD_PARAMS,
-    FootprintContact,
-    FootprintParams,
-    footprint_mask,
-    half_extent,
-)
+from cpp_rl.contact.footprint import FootprintParams, footprint_mask, half_extent  # noqa: E402
 from cpp_rl.geometry.frames import tool_frames  # noqa: E402
 from cpp_rl.geometry.objects import build_geometry  # noqa: E402
 from cpp_rl.io import digest  # noqa: E402
@@ -203,8 +190,8 @@ def profile(q: torch.Tensor, valid: torch.Tensor, lift: torch.Tensor, zb: torch.
 def fit_mlp(Xn: torch.Tensor, Yc: torch.Tensor, hidden: int, steps: int,
             desc: str) -> torch.nn.Sequential:
     """One hidden layer (tanh) fitted full-batch to standardised inputs Xn (P, F) and targets
-    Yc (P,) in cm (Adam, smooth L1): the network of :func:`learn_deepest` and
-    :func:`train_head` (seed the RNG first)."""
+    Yc (P,) in cm (Adam, smooth L1): the network of :func:`learn_deepest` (seed the RNG
+    first)."""
     net = torch.nn.Sequential(torch.nn.Linear(Xn.shape[1], hidden), torch.nn.Tanh(),
                               torch.nn.Linear(hidden, 1))
     opt = torch.optim.Adam(net.parameters(), 3e-3, weight_decay=1e-2)
@@ -225,22 +212,6 @@ def learn_deepest(X: torch.Tensor, Y: torch.Tensor, fit: torch.Tensor, seed: int
     net = fit_mlp(Xn[fit], Yc[fit], hidden, steps, "deepest-contact MLP")
     with torch.no_grad():
         return net(Xn).squeeze(1) / 100
-
-
-def train_head(X: torch.Tensor, Y: torch.Tensor, rows: torch.Tensor, seed: int,
-               hidden: int = 64, steps: int = 3000, info: dict | None = None) -> DepthHead:
-    """A :class:`DepthHead` fitted to predict Y (P,) (m) from the footprint model's own
-    features X (P, F) (``FootprintContact.head_features``) on the rows ``rows`` (bool)."""
-    torch.manual_seed(seed)
-    Xf, Yc = X[rows].float(), 100 * Y[rows].float()  # cm for the loss
-    mu, sd = Xf.mean(0), Xf.std(0).clamp_min(1e-6)
-    net = fit_mlp((Xf - mu) / sd, Yc, hidden, steps, "depth head")
-    w1, b1 = net[0].weight.detach().double(), net[0].bias.detach().double()
-    w2, b2 = net[2].weight.detach().double()[0] / 100, float(net[2].bias) / 100
-    tails = torch.tensor([0.001, 0.999], dtype=torch.float64)
-    low, high = (float(v) for v in torch.quantile(Y[rows].double(), tails))
-    return DepthHead(mu.double().numpy(), sd.double().numpy(), w1.T.numpy().copy(), b1.numpy(),
-                     w2.numpy(), b2, low, high, info or {})
 
 
 def heightfield(q: torch.Tensor, valid: torch.Tensor, lift: torch.Tensor, zb: torch.Tensor,
@@ -311,12 +282,6 @@ def main(argv: list[str] | None = None) -> int:
                         "overrides added, and report how much the patches and the deepest "
                         "contact change (e.g. contact.settle_time=0.6)")
     p.add_argument("--against-poses", type=int, default=20)
-    p.add_argument("--save-head", default=None, metavar="NPZ",
-                   help="train the footprint model's depth head on every press of this run and "
-                        "write it here (cpp_rl/contact/depth_head.npz is the shipped one; train "
-                        "it on presses the calibration does not score, e.g. --seed 1)")
-    p.add_argument("--head", default=None, metavar="NPZ",
-                   help="also score the footprint model with this depth head (HEAD_PARAMS)")
     p.add_argument("--jitter", nargs=2, type=float, default=[], metavar=("MM", "DEG"),
                    help="also press the first --against-poses poses of each object moved by MM "
                         "millimetres and turned by DEG degrees, and report the same")
@@ -397,30 +362,6 @@ def main(argv: list[str] | None = None) -> int:
                       "held_out_iou": iou(slab_mask(q, valid, half, top, guess, band))["held_out"],
                       "held_out_abs_error_mm": 1e3 * float((guess - deepest)[odd].abs().mean())})
     rules["shipped"] = iou(footprint_mask(q, valid, half, params, f["down_x"], f["retreat"]))
-    # The footprint model with a depth head: trained on the fit half here (its held-out score),
-    # then, for --save-head, on every press; --head: a given head, scored on all.
-    hp = dataclasses.replace(HEAD_PARAMS, press_depth=params.press_depth,
-                             max_compression=params.max_compression)
-    model = FootprintContact([d["geometry"].raster for d in data],
-                             [d["geometry"].uvmap for d in data], size, hp,
-                             normal_radius=cfg.contact.normal_radius)
-    Xh = model.head_features(f["obj"], f["poses"])
-    Yh = deepest.double() - (hp.press_depth - Xh[:, -2])
-    heads = {"model_with_head": train_head(Xh, Yh, ~odd, args.seed)}
-    if args.head:
-        heads["model_with_given_head"] = DepthHead.load(args.head)
-    for key, head in heads.items():
-        model.head = head
-        rules[key] = iou(model.touched(f["obj"], f["poses"]).view(n, -1))
-    model.head = heads["model_with_head"]
-    err_h = (model.head.predict(Xh) - Yh)[odd].abs()
-    if args.save_head:
-        head = train_head(Xh, Yh, torch.ones(n, dtype=torch.bool), args.seed, info={
-            "presses": n, "seed": args.seed, "objects": list(args.objects),
-            "overrides": list(base), "held_out_abs_error_mm_half_fit": 1e3 * float(err_h.mean()),
-            "held_out_iou_half_fit": rules["model_with_head"]["held_out"]})
-        head.save(args.save_head)
-        print(f"depth head written to {args.save_head}", file=sys.stderr)
     err = (pred - deepest)[odd].abs()
     result = {"n_poses": n, "n_fit": int((~odd).sum()),
               "dropped": int(sum(int(d["dropped"]) for d in presses)),
@@ -429,8 +370,6 @@ def main(argv: list[str] | None = None) -> int:
               "constant_offset_mm": 1e3 * offset,
               "learned_deepest_abs_error_mm": {"mean": 1e3 * float(err.mean()),
                                                "median": 1e3 * float(err.median())},
-              "model_with_head_abs_error_mm": {"mean": 1e3 * float(err_h.mean()),
-                                               "median": 1e3 * float(err_h.median())},
               "learned_deepest_cnn_abs_error_mm": {"mean": 1e3 * float(err_cnn.mean()),
                                                    "median": 1e3 * float(err_cnn.median())},
               "mean_iou": rules, "oracle_deepest_shifted": shifted,
