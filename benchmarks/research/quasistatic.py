@@ -87,9 +87,9 @@ class QuasiStaticSponge(FlexModel):
         Gap (m) between a vertex's sphere and the hulls below which the contact pushes
         (default the sponge's ``touch_margin``). The simulation sets its contacts' ``gap`` to
         the margin so that they would push only once the spheres touch, but MuJoCo's flex
-        contacts push within the whole margin (in a throwaway check of the 200 calibration
-        presses' contacts, nearly all those 0-2 mm apart carried force, none farther apart;
-        contacts are reported out to twice the margin).
+        contacts push within the whole margin (of the 200 calibration presses' contacts,
+        nearly all those 0-2 mm apart carry force, none farther apart; contacts are reported
+        out to twice the margin).
     """
 
     def __init__(self, sponge: SpongeConfig | None = None, contact_stiffness: float = STIFFNESS,
