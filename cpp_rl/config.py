@@ -350,7 +350,7 @@ class TrainConfig:
     """Evaluation, checkpointing and resume of ``python -m cpp_rl.train``."""
 
     eval_every_frames: int = 50_000  # 0: only at the end
-    eval_episodes: int = 4  # deterministic episodes, fixed seed (seed + 10_000)
+    eval_episodes: int = 4  # deterministic episodes from fixed starts (seeds seed + 10_000 + i)
     eval_max_steps: int = 0  # step limit of an evaluation episode; 0: env.max_steps
     checkpoint_every_min: float = 10.0
     checkpoint_every_frames: int = 0  # also checkpoint every this many frames; 0: off
