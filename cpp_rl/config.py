@@ -362,7 +362,7 @@ class TrainConfig:
     # machine 2 OpenMP threads made a SAC update 16x slower than 1 (41 vs 677 ms) as soon as
     # other processes competed for the cores; set 0 (or N) on a dedicated machine.
     threads: int = 1
-    # threads of the env's numba kernels (cpp_rl/kernels.py: maps, contact model); 0: the
+    # threads of the env's numba kernels (cpp_rl/kernels/: maps, press, step); 0: the
     # default (CPP_RL_NUMBA_THREADS when set, else all cores). They run between the torch
     # updates, not alongside them.
     kernel_threads: int = 0

@@ -19,7 +19,7 @@ buffer out (small checkpoints; a resumed run refills it before updating again).
 
 Threads: ``train.threads`` defaults to 1. On a shared 2-core machine two OpenMP threads made
 an update many times slower as soon as other processes competed for the cores
-(benchmarks/train_speed.py, ``cpu32_2threads``); ``train.threads=0`` uses every core. The
+(benchmarks/speed/train_speed.py, ``cpu32_2threads``); ``train.threads=0`` uses every core. The
 env's numba kernels use every core by default (``train.kernel_threads``; they run while torch
 waits, so the two do not compete).
 

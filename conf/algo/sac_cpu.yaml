@@ -1,6 +1,6 @@
 # SAC sized for 2 CPU cores: the paper's lr, batch, gamma and automatic temperature; a smaller
 # buffer of uint8 maps (24 KiB a transition at 4 x 3 x 32 x 32: no map building when sampling)
-# and one update every 4 frames (benchmarks/train_speed.py measures the rates).
+# and one update every 4 frames (benchmarks/speed/train_speed.py measures the rates).
 name: sac_cpu
 lr: 3.0e-4
 batch_size: 256

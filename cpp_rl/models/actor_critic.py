@@ -116,7 +116,7 @@ def make_agent(model, max_turn: float, device: torch.device | str = "cpu") -> Ag
     policy = TensorDictSequential(maps, trunk, actor)
     if model.compile:
         # Optional: compiles the trunk's forward (convolutions + linear). Measured in
-        # benchmarks/train_speed.py; off by default because on 2 CPU cores it does not pay.
+        # benchmarks/speed/train_speed.py; off by default because on 2 CPU cores it does not pay.
         net.forward = torch.compile(net.forward, dynamic=False)
     return Agent(maps, trunk, target_trunk, actor, qvalue, policy, float(max_turn))
 

@@ -138,11 +138,13 @@ class PressSet:
 
 
 def physics_settings(cfg) -> str:
-    """JSON of the flattened sponge and contact configs (``sponge.young``, ...)."""
+    """JSON of the flattened sponge and contact configs (``sponge.young``, ...) that a MuJoCo
+    press reads (the flex backends' node and a config's deprecated name do not change it)."""
     from cpp_rl.config import to_container
 
     flat = {f"sponge.{k}": v for k, v in to_container(cfg.sponge).items()}
-    flat.update({f"contact.{k}": v for k, v in to_container(cfg.contact).items()})
+    flat.update({f"contact.{k}": v for k, v in to_container(cfg.contact).items()
+                 if k not in ("flex", "deprecated_name")})
     return json.dumps(flat, sort_keys=True)
 
 
