@@ -7,7 +7,7 @@
 #            solved every step); cpp_rl/contact/__init__.py is the registry
 #   env/     the batched coverage environment: speed, turn bound, termination, start poses
 #   reward/  reward weights: paper | coverage_only | area
-#   model/   SGCNN layout and its input maps: cpu32 | paper64
+#   model/   SGCNN layout and its input maps: cpu16 (CPU default) | cpu32 | paper64
 #   algo/    SAC hyper-parameters and schedule: sac_cpu | sac_paper
 #   logger/  csv | wandb (offline by default) | none
 #   policy/  planners for cpp_rl.plan: zigzag | spiral | sponge | random | sac
@@ -21,7 +21,7 @@ defaults:
   - contact: mujoco
   - env: default
   - reward: paper
-  - model: cpu32
+  - model: cpu16
   - algo: sac_cpu
   - logger: csv
   - policy: zigzag

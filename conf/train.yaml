@@ -5,7 +5,7 @@
 #     solved every step (IoU 0.835, 3-4x slower) and contact=mujoco the simulation of record;
 #   - a real run directory: checkpoint.pt, logs/, .hydra/ (composed config), summary.json.
 #     A run directory that holds a checkpoint is resumed (train.resume=false starts afresh).
-# Presets: model=cpu32|paper64, algo=sac_cpu|sac_paper, logger=csv|wandb|none,
+# Presets: model=cpu16|cpu32|paper64, algo=sac_cpu|sac_paper, logger=csv|wandb|none,
 # experiment=smoke (end to end in under 2 minutes on 2 cores).
 defaults:
   - config

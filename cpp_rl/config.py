@@ -252,14 +252,32 @@ class ContactConfig:
 
 @dataclass
 class RewardConfig:
-    """Reward weights (``conf/reward/``)."""
+    """Reward weights (``conf/reward/``) and the reward's unit.
+
+    The terms are the paper's (Sec. III-E): ``coverage * N_new - tv * (V(t) - V(t-1)) + const``
+    (+ ``collision`` when a step would leave the domain), with N_new and V in pixels, or with
+    ``area_weighted`` the new area and V in ROI fractions (V divided by the ROI's pixel count).
+    ``scale`` divides the whole reward by what one step of the sponge over fresh ground covers on
+    this object (``sweep``: its long edge times the step, in the terms' unit), by the sponge's
+    footprint (``footprint``: its bottom area), or by nothing (``none``: the paper's raw pixel
+    reward), so that one object's reward means what another's does (see
+    :func:`cpp_rl.envs.coverage.reward_scales`).
+    """
 
     name: str = "paper"
     coverage: float = 1.0  # lambda_c, per newly covered pixel (or per ROI fraction)
     tv: float = 0.5  # lambda_TV, per unit of total variation
     const: float = -0.1  # r_const, every step
     collision: float = -10.0  # added when a step would leave the domain
-    area_weighted: bool = False  # N_new as ROI area fraction instead of a pixel count
+    area_weighted: bool = False  # N_new and V in ROI fractions instead of pixels
+    scale: str = "sweep"  # sweep | footprint | none: the unit the reward is divided by
+
+    def __post_init__(self) -> None:
+        from cpp_rl.errors import ConfigError
+
+        if self.scale not in ("sweep", "footprint", "none"):
+            raise ConfigError(f"reward.scale must be sweep, footprint or none, got "
+                              f"{self.scale!r}")
 
 
 @dataclass
@@ -298,6 +316,9 @@ class MapsConfig:
     n_scales: int = 4
     factor: float = 4.0
     size: int = 32
+    # side of the smallest window in UV units (the domain is 2 wide); None: one raster pixel
+    # per map pixel (size * 2 / R)
+    base_extent: Optional[float] = None
 
 
 @dataclass
@@ -350,6 +371,7 @@ class TrainConfig:
     """Evaluation, checkpointing and resume of ``python -m cpp_rl.train``."""
 
     eval_every_frames: int = 50_000  # 0: only at the end
+    eval_every_min: float = 0.0  # also evaluate every this many training minutes; 0: off
     eval_episodes: int = 4  # deterministic episodes from fixed starts (seeds seed + 10_000 + i)
     eval_max_steps: int = 0  # step limit of an evaluation episode; 0: env.max_steps
     checkpoint_every_min: float = 10.0
@@ -358,10 +380,12 @@ class TrainConfig:
     resume: bool = True  # continue from <run dir>/checkpoint.pt when it exists
     max_minutes: float = 0.0  # stop (with a checkpoint) after this wall time; 0: no limit
     stop_at_frames: int = 0  # stop (with a checkpoint) at this frame count; 0: total_frames
-    # torch intra-op threads; 0: all cores. 1 by default: on this project's shared 2-core
-    # machine 2 OpenMP threads made a SAC update 16x slower than 1 (41 vs 677 ms) as soon as
-    # other processes competed for the cores; set 0 (or N) on a dedicated machine.
-    threads: int = 1
+    # torch intra-op threads; 0 (default): measured at the start of each run (an update's
+    # forward and backward timed at 1 thread and at every core, the faster kept: on a shared
+    # 2-core machine 2 threads were 0.6-0.8x the time of 1 when it was quiet and 2x when it was
+    # loaded, so the machine's state decides); N: exactly N (1 for runs that must give the same
+    # floats on any machine)
+    threads: int = 0
     # threads of the env's numba kernels (cpp_rl/kernels/: maps, press, step); 0: the
     # default (CPP_RL_NUMBA_THREADS when set, else all cores). They run between the torch
     # updates, not alongside them.

@@ -64,7 +64,8 @@ class CompactReplay:
         capacity: transitions kept (FIFO).
         storage: ``packed`` or ``maps``.
         valid: (K, R, R) bool, the valid mask of each object (``packed`` needs it).
-        maps: the map layout ``(n_scales, factor, size)``.
+        maps: the map layout ``(n_scales, factor, size[, base_extent])``
+            (:func:`cpp_rl.transforms.maps.egocentric_maps`).
         device: where the storage lives (and where sampled batches are built).
         batch_size: transitions per sample.
 
@@ -76,7 +77,7 @@ class CompactReplay:
     """
 
     def __init__(self, capacity: int, storage: str, valid: torch.Tensor,
-                 maps: tuple[int, float, int], device: torch.device | str = "cpu",
+                 maps: tuple, device: torch.device | str = "cpu",
                  batch_size: int = 256) -> None:
         if storage not in ("packed", "maps"):
             raise ConfigError(f"algo.storage must be packed or maps, got '{storage}'")
@@ -84,6 +85,7 @@ class CompactReplay:
         self.valid = valid.to(self.device)
         self.resolution = int(valid.shape[-1])
         self.n_scales, self.factor, self.size = int(maps[0]), float(maps[1]), int(maps[2])
+        self.base_extent = None if len(maps) < 4 or maps[3] is None else float(maps[3])
         self.batch_size = batch_size
         self.buffer = ReplayBuffer(storage=LazyTensorStorage(capacity, device=self.device),
                                    sampler=RandomSampler(), batch_size=batch_size)
@@ -91,7 +93,7 @@ class CompactReplay:
     # ------------------------------------------------------------------ writing
     def _maps(self, coverage, obj, uv, heading) -> torch.Tensor:
         return egocentric_maps(coverage, self.valid[obj], uv, heading, self.n_scales,
-                               self.factor, self.size)
+                               self.factor, self.size, self.base_extent)
 
     def compact(self, batch: TensorDictBase, object_index: torch.Tensor) -> TensorDict:
         """The stored form of ``batch`` (flattened to one batch dim)."""

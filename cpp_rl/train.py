@@ -139,8 +139,10 @@ class Counters:
     updates: int = 0
     episodes: int = 0
     elapsed_s: float = 0.0  # wall time over every segment of the run (a resume starts one)
+    eval_s: float = 0.0  # of which evaluating
     update_debt: float = 0.0  # fractional updates owed (utd_ratio * frames - updates)
     last_eval_frames: int = 0
+    last_eval_train_s: float = 0.0  # training seconds (evaluations excluded) at the last eval
     last_log_frames: int = 0
     last_ckpt_frames: int = 0
 
@@ -167,7 +169,7 @@ class Trainer:
             raise ConfigError(f"algo.frames_per_batch ({a.frames_per_batch}) must be a multiple "
                               f"of env.num_envs ({cfg.env.num_envs})")
         self.device = resolve_device(cfg.device)
-        self.threads = set_threads(cfg.train.threads)
+        self.threads = set_threads(max(cfg.train.threads, 1))
         if cfg.train.kernel_threads < 0:
             raise ConfigError(f"train.kernel_threads={cfg.train.kernel_threads}: give a thread "
                               f"count, or 0 for all cores")
@@ -201,7 +203,8 @@ class Trainer:
         self.object_index = torch.zeros(cfg.env.num_envs, dtype=torch.long)
         valid = torch.as_tensor(self.geometry.raster.valid, dtype=torch.bool)[None]
         self.replay = CompactReplay(a.buffer_size, a.storage, valid,
-                                    (m.maps.n_scales, m.maps.factor, m.maps.size),
+                                    (m.maps.n_scales, m.maps.factor, m.maps.size,
+                                     m.maps.base_extent),
                                     self.device, a.batch_size)
         self.counters = Counters()
         self.logger = None
@@ -213,6 +216,49 @@ class Trainer:
             self._load(ckpt)
             self.resumed = True
         self.timing = {"collect": 0.0, "sample": 0.0, "update": 0.0, "eval": 0.0}
+        # every evaluation, with its time and load (kept across a resume)
+        self.history: list[dict[str, float]] = getattr(self, "_history", [])
+        if cfg.train.threads == 0:
+            self.threads = self.choose_threads()
+
+    def choose_threads(self, repeats: int = 3) -> int:
+        """Time the update's forward and backward on a synthetic batch at 1 and at every core
+        (torch intra-op threads), keep the faster and return it. Nothing is learnt: the
+        gradients are dropped and no optimiser steps; the global RNG is not used. On a quiet
+        2-core machine 2 threads were 0.6-0.8x the time of 1, on a loaded one 2x: the state of
+        the machine decides, so it is measured per run (``train.threads=0``)."""
+        cores = os.cpu_count() or 1
+        if cores == 1 or self.device.type != "cpu":
+            return set_threads(1)
+        m, b = self.cfg.model.maps, self.cfg.algo.batch_size
+        g = torch.Generator().manual_seed(0)
+        shape = (b, 3 * m.n_scales, m.size, m.size)
+        maps = lambda: torch.rand(shape, generator=g)  # noqa: E731
+        batch = TensorDict(
+            maps=maps(), action=torch.rand(b, 1, generator=g) - 0.5,
+            next=TensorDict(maps=maps(), reward=torch.rand(b, 1, generator=g),
+                            done=torch.zeros(b, 1, dtype=torch.bool),
+                            terminated=torch.zeros(b, 1, dtype=torch.bool), batch_size=[b]),
+            batch_size=[b])
+        times = {}
+        for n in (1, cores):
+            set_threads(n)
+            best = math.inf
+            for _ in range(repeats + 1):  # the first is a warm-up
+                t0 = time.perf_counter()
+                with torch.random.fork_rng(devices=[]):
+                    q, actor, alpha, _ = self.losses(batch)
+                    (q + actor + alpha).backward()
+                best = min(best, time.perf_counter() - t0)
+                for o in self.optim.values():
+                    o.zero_grad(set_to_none=True)
+            times[n] = best
+        n = min(times, key=times.get)
+        log.info("torch threads: %d (an update's forward + backward: %s)", n,
+                 ", ".join(f"{k} thread{'s' * (k > 1)} {1e3 * v:.0f} ms"
+                           for k, v in times.items()))
+        self.thread_times = times
+        return set_threads(n)
 
     # ------------------------------------------------------------------ checkpoints
     def _modules_state(self) -> dict:
@@ -236,6 +282,7 @@ class Trainer:
             "env": env_snapshot(self.env),
             "replay": self.replay.state_dict() if self.cfg.train.checkpoint_buffer else None,
             "last_eval": self.last_eval,
+            "history": self.history,
             "logger": self.logger.state_dict() if self.logger is not None else None,
         }
         tmp = path.with_suffix(".tmp")
@@ -256,6 +303,7 @@ class Trainer:
         if state.get("replay") is not None:
             self.replay.load_state_dict(state["replay"])
         self.last_eval = state.get("last_eval") or {}
+        self._history = state.get("history") or []
         self._rng = state["rng"]
         self._env_snap = state.get("env")
         self._logger_state = state.get("logger")
@@ -357,12 +405,34 @@ class Trainer:
                                          stop_coverage=cfg.env.target_coverage,
                                          max_steps=max_steps)
         self.timing["eval"] += time.perf_counter() - t0
+        self.counters.eval_s += time.perf_counter() - t0
         coverage = np.array([ep.coverage_ratio[-1] for ep in episodes])
-        return {"eval/coverage": float(coverage.mean()),
-                "eval/steps": float(np.mean([ep.n_steps for ep in episodes])),
-                "eval/path_length_m": float(np.mean([path_length(ep.points)
-                                                     for ep in episodes])),
-                "eval/coverage_min": float(coverage.min())}
+        out = {"eval/coverage": float(coverage.mean()),
+               "eval/steps": float(np.mean([ep.n_steps for ep in episodes])),
+               "eval/path_length_m": float(np.mean([path_length(ep.points)
+                                                    for ep in episodes])),
+               "eval/coverage_min": float(coverage.min())}
+        for pct in (90, 95):  # mean over the episodes that reach it (NaN when none does)
+            lengths = [path_length(ep.points[:int(np.argmax(ep.coverage_ratio >= pct / 100)) + 1])
+                       for ep in episodes if ep.coverage_ratio[-1] >= pct / 100]
+            out[f"eval/reached_{pct}"] = len(lengths) / len(episodes)
+            out[f"eval/length_to_{pct}_m"] = float(np.mean(lengths)) if lengths else math.nan
+        return out
+
+    def _evaluate_and_record(self) -> dict[str, float]:
+        """:meth:`evaluate`, logged and appended to :attr:`history` with the frames, updates,
+        training minutes (evaluations excluded) and the machine's 1-minute load average."""
+        c = self.counters
+        train_s = c.elapsed_s - c.eval_s  # (the caller has just brought elapsed_s up to date)
+        self.last_eval = self.evaluate()
+        self._log(self.last_eval)
+        c.last_eval_frames, c.last_eval_train_s = c.frames, train_s
+        row = {"frames": c.frames, "updates": c.updates, "train_minutes": round(train_s / 60, 3),
+               "load_1min": round(os.getloadavg()[0], 2) if hasattr(os, "getloadavg") else None,
+               **{k.removeprefix("eval/"): None if isinstance(v, float) and math.isnan(v) else v
+                  for k, v in self.last_eval.items()}}
+        self.history.append(row)
+        return self.last_eval
 
     # ------------------------------------------------------------------ the loop
     def run(self) -> dict[str, Any]:
@@ -407,10 +477,16 @@ class Trainer:
                 collector.reset()
         bar = self._progress(stop)
         segment_t0 = time.perf_counter()
-        elapsed0 = c.elapsed_s
+        elapsed0, eval0 = c.elapsed_s, c.eval_s
         last_ckpt_t = time.perf_counter()
         episode_cov: list[float] = []
         episode_steps: list[float] = []
+        episode_return: list[float] = []  # the reward the agent learns from (reward.scale)
+        episode_raw: list[float] = []  # the same in the terms' own unit (reward.scale=none)
+        n = cfg.env.num_envs
+        running = torch.zeros(n, dtype=torch.float64)
+        running_raw = torch.zeros(n, dtype=torch.float64)
+        terms = [("next", f"reward_{t}") for t in ("coverage", "tv", "const", "collision")]
         stats: dict[str, torch.Tensor] = {}
         t_collect = time.perf_counter()
         try:
@@ -425,6 +501,20 @@ class Trainer:
                     episode_cov += ratio.tolist()
                     episode_steps += steps.float().tolist()
                     c.episodes += int(done.sum())
+                # episode returns per env: the batch is (N envs, T steps)
+                nxt = batch.get("next")
+                reward = nxt.get("reward").reshape(n, -1).double()
+                raw = sum(nxt.get(k[1]).reshape(n, -1).double() for k in terms)
+                dones = nxt.get("done").reshape(n, -1)
+                for t in range(reward.shape[1]):
+                    running += reward[:, t]
+                    running_raw += raw[:, t]
+                    ended = dones[:, t]
+                    if bool(ended.any()):
+                        episode_return += running[ended].tolist()
+                        episode_raw += running_raw[ended].tolist()
+                        running[ended] = 0.0
+                        running_raw[ended] = 0.0
                 # (a resume without the buffer, train.checkpoint_buffer=false, refills first)
                 if c.frames >= a.init_random_frames and len(self.replay) >= a.batch_size:
                     c.update_debt += a.utd_ratio * batch.numel()
@@ -442,23 +532,27 @@ class Trainer:
                     if episode_cov:
                         values["train/episode_coverage"] = float(np.mean(episode_cov))
                         values["train/episode_steps"] = float(np.mean(episode_steps))
-                        episode_cov, episode_steps = [], []
+                        values["train/episode_return"] = float(np.mean(episode_return))
+                        values["train/episode_return_raw"] = float(np.mean(episode_raw))
+                        episode_cov, episode_steps, episode_return, episode_raw = [], [], [], []
                     values["train/fps"] = c.frames / max(c.elapsed_s, 1e-9)
                     values["train/updates"] = c.updates
                     self._log(values)
                     c.last_log_frames = c.frames
                 every = cfg.train.eval_every_frames
-                if every and c.frames - c.last_eval_frames >= every and c.frames < stop:
-                    self.last_eval = self.evaluate()
-                    self._log(self.last_eval)
-                    c.last_eval_frames = c.frames
+                every_s = 60 * cfg.train.eval_every_min
+                train_s = c.elapsed_s - c.eval_s
+                if c.frames < stop and (
+                        (every and c.frames - c.last_eval_frames >= every)
+                        or (every_s and train_s - c.last_eval_train_s >= every_s)):
+                    self._evaluate_and_record()
                 if bar is not None:
                     bar.update(batch.numel())
                     bar.set_postfix(fps=f"{c.frames / max(c.elapsed_s, 1e-9):.0f}",
                                     cov=f"{batch.get(('next', 'coverage_ratio')).mean():.2f}",
                                     eval=f"{self.last_eval.get('eval/coverage', float('nan')):.2f}")
-                out_of_time = (cfg.train.max_minutes > 0 and
-                               time.perf_counter() - segment_t0 >= 60 * cfg.train.max_minutes)
+                out_of_time = (cfg.train.max_minutes > 0 and time.perf_counter() - segment_t0
+                               - (c.eval_s - eval0) >= 60 * cfg.train.max_minutes)
                 due = (time.perf_counter() - last_ckpt_t >= 60 * cfg.train.checkpoint_every_min
                        or (cfg.train.checkpoint_every_frames and
                            c.frames - c.last_ckpt_frames >= cfg.train.checkpoint_every_frames))
@@ -473,17 +567,22 @@ class Trainer:
             collector.shutdown()
             if bar is not None:
                 bar.close()
-        self.last_eval = self.evaluate()
-        self._log(self.last_eval)
-        c.last_eval_frames = c.frames
+        c.elapsed_s = elapsed0 + time.perf_counter() - segment_t0
+        self._evaluate_and_record()
+        c.elapsed_s = elapsed0 + time.perf_counter() - segment_t0
         self.save()
         return self._summary(summary_path)
 
     def _summary(self, path: Path) -> dict[str, Any]:
         c = self.counters
+        train_s = max(c.elapsed_s - c.eval_s, 1e-9)
         summary = {"frames": c.frames, "updates": c.updates, "episodes": c.episodes,
-                   "elapsed_s": round(c.elapsed_s, 2), **self.last_eval,
+                   "elapsed_s": round(c.elapsed_s, 2), "eval_s": round(c.eval_s, 2),
+                   "frames_per_s": round(c.frames / train_s, 2),
+                   "updates_per_s": round(c.updates / train_s, 3),
+                   "torch_threads": self.threads, **self.last_eval,
                    "timing_s": {k: round(v, 3) for k, v in self.timing.items()},
+                   "history": self.history,
                    "checkpoint": str((self.run_dir / CHECKPOINT).resolve())}
         path.write_text(json.dumps(summary, indent=2) + "\n")
         self.announce(f"{c.frames} frames, {c.updates} updates; eval coverage "

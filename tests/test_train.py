@@ -61,7 +61,7 @@ def test_train_defaults_to_footprint_and_mujoco_stays_selectable():
     assert train_cfg("object=plate").contact.backend == "footprint"
     assert train_cfg("object=plate", "contact=mujoco").contact.backend == "mujoco"
     smoke = train_cfg("experiment=smoke")
-    assert smoke.algo.total_frames == 2048 and smoke.model.name == "cpu32"
+    assert smoke.algo.total_frames == 2048 and smoke.model.name == "cpu16"
 
 
 def test_training_runs_on_the_flex_solve_backend(tmp_path):
@@ -99,7 +99,8 @@ def test_negative_kernel_threads_is_a_clear_error(tmp_path):
         Trainer(train_cfg(*TINY, "logger=none", "train.kernel_threads=-1"), tmp_path)
 
 
-@pytest.mark.parametrize("algo,model", [("sac_cpu", "cpu32"), ("sac_paper", "paper64")])
+@pytest.mark.parametrize("algo,model", [("sac_cpu", "cpu16"), ("sac_cpu", "cpu32"),
+                                        ("sac_paper", "paper64")])
 def test_preset_smoke(tmp_path, algo, model):
     """Every algo / model preset with its real network, a few dozen frames and updates."""
     over = [f"algo={algo}", f"model={model}", "object=plate", "env.num_envs=4",
@@ -334,3 +335,50 @@ def test_sac_policy_runs_through_the_evaluation_loop(tmp_path):
     assert np.all(turns <= np.radians(cfg.env.max_turn_deg) + 1e-5)
     m = ep.metrics(geo, cfg)
     assert m["policy"] == "sac" and m["n_steps"] == ep.n_steps
+
+
+def test_threads_are_measured_without_learning(tmp_path):
+    """train.threads=0 times an update at 1 thread and at every core and keeps the faster; the
+    measurement trains nothing (the networks equal those of a run that did not measure)."""
+    from cpp_rl.train import Trainer
+
+    measured = Trainer(train_cfg(*TINY, "logger=none", "train.threads=0"), tmp_path / "a")
+    fixed = Trainer(train_cfg(*TINY, "logger=none", "train.threads=1"), tmp_path / "b")
+    assert measured.threads in (1, os.cpu_count())
+    assert torch.get_num_threads() == measured.threads
+    if (os.cpu_count() or 1) > 1:
+        assert set(measured.thread_times) == {1, os.cpu_count()}
+    for a, b in zip(measured.agent.trunk.parameters(), fixed.agent.trunk.parameters()):
+        assert torch.equal(a, b) and a.grad is None
+    torch.set_num_threads(1)
+
+
+def test_evaluations_history_and_returns(tmp_path):
+    """Each evaluation is kept with its frames, training minutes and load; the lengths to 90 %
+    and 95 % and the share of starts reaching them are logged; episode returns are logged
+    scaled (what the agent learns from) and raw, the scaled one the raw one times the
+    object's reward scale."""
+    from cpp_rl.envs.coverage import reward_scales
+    from cpp_rl.geometry.objects import build_geometry
+
+    cfg = train_cfg(*TINY, "logger.log_every_frames=16", "env.max_steps=6")
+    out = run(tmp_path, "logger.log_every_frames=16", "env.max_steps=6")
+    hist = out["history"]
+    assert [h["frames"] for h in hist] == [48, 96]  # every 48 frames, and at the end
+    for h in hist:
+        assert {"updates", "train_minutes", "load_1min", "coverage", "steps", "reached_90",
+                "reached_95", "length_to_90_m", "length_to_95_m"} <= set(h)
+        assert 0.0 <= h["reached_95"] <= h["reached_90"] <= 1.0
+        assert (h["length_to_95_m"] is None) == (h["reached_95"] == 0.0)
+    assert hist[0]["train_minutes"] <= hist[1]["train_minutes"]
+    assert out["frames_per_s"] > 0 and out["updates_per_s"] > 0 and out["torch_threads"] == 1
+
+    def logged(name):
+        with open(tmp_path / "logs" / "scalars" / "train" / f"{name}.csv") as fh:
+            return [float(r[1]) for r in csv.reader(fh)]
+
+    scaled, raw = logged("episode_return"), logged("episode_return_raw")
+    assert len(scaled) == len(raw) > 0
+    g = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
+    factor = reward_scales(cfg, [g])[0]
+    np.testing.assert_allclose(scaled, np.array(raw) * factor, rtol=1e-4)

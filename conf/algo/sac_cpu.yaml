@@ -1,14 +1,14 @@
-# SAC sized for 2 CPU cores: the paper's lr, batch, gamma and automatic temperature; a smaller
-# buffer of uint8 maps (24 KiB a transition at 4 x 3 x 32 x 32: no map building when sampling)
-# and one update every 4 frames (benchmarks/speed/train_speed.py measures the rates).
+# SAC sized for 2 CPU cores: the paper's lr, gamma and automatic temperature; batch 128, a
+# buffer of uint8 maps (6 KiB a transition at cpu16's 4 x 3 x 16 x 16: no map building when
+# sampling) and one update every 4 frames (benchmarks/speed/train_speed.py measures the rates).
 name: sac_cpu
 lr: 3.0e-4
-batch_size: 256
-buffer_size: 100000
+batch_size: 128
+buffer_size: 200000
 gamma: 0.99
 tau: 0.005
 init_alpha: 1.0
-total_frames: 300000
+total_frames: 2000000
 init_random_frames: 4096
 frames_per_batch: 64
 utd_ratio: 0.25

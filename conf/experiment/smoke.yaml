@@ -2,7 +2,7 @@
 # End to end in under 2 minutes on 2 cores: collect, train, evaluate, checkpoint.
 #   python -m cpp_rl.train experiment=smoke hydra.run.dir=/tmp/smoke
 defaults:
-  - override /model: cpu32
+  - override /model: cpu16
   - override /algo: sac_cpu
 
 env:

@@ -5,3 +5,5 @@ tv: 0.5             # lambda_TV per unit of total variation (a covered pixel's e
 const: -0.1         # constant step cost
 collision: -10.0    # a step that would leave the UV domain (Jonnarth et al.)
 area_weighted: false
+scale: sweep        # the whole reward over a fresh full-width step's pixels (about +1 for such a
+                    # step on any object); none: the paper's raw pixel units

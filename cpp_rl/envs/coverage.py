@@ -80,6 +80,8 @@ class CoverageEnv(EnvBase):
         jacobians: per object (R, R, 3, 2) dS/d(u, v) at the pixels (needed for
             ``speed_unit: metres``).
         seed: seed of the start poses.
+        reward_scale: per object, the factor the reward is multiplied by
+            (:func:`reward_scales`); default 1 (the terms' own unit).
 
     >>> env = CoverageEnv([raster], FootprintContact([raster], [uvmap]), EnvConfig(num_envs=4))
     ... # doctest: +SKIP
@@ -88,7 +90,8 @@ class CoverageEnv(EnvBase):
 
     def __init__(self, rasters: Sequence[UVRaster], backend, env: EnvConfig | None = None,
                  reward: RewardConfig | None = None, object_index: Sequence[int] | None = None,
-                 jacobians: Sequence | None = None, seed: int = 0, device="cpu") -> None:
+                 jacobians: Sequence | None = None, seed: int = 0, device="cpu",
+                 reward_scale: Sequence[float] | None = None) -> None:
         self.cfg, self.rcfg = env or EnvConfig(), reward or RewardConfig()
         n = self.cfg.num_envs
         super().__init__(device=device, batch_size=torch.Size([n]))
@@ -114,6 +117,17 @@ class CoverageEnv(EnvBase):
             raise ConfigError(f"object_index must give one object in [0, {k}) per env ({n})")
         self.object_index = torch.as_tensor(idx, dtype=torch.long, device=device)
         self.max_turn = math.radians(self.cfg.max_turn_deg)
+        # the reward's unit: per env, the scale of the whole reward and (area_weighted) the TV
+        # in ROI fractions (V over the ROI's pixel count); None where both are 1
+        scale = torch.ones(k) if reward_scale is None else torch.as_tensor(
+            list(reward_scale), dtype=torch.float32)
+        if len(scale) != k or not bool(torch.isfinite(scale).all() and (scale > 0).all()):
+            raise ConfigError(f"reward_scale must give one finite positive factor per object "
+                              f"({k}), got {scale.tolist()}")
+        tv_unit = (1.0 / self.valid_k.sum(dim=(-2, -1)).float().cpu() if self.rcfg.area_weighted
+                   else torch.ones(k))
+        self._reward_unit = None if bool((scale == 1).all() and (tv_unit == 1).all()) else (
+            scale[self.object_index.cpu()].to(device), tv_unit[self.object_index.cpu()].to(device))
         # incremental block updates (see the module docstring); the full-raster path otherwise
         self._blockable = self.R % BLOCK == 0 and sys.byteorder == "little"
         self._blocked = self._blockable and n * self.R ** 2 >= BLOCKED_MIN_PIXELS
@@ -328,11 +342,13 @@ class CoverageEnv(EnvBase):
         ratio = self.ratio
         terminated = (ratio >= self.cfg.target_coverage) | sim_failure
         truncated = (self.steps >= self.cfg.max_steps) & ~terminated
+        out = {f"reward_{k}": v.unsqueeze(-1).float() for k, v in terms.items()}
+        out["reward"] = reward.float()
+        self._rescale(out)
         return self._observation({
             "collision": (~ok).unsqueeze(-1),
             "sim_failure": sim_failure.unsqueeze(-1),
-            **{f"reward_{k}": v.unsqueeze(-1).float() for k, v in terms.items()},
-            "reward": reward.float(),
+            **out,
             "terminated": terminated.unsqueeze(-1),
             "truncated": truncated.unsqueeze(-1),
             "done": (terminated | truncated).unsqueeze(-1),
@@ -352,11 +368,25 @@ class CoverageEnv(EnvBase):
         out = kernels.step_terms(new_area, new_count, self._tv_e, self._tv_b, self.tv,
                                  self.ratio, self.steps, ok, self._failures(len(obj)), self.rcfg,
                                  self.cfg.target_coverage, self.cfg.max_steps)
+        self._rescale(out)
         out.update(coverage=self.coverage.clone(), valid=self._valid_envs(), uv=uv,
                    heading=heading)
         # every value is a fresh tensor of the env's batch size on its device (the specs
         # say so): skip TensorDict's per-key checks
         return TensorDict._new_unsafe(out, batch_size=self.batch_size, device=self.device)
+
+    def _rescale(self, out: dict) -> None:
+        """The reward in its unit (``reward.scale``, ``reward.area_weighted``), in place on a
+        step's outputs (both step paths, the same float32 ops): ``reward_tv`` in ROI fractions
+        when area-weighted, and ``reward`` = the terms' sum times the object's scale. The
+        ``reward_*`` terms stay in the config's weights (the raw reward is their sum)."""
+        if self._reward_unit is None:
+            return
+        scale, tv_unit = self._reward_unit
+        out["reward_tv"] = out["reward_tv"] * tv_unit.unsqueeze(-1)
+        raw = (out["reward_coverage"] + out["reward_tv"] + out["reward_const"]
+               + out["reward_collision"])
+        out["reward"] = raw * scale.unsqueeze(-1)
 
     def _press_state(self, obj: torch.Tensor, poses: torch.Tensor
                      ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -511,4 +541,37 @@ def make_coverage_env(cfg, geometries=None, device="cpu") -> CoverageEnv:
     jacobians = [g.uvmap.face_jacobians[g.raster.face.clip(0)] for g in geometries]
     index = [i % len(geometries) for i in range(cfg.env.num_envs)]
     backend = make_backend(cfg, geometries, index, device)
-    return CoverageEnv(rasters, backend, cfg.env, cfg.reward, index, jacobians, cfg.seed, device)
+    scales = reward_scales(cfg, geometries)
+    return CoverageEnv(rasters, backend, cfg.env, cfg.reward, index, jacobians, cfg.seed, device,
+                       reward_scale=scales)
+
+
+def reward_scales(cfg, geometries) -> list[float]:
+    """Per object, the factor of ``reward.scale`` (1 / the unit), in the unit of the coverage
+    term (pixels, or ROI fractions with ``reward.area_weighted``):
+
+    - ``sweep``: what one step of the sponge over fresh ground covers: its long edge times the
+      step (``env.speed``), both in pixels at the object's median pixel size (the square root
+      of the valid pixels' median 3D area); a full-width step onto uncovered surface then earns
+      about ``reward.coverage``;
+    - ``footprint``: the sponge's bottom (long x short edge) in pixels;
+    - ``none``: 1 (the paper's raw pixel reward).
+    """
+    import numpy as np
+
+    out = []
+    for g in geometries:
+        r = g.raster
+        if cfg.reward.scale == "none":
+            out.append(1.0)
+            continue
+        area = np.asarray(r.area)[np.asarray(r.valid, bool)]
+        side = float(np.sqrt(np.median(area)))  # metres per pixel
+        long_px, short_px = (float(x) / side for x in cfg.sponge.size[:2])
+        step_px = (cfg.env.speed * r.resolution / 2 if cfg.env.speed_unit == "uv"
+                   else cfg.env.speed / side)
+        unit = long_px * (step_px if cfg.reward.scale == "sweep" else short_px)
+        if cfg.reward.area_weighted:
+            unit /= float(np.asarray(r.valid, bool).sum())
+        out.append(1.0 / unit)
+    return out

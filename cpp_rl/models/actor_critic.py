@@ -45,13 +45,15 @@ class MapsBuilder(nn.Module):
     """``(coverage (B, R, R) bool, valid (B, R, R) bool, uv (B, 2), heading (B, 1)) ->
     maps (B, 3 S, H, W) float``: :func:`egocentric_maps` as a module (no parameters)."""
 
-    def __init__(self, n_scales: int, factor: float, size: int) -> None:
+    def __init__(self, n_scales: int, factor: float, size: int,
+                 base_extent: float | None = None) -> None:
         super().__init__()
         self.n_scales, self.factor, self.size = n_scales, float(factor), size
+        self.base_extent = base_extent
 
     def forward(self, coverage, valid, uv, heading) -> torch.Tensor:
         return egocentric_maps(coverage, valid, uv, heading, self.n_scales, self.factor,
-                               self.size)
+                               self.size, self.base_extent)
 
 
 class QNet(nn.Module):
@@ -95,7 +97,7 @@ def make_agent(model, max_turn: float, device: torch.device | str = "cpu") -> Ag
     """Build the agent of ``model`` (:class:`cpp_rl.config.ModelConfig`) for actions in
     ``[-max_turn, max_turn]`` (radians a step)."""
     m = model.maps
-    maps = TensorDictModule(MapsBuilder(m.n_scales, m.factor, m.size), in_keys=MAP_KEYS,
+    maps = TensorDictModule(MapsBuilder(m.n_scales, m.factor, m.size, m.base_extent), in_keys=MAP_KEYS,
                             out_keys=["maps"])
     net = SGCNN(m.n_scales, m.size, list(model.channels), model.features,
                 channels_last=model.channels_last).to(device)

@@ -1,0 +1,73 @@
+"""The reward's unit (reward.scale, reward.area_weighted): hand-computed scales, both step paths
+scale alike, the raw terms stay in the config's weights."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pytest
+import torch
+
+from cpp_rl import kernels
+from cpp_rl.config import RewardConfig
+from cpp_rl.envs.coverage import make_coverage_env, reward_scales
+from cpp_rl.errors import ConfigError
+from tests.conftest import compose_cfg, env_rollout, geometry
+
+
+def test_sweep_and_footprint_scales_of_the_flat_plate_by_hand():
+    # plate: 20 cm square on a 128-pixel raster: every pixel is 0.2 / 128 m wide; the sponge's
+    # long edge 10.5 cm is 67.2 pixels, its short edge 6.5 cm 41.6 pixels; a step of 0.02 UV
+    # units is 0.02 * 64 = 1.28 pixels
+    cfg = compose_cfg("object=plate")
+    g = geometry("plate")
+    px = 0.2 / 128
+    sweep, = reward_scales(replace(cfg, reward=replace(cfg.reward, scale="sweep")), [g])
+    foot, = reward_scales(replace(cfg, reward=replace(cfg.reward, scale="footprint")), [g])
+    none, = reward_scales(replace(cfg, reward=replace(cfg.reward, scale="none")), [g])
+    assert 1 / sweep == pytest.approx(0.105 / px * 1.28, rel=1e-3)
+    assert 1 / foot == pytest.approx(0.105 / px * 0.065 / px, rel=1e-3)
+    assert none == 1.0
+    area = replace(cfg, reward=replace(cfg.reward, scale="sweep", area_weighted=True))
+    n_valid = int(g.raster.valid.sum())
+    assert reward_scales(area, [g])[0] == pytest.approx(sweep * n_valid, rel=1e-6)
+
+
+def test_unknown_scale_is_a_clear_error():
+    with pytest.raises(ConfigError, match="reward.scale must be sweep, footprint or none"):
+        RewardConfig(scale="pixels")
+
+
+@pytest.mark.parametrize("scale", ["sweep", "none"])
+def test_reward_is_the_scaled_sum_of_the_raw_terms(scale, monkeypatch):
+    """Both step paths (numba kernels and torch) give the same scaled reward, bit for bit, and
+    the reward is the sum of the raw terms times the object's scale."""
+    cfg = compose_cfg("object=plate", "contact=footprint", "env.num_envs=4",
+                      f"reward.scale={scale}")
+    g = geometry("plate")
+    factor = reward_scales(cfg, [g])[0]
+    outs = []
+    for kernel in ([True, False] if kernels.ENABLED else [False]):
+        env = make_coverage_env(cfg, [g])
+        env._kernel_step = env._kernel_step and kernel
+        outs.append(env_rollout(env, 40, seed=3))
+    for out in outs:
+        raw = (out["reward_coverage"] + out["reward_tv"] + out["reward_const"]
+               + out["reward_collision"])
+        torch.testing.assert_close(out["reward"], raw * factor)
+        assert float(out["reward_coverage"].max()) > 1.0  # the terms stay in pixels
+    if len(outs) == 2:
+        assert torch.equal(outs[0]["reward"], outs[1]["reward"])
+
+
+def test_area_weighted_tv_is_in_roi_fractions():
+    """With area_weighted the TV term is the pixel TV over the ROI's pixel count."""
+    g = geometry("plate")
+    px = compose_cfg("object=plate", "contact=footprint", "env.num_envs=2", "reward.scale=none")
+    area = compose_cfg("object=plate", "contact=footprint", "env.num_envs=2", "reward=area",
+                       "reward.scale=none")
+    a = env_rollout(make_coverage_env(px, [g]), 20, seed=1)
+    b = env_rollout(make_coverage_env(area, [g]), 20, seed=1)
+    n_valid = float(g.raster.valid.sum())
+    torch.testing.assert_close(b["reward_tv"], a["reward_tv"] / n_valid)
+    assert float(b["reward_coverage"].max()) <= 1.0  # an ROI fraction
