@@ -43,6 +43,7 @@ from cpp_rl.contact.flex.model import (
     REACH,
     STIFFNESS,
     FlexModel,
+    contact_constants,
     HullSurface,
     tensor_basis,
 )
@@ -96,15 +97,8 @@ class QuasiStaticSponge(FlexModel):
                  onset: float = 5e-4, engage: float | None = None, law: str = "penalty",
                  multiplicity: float = 1.0) -> None:
         super().__init__(sponge)
-        if contact_stiffness <= 0:
-            raise ValueError(f"contact_stiffness={contact_stiffness}: must be > 0 (N/m)")
-        if onset <= 0:
-            raise ValueError(f"onset={onset}: must be > 0 (m)")
-        self.contact_stiffness, self.onset = float(contact_stiffness), float(onset)
-        self.engage = float(self.spec.touch_margin if engage is None else engage)
-        if not 0 <= self.engage < REACH - self.spec.radius:
-            raise ValueError(f"engage={self.engage}: must lie in [0, {REACH - self.spec.radius}) "
-                             f"m (the hull distances are searched {REACH} m out)")
+        self.contact_stiffness, self.onset, self.engage = contact_constants(
+            self.spec, contact_stiffness, onset, engage)
         if law not in ("penalty", "mujoco"):
             raise ValueError(f"law={law!r}: expected 'penalty' or 'mujoco'")
         if multiplicity <= 0:

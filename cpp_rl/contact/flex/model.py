@@ -137,6 +137,22 @@ class HullSurface:
         return sd, surf.planes[plane, :3]
 
 
+def contact_constants(spec: SpongeConfig, contact_stiffness: float, onset: float,
+                      engage: float | None) -> tuple[float, float, float]:
+    """The penalty contact's checked constants ``(stiffness N/m, onset m, engage m)``;
+    ``engage`` defaults to the sponge's touch margin and must stay inside the hull distances'
+    search (:data:`REACH`)."""
+    if contact_stiffness <= 0:
+        raise ValueError(f"contact_stiffness={contact_stiffness}: must be > 0 (N/m)")
+    if onset <= 0:
+        raise ValueError(f"onset={onset}: must be > 0 (m)")
+    engage = float(spec.touch_margin if engage is None else engage)
+    if not 0 <= engage < REACH - spec.radius:
+        raise ValueError(f"engage={engage}: must lie in [0, {REACH - spec.radius}) m (the hull "
+                         f"distances are searched {REACH} m out)")
+    return float(contact_stiffness), float(onset), engage
+
+
 class FlexModel:
     """The simulation's flex sponge as a compiled MuJoCo model of the sponge alone.
 

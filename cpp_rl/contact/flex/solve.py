@@ -48,6 +48,7 @@ from cpp_rl.contact.flex.model import (
     REACH,
     STIFFNESS,
     FlexModel,
+    contact_constants,
     HullSurface,
     lagrange,
 )
@@ -285,15 +286,8 @@ class BatchedSponge:
                  dtype: torch.dtype = torch.float64) -> None:
         flex = FlexModel(sponge)
         self.spec, self.dtype = flex.spec, dtype
-        if contact_stiffness <= 0:
-            raise ValueError(f"contact_stiffness={contact_stiffness}: must be > 0 (N/m)")
-        if onset <= 0:
-            raise ValueError(f"onset={onset}: must be > 0 (m)")
-        self.contact_stiffness, self.onset = float(contact_stiffness), float(onset)
-        self.engage = float(self.spec.touch_margin if engage is None else engage)
-        if not 0 <= self.engage < REACH - self.spec.radius:
-            raise ValueError(f"engage={self.engage}: must lie in [0, {REACH - self.spec.radius}) "
-                             f"m (the hull distances are searched {REACH} m out)")
+        self.contact_stiffness, self.onset, self.engage = contact_constants(
+            self.spec, contact_stiffness, onset, engage)
         self.elastic = FlexElasticity.of_model(flex.physics.model, self.spec, dtype=dtype)
         as_t = lambda a: torch.as_tensor(np.asarray(a), dtype=dtype)  # noqa: E731
         self.rest = as_t(flex.rest)
