@@ -432,6 +432,12 @@ class Trainer:
                **{k.removeprefix("eval/"): None if isinstance(v, float) and math.isnan(v) else v
                   for k, v in self.last_eval.items()}}
         self.history.append(row)
+        e = self.last_eval
+        log.info("eval at %d frames (%.1f training min, load %s): coverage %.3f, steps %.0f, "
+                 "95 %% reached by %.0f %% of starts, length to 95 %% %s", c.frames,
+                 train_s / 60, row["load_1min"], e["eval/coverage"], e["eval/steps"],
+                 100 * e["eval/reached_95"],
+                 "-" if row["length_to_95_m"] is None else f"{row['length_to_95_m']:.3f} m")
         return self.last_eval
 
     # ------------------------------------------------------------------ the loop
