@@ -17,11 +17,16 @@ exactly where its last checkpoint was written (the MuJoCo backend's physics stat
 serialisable: its episodes restart on resume). ``train.checkpoint_buffer=false`` leaves the
 buffer out (small checkpoints; a resumed run refills it before updating again).
 
-Threads: ``train.threads`` defaults to 1. On a shared 2-core machine two OpenMP threads made
-an update many times slower as soon as other processes competed for the cores
-(benchmarks/speed/train_speed.py, ``cpu32_2threads``); ``train.threads=0`` uses every core. The
-env's numba kernels use every core by default (``train.kernel_threads``; they run while torch
-waits, so the two do not compete).
+Threads: ``train.threads=0`` (the default) times an update at 1 torch thread and at every core
+at the start of each run and keeps the faster (:meth:`Trainer.choose_threads`: on a shared 2-core
+machine 2 threads were 0.6-0.8x the time of 1 when it was quiet and 2x when it was loaded);
+``train.threads=N`` fixes it. The env's numba kernels use every core (``train.kernel_threads``;
+they run while torch waits, so the two do not compete).
+
+The run is assembled from small factories, as TorchRL's sota-implementations are:
+:func:`make_env`, :func:`cpp_rl.models.actor_critic.make_agent`, :func:`make_sac_loss`,
+:func:`make_sac_optimizers`, :func:`make_replay`, :func:`make_collector`, :func:`make_logger`;
+:class:`Timings` sums the named sections (``collect``, ``sample``, ``update``, ``eval``).
 
 One iteration: a TorchRL :class:`~torchrl.collectors.Collector` (the synchronous collector)
 steps the N batched envs ``frames_per_batch / N`` times with the policy (maps -> SGCNN ->
@@ -42,6 +47,7 @@ import math
 import os
 import random
 import time
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Callable
@@ -132,6 +138,100 @@ def env_restore(env, snap: dict, collector) -> None:
         del env._reset
 
 
+# ---------------------------------------------------------------------------- the pieces
+def make_env(cfg: Config, geometry, device: torch.device):
+    """The batched coverage env of ``cfg`` on ``geometry`` (its contact backend, reward unit
+    and start poses from ``cfg``; :func:`cpp_rl.envs.coverage.make_coverage_env`)."""
+    from cpp_rl.envs.coverage import make_coverage_env
+
+    return make_coverage_env(cfg, [geometry], device=device)
+
+
+def make_sac_loss(cfg: Config, agent, action_spec):
+    """TorchRL's :class:`~torchrl.objectives.SACLoss` on the agent's actor and twin Q heads
+    (automatic temperature, ``algo.*``) and its :class:`~torchrl.objectives.SoftUpdate`."""
+    from torchrl.objectives import SACLoss, SoftUpdate
+
+    a = cfg.algo
+    loss = SACLoss(agent.actor, agent.qvalue, num_qvalue_nets=2,
+                   loss_function=a.loss_function, alpha_init=a.init_alpha,
+                   action_spec=action_spec,
+                   target_entropy="auto" if a.target_entropy is None else a.target_entropy)
+    loss.make_value_estimator(gamma=a.gamma)
+    return loss, SoftUpdate(loss, tau=a.tau)
+
+
+def make_sac_optimizers(cfg: Config, loss, agent) -> tuple[dict, list, list]:
+    """One Adam per parameter group: the critic (the Q heads and the shared trunk, which the Q
+    loss trains), the actor, the temperature. Returns ``(optimizers, critic parameters, actor
+    parameters)``. Fused Adam: one kernel over all tensors, several times faster than the
+    per-tensor loop for the ~1-2 M parameters here."""
+    critic = list(loss.qvalue_network_params.values(True, True))
+    critic += list(agent.trunk.parameters())
+    actor = list(loss.actor_network_params.values(True, True))
+    adam = {"lr": cfg.algo.lr, "fused": True}
+    optim = {"critic": torch.optim.Adam(critic, **adam),
+             "actor": torch.optim.Adam(actor, **adam),
+             "alpha": torch.optim.Adam([loss.log_alpha], **adam)}
+    return optim, critic, actor
+
+
+def make_replay(cfg: Config, geometry, device: torch.device):
+    """The compact replay buffer (:class:`cpp_rl.replay.CompactReplay`) of ``algo.*`` with the
+    model's map layout."""
+    from cpp_rl.replay import CompactReplay
+
+    a, m = cfg.algo, cfg.model.maps
+    valid = torch.as_tensor(geometry.raster.valid, dtype=torch.bool)[None]
+    return CompactReplay(a.buffer_size, a.storage, valid,
+                         (m.n_scales, m.factor, m.size, m.base_extent), device, a.batch_size)
+
+
+def make_collector(cfg: Config, env, policy, frames: int, random_frames: int,
+                   device: torch.device):
+    """TorchRL's synchronous :class:`~torchrl.collectors.Collector`: ``frames`` frames in
+    batches of ``algo.frames_per_batch``, the first ``random_frames`` with uniform actions."""
+    from torchrl.collectors import Collector
+
+    return Collector(env, policy, frames_per_batch=cfg.algo.frames_per_batch,
+                     total_frames=frames, init_random_frames=random_frames or None,
+                     device=device, reset_at_each_iter=False,
+                     auto_register_policy_transforms=False)
+
+
+def make_logger(cfg: Config, run_dir: Path):
+    """TorchRL's CSV or wandb logger in ``run_dir`` (``logger.*``), or None."""
+    from torchrl.record.loggers import CSVLogger, WandbLogger
+
+    lc = cfg.logger
+    if lc.backend == "none":
+        return None
+    if lc.backend == "csv":
+        return CSVLogger(exp_name="logs", log_dir=str(run_dir))
+    if lc.backend == "wandb":
+        if lc.mode not in ("offline", "online", "disabled"):
+            raise ConfigError(f"logger.mode must be offline, online or disabled, got "
+                              f"{lc.mode}")
+        os.environ.setdefault("WANDB_MODE", lc.mode)
+        return WandbLogger(exp_name=run_dir.name, offline=lc.mode != "online",
+                           save_dir=str(run_dir / "logs"), project=lc.project,
+                           config=to_container(cfg))
+    raise ConfigError(f"unknown logger.backend '{lc.backend}'; use csv, wandb or none")
+
+
+class Timings(dict):
+    """Seconds spent per named section: ``with timings("update"): ...`` adds the block's wall
+    time to ``timings["update"]``."""
+
+    @contextmanager
+    def __call__(self, name: str):
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self[name] = self.get(name, 0.0) + time.perf_counter() - t0
+
+
 # ---------------------------------------------------------------------------- state
 @dataclass
 class Counters:
@@ -154,12 +254,8 @@ class Trainer:
 
     def __init__(self, cfg: Config, run_dir: str | Path,
                  announce: Callable[[str], None] | None = None) -> None:
-        from torchrl.objectives import SACLoss, SoftUpdate
-
-        from cpp_rl.envs.coverage import make_coverage_env
         from cpp_rl.geometry.objects import build_geometry
         from cpp_rl.models.actor_critic import make_agent
-        from cpp_rl.replay import CompactReplay
 
         self.cfg, self.run_dir = cfg, Path(run_dir)
         self.announce = announce or log.info
@@ -177,35 +273,15 @@ class Trainer:
         seed_everything(cfg.seed)
         self.geometry = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir,
                                        cfg.use_cache)
-        self.env = make_coverage_env(cfg, [self.geometry], device=self.device)
+        self.env = make_env(cfg, self.geometry, self.device)
         self.max_turn = math.radians(cfg.env.max_turn_deg)
         self.agent = make_agent(m, self.max_turn, self.device)
-        self.loss = SACLoss(self.agent.actor, self.agent.qvalue, num_qvalue_nets=2,
-                            loss_function=a.loss_function, alpha_init=a.init_alpha,
-                            action_spec=self.env.action_spec[0],
-                            target_entropy=("auto" if a.target_entropy is None
-                                            else a.target_entropy))
-        self.loss.make_value_estimator(gamma=a.gamma)
-        self.target_updater = SoftUpdate(self.loss, tau=a.tau)
-        critic = list(self.loss.qvalue_network_params.values(True, True))
-        critic += list(self.agent.trunk.parameters())
-        self.critic_params = critic
-        self.actor_params = list(self.loss.actor_network_params.values(True, True))
-        # fused Adam: one kernel over all tensors (CPU and CUDA), several times faster than
-        # the per-tensor loop for the ~2 M parameters here
-        adam = {"lr": a.lr, "fused": True}
-        self.optim = {
-            "critic": torch.optim.Adam(critic, **adam),
-            "actor": torch.optim.Adam(self.actor_params, **adam),
-            "alpha": torch.optim.Adam([self.loss.log_alpha], **adam),
-        }
+        self.loss, self.target_updater = make_sac_loss(cfg, self.agent, self.env.action_spec[0])
+        self.optim, self.critic_params, self.actor_params = make_sac_optimizers(
+            cfg, self.loss, self.agent)
         # one object per run: env i holds object 0 (make_coverage_env's round robin over one)
         self.object_index = torch.zeros(cfg.env.num_envs, dtype=torch.long)
-        valid = torch.as_tensor(self.geometry.raster.valid, dtype=torch.bool)[None]
-        self.replay = CompactReplay(a.buffer_size, a.storage, valid,
-                                    (m.maps.n_scales, m.maps.factor, m.maps.size,
-                                     m.maps.base_extent),
-                                    self.device, a.batch_size)
+        self.replay = make_replay(cfg, self.geometry, self.device)
         self.counters = Counters()
         self.logger = None
         self.last_eval: dict[str, float] = {}
@@ -215,7 +291,7 @@ class Trainer:
         if cfg.train.resume and ckpt.is_file():
             self._load(ckpt)
             self.resumed = True
-        self.timing = {"collect": 0.0, "sample": 0.0, "update": 0.0, "eval": 0.0}
+        self.timing = Timings(collect=0.0, sample=0.0, update=0.0, eval=0.0)
         # every evaluation, with its time and load (kept across a resume)
         self.history: list[dict[str, float]] = getattr(self, "_history", [])
         if cfg.train.threads == 0:
@@ -311,24 +387,6 @@ class Trainer:
                  self.counters.updates)
 
     # ------------------------------------------------------------------ logging
-    def _make_logger(self):
-        from torchrl.record.loggers import CSVLogger, WandbLogger
-
-        lc = self.cfg.logger
-        if lc.backend == "none":
-            return None
-        if lc.backend == "csv":
-            return CSVLogger(exp_name="logs", log_dir=str(self.run_dir))
-        if lc.backend == "wandb":
-            if lc.mode not in ("offline", "online", "disabled"):
-                raise ConfigError(f"logger.mode must be offline, online or disabled, got "
-                                  f"{lc.mode}")
-            os.environ.setdefault("WANDB_MODE", lc.mode)
-            return WandbLogger(exp_name=self.run_dir.name, offline=lc.mode != "online",
-                               save_dir=str(self.run_dir / "logs"), project=lc.project,
-                               config=to_container(self.cfg))
-        raise ConfigError(f"unknown logger.backend '{lc.backend}'; use csv, wandb or none")
-
     def _log(self, values: dict[str, float]) -> None:
         if self.logger is None:
             return
@@ -399,12 +457,11 @@ class Trainer:
         max_steps = cfg.train.eval_max_steps or cfg.env.max_steps
         seeds = [cfg.seed + 10_000 + i for i in range(cfg.train.eval_episodes)]
         t0 = time.perf_counter()
-        with torch.random.fork_rng(devices=[]):
+        with self.timing("eval"), torch.random.fork_rng(devices=[]):
             policy = SACPolicy(cfg, agent=self.agent, deterministic=True)
             episodes = evaluate_episodes(policy, self.geometry, cfg, seeds,
                                          stop_coverage=cfg.env.target_coverage,
                                          max_steps=max_steps)
-        self.timing["eval"] += time.perf_counter() - t0
         self.counters.eval_s += time.perf_counter() - t0
         coverage = np.array([ep.coverage_ratio[-1] for ep in episodes])
         out = {"eval/coverage": float(coverage.mean()),
@@ -444,14 +501,12 @@ class Trainer:
     def run(self) -> dict[str, Any]:
         """Train until ``algo.total_frames`` (or ``train.stop_at_frames`` / ``max_minutes``);
         returns the summary (also written to ``summary.json``)."""
-        from torchrl.collectors import Collector
-
         cfg, a, c = self.cfg, self.cfg.algo, self.counters
         fpb = a.frames_per_batch
         total = a.total_frames - a.total_frames % fpb
         stop = min(total, cfg.train.stop_at_frames or total)
         if self.logger is None:
-            self.logger = self._make_logger()
+            self.logger = make_logger(self.cfg, self.run_dir)
             # CSV: continue the same files (appended); a resumed wandb run starts a new run
             if (getattr(self, "_logger_state", None) and self.logger is not None
                     and self.cfg.logger.backend == "csv"):
@@ -471,10 +526,8 @@ class Trainer:
             return self._summary(summary_path)
         init_left = max(0, a.init_random_frames - c.frames)
         init_left = -(-init_left // fpb) * fpb
-        collector = Collector(self.env, self.agent.policy, frames_per_batch=fpb,
-                              total_frames=remaining, init_random_frames=init_left or None,
-                              device=self.device, reset_at_each_iter=False,
-                              auto_register_policy_transforms=False)
+        collector = make_collector(cfg, self.env, self.agent.policy, remaining, init_left,
+                                   self.device)
         if self.resumed:
             set_rng_state(self._rng)
             if self._env_snap is not None:
@@ -494,10 +547,13 @@ class Trainer:
         running_raw = torch.zeros(n, dtype=torch.float64)
         terms = [("next", f"reward_{t}") for t in ("coverage", "tv", "const", "collision")]
         stats: dict[str, torch.Tensor] = {}
-        t_collect = time.perf_counter()
+        batches = iter(collector)
         try:
-            for batch in collector:
-                self.timing["collect"] += time.perf_counter() - t_collect
+            while True:
+                with self.timing("collect"):
+                    batch = next(batches, None)
+                if batch is None:
+                    break
                 c.frames += batch.numel()
                 self.replay.extend(batch, self.object_index)
                 done = batch.get(("next", "done")).reshape(-1)
@@ -525,12 +581,10 @@ class Trainer:
                 if c.frames >= a.init_random_frames and len(self.replay) >= a.batch_size:
                     c.update_debt += a.utd_ratio * batch.numel()
                     while c.update_debt >= 1.0:
-                        t0 = time.perf_counter()
-                        sample = self.replay.sample()
-                        t1 = time.perf_counter()
-                        stats = self.update(sample)
-                        self.timing["sample"] += t1 - t0
-                        self.timing["update"] += time.perf_counter() - t1
+                        with self.timing("sample"):
+                            sample = self.replay.sample()
+                        with self.timing("update"):
+                            stats = self.update(sample)
                         c.update_debt -= 1.0
                 c.elapsed_s = elapsed0 + time.perf_counter() - segment_t0
                 if c.frames - c.last_log_frames >= cfg.logger.log_every_frames:
@@ -568,7 +622,6 @@ class Trainer:
                 if out_of_time:
                     log.info("train.max_minutes reached at %d frames", c.frames)
                     break
-                t_collect = time.perf_counter()
         finally:
             collector.shutdown()
             if bar is not None:
