@@ -255,8 +255,9 @@ class RewardConfig:
     """Reward weights (``conf/reward/``) and the reward's unit.
 
     The terms are the paper's (Sec. III-E): ``coverage * N_new - tv * (V(t) - V(t-1)) + const``
-    (+ ``collision`` when a step would leave the domain), with N_new and V in pixels, or with
-    ``area_weighted`` the new area and V in ROI fractions (V divided by the ROI's pixel count).
+    (+ ``collision`` when a step would leave the domain), with N_new and V in pixels; with
+    ``area_weighted`` N_new counts area-weighted pixels (each pixel weighs its 3D area over the
+    mean pixel's), so every term stays in pixels.
     ``scale`` divides the whole reward by what one step of the sponge over fresh ground covers on
     this object (``sweep``: its long edge times the step, in the terms' unit), by the sponge's
     footprint (``footprint``: its bottom area), or by nothing (``none``: the paper's raw pixel
@@ -269,7 +270,7 @@ class RewardConfig:
     tv: float = 0.5  # lambda_TV, per unit of total variation
     const: float = -0.1  # r_const, every step
     collision: float = -10.0  # added when a step would leave the domain
-    area_weighted: bool = False  # N_new and V in ROI fractions instead of pixels
+    area_weighted: bool = False  # N_new in area-weighted pixels (3D-faithful on distorted maps)
     scale: str = "sweep"  # sweep | footprint | none: the unit the reward is divided by
 
     def __post_init__(self) -> None:

@@ -29,8 +29,7 @@ def test_sweep_and_footprint_scales_of_the_flat_plate_by_hand():
     assert 1 / foot == pytest.approx(0.105 / px * 0.065 / px, rel=1e-3)
     assert none == 1.0
     area = replace(cfg, reward=replace(cfg.reward, scale="sweep", area_weighted=True))
-    n_valid = int(g.raster.valid.sum())
-    assert reward_scales(area, [g])[0] == pytest.approx(sweep * n_valid, rel=1e-6)
+    assert reward_scales(area, [g])[0] == sweep  # the terms are in pixels either way
 
 
 def test_unknown_scale_is_a_clear_error():
@@ -60,14 +59,15 @@ def test_reward_is_the_scaled_sum_of_the_raw_terms(scale, monkeypatch):
         assert torch.equal(outs[0]["reward"], outs[1]["reward"])
 
 
-def test_area_weighted_tv_is_in_roi_fractions():
-    """With area_weighted the TV term is the pixel TV over the ROI's pixel count."""
+def test_area_weighted_coverage_counts_pixels_by_their_area():
+    """With area_weighted the coverage term counts area-weighted pixels: on the flat plate,
+    whose pixels all have the same area, the same as the pixel count; the TV stays in pixels."""
     g = geometry("plate")
     px = compose_cfg("object=plate", "contact=footprint", "env.num_envs=2", "reward.scale=none")
     area = compose_cfg("object=plate", "contact=footprint", "env.num_envs=2", "reward=area",
                        "reward.scale=none")
     a = env_rollout(make_coverage_env(px, [g]), 20, seed=1)
     b = env_rollout(make_coverage_env(area, [g]), 20, seed=1)
-    n_valid = float(g.raster.valid.sum())
-    torch.testing.assert_close(b["reward_tv"], a["reward_tv"] / n_valid)
-    assert float(b["reward_coverage"].max()) <= 1.0  # an ROI fraction
+    assert float(a["reward_coverage"].max()) > 10
+    torch.testing.assert_close(b["reward_coverage"], a["reward_coverage"], rtol=1e-3, atol=1e-2)
+    torch.testing.assert_close(b["reward_tv"], a["reward_tv"])

@@ -1,6 +1,6 @@
-# The paper's weights with the coverage gain and the total variation both in ROI fractions
-# (area-weighted pixels; V over the ROI's pixel count) instead of pixels: 3D-faithful on
-# distorted maps. reward.scale (sweep) divides by a fresh step's gain in the same unit.
+# The paper's weights with the new coverage counted in area-weighted pixels (each pixel weighs
+# its 3D area over the mean pixel's: 3D-faithful on distorted maps); the TV, the step cost and
+# the collision stay in the paper's pixel units, so the terms keep the paper's balance.
 name: area
 coverage: 1.0
 tv: 0.5

@@ -117,17 +117,18 @@ class CoverageEnv(EnvBase):
             raise ConfigError(f"object_index must give one object in [0, {k}) per env ({n})")
         self.object_index = torch.as_tensor(idx, dtype=torch.long, device=device)
         self.max_turn = math.radians(self.cfg.max_turn_deg)
-        # the reward's unit: per env, the scale of the whole reward and (area_weighted) the TV
-        # in ROI fractions (V over the ROI's pixel count); None where both are 1
+        # the reward's unit: per env, the scale of the whole reward and (area_weighted) the
+        # ROI's pixel count, which turns the new area's ROI fraction into area-weighted pixels;
+        # None where both are 1
         scale = torch.ones(k) if reward_scale is None else torch.as_tensor(
             list(reward_scale), dtype=torch.float32)
         if len(scale) != k or not bool(torch.isfinite(scale).all() and (scale > 0).all()):
             raise ConfigError(f"reward_scale must give one finite positive factor per object "
                               f"({k}), got {scale.tolist()}")
-        tv_unit = (1.0 / self.valid_k.sum(dim=(-2, -1)).float().cpu() if self.rcfg.area_weighted
-                   else torch.ones(k))
-        self._reward_unit = None if bool((scale == 1).all() and (tv_unit == 1).all()) else (
-            scale[self.object_index.cpu()].to(device), tv_unit[self.object_index.cpu()].to(device))
+        pixels = (self.valid_k.sum(dim=(-2, -1)).float().cpu() if self.rcfg.area_weighted
+                  else torch.ones(k))
+        self._reward_unit = None if bool((scale == 1).all() and (pixels == 1).all()) else (
+            scale[self.object_index.cpu()].to(device), pixels[self.object_index.cpu()].to(device))
         # incremental block updates (see the module docstring); the full-raster path otherwise
         self._blockable = self.R % BLOCK == 0 and sys.byteorder == "little"
         self._blocked = self._blockable and n * self.R ** 2 >= BLOCKED_MIN_PIXELS
@@ -377,13 +378,15 @@ class CoverageEnv(EnvBase):
 
     def _rescale(self, out: dict) -> None:
         """The reward in its unit (``reward.scale``, ``reward.area_weighted``), in place on a
-        step's outputs (both step paths, the same float32 ops): ``reward_tv`` in ROI fractions
-        when area-weighted, and ``reward`` = the terms' sum times the object's scale. The
+        step's outputs (both step paths, the same float32 ops): when area-weighted,
+        ``reward_coverage`` counts area-weighted pixels (the new ROI fraction times the ROI's
+        pixel count: each pixel weighs its 3D area over the mean pixel's), so that every term
+        is in pixels as in the paper; ``reward`` = the terms' sum times the object's scale. The
         ``reward_*`` terms stay in the config's weights (the raw reward is their sum)."""
         if self._reward_unit is None:
             return
-        scale, tv_unit = self._reward_unit
-        out["reward_tv"] = out["reward_tv"] * tv_unit.unsqueeze(-1)
+        scale, pixels = self._reward_unit
+        out["reward_coverage"] = out["reward_coverage"] * pixels.unsqueeze(-1)
         raw = (out["reward_coverage"] + out["reward_tv"] + out["reward_const"]
                + out["reward_collision"])
         out["reward"] = raw * scale.unsqueeze(-1)
@@ -547,8 +550,8 @@ def make_coverage_env(cfg, geometries=None, device="cpu") -> CoverageEnv:
 
 
 def reward_scales(cfg, geometries) -> list[float]:
-    """Per object, the factor of ``reward.scale`` (1 / the unit), in the unit of the coverage
-    term (pixels, or ROI fractions with ``reward.area_weighted``):
+    """Per object, the factor of ``reward.scale`` (1 / the unit; the terms are in pixels, or
+    area-weighted pixels with ``reward.area_weighted``):
 
     - ``sweep``: what one step of the sponge over fresh ground covers: its long edge times the
       step (``env.speed``), both in pixels at the object's median pixel size (the square root
@@ -570,8 +573,5 @@ def reward_scales(cfg, geometries) -> list[float]:
         long_px, short_px = (float(x) / side for x in cfg.sponge.size[:2])
         step_px = (cfg.env.speed * r.resolution / 2 if cfg.env.speed_unit == "uv"
                    else cfg.env.speed / side)
-        unit = long_px * (step_px if cfg.reward.scale == "sweep" else short_px)
-        if cfg.reward.area_weighted:
-            unit /= float(np.asarray(r.valid, bool).sum())
-        out.append(1.0 / unit)
+        out.append(1.0 / (long_px * (step_px if cfg.reward.scale == "sweep" else short_px)))
     return out
