@@ -3,8 +3,8 @@
     python -m benchmarks.speed.train_speed [--object bowl1] [--threads 1] [--updates 20]
         [--variants] [--compile] [--json FILE] [--md FILE]
 
-For each preset (``cpu32`` = model=cpu32 algo=sac_cpu, ``paper64`` = model=paper64
-algo=sac_paper; the footprint backend, env.num_envs from the preset, 16 by default), in one
+For each preset (``cpu16`` = model=cpu16 algo=sac_cpu, the CPU default; ``cpu32`` = model=cpu32
+algo=sac_cpu at batch 256; ``paper64`` = model=paper64 algo=sac_paper; the footprint backend, env.num_envs from the preset, 16 by default), in one
 process:
 
 * collection: frames/s of the TorchRL collector stepping the batched env with the policy (maps
@@ -36,13 +36,15 @@ from benchmarks.common import markdown, write_outputs
 from cpp_rl.config import compose
 
 
+CPU32 = ["model=cpu32", "algo=sac_cpu", "algo.batch_size=256"]  # its layout at batch 256
 PRESETS = {
-    "cpu32": ["model=cpu32", "algo=sac_cpu"],
+    "cpu16": ["model=cpu16", "algo=sac_cpu"],  # the CPU default (batch 128)
+    "cpu32": CPU32,
     "paper64": ["model=paper64", "algo=sac_paper"],
 }
 VARIANTS = {
-    "cpu32_nchw": ["model=cpu32", "algo=sac_cpu", "model.channels_last=false"],
-    "cpu32_2threads": ["model=cpu32", "algo=sac_cpu", "train.threads=2"],
+    "cpu32_nchw": [*CPU32, "model.channels_last=false"],
+    "cpu32_2threads": [*CPU32, "train.threads=2"],
 }
 
 
@@ -139,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.variants:
         todo.update(VARIANTS)
     if args.compile:
-        todo["cpu32_compile"] = ["model=cpu32", "algo=sac_cpu", "model.compile=true"]
+        todo["cpu32_compile"] = [*CPU32, "model.compile=true"]
     rows = [measure(name, over, args) for name, over in todo.items()]
     table = markdown(rows, [("preset", "{}"), ("device", "{}"), ("threads", "{}"),
                             ("storage", "{}"), ("bytes_per_transition", "{:,}"),
@@ -149,7 +151,12 @@ def main(argv: list[str] | None = None) -> int:
                             ("updates_per_s", "{:.2f}"),
                             ("train_frames_per_s", "{:.1f}")])
     print(table)
-    write_outputs({r["preset"]: r for r in rows}, table, args.json, args.md)
+    by = {r["preset"]: r for r in rows}
+    if "cpu16" in by and "cpu32" in by:  # the CPU default's update against cpu32's, same run
+        ratio = by["cpu16"]["update_ms"] / by["cpu32"]["update_ms"]
+        by["cpu16"]["update_vs_cpu32"] = ratio
+        print(f"cpu16 update / cpu32 update (same run): {ratio:.3f}")
+    write_outputs(by, table, args.json, args.md)
     print(json.dumps({r["preset"]: {k: r[k] for k in ("updates_per_s", "frames_per_s")}
                       for r in rows}, indent=2))
     return 0
