@@ -133,6 +133,7 @@ def plot(result: dict, path: Path) -> None:
     a.axhline(zz["n_steps"], color="C1", ls="--", label="zigzag")
     a.set(xlabel="training frames (env steps)", ylabel="steps per episode (lower is better)",
           title=f"{result['object']}: steps to {100 * result['target']:.0f} % or the limit")
+    a.ticklabel_format(axis="x", style="sci", scilimits=(3, 3))
     a.legend(fontsize=8)
     b.plot(minutes, [h["coverage"] for h in hist], "o-", label="agent (mean)")
     b.axhline(zz["coverage"], color="C1", ls="--", label="zigzag")
@@ -196,7 +197,13 @@ def main(argv=None) -> dict:
                    help="config overrides (Hydra syntax), e.g. model=cpu32 reward.scale=none")
     p.add_argument("--json", default=None)
     p.add_argument("--plot", default=None)
+    p.add_argument("--replot", default=None, metavar="JSON",
+                   help="only redraw the plot of a written JSON (to --plot or beside it)")
     args = p.parse_args(argv)
+    if args.replot:
+        result = json.loads(Path(args.replot).read_text())
+        plot(result, Path(args.plot) if args.plot else Path(args.replot).with_suffix(".png"))
+        return result
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
 
     from dataclasses import replace
