@@ -124,7 +124,7 @@ def test_outline_read_by_hand():
     the points and the depth range (the first point's depth and the others') are
     interpolated; entries without contacts carry no
     weight, and a pose whose weight lies mostly on them has no contacts."""
-    from cpp_rl.contact.flex.kernel import _outline_all
+    from cpp_rl.contact.flex.kernel import outline_all
 
     K, L, H, R, stride = 4, 4, 8, 8, 2
     corners = np.array([[0.02, 0.0], [0.0, 0.01], [-0.02, 0.0], [0.0, -0.01]])
@@ -139,7 +139,7 @@ def test_outline_read_by_hand():
                       [0.5, -0.375, 0.0],  # 3/4 of the way from u point 2 to 3: weight 1/4
                       [0.25, -0.375, 0.3]])  # 1/4 of the way: weight 3/4, all on point 2
     pts, on = np.empty((4, K, 3)), np.empty((4, K), bool)
-    _outline_all(table, stride, R, poses, np.zeros(4, np.int64), K, pts, on)
+    outline_all(table, stride, R, poses, np.zeros(4, np.int64), K, pts, on)
     assert on[0].all() and on[1].all() and not on[2].any() and on[3].all()
     for e, shift, zlo in ((0, 0.004, -0.003), (1, 0.006, -0.0025), (3, 0.008, -0.002)):
         np.testing.assert_allclose(pts[e, :, :2], corners + [shift, 0.0], atol=1e-7)

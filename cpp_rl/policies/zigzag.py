@@ -39,7 +39,7 @@ from cpp_rl.errors import ConfigError
 from cpp_rl.policies.base import PolicyContext, PolicyState
 
 
-def _wrap(a: np.ndarray | float) -> np.ndarray:
+def wrap_angles(a: np.ndarray | float) -> np.ndarray:
     """Angles wrapped to [-pi, pi)."""
     return np.mod(np.asarray(a, np.float64) + np.pi, 2 * np.pi) - np.pi
 
@@ -160,11 +160,11 @@ def assemble(segments: Sequence[np.ndarray], step: float, turn_step: float, uvma
     poses = [[p[0, 0], p[0, 1], h[0]]]
     for i in range(len(h)):
         prev = poses[-1][2]
-        dh = float(_wrap(h[i] - prev))
+        dh = float(wrap_angles(h[i] - prev))
         k = max(1, int(math.ceil(abs(dh) / turn_step - 1e-9)))
         for j in range(1, k):  # turn in place at p[i]; the last increment comes with the move
-            poses.append([p[i, 0], p[i, 1], float(_wrap(prev + dh * j / k))])
-        poses.append([p[i + 1, 0], p[i + 1, 1], float(_wrap(prev + dh))])
+            poses.append([p[i, 0], p[i, 1], float(wrap_angles(prev + dh * j / k))])
+        poses.append([p[i + 1, 0], p[i + 1, 1], float(wrap_angles(prev + dh))])
     return np.asarray(poses, np.float64)
 
 

@@ -37,7 +37,7 @@ import numpy as np
 import torch
 
 from cpp_rl import kernels
-from cpp_rl.contact.flex.kernel import ReducedKernel, _outline_all
+from cpp_rl.contact.flex.kernel import ReducedKernel, outline_all
 from cpp_rl.contact.flex.model import INTERP_ORDER, HullSurface
 from cpp_rl.contact.flex.solve import (
     APPROACH_STEPS,
@@ -249,14 +249,14 @@ def _press_loop(p, obj, R, fpos, fnrm, fjac, fseat, work, S, T, tables, stride, 
                 reach, bcentre, bradius, bplane, pos, valid, band, pitch, skip, cand, hits, cov,
                 env_valid, done, tv_blk, tv_e, tv_b, area_b, new_area, new_count, mark):
     """:meth:`FlexContact.press_into` on the outline tables, env by env: the seated frame
-    (:func:`cpp_rl.kernels.press.frame_one`), the contact outline (:func:`_outline_all`), the
+    (:func:`cpp_rl.kernels.press.frame_one`), the contact outline (:func:`outline_all`), the
     pixel rule (:func:`_patch_env`) on the blocks not finished (``done`` < 64), its touched
     blocks pressed into the env's state (:func:`cpp_rl.kernels.press.update_one`)."""
     nb = bradius.shape[1]
     nb2 = nb * nb
     for e in prange(p.shape[0]):
         frame_one(e, p, obj, R, fpos, fnrm, fjac, fseat, S, T, work)
-        _outline_one(e, tables, stride, R, p, obj, K, pts, on)
+        outline_one(e, tables, stride, R, p, obj, K, pts, on)
         for bi in range(nb):
             for bj in range(nb):
                 skip[e, bi, bj] = done[e * nb2 + bi * nb + bj] == 64
@@ -459,7 +459,7 @@ try:
         _patch_kernel = njit(**_par)(_patch_loop)
         _retreat_kernel = njit(**_par)(_retreat_loop)
         _rows_kernel = njit(**_par)(_rows_loop)
-        from cpp_rl.contact.flex.kernel import _outline_one
+        from cpp_rl.contact.flex.kernel import outline_one
         from cpp_rl.kernels.press import frame_one, update_one
 
         _press_kernel = njit(**_par)(_press_loop)
@@ -768,7 +768,7 @@ class FlexContact:
                                                                torch.as_tensor(p)))
             n, K = len(obj), tables.outline
             pts, on = np.empty((n, K, 3)), np.empty((n, K), bool)
-            _outline_all(tables.values, tables.stride, self.resolution,
+            outline_all(tables.values, tables.stride, self.resolution,
                          np.ascontiguousarray(p), obj, K, pts, on)
             return obj, S, S, np.ascontiguousarray(T, np.float64), pts, on
         origin, rot, S = self.targets(obj, p)

@@ -13,7 +13,7 @@ the reference (the tests check that both give the same presses).
 
 The outline tables (:mod:`cpp_rl.contact.flex.tables`) are read here too: :func:`_table_q`
 interpolates one pose's row of a table trilinearly over its lattice of poses, and
-:func:`_outline_all` turns the rows into the contact outline that the pixel rule takes.
+:func:`outline_all` turns the rows into the contact outline that the pixel rule takes.
 """
 
 from __future__ import annotations
@@ -328,8 +328,8 @@ def _table_q(table, stride, R, pose, q):
 
 
 @_jit(inline="always")
-def _outline_one(e, tables, stride, R, poses, obj, K, pts, on):
-    """Press e's contact outline (:func:`_outline_all`)."""
+def outline_one(e, tables, stride, R, poses, obj, K, pts, on):
+    """Press e's contact outline (:func:`outline_all`)."""
     row = np.empty(tables.shape[-1])
     _table_q(tables[obj[e]], stride, R, poses[e], row)
     w = row[2 * K + 2]
@@ -342,7 +342,7 @@ def _outline_one(e, tables, stride, R, poses, obj, K, pts, on):
 
 
 @_jit(parallel=kernels.PARALLEL)
-def _outline_all(tables, stride, R, poses, obj, K, pts, on):
+def outline_all(tables, stride, R, poses, obj, K, pts, on):
     """Every press's contact outline read from its object's outline table
     (:func:`cpp_rl.contact.flex.tables.outline_rows`: rows ``has * (x (K), y (K), z low,
     z high)`` and ``has``), as the points the pixel rule takes (tool frame, relative to S):
@@ -352,7 +352,7 @@ def _outline_all(tables, stride, R, poses, obj, K, pts, on):
     weight, else all False. Interpolating the rows trilinearly and dividing by the weight of
     ``has`` averages each support point over the entries with contacts."""
     for e in prange(poses.shape[0]):
-        _outline_one(e, tables, stride, R, poses, obj, K, pts, on)
+        outline_one(e, tables, stride, R, poses, obj, K, pts, on)
 
 
 class ReducedKernel:

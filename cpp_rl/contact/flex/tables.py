@@ -6,7 +6,7 @@ contacts farthest along K directions in the tool plane: the corners of the outli
 contacts' depth range along the tool z, relative to the contact point S. The table holds those
 rows on a lattice of poses: every ``stride``-th pixel centre of the raster in u and v, and
 ``headings`` evenly spaced headings. A press of ``contact=flex`` then interpolates the rows
-trilinearly at its pose (:func:`cpp_rl.contact.flex.kernel._outline_all`, averaging over the
+trilinearly at its pose (:func:`cpp_rl.contact.flex.kernel.outline_all`, averaging over the
 entries with contacts) and hands them to the pixel rule as the press's contacts: no solve, no
 press limit, no handle target, no hull lookups, so a step costs about what the footprint
 model's does (about 20,000 env steps/s at N = 64 on 2 cores; held-out IoU 0.809, area ratio

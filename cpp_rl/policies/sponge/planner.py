@@ -40,7 +40,7 @@ from cpp_rl.errors import ConfigError, CppRLError
 from cpp_rl.geometry.raster import pixel_centers
 from cpp_rl.policies.base import PolicyContext
 from cpp_rl.policies.sponge.tsp import distance_matrix, solve_tsp, tour_length
-from cpp_rl.policies.zigzag import PlannedPolicy, _wrap, resample
+from cpp_rl.policies.zigzag import PlannedPolicy, wrap_angles, resample
 
 
 def plan_presses(cloud, predictor, uv: np.ndarray, n_yaws: int = 6, n_candidates: int = 4,
@@ -101,17 +101,17 @@ def _turn(poses: list, uv: np.ndarray, target: float, turn_step: float) -> None:
     """Append in-place turns at ``uv`` from the last pose's heading to ``target`` (radians),
     at most ``turn_step`` each."""
     prev = poses[-1][2]
-    dh = float(_wrap(target - prev))
+    dh = float(wrap_angles(target - prev))
     k = math.ceil(abs(dh) / turn_step - 1e-9)
     for j in range(1, k + 1):
-        poses.append([uv[0], uv[1], float(_wrap(prev + dh * j / k))])
+        poses.append([uv[0], uv[1], float(wrap_angles(prev + dh * j / k))])
 
 
 def _nearest_equivalent(yaw: float, heading: float) -> float:
     """``yaw`` or ``yaw + pi`` (the same press of the symmetric rectangle), whichever is
     nearer to ``heading``."""
-    a, b = float(_wrap(yaw)), float(_wrap(yaw + np.pi))
-    return a if abs(_wrap(a - heading)) <= abs(_wrap(b - heading)) else b
+    a, b = float(wrap_angles(yaw)), float(wrap_angles(yaw + np.pi))
+    return a if abs(wrap_angles(a - heading)) <= abs(wrap_angles(b - heading)) else b
 
 
 def tour_poses(centres: np.ndarray, yaws: np.ndarray, step: float, turn_step: float,
@@ -141,7 +141,7 @@ def tour_poses(centres: np.ndarray, yaws: np.ndarray, step: float, turn_step: fl
     centres = np.asarray(centres, np.float64).reshape(-1, 2)
     if len(centres) == 0:
         raise CppRLError("the SPONGE plan has no press; check the predictor and the ROI")
-    poses = [[centres[0, 0], centres[0, 1], float(_wrap(yaws[0]))]]
+    poses = [[centres[0, 0], centres[0, 1], float(wrap_angles(yaws[0]))]]
     for k in range(len(centres) - 1):
         a, b = centres[k], centres[k + 1]
         if k > 0 and turn_at_centres:
@@ -153,10 +153,10 @@ def tour_poses(centres: np.ndarray, yaws: np.ndarray, step: float, turn_step: fl
         pts = resample(np.stack([a, b]), step, uvmap)
         # turn towards the move in place, the last increment coming with the first move
         prev = poses[-1][2]
-        dh = float(_wrap(heading - prev))
+        dh = float(wrap_angles(heading - prev))
         n = max(1, math.ceil(abs(dh) / turn_step - 1e-9))
         for j in range(1, n):
-            poses.append([a[0], a[1], float(_wrap(prev + dh * j / n))])
+            poses.append([a[0], a[1], float(wrap_angles(prev + dh * j / n))])
         poses += [[p[0], p[1], heading] for p in pts[1:]]
     if len(centres) > 1 and turn_at_centres:
         _turn(poses, centres[-1], _nearest_equivalent(yaws[-1], poses[-1][2]), turn_step)
