@@ -22,7 +22,7 @@ Fig. 5, and the minute at which the agent first beats zigzag).
 4. ``--mujoco K``: the final agent and the tuned zigzag evaluated in the simulation of record
    on K of the starts (``contact=mujoco``, the agent stopped at 95 %).
 
-Writes ``--json`` (default ``benchmarks/records/learning_<object>.json``: the settings, the
+The run directory (``--run-dir``) keeps the checkpoint, logs and summary. Writes ``--json`` (default ``benchmarks/records/learning_<object>.json``: the settings, the
 baselines, every evaluation, the outcome) and ``--plot`` (default beside it, ``.png``: steps
 per episode against training frames, as the paper's Fig. 5, and length to 95 % against training
 minutes with the baselines' lines).
@@ -35,7 +35,6 @@ import json
 import logging
 import math
 import os
-import tempfile
 import time
 from pathlib import Path
 
@@ -192,7 +191,9 @@ def main(argv=None) -> dict:
     p.add_argument("--mujoco", type=int, default=0, metavar="K",
                    help="evaluate the final agent and zigzag in MuJoCo on K starts")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--run-dir", default=None, help="training run directory (default: a temp)")
+    p.add_argument("--run-dir", default=None,
+                   help="training run directory (default outputs/learning/<object>-<time>): the "
+                        "checkpoint stays there, e.g. for cpp_rl.plan policy=sac")
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                    help="config overrides (Hydra syntax), e.g. model=cpu32 reward.scale=none")
     p.add_argument("--json", default=None)
@@ -229,18 +230,18 @@ def main(argv=None) -> dict:
              time.perf_counter() - t0, zigzag["chosen"]["length_to_95_m"],
              100 * random["reached_95"])
 
-    with tempfile.TemporaryDirectory(prefix="cpp_rl_learning_") as tmp:
-        run_dir = Path(args.run_dir or tmp)
-        trainer = Trainer(cfg, run_dir)
-        summary = trainer.run()
-        history = trainer.history
-        mujoco = None
-        if args.mujoco:
-            mujoco = mujoco_check(cfg, geometry, str(run_dir / "checkpoint.pt"),
-                                  seeds[:args.mujoco], zigzag["chosen"]["overlap"])
+    run_dir = Path(args.run_dir or Path("outputs") / "learning" /
+                   f"{args.object}-{time.strftime('%Y-%m-%d_%H-%M-%S')}")
+    trainer = Trainer(cfg, run_dir)
+    summary = trainer.run()
+    history = trainer.history
+    mujoco = None
+    if args.mujoco:
+        mujoco = mujoco_check(cfg, geometry, str(run_dir / "checkpoint.pt"),
+                              seeds[:args.mujoco], zigzag["chosen"]["overlap"])
     beat = beats_zigzag(history, zigzag["chosen"])
     result = {
-        "object": args.object, "target": cfg.env.target_coverage, "minutes": args.minutes,
+        "object": args.object, "run_dir": str(run_dir), "target": cfg.env.target_coverage, "minutes": args.minutes,
         "overrides": overrides, "model": cfg.model.name, "algo": cfg.algo.name,
         "reward": {"name": cfg.reward.name, "scale": str(cfg.reward.scale)},
         "contact": cfg.contact.backend, "num_envs": cfg.env.num_envs,
