@@ -63,6 +63,14 @@ from cpp_rl.errors import ConfigError
 log = logging.getLogger(__name__)
 
 CHECKPOINT = "checkpoint.pt"
+BEST = "best.pt"  # the best evaluated agent so far (trunk and actor only)
+
+
+def eval_rank(row: dict) -> tuple[float, float, float]:
+    """How good an evaluation is, larger is better: the share of starts reaching 95 %, then the
+    shorter mean length to 95 %, then the mean coverage."""
+    length = row.get("length_to_95_m")
+    return (row["reached_95"], -(length if length is not None else math.inf), row["coverage"])
 
 
 # ---------------------------------------------------------------------------- small helpers
@@ -367,6 +375,19 @@ class Trainer:
         self.counters.last_ckpt_frames = self.counters.frames
         return path
 
+    def save_best(self, row: dict) -> Path:
+        """Write the agent of the evaluation ``row`` to ``<run dir>/best.pt`` (atomically): the
+        trunk and actor weights, the config and the row; loadable by the ``sac`` policy like
+        a checkpoint (``policy.checkpoint=RUN/best.pt``)."""
+        path = self.run_dir / BEST
+        state = {"version": 1, "config": to_container(self.cfg), "eval": row,
+                 "modules": {"trunk": self.agent.trunk.state_dict(),
+                             "actor": self.agent.actor.state_dict()}}
+        tmp = path.with_suffix(".tmp")
+        torch.save(state, tmp)
+        os.replace(tmp, path)
+        return path
+
     def _load(self, path: Path) -> None:
         state = torch.load(path, map_location=self.device, weights_only=False)
         mods = state["modules"]
@@ -488,6 +509,8 @@ class Trainer:
                "load_1min": round(os.getloadavg()[0], 2) if hasattr(os, "getloadavg") else None,
                **{k.removeprefix("eval/"): None if isinstance(v, float) and math.isnan(v) else v
                   for k, v in self.last_eval.items()}}
+        if not self.history or eval_rank(row) > max(map(eval_rank, self.history)):
+            self.save_best(row)
         self.history.append(row)
         e = self.last_eval
         log.info("eval at %d frames (%.1f training min, load %s): coverage %.3f, steps %.0f, "

@@ -371,6 +371,14 @@ def test_evaluations_history_and_returns(tmp_path):
         assert 0.0 <= h["reached_95"] <= h["reached_90"] <= 1.0
         assert (h["length_to_95_m"] is None) == (h["reached_95"] == 0.0)
     assert hist[0]["train_minutes"] <= hist[1]["train_minutes"]
+    # the best evaluation's agent is kept and loads as the sac policy's checkpoint
+    from cpp_rl.policies.sac import load_agent
+    from cpp_rl.train import eval_rank
+
+    best = torch.load(tmp_path / "best.pt", weights_only=False)
+    assert best["eval"] == max(hist, key=eval_rank)
+    agent, _ = load_agent(tmp_path / "best.pt")
+    assert agent.actor is not None
     assert out["frames_per_s"] > 0 and out["updates_per_s"] > 0 and out["torch_threads"] == 1
 
     def logged(name):

@@ -19,8 +19,9 @@ Fig. 5, and the minute at which the agent first beats zigzag).
    spells can be told apart.
 3. The agent beats zigzag at the first evaluation where every start reaches 95 % and the mean
    length to 95 % is below zigzag's (``beats_zigzag_minute``; null if never).
-4. ``--mujoco K``: the final agent and the tuned zigzag evaluated in the simulation of record
-   on K of the starts (``contact=mujoco``, the agent stopped at 95 %).
+4. ``--mujoco K``: the best evaluated agent (``<run dir>/best.pt``: most starts at 95 %, then
+   the shortest length) and the tuned zigzag in the simulation of record on K of the starts
+   (``contact=mujoco``, the agent stopped at 95 %).
 
 The run directory (``--run-dir``) keeps the checkpoint, logs and summary. Writes ``--json`` (default ``benchmarks/records/learning_<object>.json``: the settings, the
 baselines, every evaluation, the outcome) and ``--plot`` (default beside it, ``.png``: steps
@@ -159,8 +160,8 @@ def plot(result: dict, path: Path) -> None:
 
 
 def mujoco_check(cfg, geometry, checkpoint: str, seeds, zigzag_overlap: float) -> dict:
-    """The final agent (stopped at the target) and the tuned zigzag in the simulation of
-    record, on ``seeds``."""
+    """The agent of ``checkpoint`` (stopped at the target) and the tuned zigzag in the
+    simulation of record, on ``seeds``."""
     from dataclasses import replace
 
     from cpp_rl.evaluate import evaluate, evaluate_episodes
@@ -237,7 +238,7 @@ def main(argv=None) -> dict:
     history = trainer.history
     mujoco = None
     if args.mujoco:
-        mujoco = mujoco_check(cfg, geometry, str(run_dir / "checkpoint.pt"),
+        mujoco = mujoco_check(cfg, geometry, str(run_dir / "best.pt"),
                               seeds[:args.mujoco], zigzag["chosen"]["overlap"])
     beat = beats_zigzag(history, zigzag["chosen"])
     result = {
