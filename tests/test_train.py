@@ -343,9 +343,9 @@ def test_threads_are_measured_without_learning(tmp_path):
     from cpp_rl.train import Trainer
 
     measured = Trainer(train_cfg(*TINY, "logger=none", "train.threads=0"), tmp_path / "a")
-    fixed = Trainer(train_cfg(*TINY, "logger=none", "train.threads=1"), tmp_path / "b")
     assert measured.threads in (1, os.cpu_count())
     assert torch.get_num_threads() == measured.threads
+    fixed = Trainer(train_cfg(*TINY, "logger=none", "train.threads=1"), tmp_path / "b")
     if (os.cpu_count() or 1) > 1:
         assert set(measured.thread_times) == {1, os.cpu_count()}
     for a, b in zip(measured.agent.trunk.parameters(), fixed.agent.trunk.parameters()):
