@@ -650,7 +650,8 @@ class Trainer:
             if bar is not None:
                 bar.close()
         c.elapsed_s = elapsed0 + time.perf_counter() - segment_t0
-        self._evaluate_and_record()
+        if not self.history or self.history[-1]["frames"] != c.frames:  # not just evaluated
+            self._evaluate_and_record()
         c.elapsed_s = elapsed0 + time.perf_counter() - segment_t0
         self.save()
         return self._summary(summary_path)
