@@ -23,6 +23,17 @@ def report_json(result: Any, path: str | None) -> None:
             json.dump(result, fh, indent=2)
 
 
+def report_against_mujoco(result: dict, mujoco_rate: float, env: str, path: str | None) -> None:
+    """Print the N = 64 ``env`` rate against MuJoCo's control steps/s with the host's load, then
+    :func:`report_json` the result."""
+    import os
+
+    print(f"MuJoCo backend: {mujoco_rate:.1f} control steps/s; N = 64 {env} / MuJoCo = "
+          f"{result['ratio_env64_to_mujoco']:.0f}x (1-minute load average "
+          f"{result['load_average']:.1f} on {os.cpu_count()} cores)")
+    report_json(result, path)
+
+
 def write_outputs(rows: Any, table: str, json_path: str | None, md_path: str | None) -> None:
     """Write the rows as JSON and the table as Markdown, where asked."""
     if json_path:

@@ -36,7 +36,7 @@ import time
 import torch
 from torchrl.envs import TransformedEnv
 
-from benchmarks.common import report_json
+from benchmarks.common import report_against_mujoco
 from cpp_rl import kernels
 from cpp_rl.config import compose
 from cpp_rl.contact.footprint import FootprintContact
@@ -240,10 +240,7 @@ def main(argv: list[str] | None = None) -> int:
               "press_limit_cost": limit_cost,
               "overrides": list(args.set),
               "load_average": os.getloadavg()[0]}
-    print(f"MuJoCo backend: {mujoco_rate:.1f} control steps/s; N = 64 env / MuJoCo = "
-          f"{result['ratio_env64_to_mujoco']:.0f}x (1-minute load average "
-          f"{result['load_average']:.1f} on {os.cpu_count()} cores)")
-    report_json(result, args.json)
+    report_against_mujoco(result, mujoco_rate, "env", args.json)
     return 0
 
 

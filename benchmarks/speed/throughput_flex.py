@@ -32,7 +32,7 @@ import numpy as np
 import torch
 from torchrl.envs import TransformedEnv
 
-from benchmarks.common import report_json
+from benchmarks.common import report_against_mujoco
 from benchmarks.speed.throughput import mujoco_control_rate, timed
 from cpp_rl import kernels
 from cpp_rl.config import compose
@@ -208,10 +208,7 @@ def main(argv: list[str] | None = None) -> int:
               "mujoco_control_steps_per_s": mujoco_rate,
               "ratio_env64_to_mujoco": rates.get(64, float("nan")) / mujoco_rate,
               "load_average": os.getloadavg()[0]}
-    print(f"MuJoCo backend: {mujoco_rate:.1f} control steps/s; N = 64 flex_solve env / MuJoCo = "
-          f"{result['ratio_env64_to_mujoco']:.0f}x (1-minute load average "
-          f"{result['load_average']:.1f} on {os.cpu_count()} cores)")
-    report_json(result, args.json)
+    report_against_mujoco(result, mujoco_rate, "flex_solve env", args.json)
     return 0
 
 
