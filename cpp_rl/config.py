@@ -336,6 +336,18 @@ class ModelConfig:
 
 
 @dataclass
+class PPOConfig:
+    """PPO hyper-parameters (``algo.method=ppo``, ``conf/algo/ppo.yaml``; :mod:`cpp_rl.ppo`)."""
+
+    epochs: int = 4  # passes over each collected batch
+    minibatch_size: int = 256
+    clip_epsilon: float = 0.2
+    gae_lambda: float = 0.95
+    entropy_coef: float = 0.01
+    critic_coef: float = 0.5
+
+
+@dataclass
 class AlgoConfig:
     """SAC hyper-parameters and the collection schedule (``conf/algo/``)."""
 
@@ -354,6 +366,17 @@ class AlgoConfig:
     loss_function: str = "l2"  # Q regression loss of SACLoss: l2 | smooth_l1 | l1
     target_entropy: Optional[float] = None  # None: auto (-action dims)
     grad_clip: float = 0.0  # max gradient norm per optimiser; 0: none
+    method: str = "sac"  # the learner: sac (cpp_rl.train.Trainer) | ppo (cpp_rl.ppo)
+    # Sample efficiency (SAC). Prior data (RLPD, Ball et al. 2023): episodes of these registered
+    # policies (zigzag, spiral, frontier), run in the training env before learning starts, in a
+    # buffer of their own; each batch draws prior_ratio of its rows from it.
+    prior: list[str] = field(default_factory=list)
+    prior_frames: int = 0  # transitions of prior data in all (split evenly over ``prior``)
+    prior_ratio: float = 0.5  # share of each batch drawn from the prior buffer (RLPD: 0.5)
+    critic_layer_norm: bool = False  # LayerNorm after every hidden layer of the Q heads
+    num_qvalue_nets: int = 2  # Q ensemble size (the target is the min over all of them)
+    n_step: int = 1  # n-step returns (discounted sums of n rewards, bootstrapped gamma^n)
+    ppo: PPOConfig = field(default_factory=lambda: PPOConfig())
 
 
 @dataclass
