@@ -284,12 +284,9 @@ class Trainer:
         self.env = make_env(cfg, self.geometry, self.device)
         self.max_turn = math.radians(cfg.env.max_turn_deg)
         self.agent = make_agent(m, self.max_turn, self.device)
-        self.loss, self.target_updater = make_sac_loss(cfg, self.agent, self.env.action_spec[0])
-        self.optim, self.critic_params, self.actor_params = make_sac_optimizers(
-            cfg, self.loss, self.agent)
         # one object per run: env i holds object 0 (make_coverage_env's round robin over one)
         self.object_index = torch.zeros(cfg.env.num_envs, dtype=torch.long)
-        self.replay = make_replay(cfg, self.geometry, self.device)
+        self.build_learner()
         self.counters = Counters()
         self.logger = None
         self.last_eval: dict[str, float] = {}
@@ -304,6 +301,16 @@ class Trainer:
         self.history: list[dict[str, float]] = getattr(self, "_history", [])
         if cfg.train.threads == 0:
             self.threads = self.choose_threads()
+
+    def build_learner(self) -> None:
+        """The learner's parts: SAC's loss and Polyak updater, its optimisers and the replay
+        buffer (a subclass with another learner overrides this, :meth:`losses`,
+        :meth:`update` and the loop)."""
+        cfg = self.cfg
+        self.loss, self.target_updater = make_sac_loss(cfg, self.agent, self.env.action_spec[0])
+        self.optim, self.critic_params, self.actor_params = make_sac_optimizers(
+            cfg, self.loss, self.agent)
+        self.replay = make_replay(cfg, self.geometry, self.device)
 
     def choose_threads(self, repeats: int = 3) -> int:
         """Time the update's forward and backward on a synthetic batch at 1 and at every core
