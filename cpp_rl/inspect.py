@@ -3,7 +3,8 @@
     python -m cpp_rl.inspect object=NAME [object.path=FILE] uv.boundary=square|disk out=DIR
 
 writes ``DIR/uv.png`` (3D mesh with the ROI, UV map coloured by area distortion, holes) and
-``DIR/uv.json`` (mesh, ROI and distortion figures), both or neither.
+``DIR/uv.json`` (mesh, ROI and distortion figures), both or neither; ``DIR`` is checked before
+the work (a folder that exists or can be made, writable).
 """
 
 from __future__ import annotations
@@ -23,13 +24,13 @@ log = logging.getLogger("cpp_rl.inspect")
 @hydra_entry("config")
 def main(cfg: DictConfig) -> None:
     c: Config = OmegaConf.to_object(cfg)  # typed view: enums, lists
-    log.info("building the geometry of '%s' (%s boundary, R = %d)", c.object.name,
-             c.uv.boundary.value, c.uv.resolution)
-    geometry = build_geometry(c.object, c.uv, c.data_dir, c.cache_dir, c.use_cache)
-    info = geometry.info
-    from cpp_rl.viz import plot_uv
+    with atomic_dir(c.out) as tmp:  # checks `out` before the work
+        log.info("building the geometry of '%s' (%s boundary, R = %d)", c.object.name,
+                 c.uv.boundary.value, c.uv.resolution)
+        geometry = build_geometry(c.object, c.uv, c.data_dir, c.cache_dir, c.use_cache)
+        info = geometry.info
+        from cpp_rl.viz import plot_uv
 
-    with atomic_dir(c.out) as tmp:
         plot_uv(geometry, tmp / "uv.png")
         write_json(tmp / "uv.json", info)
     log.info("%s: %d faces, ROI %.1f cm^2 (%s), %d hole(s), %d flipped, %s weights, "

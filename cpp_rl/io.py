@@ -1,11 +1,17 @@
-"""Files: the on-disk cache, content hashes, and outputs written all-or-nothing."""
+"""Files: the on-disk cache, content hashes, and outputs written all-or-nothing.
+
+Every file written here gets the mode of a file a user creates (``0666`` less the umask: ``0644``
+under umask 022), so a cache shared by several users stays readable to all of them.
+"""
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import json
 import os
+import secrets
 import shutil
 import tempfile
 from pathlib import Path
@@ -13,7 +19,10 @@ from typing import Any, Iterator
 
 import numpy as np
 
+from cpp_rl.errors import ConfigError
+
 CACHE_ENV = "CPP_RL_CACHE"
+TEMP_PREFIX = ".cpp_rl-tmp-"  # the hidden temporary folder atomic_dir keeps inside its target
 
 
 def cache_root(cache_dir: str | os.PathLike | None = None) -> Path:
@@ -41,33 +50,132 @@ def digest(*parts: Any) -> str:
     return h.hexdigest()[:20]
 
 
-def save_npz_atomic(path: Path, **arrays: Any) -> None:
-    """``np.savez`` into a temporary file next to ``path``, then rename it into place."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp.npz")
-    os.close(fd)
-    try:
-        np.savez(tmp, **arrays)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+def new_temp_file(directory: str | os.PathLike, prefix: str = "", suffix: str = "") -> Path:
+    """Create an empty file with a fresh name in ``directory`` and return its path.
+
+    Unlike :func:`tempfile.mkstemp` (mode 0600) the file gets the mode ``open()`` gives a new
+    file: ``0666`` less the umask.
+    """
+    for _ in range(100):
+        path = Path(directory) / f"{prefix}{secrets.token_hex(6)}{suffix}"
+        try:
+            os.close(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+        except FileExistsError:
+            continue
+        return path
+    raise FileExistsError(errno.EEXIST, f"no free temporary name in {directory}")
 
 
 @contextlib.contextmanager
-def atomic_dir(out: str | os.PathLike) -> Iterator[Path]:
-    """Write outputs into a temporary folder; move them into ``out`` only if the block succeeds.
-
-    On an exception nothing is added to ``out`` (an existing ``out`` keeps its old files).
-    """
-    out = Path(out).expanduser()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
+def atomic_file(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary path next to ``path`` (same folder, so the same file system) to write;
+    rename it onto ``path`` only if the block succeeds, remove it otherwise."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = new_temp_file(path.parent, prefix=f".{path.name}.", suffix=".tmp" + path.suffix)
     try:
         yield tmp
-        out.mkdir(parents=True, exist_ok=True)
-        for item in tmp.iterdir():
+        os.replace(tmp, path)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+
+
+def save_npz_atomic(path: Path, **arrays: Any) -> None:
+    """``np.savez`` into a temporary file next to ``path``, then rename it into place."""
+    with atomic_file(path) as tmp:  # its name ends in .npz: np.savez keeps it
+        np.savez(tmp, **arrays)
+
+
+def _reason(err: OSError) -> str:
+    return err.strerror or str(err)
+
+
+def _unwritable(key: str, out: Path, where: Path, err: OSError) -> ConfigError:
+    return ConfigError(f"{key}={out} is not writable ({where}: {_reason(err)}); give {key} a "
+                       f"folder you can write to")
+
+
+def make_output_dir(out: str | os.PathLike, key: str = "out") -> list[Path]:
+    """Make the output folder ``out`` (and missing parents) and check it can be written.
+
+    Returns the folders it created, outermost first (for :func:`remove_made_dirs`). Raises
+    :class:`ConfigError` naming ``key`` and ``out`` when ``out`` or one of its parents is a
+    file, or a folder cannot be made or written (read-only file system, permissions, an
+    immutable folder); then nothing is left behind.
+    """
+    out = Path(out).expanduser()
+    missing: list[Path] = []
+    p = out
+    while not p.exists() and not p.is_symlink() and p != p.parent:
+        missing.append(p)
+        p = p.parent
+    if not p.is_dir():
+        what = "an existing file" if p == out else f"under the file {p}"
+        raise ConfigError(f"{key}={out} is {what}, not a folder; give {key} a folder (new or "
+                          f"existing), or move the file away")
+    made: list[Path] = []
+    where = p
+    try:
+        for d in reversed(missing):
+            d.mkdir()
+            made.append(d)
+        where = out
+        new_temp_file(out, prefix=TEMP_PREFIX, suffix=".probe").unlink()
+    except OSError as err:
+        remove_made_dirs(made)
+        raise _unwritable(key, out, where, err) from None
+    return made
+
+
+def remove_made_dirs(made: list[Path]) -> None:
+    """Remove the folders :func:`make_output_dir` made, innermost first, those still empty."""
+    for d in reversed(made):
+        with contextlib.suppress(OSError):
+            d.rmdir()
+
+
+def check_output_file(out: str | os.PathLike, key: str = "out") -> None:
+    """Check, without leaving anything behind, that the file ``out`` can be written: it is not a
+    folder, and its folder exists or can be made and is writable (:class:`ConfigError`
+    otherwise)."""
+    out = Path(out).expanduser()
+    if out.is_dir():
+        raise ConfigError(f"{key}={out} is an existing folder; give {key} a file name")
+    remove_made_dirs(make_output_dir(out.parent, key))
+
+
+@contextlib.contextmanager
+def atomic_dir(out: str | os.PathLike, key: str = "out") -> Iterator[Path]:
+    """Write outputs into a temporary folder; move them into ``out`` only if the block succeeds.
+
+    Entering checks ``out`` (:func:`make_output_dir`: a folder that exists or can be made,
+    writable; :class:`ConfigError` naming ``key`` otherwise), so enter it before the work.
+    The temporary folder is a hidden one inside ``out`` itself, on ``out``'s own file system
+    (a mount point included), and the files are moved into place by renames within it. On an
+    exception nothing is added to ``out`` (an existing ``out`` keeps its old files) and the
+    folders made for it are removed.
+    """
+    out = Path(out).expanduser()
+    made = make_output_dir(out, key)
+    try:
+        tmp = Path(tempfile.mkdtemp(dir=out, prefix=TEMP_PREFIX))
+    except OSError as err:
+        remove_made_dirs(made)
+        raise _unwritable(key, out, out, err) from None
+    try:
+        yield tmp
+        items = sorted(tmp.iterdir())
+        for item in items:  # a folder in the way would stop the moves half-way: refuse first
+            if (out / item.name).is_dir():
+                raise ConfigError(f"{key}={out} holds a folder {item.name}/ where the output "
+                                  f"{item.name} goes; move that folder away")
+        for item in items:
             os.replace(item, out / item.name)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        remove_made_dirs(made)
+        raise
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

@@ -17,7 +17,8 @@ the one evaluation loop (:func:`cpp_rl.evaluate.evaluate`), and writes, all or n
 - ``DIR/episode.npz``: poses, contact points, per-step coverage, the final coverage raster (and
   with MuJoCo the handle's actual pose after each step, ``tool_pose``).
 
-A sim failure is not an error: the episode ends there and ``metrics.json`` records it.
+A sim failure is not an error: the episode ends there and ``metrics.json`` records it. ``DIR``
+is checked before the work (a folder that exists or can be made, writable; a mount point too).
 """
 
 from __future__ import annotations
@@ -86,8 +87,8 @@ def main(cfg: DictConfig) -> None:
     from cpp_rl.io import atomic_dir
 
     c: Config = OmegaConf.to_object(cfg)
-    geometry, episode, m = run_plan(c)
-    with atomic_dir(c.out) as tmp:
+    with atomic_dir(c.out) as tmp:  # checks `out` before the work
+        geometry, episode, m = run_plan(c)
         write_outputs(tmp, geometry, episode, m, c)
     reach = lambda v: "not reached" if v is None else f"{v:.3f} m"  # noqa: E731
     log.info("%s on %s (%s): %d steps, %.3f m, coverage %.1f %%, S|dgamma| %.2f rad, 90 %%: "

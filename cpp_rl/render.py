@@ -18,7 +18,6 @@ from omegaconf import DictConfig, OmegaConf  # noqa: E402
 
 from cpp_rl.cli import hydra_entry  # noqa: E402
 from cpp_rl.config import Config  # noqa: E402
-from cpp_rl.errors import ConfigError  # noqa: E402
 
 log = logging.getLogger("cpp_rl.render")
 
@@ -42,17 +41,16 @@ def render_pressed(cfg: Config, pose=(0.0, 0.0, 0.0), width: int = 960, height: 
 
 @hydra_entry("config")
 def main(cfg: DictConfig) -> None:
+    from cpp_rl.io import atomic_file, check_output_file
+
     c: Config = OmegaConf.to_object(cfg)
     out = c.out if c.out.endswith(".png") else os.path.join(c.out, "render.png")
-    if not out.endswith(".png"):
-        raise ConfigError(f"out must name a .png file, got {c.out}")
+    check_output_file(out)  # before the work: a file name in a folder that can be written
     image, info = render_pressed(c)
     import matplotlib.image
 
-    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
-    tmp = out + ".tmp.png"
-    matplotlib.image.imsave(tmp, image)
-    os.replace(tmp, out)
+    with atomic_file(out) as tmp:
+        matplotlib.image.imsave(tmp, image, format="png")
     log.info("%s: %d contacts, %.1f N, touched %.1f cm^2, sim_failure %s", c.object.name,
              info["contacts"], info["normal_force_n"], info["touched_area_m2"] * 1e4,
              info["sim_failure"])

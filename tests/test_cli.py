@@ -35,7 +35,7 @@ def test_inspect_writes_figure_and_summary(tmp_path):
     png = (out / "uv.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
     assert sorted(p.name for p in out.iterdir()) == ["uv.json", "uv.png"]
-    assert not list(tmp_path.glob(".run.tmp-*"))  # no temporary folder left behind
+    assert not list(tmp_path.rglob(".cpp_rl-tmp-*"))  # no temporary folder left behind
 
 
 def test_user_mesh_in_millimetres_with_y_up(tmp_path):
@@ -99,4 +99,4 @@ def test_bad_input_gives_one_clear_line(case, bad_files, tmp_path):
     assert needle in errors[0], errors[0]
     assert "Traceback" not in res.stderr and "Traceback" not in res.stdout
     assert not out.exists()  # nothing half-written
-    assert not list(tmp_path.glob(".out.tmp-*"))
+    assert not list(tmp_path.rglob(".cpp_rl-tmp-*"))

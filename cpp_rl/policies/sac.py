@@ -34,21 +34,42 @@ def load_agent(checkpoint: str | Path, device: str | torch.device = "cpu"):
     from cpp_rl.config import MapsConfig, ModelConfig
     from cpp_rl.models.actor_critic import make_agent
 
-    path = Path(checkpoint)
+    path = Path(checkpoint).expanduser()
+    fix = "give the checkpoint.pt of a run of `python -m cpp_rl.train`"
+    if path.is_dir():
+        inside = path / "checkpoint.pt"
+        hint = f"give the file inside it, policy.checkpoint={inside}" if inside.is_file() else fix
+        raise ConfigError(f"policy.checkpoint={path} is a folder, not a checkpoint file; {hint}")
     if not path.is_file():
-        raise ConfigError(f"policy.checkpoint '{path}' does not exist; give the checkpoint.pt "
-                          f"of a run of `python -m cpp_rl.train`")
-    state = torch.load(path, map_location=device, weights_only=False)
+        raise ConfigError(f"policy.checkpoint={path} does not exist; {fix}")
+    try:
+        state = torch.load(path, map_location=device, weights_only=False)
+    except Exception as err:  # pickle, zip and torch raise many types for a foreign file
+        raise ConfigError(f"policy.checkpoint={path} cannot be read as a checkpoint "
+                          f"({type(err).__name__}: {str(err)[:200]}); {fix}") from None
     if not isinstance(state, dict) or "modules" not in state or "config" not in state:
-        raise ConfigError(f"'{path}' is not a cpp_rl.train checkpoint; give the checkpoint.pt "
-                          f"of a training run")
+        raise ConfigError(f"policy.checkpoint={path} is not a cpp_rl.train checkpoint (no "
+                          f"modules and config); {fix}")
     tcfg = state["config"]
-    model = dict(tcfg["model"])
-    model["maps"] = MapsConfig(**model["maps"])
-    model["compile"] = False
-    agent = make_agent(ModelConfig(**model), math.radians(tcfg["env"]["max_turn_deg"]), device)
-    agent.trunk.load_state_dict(state["modules"]["trunk"])
-    agent.actor.load_state_dict(state["modules"]["actor"])
+
+    def mismatch(err: Exception) -> ConfigError:
+        return ConfigError(f"policy.checkpoint={path} does not match this version's model "
+                           f"({type(err).__name__}: {str(err)[:200]}); {fix} of this version")
+
+    try:
+        model = dict(tcfg["model"])
+        model["maps"] = MapsConfig(**model["maps"])
+        model["compile"] = False
+        model = ModelConfig(**model)
+        max_turn = math.radians(tcfg["env"]["max_turn_deg"])
+    except (KeyError, TypeError) as err:
+        raise mismatch(err) from None
+    agent = make_agent(model, max_turn, device)
+    try:
+        agent.trunk.load_state_dict(state["modules"]["trunk"])
+        agent.actor.load_state_dict(state["modules"]["actor"])
+    except (KeyError, RuntimeError) as err:  # a missing module, or tensors of other shapes
+        raise mismatch(err) from None
     agent.policy.eval()
     return agent, tcfg
 

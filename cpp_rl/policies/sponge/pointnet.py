@@ -121,22 +121,14 @@ class ContactPredictor:
         return [p >= self.threshold for p in self.probabilities(features, cond)]
 
     def save(self, path: str | Path) -> None:
-        """Write the weights and settings (``torch.save``, atomically)."""
-        import os
-        import tempfile
+        """Write the weights and settings (``torch.save``, atomically, mode 0666 less the
+        umask: :func:`cpp_rl.io.atomic_file`)."""
+        from cpp_rl.io import atomic_file
 
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-        os.close(fd)
-        try:
+        with atomic_file(path) as tmp:
             torch.save({"state_dict": self.net.state_dict(), "hidden": self.net.hidden,
                         "threshold": self.threshold, "radius": self.radius,
                         "xyz_scale": XYZ_SCALE, "meta": self.meta}, tmp)
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
 
     @classmethod
     def load(cls, path: str | Path) -> ContactPredictor:
