@@ -95,6 +95,16 @@ class UVConfig:
     snap_corners: bool = False
     weights: Weights = Weights.cotangent
 
+    def __post_init__(self) -> None:
+        from cpp_rl.errors import ConfigError
+
+        if not self.resolution >= 1:
+            raise ConfigError(f"uv.resolution={self.resolution} is not a raster size; give the "
+                              f"pixels per side, an integer >= 1 (e.g. uv.resolution=128)")
+        if not self.supersample >= 1:
+            raise ConfigError(f"uv.supersample={self.supersample} must be an integer >= 1 "
+                              f"(sub-pixels per pixel side; 1: none), e.g. uv.supersample=4")
+
 
 @dataclass
 class SpongeConfig:
@@ -305,8 +315,16 @@ class EnvConfig:
                               f"{self.target_coverage}")
         if self.start not in ("random", "fixed"):
             raise ConfigError(f"env.start must be random or fixed, got {self.start}")
-        if self.speed <= 0 or self.max_steps < 1 or self.num_envs < 1:
-            raise ConfigError("env.speed, env.max_steps and env.num_envs must be positive")
+        if not self.speed > 0:
+            raise ConfigError(f"env.speed={self.speed} must be positive (the step length, in "
+                              f"{'UV units' if self.speed_unit == 'uv' else 'metres'}), e.g. "
+                              f"env.speed=0.02")
+        if not self.max_steps >= 1:
+            raise ConfigError(f"env.max_steps={self.max_steps} must be an integer >= 1 (steps "
+                              f"an episode may take), e.g. env.max_steps=1000")
+        if not self.num_envs >= 1:
+            raise ConfigError(f"env.num_envs={self.num_envs} must be an integer >= 1 (envs "
+                              f"stepping together), e.g. env.num_envs=16")
 
 
 # ---------------------------------------------------------------- learning (train.py)
