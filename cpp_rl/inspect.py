@@ -3,8 +3,8 @@
     python -m cpp_rl.inspect object=NAME [object.path=FILE] uv.boundary=square|disk out=DIR
 
 writes ``DIR/uv.png`` (3D mesh with the ROI, UV map coloured by area distortion, holes) and
-``DIR/uv.json`` (mesh, ROI and distortion figures), both or neither; ``DIR`` is checked before
-the work (a folder that exists or can be made, writable).
+``DIR/uv.json`` (mesh, ROI and distortion figures), both or neither; ``DIR`` (a folder that
+exists or can be made, writable) and the cache folder are checked before the work.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from omegaconf import DictConfig, OmegaConf
 from cpp_rl.cli import hydra_entry
 from cpp_rl.config import Config
 from cpp_rl.geometry.objects import build_geometry
-from cpp_rl.io import atomic_dir, write_json
+from cpp_rl.io import atomic_dir, check_cache_dir, write_json
 
 log = logging.getLogger("cpp_rl.inspect")
 
@@ -24,6 +24,8 @@ log = logging.getLogger("cpp_rl.inspect")
 @hydra_entry("config")
 def main(cfg: DictConfig) -> None:
     c: Config = OmegaConf.to_object(cfg)  # typed view: enums, lists
+    if c.use_cache:
+        check_cache_dir(c.cache_dir)
     with atomic_dir(c.out) as tmp:  # checks `out` before the work
         log.info("building the geometry of '%s' (%s boundary, R = %d)", c.object.name,
                  c.uv.boundary.value, c.uv.resolution)

@@ -87,13 +87,30 @@ def save_npz_atomic(path: Path, **arrays: Any) -> None:
         np.savez(tmp, **arrays)
 
 
-def _reason(err: OSError) -> str:
-    return err.strerror or str(err)
-
-
-def _unwritable(key: str, out: Path, where: Path, err: OSError) -> ConfigError:
-    return ConfigError(f"{key}={out} is not writable ({where}: {_reason(err)}); give {key} a "
-                       f"folder you can write to")
+def _make_dirs(folder: Path, key: str, value: Path, fix: str, tail: str = "") -> list[Path]:
+    """Make ``folder`` and its missing parents, check it can be written; the folders made."""
+    missing: list[Path] = []
+    p = folder
+    while not p.exists() and not p.is_symlink() and p != p.parent:
+        missing.append(p)
+        p = p.parent
+    if not p.is_dir():
+        what = "an existing file" if p == value else f"under the file {p}"
+        raise ConfigError(f"{key}={value} is {what}, not a folder; give {key} {fix}, or move "
+                          f"the file away{tail}")
+    made: list[Path] = []
+    where = p
+    try:
+        for d in reversed(missing):
+            d.mkdir()
+            made.append(d)
+        where = folder
+        new_temp_file(folder, prefix=TEMP_PREFIX, suffix=".probe").unlink()
+    except OSError as err:
+        remove_made_dirs(made)
+        raise ConfigError(f"{key}={value} is not writable ({where}: {err.strerror or err}); "
+                          f"give {key} {fix} you can write to{tail}") from None
+    return made
 
 
 def make_output_dir(out: str | os.PathLike, key: str = "out") -> list[Path]:
@@ -105,27 +122,7 @@ def make_output_dir(out: str | os.PathLike, key: str = "out") -> list[Path]:
     immutable folder); then nothing is left behind.
     """
     out = Path(out).expanduser()
-    missing: list[Path] = []
-    p = out
-    while not p.exists() and not p.is_symlink() and p != p.parent:
-        missing.append(p)
-        p = p.parent
-    if not p.is_dir():
-        what = "an existing file" if p == out else f"under the file {p}"
-        raise ConfigError(f"{key}={out} is {what}, not a folder; give {key} a folder (new or "
-                          f"existing), or move the file away")
-    made: list[Path] = []
-    where = p
-    try:
-        for d in reversed(missing):
-            d.mkdir()
-            made.append(d)
-        where = out
-        new_temp_file(out, prefix=TEMP_PREFIX, suffix=".probe").unlink()
-    except OSError as err:
-        remove_made_dirs(made)
-        raise _unwritable(key, out, where, err) from None
-    return made
+    return _make_dirs(out, key, out, "a folder (new or existing)")
 
 
 def remove_made_dirs(made: list[Path]) -> None:
@@ -137,12 +134,21 @@ def remove_made_dirs(made: list[Path]) -> None:
 
 def check_output_file(out: str | os.PathLike, key: str = "out") -> None:
     """Check, without leaving anything behind, that the file ``out`` can be written: it is not a
-    folder, and its folder exists or can be made and is writable (:class:`ConfigError`
-    otherwise)."""
+    folder, and its folder exists or can be made and is writable (:class:`ConfigError` naming
+    ``key`` and ``out`` otherwise)."""
     out = Path(out).expanduser()
     if out.is_dir():
         raise ConfigError(f"{key}={out} is an existing folder; give {key} a file name")
-    remove_made_dirs(make_output_dir(out.parent, key))
+    remove_made_dirs(_make_dirs(out.parent, key, out, "a file in a folder"))
+
+
+def check_cache_dir(cache_dir: str | os.PathLike | None = None) -> None:
+    """Check, without leaving anything behind, that the cache folder (:func:`cache_root`)
+    exists or can be made and is writable; :class:`ConfigError` naming ``cache_dir`` (or
+    ``$CPP_RL_CACHE`` when that chose it) otherwise."""
+    key = "cache_dir" if cache_dir or not os.environ.get(CACHE_ENV) else CACHE_ENV
+    root = cache_root(cache_dir)
+    remove_made_dirs(_make_dirs(root, key, root, "a folder", ", or set use_cache=false"))
 
 
 @contextlib.contextmanager
@@ -162,7 +168,8 @@ def atomic_dir(out: str | os.PathLike, key: str = "out") -> Iterator[Path]:
         tmp = Path(tempfile.mkdtemp(dir=out, prefix=TEMP_PREFIX))
     except OSError as err:
         remove_made_dirs(made)
-        raise _unwritable(key, out, out, err) from None
+        raise ConfigError(f"{key}={out} is not writable ({out}: {err.strerror or err}); give "
+                          f"{key} a folder you can write to") from None
     try:
         yield tmp
         items = sorted(tmp.iterdir())

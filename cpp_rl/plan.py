@@ -18,7 +18,8 @@ the one evaluation loop (:func:`cpp_rl.evaluate.evaluate`), and writes, all or n
   with MuJoCo the handle's actual pose after each step, ``tool_pose``).
 
 A sim failure is not an error: the episode ends there and ``metrics.json`` records it. ``DIR``
-is checked before the work (a folder that exists or can be made, writable; a mount point too).
+(a folder that exists or can be made, writable; a mount point too) and the cache folder are
+checked before the work.
 """
 
 from __future__ import annotations
@@ -84,9 +85,11 @@ def write_outputs(out_dir, geometry, episode, metrics: dict, c: Config,
 
 @hydra_entry("plan")
 def main(cfg: DictConfig) -> None:
-    from cpp_rl.io import atomic_dir
+    from cpp_rl.io import atomic_dir, check_cache_dir
 
     c: Config = OmegaConf.to_object(cfg)
+    if c.use_cache:
+        check_cache_dir(c.cache_dir)
     with atomic_dir(c.out) as tmp:  # checks `out` before the work
         geometry, episode, m = run_plan(c)
         write_outputs(tmp, geometry, episode, m, c)

@@ -41,11 +41,13 @@ def render_pressed(cfg: Config, pose=(0.0, 0.0, 0.0), width: int = 960, height: 
 
 @hydra_entry("config")
 def main(cfg: DictConfig) -> None:
-    from cpp_rl.io import atomic_file, check_output_file
+    from cpp_rl.io import atomic_file, check_cache_dir, check_output_file
 
     c: Config = OmegaConf.to_object(cfg)
     out = c.out if c.out.endswith(".png") else os.path.join(c.out, "render.png")
     check_output_file(out)  # before the work: a file name in a folder that can be written
+    if c.use_cache:
+        check_cache_dir(c.cache_dir)
     image, info = render_pressed(c)
     import matplotlib.image
 

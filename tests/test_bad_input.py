@@ -111,9 +111,43 @@ def test_bad_output_location_fails_before_the_work(kind, tmp_path):
         assert msg.startswith(f"out={out} ") and needle in msg and "give out" in msg, msg
         assert "\n" not in msg
         assert _tree(tmp_path) == before  # nothing left behind
-        with pytest.raises(ConfigError, match=needle):  # the render's single file alike
+        with pytest.raises(ConfigError) as err:  # the render's single file alike
             check_output_file(out / "render.png")
+        msg = str(err.value)
+        file_needle = "is under the file" if needle == "is an existing file" else needle
+        assert msg.startswith(f"out={out / 'render.png'} ") and file_needle in msg, msg
+        assert "give out a file in a folder" in msg, msg
         assert _tree(tmp_path) == before
+
+
+@pytest.mark.parametrize("kind", ["existing file", "read-only mount"])
+@pytest.mark.parametrize("how", ["cache_dir", "CPP_RL_CACHE"])
+def test_unwritable_cache_folder_fails_before_the_work(kind, how, tmp_path, monkeypatch):
+    from cpp_rl.io import check_cache_dir
+
+    with _location(kind, tmp_path) as (cache, needle):
+        before = _tree(tmp_path)
+        if how == "CPP_RL_CACHE":
+            monkeypatch.setenv("CPP_RL_CACHE", str(cache))
+        with pytest.raises(ConfigError) as err:
+            check_cache_dir(str(cache) if how == "cache_dir" else None)
+        msg = str(err.value)
+        assert msg.startswith(f"{how}={cache} ") and needle in msg, msg
+        assert msg.endswith("or set use_cache=false"), msg
+        assert _tree(tmp_path) == before
+    check_cache_dir(str(tmp_path / "new" / "cache"))  # can be made: fine, and not made
+    assert not (tmp_path / "new").exists()
+
+
+def test_sponge_model_output_is_checked_before_training(tmp_path, capsys):
+    from cpp_rl.policies.sponge.__main__ import main
+
+    (tmp_path / "f.txt").write_text("keep me\n")
+    assert main(["train", "--epochs", "1", "--out", str(tmp_path / "f.txt" / "m.pt")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"error: --out={tmp_path}/f.txt/m.pt is under the file {tmp_path}/f.txt, not "
+                   f"a folder; give --out a file in a folder, or move the file away"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f.txt"]
 
 
 def test_output_folder_of_render_is_not_a_file_name(tmp_path):

@@ -54,8 +54,10 @@ def cmd_generate(args) -> None:
 
 
 def cmd_train(args) -> None:
-    from cpp_rl.policies.sponge.train import TrainConfig, run_training
+    from cpp_rl.io import check_output_file
+    from cpp_rl.policies.sponge.train import TrainConfig, default_model_path, run_training
 
+    check_output_file(args.out or default_model_path(args.cache), key="--out")  # before the work
     tc = TrainConfig(epochs=args.epochs, points=args.points, batch=args.batch, lr=args.lr,
                      hidden=args.hidden, seed=args.seed, threads=args.threads)
     from tqdm import tqdm
