@@ -355,14 +355,41 @@ class ModelConfig:
 
 @dataclass
 class PPOConfig:
-    """PPO hyper-parameters (``algo.method=ppo``, ``conf/algo/ppo.yaml``; :mod:`cpp_rl.ppo`)."""
+    """PPO hyper-parameters (``algo.method=ppo``, ``conf/algo/ppo.yaml``; :mod:`cpp_rl.ppo`).
+    ``algo.lr``, ``algo.gamma``, ``algo.total_frames`` and ``algo.frames_per_batch`` (the
+    rollout: ``frames_per_batch / num_envs`` steps of every env) are shared with SAC."""
 
+    num_envs: int = 0  # envs stepping together; replaces env.num_envs (0: keep env.num_envs)
     epochs: int = 4  # passes over each collected batch
     minibatch_size: int = 256
     clip_epsilon: float = 0.2
     gae_lambda: float = 0.95
-    entropy_coef: float = 0.01
-    critic_coef: float = 0.5
+    entropy_coef: float = 0.01  # weight of the entropy bonus (Monte Carlo, TanhNormal)
+    critic_coef: float = 0.5  # weight of the value loss (it trains the shared trunk too)
+    critic_loss: str = "l2"  # value regression: l2 | smooth_l1 | l1
+    normalize_advantage: bool = True  # advantages standardised per minibatch
+    max_grad_norm: float = 0.5  # clip the gradient norm of every parameter together; 0: none
+    # cap of pi / pi_old in the surrogate: a TanhNormal action sampled at the bound has a
+    # log-probability of order -1e6, whose ratio would otherwise overflow; 0: no cap
+    max_ratio: float = 10.0
+    value_heads: Optional[List[int]] = None  # hidden sizes of the value MLP; None: model.heads
+
+    def __post_init__(self) -> None:
+        from cpp_rl.errors import ConfigError
+
+        if self.num_envs < 0 or self.epochs < 1 or self.minibatch_size < 1:
+            raise ConfigError(f"algo.ppo.num_envs must be >= 0 (0: env.num_envs), epochs and "
+                              f"minibatch_size >= 1; got {self.num_envs}, {self.epochs}, "
+                              f"{self.minibatch_size}")
+        if not 0.0 < self.clip_epsilon < 1.0 or not 0.0 <= self.gae_lambda <= 1.0:
+            raise ConfigError(f"algo.ppo.clip_epsilon must lie in (0, 1) and gae_lambda in "
+                              f"[0, 1]; got {self.clip_epsilon}, {self.gae_lambda}")
+        if self.critic_loss not in ("l2", "smooth_l1", "l1"):
+            raise ConfigError(f"algo.ppo.critic_loss must be l2, smooth_l1 or l1, got "
+                              f"{self.critic_loss!r}")
+        if self.max_grad_norm < 0 or self.max_ratio < 0:
+            raise ConfigError(f"algo.ppo.max_grad_norm and max_ratio must be >= 0 (0: off); "
+                              f"got {self.max_grad_norm}, {self.max_ratio}")
 
 
 @dataclass

@@ -304,8 +304,8 @@ class Trainer:
 
     def build_learner(self) -> None:
         """The learner's parts: SAC's loss and Polyak updater, its optimisers and the replay
-        buffer (a subclass with another learner overrides this, :meth:`losses`,
-        :meth:`update` and the loop)."""
+        buffer (a subclass with another learner, :class:`cpp_rl.ppo.PPOTrainer`, overrides
+        this, :meth:`learn`, :meth:`update` and the checkpoint's modules)."""
         cfg = self.cfg
         self.loss, self.target_updater = make_sac_loss(cfg, self.agent, self.env.action_spec[0])
         self.optim, self.critic_params, self.actor_params = make_sac_optimizers(
@@ -371,7 +371,8 @@ class Trainer:
             "counters": asdict(self.counters),
             "rng": rng_state(),
             "env": env_snapshot(self.env),
-            "replay": self.replay.state_dict() if self.cfg.train.checkpoint_buffer else None,
+            "replay": (self.replay.state_dict() if self.cfg.train.checkpoint_buffer
+                       and self.replay is not None else None),
             "last_eval": self.last_eval,
             "history": self.history,
             "logger": self.logger.state_dict() if self.logger is not None else None,
@@ -395,12 +396,15 @@ class Trainer:
         os.replace(tmp, path)
         return path
 
-    def _load(self, path: Path) -> None:
-        state = torch.load(path, map_location=self.device, weights_only=False)
-        mods = state["modules"]
+    def _load_modules(self, mods: dict) -> None:
+        """Put the networks of a checkpoint's ``modules`` (:meth:`_modules_state`) back."""
         self.agent.trunk.load_state_dict(mods["trunk"])
         self.agent.target_trunk.load_state_dict(mods["target_trunk"])
         self.loss.load_state_dict(mods["loss"])
+
+    def _load(self, path: Path) -> None:
+        state = torch.load(path, map_location=self.device, weights_only=False)
+        self._load_modules(state["modules"])
         for k, o in self.optim.items():
             o.load_state_dict(state["optim"][k])
         self.counters = Counters(**state["counters"])
@@ -445,6 +449,27 @@ class Trainer:
         loss_actor, meta = loss.actor_loss(td_actor)
         loss_alpha = loss.alpha_loss(meta["log_prob"]).mean()
         return loss_q, loss_actor, loss_alpha, meta
+
+    def collector_policy(self):
+        """The policy the collector acts with: maps -> trunk -> actor."""
+        return self.agent.policy
+
+    def learn(self, batch: TensorDict) -> dict[str, torch.Tensor] | None:
+        """After each collected batch: store it, then ``utd_ratio`` updates a frame once
+        ``init_random_frames`` are collected; the last update's statistics (None: none ran)."""
+        c, a = self.counters, self.cfg.algo
+        self.replay.extend(batch, self.object_index)
+        stats = None
+        # (a resume without the buffer, train.checkpoint_buffer=false, refills first)
+        if c.frames >= a.init_random_frames and len(self.replay) >= a.batch_size:
+            c.update_debt += a.utd_ratio * batch.numel()
+            while c.update_debt >= 1.0:
+                with self.timing("sample"):
+                    sample = self.replay.sample()
+                with self.timing("update"):
+                    stats = self.update(sample)
+                c.update_debt -= 1.0
+        return stats
 
     def update(self, batch: TensorDict) -> dict[str, torch.Tensor]:
         """One SAC update: the three losses, one Adam step each, Polyak targets."""
@@ -556,7 +581,7 @@ class Trainer:
             return self._summary(summary_path)
         init_left = max(0, a.init_random_frames - c.frames)
         init_left = -(-init_left // fpb) * fpb
-        collector = make_collector(cfg, self.env, self.agent.policy, remaining, init_left,
+        collector = make_collector(cfg, self.env, self.collector_policy(), remaining, init_left,
                                    self.device)
         if self.resumed:
             set_rng_state(self._rng)
@@ -585,7 +610,6 @@ class Trainer:
                 if batch is None:
                     break
                 c.frames += batch.numel()
-                self.replay.extend(batch, self.object_index)
                 done = batch.get(("next", "done")).reshape(-1)
                 if bool(done.any()):
                     ratio = batch.get(("next", "coverage_ratio")).reshape(-1)[done]
@@ -607,15 +631,7 @@ class Trainer:
                         episode_raw += running_raw[ended].tolist()
                         running[ended] = 0.0
                         running_raw[ended] = 0.0
-                # (a resume without the buffer, train.checkpoint_buffer=false, refills first)
-                if c.frames >= a.init_random_frames and len(self.replay) >= a.batch_size:
-                    c.update_debt += a.utd_ratio * batch.numel()
-                    while c.update_debt >= 1.0:
-                        with self.timing("sample"):
-                            sample = self.replay.sample()
-                        with self.timing("update"):
-                            stats = self.update(sample)
-                        c.update_debt -= 1.0
+                stats = self.learn(batch) or stats
                 c.elapsed_s = elapsed0 + time.perf_counter() - segment_t0
                 if c.frames - c.last_log_frames >= cfg.logger.log_every_frames:
                     values = {k: float(v) for k, v in stats.items()}
@@ -701,8 +717,17 @@ class Trainer:
 
 def train(cfg: Config, run_dir: str | Path,
           announce: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Train with ``cfg`` in ``run_dir`` (resuming a checkpoint there); the summary."""
-    return Trainer(cfg, run_dir, announce).run()
+    """Train with ``cfg`` in ``run_dir`` (resuming a checkpoint there) with the learner of
+    ``algo.method`` (sac: :class:`Trainer`, ppo: :class:`cpp_rl.ppo.PPOTrainer`); the
+    summary."""
+    method = cfg.algo.method
+    if method == "sac":
+        trainer = Trainer
+    elif method == "ppo":
+        from cpp_rl.ppo import PPOTrainer as trainer
+    else:
+        raise ConfigError(f"algo.method={method!r} is not a learner; use sac or ppo")
+    return trainer(cfg, run_dir, announce).run()
 
 
 
