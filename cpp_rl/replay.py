@@ -32,7 +32,7 @@ from torchrl.data.replay_buffers.samplers import RandomSampler
 from cpp_rl.errors import ConfigError
 from cpp_rl.transforms.maps import egocentric_maps
 
-__all__ = ["CompactReplay", "pack_bits", "unpack_bits"]
+__all__ = ["CompactReplay", "NStepReturns", "pack_bits", "unpack_bits"]
 
 _SHIFTS = torch.arange(8, dtype=torch.uint8)
 
@@ -103,6 +103,8 @@ class CompactReplay:
         nxt = b.get("next")
         out = {"action": b.get("action").float(),
                "reward": nxt.get("reward").float(),
+               **({"steps_to_next_obs": b.get("steps_to_next_obs").to(torch.uint8)}
+                  if "steps_to_next_obs" in b.keys() else {}),
                "done": nxt.get("done").bool(),
                "terminated": nxt.get("terminated").bool()}
         if self.kind == "packed":
@@ -143,7 +145,10 @@ class CompactReplay:
         n = stored.shape[0]
         nxt = TensorDict(maps=nmaps, reward=stored.get("reward"), done=stored.get("done"),
                          terminated=stored.get("terminated"), batch_size=[n])
-        return TensorDict(maps=maps, action=stored.get("action"), next=nxt, batch_size=[n])
+        out = TensorDict(maps=maps, action=stored.get("action"), next=nxt, batch_size=[n])
+        if "steps_to_next_obs" in stored.keys():  # n-step transitions (NStepReturns)
+            out.set("steps_to_next_obs", stored.get("steps_to_next_obs").float())
+        return out
 
     def sample(self, batch_size: int | None = None) -> TensorDict:
         """A random batch of transitions (uniform, with replacement), expanded."""
@@ -173,3 +178,67 @@ class CompactReplay:
         if state.get("data") is not None:
             self.buffer.extend(state["data"].to(self.device))
         self.buffer.writer.load_state_dict(state["writer"])
+
+
+class NStepReturns:
+    """n-step transitions of collector batches ``(N envs, T steps)``, carried across batches.
+
+    The transition of step t becomes ``(s_t, a_t, sum_{j<k} gamma^j r_{t+j}, s_{t+k})`` with
+    ``k = min(n, steps to the episode's end)``, its ``done`` / ``terminated`` those of step
+    ``t + k - 1``, and ``steps_to_next_obs = k`` (the key TorchRL's value estimators read to
+    bootstrap with ``gamma^k``). The last ``n - 1`` steps of each env wait for the next batch,
+    so every transition gets its full horizon. Written here rather than with TorchRL's
+    ``MultiStep`` post-processor, which sums within one batch only: at the CPU preset's 4
+    steps per env a batch, 3 of every 4 transitions of a 3-step return would be cut short.
+
+    ``n = 1`` passes batches through unchanged.
+    """
+
+    OBS = ("coverage", "uv", "heading")
+
+    def __init__(self, n: int, gamma: float) -> None:
+        if n < 1:
+            raise ConfigError(f"algo.n_step={n}: give the number of steps, an integer >= 1")
+        self.n, self.gamma = int(n), float(gamma)
+        self.carry: TensorDictBase | None = None
+
+    def _select(self, batch: TensorDictBase) -> TensorDictBase:
+        keys = [*self.OBS, "action", *[("next", k) for k in
+                                       (*self.OBS, "reward", "done", "terminated")]]
+        if "maps" in batch.keys():
+            keys.append("maps")
+        return batch.select(*keys)
+
+    def __call__(self, batch: TensorDictBase) -> TensorDictBase | None:
+        """The n-step transitions ready after ``batch`` (None when none is)."""
+        if self.n == 1:
+            return batch
+        b = self._select(batch)
+        if self.carry is not None:
+            if ("maps" in self.carry.keys()) != ("maps" in b.keys()):  # random -> policy
+                self.carry, b = self.carry.exclude("maps"), b.exclude("maps")
+            b = torch.cat([self.carry, b], dim=1)
+        length = b.shape[1]
+        ready = length - (self.n - 1)
+        if ready <= 0:
+            self.carry = b
+            return None
+        nxt = b.get("next")
+        reward = nxt.get("reward").squeeze(-1)  # (N, L)
+        done = nxt.get("done").squeeze(-1)
+        ret = torch.zeros_like(reward[:, :ready])
+        alive = torch.ones_like(ret, dtype=torch.bool)
+        steps = torch.zeros(ret.shape, dtype=torch.long, device=ret.device)
+        for j in range(self.n):
+            ret = ret + alive * (self.gamma ** j) * reward[:, j:j + ready]
+            steps = steps + alive.long()
+            alive = alive & ~done[:, j:j + ready]
+        last = torch.arange(ready, device=ret.device)[None] + steps - 1  # (N, ready)
+        rows = torch.arange(b.shape[0], device=ret.device)[:, None].expand_as(last)
+        out = b[:, :ready].clone(False)
+        picked = nxt[rows, last]
+        picked.set("reward", ret.unsqueeze(-1))
+        out.set("next", picked)
+        out.set("steps_to_next_obs", steps.unsqueeze(-1).to(torch.float32))
+        self.carry = b[:, ready:]
+        return out

@@ -48,7 +48,7 @@ import os
 import random
 import time
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -59,6 +59,7 @@ from tensordict import TensorDict
 from cpp_rl import kernels
 from cpp_rl.config import Config, to_container
 from cpp_rl.errors import ConfigError
+from cpp_rl.replay import NStepReturns
 
 log = logging.getLogger(__name__)
 
@@ -161,7 +162,7 @@ def make_sac_loss(cfg: Config, agent, action_spec):
     from torchrl.objectives import SACLoss, SoftUpdate
 
     a = cfg.algo
-    loss = SACLoss(agent.actor, agent.qvalue, num_qvalue_nets=2,
+    loss = SACLoss(agent.actor, agent.qvalue, num_qvalue_nets=a.num_qvalue_nets,
                    loss_function=a.loss_function, alpha_init=a.init_alpha,
                    action_spec=action_spec,
                    target_entropy="auto" if a.target_entropy is None else a.target_entropy)
@@ -283,7 +284,8 @@ class Trainer:
                                        cfg.use_cache)
         self.env = make_env(cfg, self.geometry, self.device)
         self.max_turn = math.radians(cfg.env.max_turn_deg)
-        self.agent = make_agent(m, self.max_turn, self.device)
+        self.agent = make_agent(m, self.max_turn, self.device,
+                                critic_layer_norm=a.critic_layer_norm)
         # one object per run: env i holds object 0 (make_coverage_env's round robin over one)
         self.object_index = torch.zeros(cfg.env.num_envs, dtype=torch.long)
         self.build_learner()
@@ -296,6 +298,8 @@ class Trainer:
         if cfg.train.resume and ckpt.is_file():
             self._load(ckpt)
             self.resumed = True
+        else:  # collecting the prior data is part of the run's wall time
+            self.counters.elapsed_s += getattr(self, "prior_s", 0.0)
         self.timing = Timings(collect=0.0, sample=0.0, update=0.0, eval=0.0)
         # every evaluation, with its time and load (kept across a resume)
         self.history: list[dict[str, float]] = getattr(self, "_history", [])
@@ -310,7 +314,38 @@ class Trainer:
         self.loss, self.target_updater = make_sac_loss(cfg, self.agent, self.env.action_spec[0])
         self.optim, self.critic_params, self.actor_params = make_sac_optimizers(
             cfg, self.loss, self.agent)
-        self.replay = make_replay(cfg, self.geometry, self.device)
+        self.nstep = NStepReturns(cfg.algo.n_step, cfg.algo.gamma)
+        self.prior, self.prior_summary, self.prior_s = None, None, 0.0
+        online = cfg
+        if cfg.algo.prior:  # each batch: k rows of prior data, the rest the agent's own
+            a = cfg.algo
+            if not 0.0 < a.prior_ratio < 1.0:
+                raise ConfigError(f"algo.prior_ratio={a.prior_ratio} must lie in (0, 1): the "
+                                  f"share of each batch drawn from the prior data")
+            k = min(a.batch_size - 1, max(1, round(a.prior_ratio * a.batch_size)))
+            self.prior, self.prior_summary, self.prior_s = self.collect_prior(k)
+            online = replace(cfg, algo=replace(a, batch_size=a.batch_size - k))
+        self.replay = make_replay(online, self.geometry, self.device)
+
+    def collect_prior(self, batch_size: int):
+        """The prior buffer of ``algo.prior`` (:func:`cpp_rl.prior.collect_prior`, sampled
+        ``batch_size`` rows at a time), its summary and the seconds it took (they count as
+        training time). Collected afresh on a resume: the same seed gives the same
+        transitions, and the checkpoint stays small."""
+        from cpp_rl.prior import collect_prior
+
+        t0 = time.perf_counter()
+        replay, summary = collect_prior(self.cfg, self.geometry, self.device, make_env,
+                                        make_replay, make_collector, batch_size)
+        return replay, summary, time.perf_counter() - t0
+
+    def sample(self) -> TensorDict:
+        """A training batch of ``algo.batch_size`` transitions from the agent's replay, or with
+        prior data ``round(prior_ratio x batch_size)`` of them from the prior buffer and the
+        rest from the agent's (RLPD's symmetric sampling at the default 0.5)."""
+        if self.prior is None:
+            return self.replay.sample()
+        return torch.cat([self.prior.sample(), self.replay.sample()])
 
     def choose_threads(self, repeats: int = 3) -> int:
         """Time the update's forward and backward on a synthetic batch at 1 and at every core
@@ -443,6 +478,8 @@ class Trainer:
                             done=nxt.get("done"), terminated=nxt.get("terminated"),
                             batch_size=batch.batch_size),
             batch_size=batch.batch_size)
+        if "steps_to_next_obs" in batch.keys():  # n-step returns: bootstrap with gamma^k
+            td.set("steps_to_next_obs", batch.get("steps_to_next_obs"))
         loss_q, _ = loss.qvalue_v2_loss(td)               # trains the Q heads and the trunk
         td_actor = td.clone(False)
         td_actor.set("features", features.detach())       # the actor reads detached features
@@ -458,14 +495,16 @@ class Trainer:
         """After each collected batch: store it, then ``utd_ratio`` updates a frame once
         ``init_random_frames`` are collected; the last update's statistics (None: none ran)."""
         c, a = self.counters, self.cfg.algo
-        self.replay.extend(batch, self.object_index)
+        ready = self.nstep(batch)  # (n-step returns wait n - 1 steps for their rewards)
+        if ready is not None:
+            self.replay.extend(ready, self.object_index)
         stats = None
         # (a resume without the buffer, train.checkpoint_buffer=false, refills first)
         if c.frames >= a.init_random_frames and len(self.replay) >= a.batch_size:
             c.update_debt += a.utd_ratio * batch.numel()
             while c.update_debt >= 1.0:
                 with self.timing("sample"):
-                    sample = self.replay.sample()
+                    sample = self.sample()
                 with self.timing("update"):
                     stats = self.update(sample)
                 c.update_debt -= 1.0
@@ -591,6 +630,7 @@ class Trainer:
                 collector.reset()
         bar = self._progress(stop)
         segment_t0 = time.perf_counter()
+        prior_s = 0.0 if self.resumed else self.prior_s  # (part of this segment's budget)
         elapsed0, eval0 = c.elapsed_s, c.eval_s
         last_ckpt_t = time.perf_counter()
         episode_cov: list[float] = []
@@ -658,7 +698,7 @@ class Trainer:
                                     cov=f"{batch.get(('next', 'coverage_ratio')).mean():.2f}",
                                     eval=f"{self.last_eval.get('eval/coverage', float('nan')):.2f}")
                 out_of_time = (cfg.train.max_minutes > 0 and time.perf_counter() - segment_t0
-                               - (c.eval_s - eval0) >= 60 * cfg.train.max_minutes)
+                               - (c.eval_s - eval0) + prior_s >= 60 * cfg.train.max_minutes)
                 due = (time.perf_counter() - last_ckpt_t >= 60 * cfg.train.checkpoint_every_min
                        or (cfg.train.checkpoint_every_frames and
                            c.frames - c.last_ckpt_frames >= cfg.train.checkpoint_every_frames))
@@ -689,6 +729,8 @@ class Trainer:
                    "torch_threads": self.threads, **self.last_eval,
                    "timing_s": {k: round(v, 3) for k, v in self.timing.items()},
                    "history": self.history,
+                   **({"prior": self.prior_summary, "prior_s": round(self.prior_s, 2)}
+                      if self.prior_summary else {}),
                    "checkpoint": str((self.run_dir / CHECKPOINT).resolve())}
         path.write_text(json.dumps(summary, indent=2) + "\n")
         self.announce(f"{c.frames} frames, {c.updates} updates; eval coverage "

@@ -202,6 +202,11 @@ class CoverageEnv(EnvBase):
         in_box = (uv.abs() <= 1.0).all(dim=-1)
         return in_box & self.valid_k[obj, ij[:, 0], ij[:, 1]]
 
+    def inside(self, obj: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
+        """(N,) bool: UV points (N, 2) inside the square and on a valid pixel of their
+        objects ``obj`` (N,), the env's own test of a move."""
+        return self._inside(obj, uv)
+
     def _valid_envs(self) -> torch.Tensor:
         """(N, R, R) bool valid masks of the envs' objects (cached per ``object_index``)."""
         key = (self.object_index, self.object_index._version)

@@ -57,12 +57,18 @@ class MapsBuilder(nn.Module):
 
 
 class QNet(nn.Module):
-    """``Q(features (B, F), action (B, 1)) -> (B, 1)``: an MLP on the concatenation."""
+    """``Q(features (B, F), action (B, 1)) -> (B, 1)``: an MLP on the concatenation;
+    ``layer_norm``: a LayerNorm after every hidden layer (before its ReLU), as RLPD's critic
+    (Ball et al. 2023), which keeps the Q values from running away when prior data or a high
+    update ratio pushes them off the data."""
 
-    def __init__(self, features: int, heads: list[int], action_dim: int = 1) -> None:
+    def __init__(self, features: int, heads: list[int], action_dim: int = 1,
+                 layer_norm: bool = False) -> None:
         super().__init__()
+        norm = ({"norm_class": nn.LayerNorm,
+                 "norm_kwargs": [{"normalized_shape": h} for h in heads]} if layer_norm else {})
         self.mlp = MLP(in_features=features + action_dim, out_features=1, num_cells=list(heads),
-                       activation_class=nn.ReLU)
+                       activation_class=nn.ReLU, **norm)
 
     def forward(self, features: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return self.mlp(torch.cat([features, action], dim=-1))
@@ -93,9 +99,10 @@ class Agent:
         torch._foreach_lerp_(tgt, src, tau)
 
 
-def make_agent(model, max_turn: float, device: torch.device | str = "cpu") -> Agent:
+def make_agent(model, max_turn: float, device: torch.device | str = "cpu",
+               critic_layer_norm: bool = False) -> Agent:
     """Build the agent of ``model`` (:class:`cpp_rl.config.ModelConfig`) for actions in
-    ``[-max_turn, max_turn]`` (radians a step)."""
+    ``[-max_turn, max_turn]`` (radians a step); ``critic_layer_norm``: see :class:`QNet`."""
     m = model.maps
     maps = TensorDictModule(MapsBuilder(m.n_scales, m.factor, m.size, m.base_extent), in_keys=MAP_KEYS,
                             out_keys=["maps"])
@@ -113,7 +120,8 @@ def make_agent(model, max_turn: float, device: torch.device | str = "cpu") -> Ag
         in_keys=["loc", "scale"], spec=spec, distribution_class=TanhNormal,
         distribution_kwargs={"low": spec.space.low, "high": spec.space.high},
         return_log_prob=False)
-    qvalue = TensorDictModule(QNet(model.features, list(model.heads)).to(device),
+    qvalue = TensorDictModule(QNet(model.features, list(model.heads),
+                                   layer_norm=critic_layer_norm).to(device),
                               in_keys=["features", "action"], out_keys=["state_action_value"])
     policy = TensorDictSequential(maps, trunk, actor)
     if model.compile:
