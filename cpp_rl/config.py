@@ -366,7 +366,7 @@ class PPOConfig:
     gae_lambda: float = 0.95
     entropy_coef: float = 0.01  # weight of the entropy bonus (Monte Carlo, TanhNormal)
     critic_coef: float = 0.5  # weight of the value loss (it trains the shared trunk too)
-    critic_loss: str = "l2"  # value regression: l2 | smooth_l1 | l1
+    critic_loss: str = "smooth_l1"  # value regression: smooth_l1 | l2 | l1
     normalize_advantage: bool = True  # advantages standardised per minibatch
     max_grad_norm: float = 0.5  # clip the gradient norm of every parameter together; 0: none
     # cap of pi / pi_old in the surrogate: a TanhNormal action sampled at the bound has a

@@ -109,6 +109,9 @@ class PPOTrainer(Trainer):
         if a.init_random_frames:
             raise ConfigError(f"algo.init_random_frames={a.init_random_frames}: PPO learns "
                               f"from the policy's own actions only; set it to 0")
+        if a.prior:
+            raise ConfigError(f"algo.prior={list(a.prior)}: PPO learns on-policy, from its own "
+                              f"rollouts only; leave algo.prior empty with algo.method=ppo")
         if p.minibatch_size > a.frames_per_batch:
             raise ConfigError(f"algo.ppo.minibatch_size ({p.minibatch_size}) exceeds "
                               f"algo.frames_per_batch ({a.frames_per_batch}); use at most the "
@@ -127,7 +130,9 @@ class PPOTrainer(Trainer):
         self.params = (list(agent.trunk.parameters()) + list(agent.actor.parameters())
                        + list(self.value.parameters()))
         self.optim = {"ppo": torch.optim.Adam(self.params, lr=cfg.algo.lr, fused=True)}
+        # on-policy: no replay buffer and no prior data (the Trainer's loop reads these)
         self.replay = None
+        self.prior, self.prior_summary, self.prior_s = None, None, 0.0
 
     def collector_policy(self):
         return self.policy

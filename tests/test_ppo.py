@@ -62,6 +62,8 @@ def test_unknown_method_and_bad_ppo_keys_are_clear_errors(tmp_path):
         train(train_cfg(*TINY, "algo.init_random_frames=32"), tmp_path)
     with pytest.raises(ConfigError, match="algo.ppo.minibatch_size"):
         train(train_cfg(*TINY, "algo.ppo.minibatch_size=64"), tmp_path)
+    with pytest.raises(ConfigError, match="algo.prior"):
+        train(train_cfg(*TINY, "algo.prior=[zigzag]", "algo.prior_frames=64"), tmp_path)
     with pytest.raises(ConfigError, match="algo.ppo.critic_loss"):
         train_cfg(*TINY, "algo.ppo.critic_loss=huber")
 

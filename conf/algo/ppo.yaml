@@ -17,7 +17,7 @@ ppo:
   gae_lambda: 0.95
   entropy_coef: 0.01
   critic_coef: 0.5
-  critic_loss: l2
+  critic_loss: smooth_l1  # against l2: calmer clip fraction and KL, shorter paths (plate, 3 min)
   normalize_advantage: true
   max_grad_norm: 0.5
   max_ratio: 10.0
