@@ -256,6 +256,62 @@ class Counters:
     last_ckpt_frames: int = 0
 
 
+class EpisodeLog:
+    """The training episodes since the last log line, and each env's running returns: what
+    ``train/episode_*`` averages. Kept in the checkpoint, so that a resumed run logs the same
+    figures as an uninterrupted one."""
+
+    TERMS = [("next", f"reward_{t}") for t in ("coverage", "tv", "const", "collision")]
+
+    def __init__(self, n_envs: int) -> None:
+        self.ended: dict[str, list[float]] = {"coverage": [], "steps": [], "return": [],
+                                              "return_raw": []}
+        # per env: the reward the agent learns from (reward.scale) and the same in the
+        # terms' own unit (reward.scale=none)
+        self.running = torch.zeros(n_envs, dtype=torch.float64)
+        self.running_raw = torch.zeros(n_envs, dtype=torch.float64)
+
+    def add(self, batch: TensorDict) -> int:
+        """Account a collector batch (N envs, T steps); the number of episodes it ended."""
+        n = self.running.shape[0]
+        nxt = batch.get("next")
+        done = nxt.get("done").reshape(-1)
+        if bool(done.any()):
+            self.ended["coverage"] += nxt.get("coverage_ratio").reshape(-1)[done].tolist()
+            self.ended["steps"] += nxt.get("step_count").reshape(-1)[done].float().tolist()
+        reward = nxt.get("reward").reshape(n, -1).double()
+        raw = sum(nxt.get(k[1]).reshape(n, -1).double() for k in self.TERMS)
+        dones = nxt.get("done").reshape(n, -1)
+        for t in range(reward.shape[1]):
+            self.running += reward[:, t]
+            self.running_raw += raw[:, t]
+            ended = dones[:, t]
+            if bool(ended.any()):
+                self.ended["return"] += self.running[ended].tolist()
+                self.ended["return_raw"] += self.running_raw[ended].tolist()
+                self.running[ended] = 0.0
+                self.running_raw[ended] = 0.0
+        return int(done.sum())
+
+    def flush(self) -> dict[str, float]:
+        """The means to log (``train/episode_coverage`` ...; empty when no episode ended),
+        and a fresh start."""
+        if not self.ended["coverage"]:
+            return {}
+        out = {f"train/episode_{k}": float(np.mean(v)) for k, v in self.ended.items()}
+        for v in self.ended.values():
+            v.clear()
+        return out
+
+    def state_dict(self) -> dict:
+        return {"ended": {k: list(v) for k, v in self.ended.items()},
+                "running": self.running.clone(), "running_raw": self.running_raw.clone()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.ended = {k: list(v) for k, v in state["ended"].items()}
+        self.running, self.running_raw = state["running"].clone(), state["running_raw"].clone()
+
+
 class Trainer:
     """SAC on the coverage env (see the module docstring). ``Trainer(cfg, run_dir).run()``;
     ``announce`` receives the lines a user must see (where the run writes, the final figures):
@@ -290,6 +346,7 @@ class Trainer:
         self.object_index = torch.zeros(cfg.env.num_envs, dtype=torch.long)
         self.build_learner()
         self.counters = Counters()
+        self.episodes = EpisodeLog(cfg.env.num_envs)
         self.logger = None
         self.last_eval: dict[str, float] = {}
         self.resumed = False
@@ -410,6 +467,7 @@ class Trainer:
                        and self.replay is not None else None),
             "last_eval": self.last_eval,
             "history": self.history,
+            "episodes": self.episodes.state_dict(),
             "logger": self.logger.state_dict() if self.logger is not None else None,
         }
         tmp = path.with_suffix(".tmp")
@@ -447,6 +505,8 @@ class Trainer:
             self.replay.load_state_dict(state["replay"])
         self.last_eval = state.get("last_eval") or {}
         self._history = state.get("history") or []
+        if state.get("episodes") is not None:
+            self.episodes.load_state_dict(state["episodes"])
         self._rng = state["rng"]
         self._env_snap = state.get("env")
         self._logger_state = state.get("logger")
@@ -633,14 +693,7 @@ class Trainer:
         prior_s = 0.0 if self.resumed else self.prior_s  # (part of this segment's budget)
         elapsed0, eval0 = c.elapsed_s, c.eval_s
         last_ckpt_t = time.perf_counter()
-        episode_cov: list[float] = []
-        episode_steps: list[float] = []
-        episode_return: list[float] = []  # the reward the agent learns from (reward.scale)
-        episode_raw: list[float] = []  # the same in the terms' own unit (reward.scale=none)
-        n = cfg.env.num_envs
-        running = torch.zeros(n, dtype=torch.float64)
-        running_raw = torch.zeros(n, dtype=torch.float64)
-        terms = [("next", f"reward_{t}") for t in ("coverage", "tv", "const", "collision")]
+        episodes = self.episodes
         stats: dict[str, torch.Tensor] = {}
         batches = iter(collector)
         try:
@@ -650,37 +703,12 @@ class Trainer:
                 if batch is None:
                     break
                 c.frames += batch.numel()
-                done = batch.get(("next", "done")).reshape(-1)
-                if bool(done.any()):
-                    ratio = batch.get(("next", "coverage_ratio")).reshape(-1)[done]
-                    steps = batch.get(("next", "step_count")).reshape(-1)[done]
-                    episode_cov += ratio.tolist()
-                    episode_steps += steps.float().tolist()
-                    c.episodes += int(done.sum())
-                # episode returns per env: the batch is (N envs, T steps)
-                nxt = batch.get("next")
-                reward = nxt.get("reward").reshape(n, -1).double()
-                raw = sum(nxt.get(k[1]).reshape(n, -1).double() for k in terms)
-                dones = nxt.get("done").reshape(n, -1)
-                for t in range(reward.shape[1]):
-                    running += reward[:, t]
-                    running_raw += raw[:, t]
-                    ended = dones[:, t]
-                    if bool(ended.any()):
-                        episode_return += running[ended].tolist()
-                        episode_raw += running_raw[ended].tolist()
-                        running[ended] = 0.0
-                        running_raw[ended] = 0.0
+                c.episodes += episodes.add(batch)
                 stats = self.learn(batch) or stats
                 c.elapsed_s = elapsed0 + time.perf_counter() - segment_t0
                 if c.frames - c.last_log_frames >= cfg.logger.log_every_frames:
                     values = {k: float(v) for k, v in stats.items()}
-                    if episode_cov:
-                        values["train/episode_coverage"] = float(np.mean(episode_cov))
-                        values["train/episode_steps"] = float(np.mean(episode_steps))
-                        values["train/episode_return"] = float(np.mean(episode_return))
-                        values["train/episode_return_raw"] = float(np.mean(episode_raw))
-                        episode_cov, episode_steps, episode_return, episode_raw = [], [], [], []
+                    values.update(episodes.flush())
                     values["train/fps"] = c.frames / max(c.elapsed_s, 1e-9)
                     values["train/updates"] = c.updates
                     self._log(values)
@@ -777,10 +805,41 @@ def _main(cfg) -> dict[str, Any]:
     from hydra.core.hydra_config import HydraConfig
     from omegaconf import OmegaConf
 
-    typed = OmegaConf.to_object(cfg)
     from cpp_rl.cli import announcer
 
-    return train(typed, HydraConfig.get().runtime.output_dir, announce=announcer("cpp_rl.train"))
+    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    try:
+        typed = OmegaConf.to_object(cfg)
+        return train(typed, run_dir, announce=announcer("cpp_rl.train"))
+    except BaseException:
+        remove_empty_run_dir(run_dir)
+        raise
+
+
+def remove_empty_run_dir(run_dir: Path, top: Path | None = None) -> bool:
+    """After a run that failed before writing anything: remove ``run_dir`` when it holds only
+    Hydra's ``.hydra/`` (and empty folders), then its parents that are left empty, up to
+    ``top`` (the working directory) exclusive. True if it was removed."""
+    import shutil
+
+    run_dir = Path(run_dir).resolve()
+    if not run_dir.is_dir():
+        return False
+    for p in run_dir.iterdir():
+        if p.name == ".hydra":
+            continue
+        if not p.is_dir() or any(f.is_file() for f in p.rglob("*")):
+            return False
+    shutil.rmtree(run_dir, ignore_errors=True)
+    top = Path(top or Path.cwd()).resolve()
+    parent = run_dir.parent
+    while parent != top and top in parent.parents:
+        try:
+            parent.rmdir()  # only when empty
+        except OSError:
+            break
+        parent = parent.parent
+    return not run_dir.exists()
 
 
 def main() -> None:

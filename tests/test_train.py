@@ -184,6 +184,24 @@ def test_resume_matches_uninterrupted_and_is_deterministic(tmp_path):
     assert_same_state(load(tmp_path / "d"), load(tmp_path / "e"))
 
 
+def test_a_resumed_run_logs_what_an_uninterrupted_one_does(tmp_path):
+    """The episodes that ended before the checkpoint but were not logged yet, and each env's
+    running return, are in the checkpoint: after the resume every train/ figure is logged as
+    in the uninterrupted run."""
+    often = ["logger.log_every_frames=32", "env.max_steps=5"]  # episodes end inside a log span
+
+    def logged(run_dir: Path, name: str) -> list[list[str]]:
+        with open(run_dir / "logs" / "scalars" / "train" / f"{name}.csv") as fh:
+            return list(csv.reader(fh))
+
+    run(tmp_path / "a", *often)
+    run(tmp_path / "b", *often, "train.stop_at_frames=48")
+    run(tmp_path / "b", *often)
+    for name in ("episode_coverage", "episode_steps", "episode_return", "episode_return_raw"):
+        full = logged(tmp_path / "a", name)
+        assert len(full) >= 2 and logged(tmp_path / "b", name) == full, name
+
+
 def test_other_seed_differs(tmp_path):
     run(tmp_path / "a", "algo.total_frames=48")
     run(tmp_path / "b", "algo.total_frames=48", "seed=1")
@@ -233,6 +251,32 @@ def _cli(args: list[str], timeout: float = 240) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     return subprocess.run([sys.executable, "-m", "cpp_rl.train", *args], cwd=REPO, env=env,
                           capture_output=True, text=True, timeout=timeout, check=False)
+
+
+def test_a_failed_run_leaves_no_run_directory(tmp_path):
+    """A run stopped by bad input before it wrote anything: exit 2, one line, and its run
+    directory (Hydra's .hydra/ alone) does not remain."""
+    run_dir = tmp_path / "runs" / "plate" / "now"
+    res = _cli(["object=plate", "train.kernel_threads=-1", f"hydra.run.dir={run_dir}"],
+               timeout=120)
+    assert res.returncode == 2 and "train.kernel_threads=-1" in res.stderr
+    assert not run_dir.exists()
+
+
+def test_a_run_directory_with_outputs_is_kept(tmp_path):
+    from cpp_rl.train import remove_empty_run_dir
+
+    kept = tmp_path / "a" / "run"
+    (kept / ".hydra").mkdir(parents=True)
+    (kept / "logs").mkdir()
+    (kept / "logs" / "x.csv").write_text("1,2\n")
+    assert not remove_empty_run_dir(kept, top=tmp_path) and (kept / "logs" / "x.csv").is_file()
+    gone = tmp_path / "b" / "c" / "run"
+    (gone / ".hydra").mkdir(parents=True)
+    (gone / "logs").mkdir()
+    (gone / ".hydra" / "config.yaml").write_text("seed: 0\n")
+    assert remove_empty_run_dir(gone, top=tmp_path)
+    assert not (tmp_path / "b").exists() and (tmp_path / "a").is_dir()
 
 
 def test_cli_multirun_basic_launcher(tmp_path):
