@@ -21,7 +21,6 @@ import logging
 import os
 import shlex
 import sys
-import tempfile
 import urllib.error
 import urllib.request
 from dataclasses import dataclass
@@ -161,11 +160,12 @@ def sha256_file(path: str | os.PathLike) -> str:
 def _fetch(entry: DataFile, url: str, dest: Path, timeout: float) -> Path:
     """Stream `url` into a temporary file in `dest`, check its SHA-256, move it into place."""
     target = dest / entry.file
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{entry.file}.", suffix=".part", dir=dest)
-    tmp = Path(tmp_name)
+    from cpp_rl.io import new_temp_file  # (a normal file's mode, not mkstemp's 0600)
+
+    tmp = new_temp_file(dest, prefix=f".{entry.file}.", suffix=".part")
     try:
         digest = hashlib.sha256()
-        with os.fdopen(fd, "wb") as out:
+        with open(tmp, "wb") as out:
             try:
                 with urllib.request.urlopen(url, timeout=timeout) as resp:
                     for chunk in iter(lambda: resp.read(_CHUNK), b""):

@@ -20,7 +20,6 @@ counter-clockwise turn in UV is a rotation about world +z, i.e. about the tool's
 from __future__ import annotations
 
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -166,18 +165,12 @@ def end_effector_path(uvmap: UVMap, uv: np.ndarray, heading: np.ndarray | None =
 def write_path_csv(path: str | os.PathLike, ee: EndEffectorPath) -> None:
     """Write ``x,y,z,alpha,beta,gamma,u,v,qw,qx,qy,qz`` (position = control point), one row per
     point, atomically (a temporary file next to ``path``, then ``os.replace``)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    from cpp_rl.io import atomic_file
+
     table = np.hstack([ee.position, ee.euler, ee.uv, ee.quat])
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            np.savetxt(f, table, fmt="%.17g", delimiter=",", header=",".join(CSV_COLUMNS),
-                       comments="")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with atomic_file(path) as tmp, open(tmp, "w") as f:
+        np.savetxt(f, table, fmt="%.17g", delimiter=",", header=",".join(CSV_COLUMNS),
+                   comments="")
 
 
 def read_path_csv(path: str | os.PathLike) -> dict[str, np.ndarray]:
