@@ -8,7 +8,8 @@
 #   env/     the batched coverage environment: speed, turn bound, termination, start poses
 #   reward/  reward weights: paper | coverage_only | area
 #   model/   SGCNN layout and its input maps: cpu16 (CPU default) | cpu32 | paper64
-#   algo/    SAC hyper-parameters and schedule: sac_cpu | sac_paper
+#   algo/    the learner (algo.method sac | ppo), its hyper-parameters and schedule:
+#            sac_cpu | sac_paper | ppo
 #   logger/  csv | wandb (offline by default) | none
 #   policy/  planners for cpp_rl.plan: zigzag | spiral | sponge | random | sac
 #   experiment/  whole-run presets, e.g. experiment=smoke

@@ -1,6 +1,8 @@
-"""SAC training of the SGCNN agent on the batched coverage environment (Hydra main).
+"""Training of the SGCNN agent on the batched coverage environment (Hydra main): SAC here,
+PPO with ``algo=ppo`` (:mod:`cpp_rl.ppo`, a subclass of :class:`Trainer`).
 
     python -m cpp_rl.train object=bowl7                     # default preset (CPU layout)
+    python -m cpp_rl.train object=plate algo=ppo
     python -m cpp_rl.train experiment=smoke hydra.run.dir=DIR
     python -m cpp_rl.train model=paper64 algo=sac_paper device=cuda
     python -m cpp_rl.train -m object=bowl1,bowl2 reward=paper,area
@@ -344,6 +346,7 @@ class Trainer:
                                 critic_layer_norm=a.critic_layer_norm)
         # one object per run: env i holds object 0 (make_coverage_env's round robin over one)
         self.object_index = torch.zeros(cfg.env.num_envs, dtype=torch.long)
+        self.prior, self.prior_summary, self.prior_s = None, None, 0.0  # (SAC's prior data)
         self.build_learner()
         self.counters = Counters()
         self.episodes = EpisodeLog(cfg.env.num_envs)
@@ -372,7 +375,6 @@ class Trainer:
         self.optim, self.critic_params, self.actor_params = make_sac_optimizers(
             cfg, self.loss, self.agent)
         self.nstep = NStepReturns(cfg.algo.n_step, cfg.algo.gamma)
-        self.prior, self.prior_summary, self.prior_s = None, None, 0.0
         online = cfg
         if cfg.algo.prior:  # each batch: k rows of prior data, the rest the agent's own
             a = cfg.algo
