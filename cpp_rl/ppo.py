@@ -54,7 +54,7 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from cpp_rl.config import Config
 from cpp_rl.errors import ConfigError
 from cpp_rl.models.actor_critic import MAP_KEYS
-from cpp_rl.train import Trainer, set_threads
+from cpp_rl.train import Trainer, keep_faster, set_threads
 
 log = logging.getLogger(__name__)
 
@@ -250,12 +250,8 @@ class PPOTrainer(Trainer):
                 act, upd = min(act, t1 - t0), min(upd, t2 - t1)
                 self.optim["ppo"].zero_grad(set_to_none=True)
             times[n] = steps * act + updates * upd
-        n = min(times, key=times.get)
-        log.info("torch threads: %d (a batch's acting forwards and updates: %s)", n,
-                 ", ".join(f"{k} thread{'s' * (k > 1)} {1e3 * v:.0f} ms"
-                           for k, v in times.items()))
         self.thread_times = times
-        return set_threads(n)
+        return keep_faster(times, "a batch's acting forwards and updates")
 
     # ------------------------------------------------------------------ checkpoints
     def _modules_state(self) -> dict:

@@ -94,6 +94,15 @@ def set_threads(threads: int) -> int:
     return n
 
 
+def keep_faster(times: dict[int, float], what: str) -> int:
+    """Set torch's threads to the count of ``times`` (threads -> seconds of ``what``) that
+    was fastest, log the figures and return it."""
+    n = min(times, key=times.get)
+    log.info("torch threads: %d (%s: %s)", n, what,
+             ", ".join(f"{k} thread{'s' * (k > 1)} {1e3 * v:.0f} ms" for k, v in times.items()))
+    return set_threads(n)
+
+
 def seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed % 2**32)
@@ -438,12 +447,8 @@ class Trainer:
                 for o in self.optim.values():
                     o.zero_grad(set_to_none=True)
             times[n] = best
-        n = min(times, key=times.get)
-        log.info("torch threads: %d (an update's forward + backward: %s)", n,
-                 ", ".join(f"{k} thread{'s' * (k > 1)} {1e3 * v:.0f} ms"
-                           for k, v in times.items()))
         self.thread_times = times
-        return set_threads(n)
+        return keep_faster(times, "an update's forward + backward")
 
     # ------------------------------------------------------------------ checkpoints
     def _modules_state(self) -> dict:
