@@ -380,6 +380,9 @@ class Trainer:
         buffer (a subclass with another learner, :class:`cpp_rl.ppo.PPOTrainer`, overrides
         this, :meth:`learn`, :meth:`update` and the checkpoint's modules)."""
         cfg = self.cfg
+        if cfg.algo.method != "sac":
+            raise ConfigError(f"algo.method={cfg.algo.method!r}: this is the SAC trainer; build "
+                              f"the learner with cpp_rl.train.make_trainer")
         self.loss, self.target_updater = make_sac_loss(cfg, self.agent, self.env.action_spec[0])
         self.optim, self.critic_params, self.actor_params = make_sac_optimizers(
             cfg, self.loss, self.agent)
@@ -792,11 +795,11 @@ class Trainer:
                     dynamic_ncols=True, mininterval=1.0)
 
 
-def train(cfg: Config, run_dir: str | Path,
-          announce: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Train with ``cfg`` in ``run_dir`` (resuming a checkpoint there) with the learner of
-    ``algo.method`` (sac: :class:`Trainer`, ppo: :class:`cpp_rl.ppo.PPOTrainer`); the
-    summary."""
+def make_trainer(cfg: Config, run_dir: str | Path,
+                 announce: Callable[[str], None] | None = None) -> Trainer:
+    """The trainer of ``algo.method`` (sac: :class:`Trainer`, ppo:
+    :class:`cpp_rl.ppo.PPOTrainer`) for ``cfg`` in ``run_dir`` (resuming a checkpoint
+    there)."""
     method = cfg.algo.method
     if method == "sac":
         trainer = Trainer
@@ -804,7 +807,13 @@ def train(cfg: Config, run_dir: str | Path,
         from cpp_rl.ppo import PPOTrainer as trainer
     else:
         raise ConfigError(f"algo.method={method!r} is not a learner; use sac or ppo")
-    return trainer(cfg, run_dir, announce).run()
+    return trainer(cfg, run_dir, announce)
+
+
+def train(cfg: Config, run_dir: str | Path,
+          announce: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Train with ``cfg`` in ``run_dir`` (:func:`make_trainer`); the summary."""
+    return make_trainer(cfg, run_dir, announce).run()
 
 
 

@@ -213,7 +213,7 @@ def main(argv=None) -> dict:
     from cpp_rl.config import compose
     from cpp_rl.contact import make_backend
     from cpp_rl.geometry.objects import build_geometry
-    from cpp_rl.train import Trainer
+    from cpp_rl.train import make_trainer
 
     overrides = [f"object={args.object}", f"seed={args.seed}", "logger=csv",
                  f"train.max_minutes={args.minutes}", f"train.eval_every_min={args.eval_every}",
@@ -233,7 +233,7 @@ def main(argv=None) -> dict:
 
     run_dir = Path(args.run_dir or Path("outputs") / "learning" /
                    f"{args.object}-{time.strftime('%Y-%m-%d_%H-%M-%S')}")
-    trainer = Trainer(cfg, run_dir)
+    trainer = make_trainer(cfg, run_dir)
     summary = trainer.run()
     history = trainer.history
     mujoco = None
