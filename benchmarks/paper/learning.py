@@ -159,6 +159,37 @@ def plot(result: dict, path: Path) -> None:
     plt.close(fig)
 
 
+def plot_compare(runs: dict[str, dict], path: Path) -> None:
+    """Several learners on one object: the share of starts reaching 95 % and the mean length
+    to 95 % against training minutes, with the tuned zigzag's length."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.8))
+    first = next(iter(runs.values()))
+    for k, (label, r) in enumerate(runs.items()):
+        hist = r["history"]
+        minutes = [h["train_minutes"] for h in hist]
+        a.plot(minutes, [100 * h["reached_95"] for h in hist], "o-", color=f"C{k}", label=label)
+        b.plot(minutes, [math.nan if h["length_to_95_m"] is None else h["length_to_95_m"]
+                         for h in hist], "o-", color=f"C{k}", label=label)
+    zz = first["zigzag"]["chosen"]
+    if zz["length_to_95_m"] is not None:
+        b.axhline(zz["length_to_95_m"], color="k", ls="--",
+                  label=f"zigzag (overlap {zz['overlap']})")
+    a.set(xlabel="training minutes", ylabel="starts reaching 95 % (%)", ylim=(-5, 105),
+          title=f"{first['object']}: starts reaching 95 %")
+    b.set(xlabel="training minutes", ylabel="3D length to 95 % (m)",
+          title="mean length to 95 % (starts reaching it)")
+    a.legend(fontsize=8)
+    b.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def mujoco_check(cfg, geometry, checkpoint: str, seeds, zigzag_overlap: float) -> dict:
     """The agent of ``checkpoint`` (stopped at the target) and the tuned zigzag in the
     simulation of record, on ``seeds``."""
@@ -201,7 +232,19 @@ def main(argv=None) -> dict:
     p.add_argument("--plot", default=None)
     p.add_argument("--replot", default=None, metavar="JSON",
                    help="only redraw the plot of a written JSON (to --plot or beside it)")
+    p.add_argument("--compare", nargs="+", default=None, metavar="LABEL=JSON",
+                   help="only draw the runs of several written JSONs of one object side by "
+                        "side (to --plot), e.g. sac=a.json ppo=b.json")
     args = p.parse_args(argv)
+    if args.compare:
+        runs = {}
+        for item in args.compare:
+            label, sep, path = item.partition("=")
+            if not sep:
+                p.error(f"--compare takes LABEL=JSON, got '{item}'")
+            runs[label] = json.loads(Path(path).read_text())
+        plot_compare(runs, Path(args.plot or "learning_compare.png"))
+        return runs
     if args.replot:
         result = json.loads(Path(args.replot).read_text())
         plot(result, Path(args.plot) if args.plot else Path(args.replot).with_suffix(".png"))
