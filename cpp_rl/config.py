@@ -447,6 +447,10 @@ class TrainConfig:
     checkpoint_every_frames: int = 0  # also checkpoint every this many frames; 0: off
     checkpoint_buffer: bool = True  # include the replay buffer (exact resume; large)
     resume: bool = True  # continue from <run dir>/checkpoint.pt when it exists
+    # a fresh run whose networks start from another run's checkpoint.pt (same algo.method and
+    # model; e.g. a fine-tune on another object or contact backend); optimisers, counters,
+    # buffer and RNG start afresh. A run dir that holds a checkpoint resumes instead.
+    init_from: Optional[str] = None
     max_minutes: float = 0.0  # stop (with a checkpoint) after this wall time; 0: no limit
     stop_at_frames: int = 0  # stop (with a checkpoint) at this frame count; 0: total_frames
     # torch intra-op threads; 0 (default): measured at the start of each run (an update's

@@ -369,6 +369,8 @@ class Trainer:
             self.resumed = True
         else:  # collecting the prior data is part of the run's wall time
             self.counters.elapsed_s += getattr(self, "prior_s", 0.0)
+            if cfg.train.init_from:
+                self.init_from(Path(cfg.train.init_from))
         self.timing = Timings(collect=0.0, sample=0.0, update=0.0, eval=0.0)
         # every evaluation, with its time and load (kept across a resume)
         self.history: list[dict[str, float]] = getattr(self, "_history", [])
@@ -504,6 +506,32 @@ class Trainer:
         self.agent.trunk.load_state_dict(mods["trunk"])
         self.agent.target_trunk.load_state_dict(mods["target_trunk"])
         self.loss.load_state_dict(mods["loss"])
+
+    def init_from(self, path: Path) -> None:
+        """Start the networks from the checkpoint at ``path`` (``train.init_from``)."""
+        key = f"train.init_from={path}"
+        if not path.is_file():
+            raise ConfigError(f"{key} is not a file; give the checkpoint.pt of a training run")
+        try:
+            state = torch.load(path, map_location=self.device, weights_only=False)
+        except Exception as err:  # not a torch file
+            raise ConfigError(f"{key} cannot be read as a checkpoint ({type(err).__name__}); "
+                              f"give the checkpoint.pt of a training run") from None
+        if not isinstance(state, dict) or "modules" not in state or "config" not in state:
+            raise ConfigError(f"{key} is not a cpp_rl.train checkpoint; give the checkpoint.pt "
+                              f"of a training run")
+        method = state["config"].get("algo", {}).get("method", "sac")
+        if method != self.cfg.algo.method:
+            raise ConfigError(f"{key} was trained with algo.method={method}, this run is "
+                              f"{self.cfg.algo.method}; give a {self.cfg.algo.method} checkpoint")
+        try:
+            self._load_modules(state["modules"])
+        except (KeyError, RuntimeError) as err:
+            first = str(err).strip().splitlines()[0]
+            raise ConfigError(f"{key} does not fit this run's model ({first}); train with the "
+                              f"model config it was trained with") from None
+        log.info("networks from %s (%s, %s frames)", path, state["config"]["object"]["name"],
+                 state.get("counters", {}).get("frames", "?"))
 
     def _load(self, path: Path) -> None:
         state = torch.load(path, map_location=self.device, weights_only=False)

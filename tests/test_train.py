@@ -202,6 +202,35 @@ def test_a_resumed_run_logs_what_an_uninterrupted_one_does(tmp_path):
         assert len(full) >= 2 and logged(tmp_path / "b", name) == full, name
 
 
+def test_init_from_starts_the_networks_of_another_run(tmp_path):
+    """train.init_from: a fresh run (counters at 0) whose networks are the other run's; a
+    file that is not a checkpoint, another method or another model: one-line errors."""
+    from cpp_rl.train import Trainer
+
+    run(tmp_path / "a")
+    src = tmp_path / "a" / "checkpoint.pt"
+    tr = Trainer(train_cfg(*TINY, f"train.init_from={src}"), tmp_path / "b")
+    assert tr.counters.frames == 0 and not tr.resumed
+    a = load(tmp_path / "a")["modules"]
+    for group, module in (("trunk", tr.agent.trunk), ("target_trunk", tr.agent.target_trunk),
+                          ("loss", tr.loss)):
+        for k, v in module.state_dict().items():
+            assert torch.equal(v, a[group][k]), f"{group}.{k}"
+    text = tmp_path / "notes.txt"
+    text.write_text("not a checkpoint\n")
+    other = tmp_path / "ppo.pt"
+    state = load(tmp_path / "a")
+    state["config"]["algo"]["method"] = "ppo"
+    torch.save(state, other)
+    for value, match in ((tmp_path / "none.pt", "is not a file"),
+                         (text, "cannot be read as a checkpoint"),
+                         (other, "algo.method=ppo"),
+                         (src, "does not fit this run's model")):
+        extra = ["model.features=24"] if value == src else []
+        with pytest.raises(ConfigError, match=match):
+            Trainer(train_cfg(*TINY, *extra, f"train.init_from={value}"), tmp_path / "c")
+
+
 def test_other_seed_differs(tmp_path):
     run(tmp_path / "a", "algo.total_frames=48")
     run(tmp_path / "b", "algo.total_frames=48", "seed=1")
