@@ -63,4 +63,13 @@ class SpiralPolicy(PlannedPolicy):
         n2 = max(16, int(math.ceil(2 * math.pi * r_max / 5e-4)))
         t2 = t_max + np.linspace(0.0, 2 * math.pi, n2)
         circle = r_max * np.column_stack([np.cos(t2), np.sin(t2)])
+        if ctx.geometry.raster.hole.any():  # start and run outside the holes, routed around
+            from cpp_rl.policies.holes import HoleMap
+
+            margin = 0.5 * float(self.cfg.sponge.size[1]) * (1.0 - float(self.cfg.policy.overlap))
+            pieces = HoleMap.of(ctx.geometry, margin).avoid(np.vstack([spiral, circle[1:]]))
+            if not pieces:
+                raise ConfigError(f"the spiral on '{ctx.geometry.name}' lies inside its holes; "
+                                  f"lower policy.overlap or the sponge size")
+            return self._assemble(ctx, pieces)
         return self._assemble(ctx, [spiral, circle])

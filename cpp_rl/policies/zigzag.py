@@ -255,8 +255,18 @@ class ZigzagPolicy(PlannedPolicy):
                 "lane_u": (-1.0 + inset, 1.0 - inset), "interval_uv": dv,
                 "end_margin_uv": e_uv, "scale_u": scale_u, "scale_v": scale_v}
 
+    def hole_margin_m(self) -> float:
+        """How far (metres) the tool's centre keeps from a hole: half the sponge's short edge
+        x ``1 - overlap``, as the lane ends keep from the border."""
+        return 0.5 * float(self.cfg.sponge.size[1]) * (1.0 - float(self.cfg.policy.overlap))
+
     def plan(self, ctx: PolicyContext) -> np.ndarray:
         lay = self.layout(ctx)
+        if ctx.geometry.raster.hole.any():
+            from cpp_rl.policies.holes import HoleMap
+
+            holes = HoleMap.of(ctx.geometry, self.hole_margin_m())
+            return self._assemble(ctx, boustrophedon(lay, holes))
         (u0, u1), lanes, dv = lay["lane_u"], lay["lane_v"], lay["interval_uv"]
         segments = []
         far = 1.0 - lay["end_margin_uv"]  # lane ends without a turn reach the full margin
@@ -278,6 +288,76 @@ class ZigzagPolicy(PlannedPolicy):
                 arc = c + r * np.column_stack([side * np.cos(t), np.sin(t)])
                 segments.append(arc)
         return self._assemble(ctx, segments)
+
+
+def boustrophedon(lay: dict, holes) -> list[np.ndarray]:
+    """The zigzag's polylines on a region with holes (``lay``: :meth:`ZigzagPolicy.layout`;
+    ``holes``: :class:`cpp_rl.policies.holes.HoleMap`): a boustrophedon cell decomposition.
+
+    Each lane at ``v_k`` runs between the border margins, cut where it meets a hole (dilated by
+    the hole margin) into free stretches. Cells are the runs of stretches on consecutive lanes
+    that overlap one to one; where a hole splits a stretch in two or two merge into one, cells
+    end and new ones begin. Each cell is swept as a zigzag (alternate directions, each lane end
+    joined to the next lane's start by a free route, a straight step-over where nothing is in
+    the way); the cells are taken greedily, the next one the cell whose entry (either end of
+    its first or last lane) lies nearest, joined by a route around the holes. No point of the
+    path lies in a hole."""
+    far = 1.0 - lay["end_margin_uv"]
+    lanes = [holes.free_intervals(float(v), -far, far) for v in lay["lane_v"]]
+
+    def overlap(s, t) -> bool:
+        return min(s[1], t[1]) - max(s[0], t[0]) > 0.5 * holes.pixel
+
+    cells: list[list[tuple[int, tuple[float, float]]]] = []
+    open_cells: list[int] = []
+    for k, stretches in enumerate(lanes):
+        links = [(c, i) for c in open_cells for i, t in enumerate(stretches)
+                 if overlap(cells[c][-1][1], t)]
+        now = []
+        for i, t in enumerate(stretches):
+            parents = [c for c, j in links if j == i]
+            if len(parents) == 1 and sum(c == parents[0] for c, _ in links) == 1:
+                cells[parents[0]].append((k, t))
+                now.append(parents[0])
+            else:
+                cells.append([(k, t)])
+                now.append(len(cells) - 1)
+        open_cells = now
+    if not cells:
+        raise ConfigError("the zigzag finds no free lane around the holes; lower policy.overlap "
+                          "or the sponge size")
+
+    def sweep(cell, reverse: bool, leftwards: bool) -> list[np.ndarray]:
+        order = cell[::-1] if reverse else cell
+        out = []
+        for n, (k, (a, b)) in enumerate(order):
+            v = float(lay["lane_v"][k])
+            left = leftwards ^ (n % 2 == 1)
+            out.append(np.array([[b, v], [a, v]]) if left else np.array([[a, v], [b, v]]))
+        return out
+
+    segments: list[np.ndarray] = []
+    todo = list(range(len(cells)))
+    here = None
+    while todo:
+        best = None
+        for c in todo:
+            for reverse in (False, True):
+                for leftwards in (False, True):
+                    lanes_c = sweep(cells[c], reverse, leftwards)
+                    d = 0.0 if here is None else float(np.linalg.norm(lanes_c[0][0] - here))
+                    if here is None and (c, reverse, leftwards) != (todo[0], False, False):
+                        continue  # the first cell as the zigzag without holes: lane 0, left first
+                    if best is None or d < best[0]:
+                        best = (d, c, lanes_c)
+        _, c, lanes_c = best
+        todo.remove(c)
+        for lane in lanes_c:
+            if here is not None and float(np.linalg.norm(lane[0] - here)) > 0:
+                segments.append(holes.route(here, lane[0]))
+            segments.append(lane)
+            here = lane[-1]
+    return segments
 
 
 def zigzag_length_uv(n_lanes: int, lane_length: float, interval: float, turns: str) -> float:

@@ -1,0 +1,85 @@
+"""Planning around holes: the forbidden raster, free lane stretches, routes, and the zigzag
+and spiral on a door panel with a window."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cpp_rl.policies.holes import HoleMap
+
+R = 16  # pixels of 1/8 UV: the hole below is UV [-0.25, 0.25]^2
+
+
+def square_hole(margin_uv: float = 0.0) -> HoleMap:
+    hole = np.zeros((R, R), bool)
+    hole[6:10, 6:10] = True
+    return HoleMap(hole, np.ones((R, R), bool), margin_uv)
+
+
+def test_forbidden_is_the_hole_dilated_by_the_margin():
+    assert square_hole().forbidden.sum() == 16
+    # a margin of one pixel (1/8 UV) adds the 4 x 4 block's ring of edge neighbours
+    assert square_hole(0.125).forbidden.sum() == 16 + 4 * 4
+    assert square_hole(0.0).is_free(np.array([[0.0, 0.0], [0.3, 0.0], [-0.26, 0.26]])).tolist() \
+        == [False, True, True]
+
+
+def test_free_stretches_of_a_lane():
+    hm = square_hole()
+    left, right = hm.free_intervals(0.0, -0.9, 0.9)
+    # sampled every quarter pixel (1/32 UV): each end within one sample of the hole's edge
+    assert left[0] == -0.9 and -0.25 - 1 / 32 <= left[1] < -0.25
+    assert right[1] == 0.9 and 0.25 <= right[0] <= 0.25 + 1 / 32
+    assert hm.free_intervals(0.5, -0.9, 0.9) == [(-0.9, 0.9)]  # a lane above the hole
+
+
+def test_route_is_straight_when_free_and_goes_round_the_hole_otherwise():
+    hm = square_hole()
+    a, b = np.array([-0.6, 0.5]), np.array([0.6, 0.5])
+    assert np.array_equal(hm.route(a, b), np.stack([a, b]))
+    a, b = np.array([-0.6, 0.0]), np.array([0.6, 0.0])
+    path = hm.route(a, b)
+    length = np.linalg.norm(np.diff(path, axis=0), axis=1).sum()
+    # the shortest way round a 0.5 x 0.5 square from 0.35 either side: 2 hypot(0.35, 0.25) +
+    # 0.5 = 1.36, here through pixel centres (half a pixel off the corners): 1.36 - 1.50
+    assert 1.36 <= length <= 1.50
+    dense = np.vstack([np.linspace(p, q, 50) for p, q in zip(path[:-1], path[1:])])
+    assert hm.is_free(dense).all()
+
+
+def test_avoid_cuts_the_forbidden_stretch_and_joins_the_pieces():
+    hm = square_hole()
+    line = np.column_stack([np.linspace(-0.9, 0.9, 73), np.zeros(73)])
+    pieces = hm.avoid(line)
+    assert len(pieces) == 3  # left run, route round the hole, right run
+    joined = np.vstack(pieces)
+    dense = np.vstack([np.linspace(p, q, 20) for p, q in zip(joined[:-1], joined[1:])])
+    assert hm.is_free(dense).all()
+    assert np.array_equal(pieces[0][0], line[0]) and np.array_equal(pieces[-1][-1], line[-1])
+    assert hm.avoid(line[30:43]) == []  # entirely inside the hole
+
+
+@pytest.mark.parametrize("policy, uv", [("zigzag", "square"), ("spiral", "disk")])
+def test_planners_stay_out_of_the_window_of_a_door(policy, uv):
+    """The procedural car door has a window hole (29 % of the UV square): the zigzag (a
+    boustrophedon over the cells around it) and the spiral (started and run outside it) put no
+    pose in it, and still sweep both sides of it."""
+    from cpp_rl.config import compose
+    from cpp_rl.geometry.objects import build_geometry
+    from cpp_rl.policies import make_policy
+    from cpp_rl.policies.base import PolicyContext
+
+    cfg = compose(["object=car_door", f"policy={policy}", f"uv={uv}"], "plan")
+    g = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
+    r = g.raster
+    assert r.hole.sum() > 1000
+    poses = make_policy(cfg).plan(PolicyContext(g, cfg, seed=0))
+    ij = np.floor((poses[:, 1::-1] + 1) * 0.5 * r.resolution).astype(int).clip(0, r.resolution - 1)
+    assert not r.hole[ij[:, 0], ij[:, 1]].any()
+    rows = np.nonzero(r.hole.any(axis=1))[0]
+    v_hole = (rows.mean() + 0.5) / r.resolution * 2 - 1
+    cols = np.nonzero(r.hole.any(axis=0))[0]
+    u0, u1 = ((cols.min(), cols.max() + 1) / np.float64(r.resolution)) * 2 - 1
+    beside = np.abs(poses[:, 1] - v_hole) < 0.2
+    assert (poses[beside, 0] < u0).any() and (poses[beside, 0] > u1).any()
