@@ -83,3 +83,19 @@ def test_planners_stay_out_of_the_window_of_a_door(policy, uv):
     u0, u1 = ((cols.min(), cols.max() + 1) / np.float64(r.resolution)) * 2 - 1
     beside = np.abs(poses[:, 1] - v_hole) < 0.2
     assert (poses[beside, 0] < u0).any() and (poses[beside, 0] > u1).any()
+
+
+def test_sponge_moves_between_presses_go_round_a_hole():
+    """Two presses either side of a hole: the SPONGE tour's move between them goes round it,
+    turning in place at the route's corners; without the hole map it drives straight across."""
+    from cpp_rl.policies.sponge.planner import tour_poses
+
+    hm = square_hole()
+    centres = np.array([[-0.6, 0.0], [0.6, 0.0]])
+    straight = tour_poses(centres, np.zeros(2), 0.02, np.radians(45))
+    assert not hm.is_free(straight[:, :2]).all()
+    routed = tour_poses(centres, np.zeros(2), 0.02, np.radians(45), holes=hm)
+    assert hm.is_free(routed[:, :2]).all()
+    assert np.allclose(routed[0, :2], centres[0]) and np.allclose(routed[-1, :2], centres[1])
+    steps = np.linalg.norm(np.diff(routed[:, :2], axis=0), axis=1)
+    assert steps.max() <= 0.02 + 1e-9 and steps.sum() > 1.36  # round the 0.5 x 0.5 square

@@ -115,7 +115,7 @@ def _nearest_equivalent(yaw: float, heading: float) -> float:
 
 
 def tour_poses(centres: np.ndarray, yaws: np.ndarray, step: float, turn_step: float,
-               turn_at_centres: bool = True, uvmap=None) -> np.ndarray:
+               turn_at_centres: bool = True, uvmap=None, holes=None) -> np.ndarray:
     """The pose sequence through the press centres in order.
 
     Parameters
@@ -132,6 +132,9 @@ def tour_poses(centres: np.ndarray, yaws: np.ndarray, step: float, turn_step: fl
         Turn to each press's yaw at its centre (else only to the next move's heading).
     uvmap : UVMap or None
         Measure ``step`` on the surface.
+    holes : cpp_rl.policies.holes.HoleMap or None
+        Route each move around the holes (:meth:`~cpp_rl.policies.holes.HoleMap.route`: the
+        straight move where it is free), turning in place at the route's corners.
 
     Returns
     -------
@@ -146,18 +149,22 @@ def tour_poses(centres: np.ndarray, yaws: np.ndarray, step: float, turn_step: fl
         a, b = centres[k], centres[k + 1]
         if k > 0 and turn_at_centres:
             _turn(poses, a, _nearest_equivalent(yaws[k], poses[-1][2]), turn_step)
-        d = b - a
-        if np.linalg.norm(d) < 1e-12:
+        if np.linalg.norm(b - a) < 1e-12:
             continue
-        heading = float(np.arctan2(d[1], d[0]))
-        pts = resample(np.stack([a, b]), step, uvmap)
-        # turn towards the move in place, the last increment coming with the first move
-        prev = poses[-1][2]
-        dh = float(wrap_angles(heading - prev))
-        n = max(1, math.ceil(abs(dh) / turn_step - 1e-9))
-        for j in range(1, n):
-            poses.append([a[0], a[1], float(wrap_angles(prev + dh * j / n))])
-        poses += [[p[0], p[1], heading] for p in pts[1:]]
+        route = holes.route(a, b) if holes is not None else np.stack([a, b])
+        for p, q in zip(route[:-1], route[1:]):
+            d = q - p
+            if np.linalg.norm(d) < 1e-12:
+                continue
+            heading = float(np.arctan2(d[1], d[0]))
+            pts = resample(np.stack([p, q]), step, uvmap)
+            # turn towards the move in place, the last increment coming with the first move
+            prev = poses[-1][2]
+            dh = float(wrap_angles(heading - prev))
+            n = max(1, math.ceil(abs(dh) / turn_step - 1e-9))
+            for j in range(1, n):
+                poses.append([p[0], p[1], float(wrap_angles(prev + dh * j / n))])
+            poses += [[x[0], x[1], heading] for x in pts[1:]]
     if len(centres) > 1 and turn_at_centres:
         _turn(poses, centres[-1], _nearest_equivalent(yaws[-1], poses[-1][2]), turn_step)
     return np.asarray(poses, np.float64)
@@ -247,8 +254,14 @@ class SpongePolicy(PlannedPolicy):
         self.plan_result = res
         step = float(p.step or self.cfg.env.speed)
         uvmap = ctx.geometry.uvmap if self.cfg.env.speed_unit == "metres" else None
+        holes = None
+        if ctx.geometry.raster.hole.any():  # moves between presses go round the holes
+            from cpp_rl.policies.holes import HoleMap
+
+            r = ctx.geometry.raster
+            holes = HoleMap(r.hole, r.valid, 0.0)  # (a press centre is never on a hole pixel)
         poses = tour_poses(res["uv"][order], res["yaw"][order], step, self.turn_step(),
-                           bool(p.sponge_turn_at_centres), uvmap)
+                           bool(p.sponge_turn_at_centres), uvmap, holes)
         self.info = {
             "presses": len(order),
             "predicted_coverage": float(cloud.area[res["covered"]].sum() / cloud.area.sum()),
