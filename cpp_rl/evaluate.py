@@ -211,12 +211,21 @@ def evaluate(policy, geometry, cfg, backend=None, seed: int = 0,
     if failed:
         log.warning("%s on %s: sim_failure %s at step %d (%s)", name, geometry.name, cause,
                     step, detail)
+    info = {}
+    if raster.hole.any():  # presses with most of the sponge over a hole touch little or nothing
+        from cpp_rl.policies.holes import hole_fraction
+
+        over = np.flatnonzero(hole_fraction(geometry, cfg.sponge.size, poses_a) > 0.5)
+        info["presses_over_holes"] = int(len(over))
+        if len(over):
+            log.warning("%s on %s: %d presses with most of the sponge over a hole (the first "
+                        "at step %d)", name, geometry.name, len(over), int(over[0]))
     return Episode(policy=name, object=geometry.name, backend=str(cfg.contact.backend),
                    poses=poses_a, points=geometry.uvmap.point(poses_a[:, :2]),
                    coverage_ratio=np.asarray(ratios), coverage=coverage, n_steps=step,
                    stop_reason=reason, sim_failure=failed, failure_cause=cause,
                    failure_detail=detail, wall_time_s=wall,
-                   tool_pose=None if tools[0] is None else np.stack(tools))
+                   tool_pose=None if tools[0] is None else np.stack(tools), info=info)
 
 
 def evaluate_episodes(policy, geometry, cfg, seeds, backend=None,

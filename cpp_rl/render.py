@@ -1,9 +1,11 @@
 """Render the sponge pressed on an object, offscreen.
 
-    python -m cpp_rl.render object=NAME [render.u=0 render.v=0 render.heading_deg=0] out=FILE.png
+    python -m cpp_rl.render object=NAME out=FILE.png
 
-Builds the simulation of record, presses the sponge at the UV pose and writes an image from the
-overview camera (MuJoCo's EGL backend by default; set MUJOCO_GL=osmesa for software rendering).
+Builds the simulation of record, presses the sponge at the centre of the UV domain (pose
+``(0, 0, 0)``) and writes an image from the overview camera (MuJoCo's EGL backend by default;
+set MUJOCO_GL=osmesa for software rendering). A press that touches nothing (0 contacts: the
+pose lies over a hole of the region, or off the surface) is an error, not a blank image.
 """
 
 from __future__ import annotations
@@ -39,6 +41,22 @@ def render_pressed(cfg: Config, pose=(0.0, 0.0, 0.0), width: int = 960, height: 
     return image, info
 
 
+def check_press(info: dict, geometry, sponge_size, pose) -> None:
+    """Raise :class:`~cpp_rl.errors.CppRLError` when the press of ``info``
+    (:func:`render_pressed`) touched nothing, saying whether the pose lies over a hole."""
+    from cpp_rl.errors import CppRLError
+    from cpp_rl.policies.holes import hole_fraction
+
+    if info["contacts"] > 0:
+        return
+    over = float(hole_fraction(geometry, sponge_size, np.asarray(pose, np.float64))[0])
+    why = (f"{100 * over:.0f} % of the sponge lies over a hole of the region"
+           if over > 0.5 else "the pose is off the surface or the press does not reach it")
+    raise CppRLError(f"the sponge pressed at UV ({pose[0]:g}, {pose[1]:g}) on "
+                     f"'{geometry.name}' touched nothing (0 contacts): {why}; press where there "
+                     f"is surface")
+
+
 @hydra_entry("config")
 def main(cfg: DictConfig) -> None:
     from cpp_rl.io import atomic_file, check_cache_dir, check_output_file
@@ -48,7 +66,12 @@ def main(cfg: DictConfig) -> None:
     check_output_file(out)  # before the work: a file name in a folder that can be written
     if c.use_cache:
         check_cache_dir(c.cache_dir)
-    image, info = render_pressed(c)
+    from cpp_rl.geometry.objects import build_geometry
+
+    pose = (0.0, 0.0, 0.0)
+    image, info = render_pressed(c, pose)
+    check_press(info, build_geometry(c.object, c.uv, c.data_dir, c.cache_dir, c.use_cache),
+                c.sponge.size, pose)
     import matplotlib.image
 
     with atomic_file(out) as tmp:

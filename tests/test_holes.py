@@ -99,3 +99,67 @@ def test_sponge_moves_between_presses_go_round_a_hole():
     assert np.allclose(routed[0, :2], centres[0]) and np.allclose(routed[-1, :2], centres[1])
     steps = np.linalg.norm(np.diff(routed[:, :2], axis=0), axis=1)
     assert steps.max() <= 0.02 + 1e-9 and steps.sum() > 1.36  # round the 0.5 x 0.5 square
+
+
+def _door():
+    from cpp_rl.config import compose
+    from cpp_rl.geometry.objects import build_geometry
+
+    cfg = compose(["object=car_door"])
+    return cfg, build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir, cfg.use_cache)
+
+
+def test_hole_fraction_of_presses_on_the_door():
+    """The sponge's footprint over the window: all of it at the hole's centre, none far below
+    it, about half with the centre on the hole's lower edge."""
+    from cpp_rl.policies.holes import hole_fraction
+
+    cfg, g = _door()
+    r = g.raster
+    rows, cols = np.nonzero(r.hole)
+    c = np.array([(round(cols.mean()) + 0.5) / r.resolution * 2 - 1,
+                  (rows.mean() + 0.5) / r.resolution * 2 - 1])
+    col = int(round(cols.mean()))
+    edge_v = (np.nonzero(r.hole[:, col])[0].min()) / r.resolution * 2 - 1  # its lower edge there
+    frac = hole_fraction(g, cfg.sponge.size, np.array([[c[0], c[1], 0.0], [c[0], -0.9, 0.0],
+                                                       [c[0], edge_v, 0.0]]))
+    assert frac[0] == 1.0 and frac[1] == 0.0 and 0.3 < frac[2] < 0.7
+
+
+def test_a_press_that_touches_nothing_is_an_error_naming_the_hole():
+    from cpp_rl.errors import CppRLError
+    from cpp_rl.render import check_press
+
+    cfg, g = _door()
+    rows, cols = np.nonzero(g.raster.hole)
+    pose = ((cols.mean() + 0.5) / g.raster.resolution * 2 - 1,
+            (rows.mean() + 0.5) / g.raster.resolution * 2 - 1, 0.0)
+    check_press({"contacts": 12}, g, cfg.sponge.size, pose)  # a press that touched
+    with pytest.raises(CppRLError, match="touched nothing .* over a hole"):
+        check_press({"contacts": 0}, g, cfg.sponge.size, pose)
+    with pytest.raises(CppRLError, match="off the surface"):
+        check_press({"contacts": 0}, g, cfg.sponge.size, (0.0, -0.9, 0.0))
+
+
+def test_the_evaluation_counts_presses_over_holes():
+    """A zigzag that ignores the window (its plan on the hole-free square, driven over the
+    door) is reported: presses_over_holes in its metrics; the hole-aware zigzag has none."""
+    from dataclasses import replace
+
+    from cpp_rl.evaluate import evaluate
+    from cpp_rl.policies import make_policy
+    from cpp_rl.policies.zigzag import ZigzagPolicy
+
+    cfg, g = _door()
+    cfg = replace(cfg, contact=replace(cfg.contact, backend="footprint"),
+                  policy=replace(cfg.policy, name="zigzag"))
+    ep = evaluate(make_policy(cfg), g, cfg)
+    assert ep.info["presses_over_holes"] == 0
+
+    class Blind(ZigzagPolicy):  # the zigzag's lanes as if there were no hole
+        def plan(self, ctx):
+            flat = replace(ctx.geometry, raster=replace(ctx.geometry.raster,
+                                                        hole=np.zeros_like(ctx.geometry.raster.hole)))
+            return super().plan(replace(ctx, geometry=flat))
+
+    assert evaluate(Blind(cfg), g, cfg).info["presses_over_holes"] > 10

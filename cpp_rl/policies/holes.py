@@ -173,3 +173,31 @@ class HoleMap:
                 out.append(self.route(out[-1][-1], run[0]))
             out.append(run if len(run) > 1 else np.vstack([run, run]))
         return out
+
+
+def hole_fraction(geometry, sponge_size, poses: np.ndarray, n: int = 7) -> np.ndarray:
+    """(T,) the share of the sponge's footprint over a hole at each pose ``(u, v, heading)``
+    (T, 3): its ``sponge_size`` (long edge across the heading, short edge along it, metres)
+    rectangle laid out in UV through the map's local scale at the pose (``|J d|`` along the
+    heading and across it), sampled on an ``n x n`` grid, each sample looked up in
+    ``raster.hole``."""
+    r = geometry.raster
+    poses = np.atleast_2d(np.asarray(poses, np.float64))
+    R = r.resolution
+    ij = np.floor((poses[:, 1::-1] + 1.0) * 0.5 * R).astype(np.int64).clip(0, R - 1)
+    jac = geometry.uvmap.face_jacobians[r.face[ij[:, 0], ij[:, 1]].clip(0)]  # (T, 3, 2)
+    d = np.column_stack([np.cos(poses[:, 2]), np.sin(poses[:, 2])])
+    e = np.column_stack([-d[:, 1], d[:, 0]])
+    along = 0.5 * float(sponge_size[1]) / np.maximum(np.linalg.norm(
+        np.einsum("tij,tj->ti", jac, d), axis=1), 1e-9)
+    across = 0.5 * float(sponge_size[0]) / np.maximum(np.linalg.norm(
+        np.einsum("tij,tj->ti", jac, e), axis=1), 1e-9)
+    s = np.linspace(-1.0, 1.0, n)
+    a, b = np.meshgrid(s, s)
+    pts = (poses[:, None, :2] + (a.ravel()[None, :, None] * along[:, None, None]) * d[:, None]
+           + (b.ravel()[None, :, None] * across[:, None, None]) * e[:, None])  # (T, n^2, 2)
+    pij = np.floor((pts[..., ::-1] + 1.0) * 0.5 * R).astype(np.int64)
+    inside = ((pij >= 0) & (pij < R)).all(axis=-1)
+    pij = pij.clip(0, R - 1)
+    over = r.hole[pij[..., 0], pij[..., 1]] & inside
+    return over.mean(axis=1)
