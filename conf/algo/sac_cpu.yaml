@@ -14,3 +14,12 @@ frames_per_batch: 64
 utd_ratio: 0.25
 storage: maps
 loss_function: l2
+# Sample efficiency (off by default; benchmarks/RESULTS.md, "Learners side by side", measures
+# them): prior data from the baselines run in the training env, sampled beside the agent's own
+# (RLPD), e.g. prior=[zigzag,frontier] prior_frames=50000; RLPD's critic; n-step returns.
+prior: []
+prior_frames: 0
+prior_ratio: 0.5
+critic_layer_norm: false
+num_qvalue_nets: 2
+n_step: 1
