@@ -368,7 +368,7 @@ class Trainer:
             self._load(ckpt)
             self.resumed = True
         else:  # collecting the prior data is part of the run's wall time
-            self.counters.elapsed_s += getattr(self, "prior_s", 0.0)
+            self.counters.elapsed_s += self.prior_s
             if cfg.train.init_from:
                 self.init_from(Path(cfg.train.init_from))
         self.timing = Timings(collect=0.0, sample=0.0, update=0.0, eval=0.0)
