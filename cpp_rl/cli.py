@@ -11,7 +11,7 @@ from __future__ import annotations
 import functools
 import logging
 import sys
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 from cpp_rl.config import CONF_DIR, compose
 from cpp_rl.errors import CppRLError
@@ -72,3 +72,54 @@ def hydra_entry(config_name: str) -> Callable[[Callable[[Any], Any]], Callable[[
         return main
 
     return wrap
+
+
+def data_main(argv: Sequence[str] | None = None) -> int:
+    """``python -m cpp_rl.data``: download, verify, path. Returns the exit code (2 on a user
+    error or a failed verify).
+
+    The progress bar is shown only when stderr is a terminal, so that on failure stderr holds
+    just the one ``error: ...`` line.
+    """
+    import argparse
+
+    from cpp_rl import data
+    from cpp_rl.data import (DEFAULT_BASE_URL, download, get_entry, resolve_data_dir,
+                             verify)
+
+    parser = argparse.ArgumentParser(prog="python -m cpp_rl.data",
+                                     description=data.__doc__.splitlines()[0])
+    parser.add_argument("-v", "--verbose", action="store_true", help="log each file")
+    sub = parser.add_subparsers(dest="command", required=True)
+    p_dl = sub.add_parser("download", help="fetch the SPONGE meshes and verify their checksums")
+    p_dl.add_argument("--dest", help="target folder (default: the resolved data dir)")
+    p_dl.add_argument("--base-url", default=DEFAULT_BASE_URL, help="repository root URL")
+    p_dl.add_argument("--force", action="store_true", help="download even if already present")
+    p_dl.add_argument("--only", nargs="+", metavar="NAME",
+                      help=f"subset of: {' '.join(f.name for f in data.SPONGE_FILES)}")
+    p_ver = sub.add_parser("verify", help="check which files are present with the right checksum")
+    p_ver.add_argument("--dir", help="data folder (default: the resolved data dir)")
+    p_path = sub.add_parser("path", help="print the resolved data dir")
+    p_path.add_argument("--dir", help="explicit data folder")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(message)s")
+    try:
+        if args.command == "download":
+            paths = download(args.dest, args.base_url, args.only, args.force,
+                             progress=sys.stderr.isatty())
+            print(f"{len(paths)} file(s) ready in {resolve_data_dir(args.dest)}")
+        elif args.command == "verify":
+            status = verify(args.dir)
+            for name, state in status.items():
+                print(f"{name:8s} {get_entry(name).file:22s} {state}")
+            if any(s != "ok" for s in status.values()):
+                folder = resolve_data_dir(args.dir)
+                raise CppRLError(f"some files in {folder} are missing or corrupt; run "
+                                 f"`{data.download_command(folder)}`")
+        else:
+            print(resolve_data_dir(args.dir))
+    except CppRLError as exc:
+        sys.stderr.write("error: " + " ".join(str(exc).split()) + "\n")
+        return EXIT_USER_ERROR
+    return 0

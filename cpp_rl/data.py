@@ -14,7 +14,6 @@ folder of :func:`default_data_dir`), and fetched into it with::
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import http.client
 import logging
@@ -25,7 +24,7 @@ import urllib.error
 import urllib.request
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Iterable
 
 from tqdm import tqdm
 
@@ -123,7 +122,7 @@ def resolve_data_dir(data_dir: str | os.PathLike | None = None) -> Path:
     return Path(env).expanduser() if env else default_data_dir()
 
 
-def _download_cmd(folder: Path) -> str:
+def download_command(folder: Path) -> str:
     return f"python -m cpp_rl.data download --dest {shlex.quote(str(folder))}"
 
 
@@ -143,7 +142,7 @@ def data_file(name: str, data_dir: str | os.PathLike | None = None) -> Path:
     if not path.is_file():
         raise DataMissingError(
             f"SPONGE mesh {entry.name!r} ({entry.description}) not found: expected {path}; "
-            f"fetch it with `{_download_cmd(folder)}`, or point {ENV_VAR} (or data_dir=) at a "
+            f"fetch it with `{download_command(folder)}`, or point {ENV_VAR} (or data_dir=) at a "
             f"folder that holds the SPONGE .obj files")
     return path
 
@@ -252,52 +251,7 @@ def verify(data_dir: str | os.PathLike | None = None) -> dict[str, str]:
     return result
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m cpp_rl.data``: download, verify, path. Returns the exit code (2 on a user
-    error or a failed verify).
+if __name__ == "__main__":  # the command line lives in the CLI layer
+    from cpp_rl.cli import data_main
 
-    The progress bar is shown only when stderr is a terminal, so that on failure stderr holds
-    just the one ``error: ...`` line.
-    """
-    from cpp_rl.cli import EXIT_USER_ERROR
-
-    parser = argparse.ArgumentParser(prog="python -m cpp_rl.data",
-                                     description=__doc__.splitlines()[0])
-    parser.add_argument("-v", "--verbose", action="store_true", help="log each file")
-    sub = parser.add_subparsers(dest="command", required=True)
-    p_dl = sub.add_parser("download", help="fetch the SPONGE meshes and verify their checksums")
-    p_dl.add_argument("--dest", help="target folder (default: the resolved data dir)")
-    p_dl.add_argument("--base-url", default=DEFAULT_BASE_URL, help="repository root URL")
-    p_dl.add_argument("--force", action="store_true", help="download even if already present")
-    p_dl.add_argument("--only", nargs="+", metavar="NAME",
-                      help=f"subset of: {' '.join(_BY_NAME)}")
-    p_ver = sub.add_parser("verify", help="check which files are present with the right checksum")
-    p_ver.add_argument("--dir", help="data folder (default: the resolved data dir)")
-    p_path = sub.add_parser("path", help="print the resolved data dir")
-    p_path.add_argument("--dir", help="explicit data folder")
-    args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
-                        format="%(message)s")
-    try:
-        if args.command == "download":
-            paths = download(args.dest, args.base_url, args.only, args.force,
-                             progress=sys.stderr.isatty())
-            print(f"{len(paths)} file(s) ready in {resolve_data_dir(args.dest)}")
-        elif args.command == "verify":
-            status = verify(args.dir)
-            for name, state in status.items():
-                print(f"{name:8s} {get_entry(name).file:22s} {state}")
-            if any(s != "ok" for s in status.values()):
-                folder = resolve_data_dir(args.dir)
-                raise CppRLError(f"some files in {folder} are missing or corrupt; run "
-                                 f"`{_download_cmd(folder)}`")
-        else:
-            print(resolve_data_dir(args.dir))
-    except CppRLError as exc:
-        sys.stderr.write("error: " + " ".join(str(exc).split()) + "\n")
-        return EXIT_USER_ERROR
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(data_main())
