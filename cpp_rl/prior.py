@@ -86,10 +86,10 @@ class FrontierFollower(nn.Module):
         # when at least half of its pixels are: stray uncovered pixels the sponge cannot
         # reach are not chased): 16x fewer candidates
         self.coarse = 4 if resolution % 4 == 0 else 1
-        rc = resolution // self.coarse
-        c = (torch.arange(rc, dtype=torch.float32) + 0.5) / rc * 2 - 1
-        vv, uu = torch.meshgrid(c, c, indexing="ij")  # row = v, column = u
-        self.register_buffer("centres", torch.stack([uu, vv], dim=-1).reshape(-1, 2))
+        from cpp_rl.policies.zigzag import pixel_uv
+
+        centres = pixel_uv(resolution // self.coarse).reshape(-1, 2)  # row = v, column = u
+        self.register_buffer("centres", torch.as_tensor(centres, dtype=torch.float32))
         self.register_buffer("turns", torch.linspace(-max_turn, max_turn, candidates))
         self.backend, self.inside = backend, inside
         self.max_turn, self.speed, self.horizon = float(max_turn), float(speed), horizon

@@ -25,6 +25,7 @@ from scipy import ndimage, sparse
 from scipy.sparse.csgraph import dijkstra
 
 from cpp_rl.errors import ConfigError
+from cpp_rl.geometry.raster import uv_to_pixel
 
 
 class HoleMap:
@@ -67,8 +68,7 @@ class HoleMap:
 
     # ------------------------------------------------------------------ queries
     def _ij(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        uv = np.atleast_2d(uv)
-        ij = np.floor((uv[:, ::-1] + 1.0) * 0.5 * self.R).astype(np.int64).clip(0, self.R - 1)
+        ij = uv_to_pixel(np.atleast_2d(uv), self.R)
         return ij[:, 0], ij[:, 1]
 
     def is_free(self, uv: np.ndarray) -> np.ndarray:
@@ -138,8 +138,9 @@ class HoleMap:
         while nodes[-1] != src:
             nodes.append(pred[nodes[-1]])
         nodes = np.array(nodes[::-1])
-        centres = np.column_stack([(nodes % self.R + 0.5) * self.pixel - 1.0,
-                                   (nodes // self.R + 0.5) * self.pixel - 1.0])
+        from cpp_rl.policies.zigzag import pixel_uv
+
+        centres = pixel_uv(self.R).reshape(-1, 2)[nodes]
         pts = np.vstack([a, centres[1:-1], b]) if len(centres) > 2 else np.stack([a, b])
         # keep only the corners a straight free line cannot skip (string pulling)
         out, k = [pts[0]], 0
@@ -184,7 +185,7 @@ def hole_fraction(geometry, sponge_size, poses: np.ndarray, n: int = 7) -> np.nd
     r = geometry.raster
     poses = np.atleast_2d(np.asarray(poses, np.float64))
     R = r.resolution
-    ij = np.floor((poses[:, 1::-1] + 1.0) * 0.5 * R).astype(np.int64).clip(0, R - 1)
+    ij = uv_to_pixel(poses[:, :2], R)
     jac = geometry.uvmap.face_jacobians[r.face[ij[:, 0], ij[:, 1]].clip(0)]  # (T, 3, 2)
     d = np.column_stack([np.cos(poses[:, 2]), np.sin(poses[:, 2])])
     e = np.column_stack([-d[:, 1], d[:, 0]])
