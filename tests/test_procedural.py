@@ -181,6 +181,73 @@ def test_car_door_has_an_honest_window_hole() -> None:
     assert inside_convex(window.mean(axis=0, keepdims=True), window).all()  # the test's polygon is CCW
 
 
+WIDE = {"window_front": 0.08, "window_rear": 0.92, "window_bottom": 0.40, "window_top": 0.91}
+
+
+def test_car_door_window_corners_for_given_fractions() -> None:
+    window = car_door_window(**WIDE)
+    # the front edge leans back above the belt line (y = 0.36 m from the sill): at the window's
+    # top (0.819 m) by 0.25 * (0.819 - 0.36) / (0.9 - 0.36) of the length, fading to 0 at the rear
+    top_front = 0.08 + 0.25 * (0.459 / 0.54) * (1 - 0.08 / 0.92) - 0.5
+    expected = [[-0.42, -0.09], [0.42, -0.09], [0.42, 0.369], [top_front, 0.369]]
+    np.testing.assert_allclose(window, expected, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(car_door_window(2.0, 1.8, resolution=0.03, **WIDE), 2 * window,
+                               rtol=0, atol=1e-12)  # fractions scale with the door
+    assert np.array_equal(car_door_window(), car_door_window(**{  # the defaults
+        "window_front": 0.10, "window_rear": 0.90, "window_bottom": 0.52, "window_top": 0.91}))
+
+
+def test_car_door_wide_window_config_builds_a_door_with_that_hole() -> None:
+    from omegaconf import OmegaConf
+
+    from cpp_rl.config import CONF_DIR
+
+    conf = OmegaConf.load(CONF_DIR / "object" / "car_door_wide_window.yaml")
+    params = OmegaConf.to_container(conf.params)
+    assert conf.shape == "car_door" and {k: params[k] for k in WIDE} == WIDE
+    V, F = mesh("car_door", **params)
+    window = car_door_window(**{k: v for k, v in params.items() if k != "bulge"})
+    default = car_door_window()
+    np.testing.assert_allclose(np.ptp(window, axis=0), [0.84, 0.459], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.ptp(default, axis=0), [0.8, 0.351], rtol=0, atol=1e-12)
+    assert np.allclose(np.ptp(V[:, :2], axis=0), [1.0, 0.9])
+    E, count = edges(F)
+    assert count.max() <= 2 and len(V) - len(E) + len(F) == 0  # a disk with one hole
+    loops = sorted(igl.boundary_loop_all(F), key=len)
+    assert len(loops) == 2
+    hole = V[loops[0], :2]
+    np.testing.assert_allclose([hole.min(0), hole.max(0)], [window.min(0), window.max(0)],
+                               rtol=0, atol=1e-12)
+    assert not inside_convex(V[F].mean(axis=1)[:, :2], window).any()
+    assert min_angles_deg(V, F).min() > 30
+    n = normals(V, F)
+    assert np.all(n[:, 2] / np.linalg.norm(n, axis=1) > np.cos(np.radians(70)))
+    panel = 0.5 - np.abs(window[:3, 0]).max(), 0.45 - window[2, 1]  # rear/front at the sill, top
+    np.testing.assert_allclose(panel, [0.08, 0.081], rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("params", "named", "valid"),
+    [
+        ({"window_front": 0.0}, "window_front=0.0", "[0.015, 0.885]"),
+        ({"window_rear": 1.0}, "window_rear=1.0", "[0.5, 0.985]"),
+        ({"window_rear": 0.3}, "window_rear=0.3", "[0.5, 0.985]"),  # the front would fold
+        ({"window_bottom": -0.1}, "window_bottom=-0.1", "[0.01667, 0.8933]"),
+        ({"window_top": 0.995}, "window_top=0.995", "[0.5367, 0.9833]"),
+        ({"window_front": 0.5, "window_rear": 0.505}, "window_front=0.5", "[0.015, 0.49]"),
+        ({"window_top": float("nan")}, "window_top=nan", "finite number"),
+        ({"window_front": "wide"}, "window_front='wide'", "finite number"),
+    ],
+)
+def test_car_door_window_leaving_no_panel_raises(params: dict, named: str, valid: str) -> None:
+    for build in (lambda: build_procedural("car_door", params),
+                  lambda: car_door_window(**params)):
+        with pytest.raises(ConfigError) as info:
+            build()
+        message = str(info.value)
+        assert "\n" not in message and named in message and valid in message, message
+
+
 # ------------------------------------------------------------------ bad input
 @pytest.mark.parametrize(
     ("shape", "params", "named"),

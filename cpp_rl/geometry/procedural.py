@@ -29,8 +29,9 @@ MAX_SLOPE_DEG = 70.0
 
 BOWL_PROFILES = ("spherical", "parabolic", "cosine")
 
-# Car door layout as fractions of (length, height): window x range, window y range, and the
-# slant of the front edge (x shift at the top, as a fraction of length) starting at the belt line.
+# Car door layout as fractions of (length, height): the default window x range (front, rear) and
+# y range (bottom = belt line, top), and the slant of the front edge (x shift at the top, as a
+# fraction of length) starting at the belt line.
 _DOOR_WINDOW_X = (0.10, 0.90)
 _DOOR_WINDOW_Y = (0.52, 0.91)
 _DOOR_SLANT = 0.25
@@ -279,37 +280,80 @@ def wavy(size: float = 0.25, amplitude: float = 0.01, wavelength: float = 0.15,
     return _finish("wavy", *_grid(X, Y, amplitude * np.sin(k * X) * np.cos(k * Y)))
 
 
-def _door_map(u: np.ndarray, y: np.ndarray, length: float, height: float) -> np.ndarray:
+def _door_window(length: float, height: float, resolution: float, front: float, rear: float,
+                 bottom: float, top: float) -> tuple[tuple[float, float], tuple[float, float]]:
+    """Check the window's fractions and return its (u0, u1), (y0, y1) in metres.
+
+    The window and the panel on each of its four sides are at least ``resolution`` wide (one
+    grid cell), and the rear edge lies behind ``2 * _DOOR_SLANT`` of the length, so that the
+    slanted front part of the panel keeps at least half its width and cannot fold over.
+    """
+    cell_x, cell_y = resolution / length, resolution / height
+    for name, value in (("window_front", front), ("window_rear", rear),
+                        ("window_bottom", bottom), ("window_top", top)):
+        _check("car_door", **{name: (value, -np.inf, np.inf)})
+    keep = f"leaves at least resolution={resolution:g} m of window and of panel"
+    ranges = {  # name: (value, lo, hi, what the bounds keep), bounds inclusive
+        "window_front": (front, cell_x, rear - cell_x, f"{keep} in front of the window"),
+        "window_rear": (rear, max(front + cell_x, 2 * _DOOR_SLANT), 1.0 - cell_x,
+                        f"{keep} behind the window, and a rear edge at >= {2 * _DOOR_SLANT:g} of "
+                        f"the length so that the slanted front cannot fold"),
+        "window_bottom": (bottom, cell_y, top - cell_y, f"{keep} below the window"),
+        "window_top": (top, bottom + cell_y, 1.0 - cell_y, f"{keep} above the window"),
+    }
+    for name, (value, lo, hi, what) in ranges.items():
+        if not lo - 1e-12 <= value <= hi + 1e-12:
+            raise ConfigError(f"procedural shape 'car_door': parameter {name}={value!r} is invalid; "
+                              f"use a fraction of the door in [{lo:.4g}, {hi:.4g}] ({what})")
+    return (front * length, rear * length), (bottom * height, top * height)
+
+
+def _door_map(u: np.ndarray, y: np.ndarray, length: float, height: float, belt: float,
+              rear: float) -> np.ndarray:
     """Shear the door's parameter rectangle [0, length] x [0, height] into the door outline (x).
 
-    Above the belt line (the window's bottom) the front part leans back linearly with y; the
-    shear fades out towards the window's rear edge, which stays vertical.
+    Above the belt line ``belt`` (the window's bottom, metres) the front part leans back
+    linearly with y; the shear fades out towards the window's rear edge ``rear`` (metres),
+    which stays vertical.
     """
-    belt, rear = _DOOR_WINDOW_Y[0] * height, _DOOR_WINDOW_X[1] * length
     shift = _DOOR_SLANT * length * np.clip((y - belt) / (height - belt), 0.0, 1.0)
     return u + shift * np.clip(1.0 - u / rear, 0.0, 1.0)
 
 
-def car_door_window(length: float = 1.0, height: float = 0.9) -> np.ndarray:
-    """Outline of the window opening of :func:`car_door` with the same ``length`` and ``height``.
+def car_door_window(length: float = 1.0, height: float = 0.9, resolution: float = 0.015,
+                    window_front: float = _DOOR_WINDOW_X[0], window_rear: float = _DOOR_WINDOW_X[1],
+                    window_bottom: float = _DOOR_WINDOW_Y[0], window_top: float = _DOOR_WINDOW_Y[1]
+                    ) -> np.ndarray:
+    """Outline of the window opening of :func:`car_door` with the same parameters.
 
     Returns
     -------
     polygon : (4, 2) float64, metres
       Counter-clockwise (x, y) corners: bottom front, bottom rear, top rear, top front.
+
+    Raises
+    ------
+    ConfigError
+      For window fractions :func:`car_door` rejects.
     """
-    (u0, u1), (y0, y1) = np.multiply(_DOOR_WINDOW_X, length), np.multiply(_DOOR_WINDOW_Y, height)
+    _check("car_door", length=(length, 0, np.inf), height=(height, 0, np.inf))
+    _check("car_door", resolution=(resolution, 0, 0.05 * min(length, height)))
+    (u0, u1), (y0, y1) = _door_window(length, height, resolution, window_front, window_rear,
+                                      window_bottom, window_top)
     u, y = np.array([u0, u1, u1, u0]), np.array([y0, y0, y1, y1])
-    return np.c_[_door_map(u, y, length, height) - length / 2, y - height / 2]
+    return np.c_[_door_map(u, y, length, height, y0, u1) - length / 2, y - height / 2]
 
 
 def car_door(length: float = 1.0, height: float = 0.9, bulge: float = 0.04,
-             resolution: float = 0.015) -> tuple[np.ndarray, np.ndarray]:
+             resolution: float = 0.015, window_front: float = _DOOR_WINDOW_X[0],
+             window_rear: float = _DOOR_WINDOW_X[1], window_bottom: float = _DOOR_WINDOW_Y[0],
+             window_top: float = _DOOR_WINDOW_Y[1]) -> tuple[np.ndarray, np.ndarray]:
     """Outer panel of a car door lying on its back (outer skin up), with the window as a hole.
 
     The outline has a straight bottom and rear edge and a front edge that leans back above the
-    belt line; the window (about 0.8 x 0.35 m by default, see :func:`car_door_window`) has a
-    slanted front edge parallel to it. The panel is a cylinder bulging ``bulge`` along y.
+    belt line (the window's bottom); the window (0.8 x 0.351 m by default, see
+    :func:`car_door_window`) has a slanted front edge parallel to it. The panel is a cylinder
+    bulging ``bulge`` along y.
 
     Parameters
     ----------
@@ -321,6 +365,13 @@ def car_door(length: float = 1.0, height: float = 0.9, bulge: float = 0.04,
       Height of the cylindrical bulge: z = bulge (1 - (2 y / height - 1)^2) before centring.
     resolution : float, metres
       Grid spacing in the door's parameter rectangle (window edges lie on grid lines).
+    window_front, window_rear : float, fractions of ``length``
+      The window's front and rear edges in the door's parameter rectangle (before the front
+      edge's slant), measured from the front; default 0.10 and 0.90.
+    window_bottom, window_top : float, fractions of ``height``
+      The window's bottom (the belt line) and top edges, measured from the sill; default 0.52
+      and 0.91. The window and the panel on each side of it are at least ``resolution`` wide,
+      and ``window_rear`` is at least 0.5 (so that the slanted front part cannot fold).
 
     Returns
     -------
@@ -328,17 +379,23 @@ def car_door(length: float = 1.0, height: float = 0.9, bulge: float = 0.04,
       Centred so that the outline's bounding box is centred at the origin in x and y.
     F : (m, 3) int64
       A disk with one hole: two boundary loops (outline and window).
+
+    Raises
+    ------
+    ConfigError
+      For a bad value, naming the parameter and its valid range.
     """
     _check("car_door", length=(length, 0, np.inf), height=(height, 0, np.inf), bulge=(bulge, -np.inf, np.inf))
     _check("car_door", resolution=(resolution, 0, 0.05 * min(length, height)))
-    xs = _breaks([0.0, *np.multiply(_DOOR_WINDOW_X, length), length], resolution)
-    ys = _breaks([0.0, *np.multiply(_DOOR_WINDOW_Y, height), height], resolution)
+    (u0, u1), (y0, y1) = _door_window(length, height, resolution, window_front, window_rear,
+                                      window_bottom, window_top)
+    xs = _breaks([0.0, u0, u1, length], resolution)
+    ys = _breaks([0.0, y0, y1, height], resolution)
     U, Y = np.meshgrid(xs, ys)
     cu, cy = (xs[:-1] + xs[1:]) / 2, (ys[:-1] + ys[1:]) / 2
-    in_window = np.outer((cy > _DOOR_WINDOW_Y[0] * height) & (cy < _DOOR_WINDOW_Y[1] * height),
-                         (cu > _DOOR_WINDOW_X[0] * length) & (cu < _DOOR_WINDOW_X[1] * length))
+    in_window = np.outer((cy > y0) & (cy < y1), (cu > u0) & (cu < u1))
     Z = bulge * (1 - (2 * Y / height - 1) ** 2)
-    X = _door_map(U, Y, length, height) - length / 2
+    X = _door_map(U, Y, length, height, y0, u1) - length / 2
     return _finish("car_door", *_grid(X, Y - height / 2, Z, keep=~in_window))
 
 
