@@ -497,7 +497,11 @@ class PolicyConfig:
     sponge_candidates: int = 4  # uncovered points tried per press (the largest gain is kept)
     sponge_max_presses: int = 200  # at most this many presses
     sponge_tsp: str = "lkh"  # the tour: lkh (LKH-3 via elkai) | local (2-opt + or-opt)
-    sponge_turn_at_centres: bool = True  # turn in place to each press's planned yaw
+    sponge_turn_at_centres: bool = True  # heading=motion: turn in place to each press's yaw
+    sponge_heading: str = "hold"  # hold (keep the tool's yaw between presses) | motion (face
+    #   each move); checked by SpongePolicy
+    sponge_yaw_tolerance: float = 0.1  # keep the last press's yaw unless a turn adds > 10 %
+    sponge_turn_cost: float = 0.05  # heading=hold: the tour's cost of a turn, metres per radian
 
     def __post_init__(self) -> None:
         from cpp_rl.errors import ConfigError

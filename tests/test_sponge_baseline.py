@@ -184,6 +184,31 @@ def test_sponge_policy_through_the_evaluation_loop(tmp_path, bowl, trained):
     assert sorted(res["order"].tolist()) == list(range(len(res["uv"])))
 
 
+def test_held_yaw_turns_only_between_presses(tmp_path, bowl, trained):
+    """The default plan (heading=hold) turns the tool by the tour's press-to-press turns and
+    nothing else; facing each move turns it several times as much on the same presses."""
+    from cpp_rl.evaluate import evaluate
+    from cpp_rl.policies.registry import make_policy
+
+    cfg, geo = bowl
+    pred, _ = trained
+    pred.save(tmp_path / "pointnet.pt")
+    out = {}
+    for heading in ("hold", "motion"):
+        c = compose_cfg("object=bowl_procedural", "contact=footprint", "policy=sponge",
+                        "uv.resolution=64", "contact.max_compression=0",
+                        f"policy.sponge_heading={heading}", "policy.sponge_yaw_tolerance=0",
+                        "policy.sponge_turn_cost=0")
+        c.policy.model_path = str(tmp_path / "pointnet.pt")
+        policy = make_policy(c)
+        ep = evaluate(policy, geo, c, seed=3)
+        out[heading] = (ep.metrics(geo, c)["s_dgamma_rad"], policy.info, ep.coverage_ratio[-1])
+    (s_hold, info, cov), (s_motion, info_m, _) = out["hold"], out["motion"]
+    assert info["presses"] == info_m["presses"]  # the same presses: only the moves differ
+    assert s_hold == pytest.approx(info["tour_turn_rad"], rel=1e-3, abs=1e-3)
+    assert s_hold < 0.5 * s_motion and cov > 0.85
+
+
 def test_sponge_policy_missing_model(tmp_path, bowl):
     from cpp_rl.policies.base import PolicyContext
     from cpp_rl.policies.sponge.planner import SpongePolicy

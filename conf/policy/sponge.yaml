@@ -11,7 +11,11 @@ sponge_yaws: 6            # yaws tried per press point, evenly over [-90, 90) de
 sponge_candidates: 4      # uncovered points tried per press (largest predicted gain kept)
 sponge_max_presses: 200   # at most this many presses
 sponge_tsp: lkh           # lkh (LKH-3 via elkai) | local (2-opt + or-opt)
-sponge_turn_at_centres: true  # turn in place to each press's planned yaw (SPONGE presses at it)
+sponge_heading: hold      # hold: the tool keeps its yaw between presses, turning on the way only
+                          # as the next press needs | motion: faces each move (long edge across it)
+sponge_yaw_tolerance: 0.1 # a press keeps the last press's yaw unless another adds > 10 % area
+sponge_turn_cost: 0.05    # hold: the tour's cost of a turn, metres per radian (0: shortest tour)
+sponge_turn_at_centres: true  # motion: turn in place to each press's planned yaw
 turn_step_deg: 15         # in-place turning, degrees a step (MuJoCo: 45 trips the tracking guard); null: env.max_turn_deg
 step: null                # pose spacing in env.speed_unit; null: env.speed
 stop_coverage: 1.0        # evaluation: run the whole plan

@@ -11,16 +11,17 @@ A *sample* is the press seen as SPONGE's network sees it: the ROI's point cloud 
 centres, their 3D points and normals) within ``radius`` of the press point S, expressed in the
 press's tool frame (x along the long edge, y along the heading, z into the surface; origin S;
 :func:`cpp_rl.geometry.frames.tool_frames`), plus a per-press condition vector (gravity's
-direction in the tool frame and SPONGE's sin / cos of the yaw). The crop makes the problem local (the sponge
-touches nothing farther than ~7 cm from S); :func:`crop_coverage` reports how much of each
-patch lies inside it.
+direction in the tool frame and SPONGE's sin / cos of the yaw). The crop makes the problem
+local (the sponge touches nothing farther than ~7 cm from S); :attr:`Samples.inside` reports how
+much of each patch lies inside it.
 
-Files: ``<cache>/sponge/presses-<object>-<key>.npz``, ``key`` hashing the object and UV configs
-and the seed; written atomically every ``save_every`` presses, so an interrupted run resumes
-where it stopped. The sponge and contact configs and the hash of the simulation's sources
-(:func:`sim_version`) are stored in the file, not in the key: the simulation is still being
-tuned (press limit, flex cells) and a re-run costs minutes, so a file made with other settings
-or sources is used with a warning naming the differences; ``generate --fresh`` re-simulates.
+Files: ``<cache>/sponge/presses-<object>-<key>.npz``, ``key`` hashing the object and UV configs,
+the seed and the press's physics (the sponge and contact configs, :func:`physics_settings`: a
+force press and a position press, or two sponges, never share a file); written atomically every
+``save_every`` presses, so an interrupted run resumes where it stopped. The hash of the
+simulation's sources (:func:`sim_version`) is stored in the file, not in the key (a re-run costs
+minutes and most source edits leave a still press as it is): a file made by other sources is
+used with a warning; ``generate --fresh`` re-simulates.
 """
 
 from __future__ import annotations
@@ -139,20 +140,23 @@ class PressSet:
 
 def physics_settings(cfg) -> str:
     """JSON of the flattened sponge and contact configs (``sponge.young``, ...) that a MuJoCo
-    press reads (the flex backends' node and a config's deprecated name do not change it)."""
+    press reads (the backend's name, the flex backends' node and a config's deprecated name do
+    not change it: the presses are always MuJoCo's)."""
     from cpp_rl.config import to_container
 
     flat = {f"sponge.{k}": v for k, v in to_container(cfg.sponge).items()}
     flat.update({f"contact.{k}": v for k, v in to_container(cfg.contact).items()
-                 if k not in ("flex", "deprecated_name")})
+                 if k not in ("backend", "flex", "deprecated_name")})
     return json.dumps(flat, sort_keys=True)
 
 
 def press_file(cfg, seed: int, cache_dir: str | Path | None = None) -> Path:
-    """Where the presses of ``cfg.object`` with ``seed`` are cached."""
+    """Where the presses of ``cfg.object`` with ``seed`` and ``cfg``'s press physics
+    (:func:`physics_settings`) are cached."""
     from cpp_rl.config import to_container
 
-    key = digest(seed, to_container(cfg.object), to_container(cfg.uv), cfg.seed)
+    key = digest(seed, to_container(cfg.object), to_container(cfg.uv), cfg.seed,
+                 physics_settings(cfg))
     return sponge_cache(cache_dir) / f"presses-{cfg.object.name}-{key}.npz"
 
 
@@ -194,13 +198,6 @@ def generate_presses(cfg, geometry: Geometry, n: int, seed: int = 0,
         log.warning("%s was simulated with other cpp_rl/sim sources (%s, now %s); using it "
                     "anyway (generate --fresh re-simulates)", path, done.sim or "?", version)
         version = done.sim
-    if done is not None and done.config != settings:
-        old, new = json.loads(done.config), json.loads(settings)
-        diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
-        log.warning("%s was simulated with other settings (%s); using it anyway (generate "
-                    "--fresh re-simulates)", path, ", ".join(
-                        f"{k}: {old.get(k)} -> {new.get(k)}" for k in diff))
-        settings = done.config
     # The poses: those planned by the run that made the file (an interrupted run resumes on its
     # own list), extended by a new block if more are asked for.
     planned = press_poses(geometry, n, seed) if done is None else (

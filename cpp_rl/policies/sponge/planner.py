@@ -12,16 +12,31 @@ Planning, at :meth:`SpongePolicy.reset` (open loop):
    predicts the patch on the cloud around the point; the press with the largest newly covered
    area is kept and its patch marked covered. A press point whose best prediction covers
    nothing new is marked covered itself (unreachable for the sponge) and no press is added.
-   SPONGE is described only as picking uncovered points; the random draw with a best-of-a-few
-   choice of point and yaw is ours.
-3. The press centres S(u, v) are ordered by an open TSP path with a free start (3D Euclidean
-   distances; :func:`cpp_rl.policies.sponge.tsp.solve_tsp`, LKH-3 by default; SPONGE: 2-opt).
-4. Poses: straight UV moves between consecutive centres resampled at ``policy.step`` (default
-   ``env.speed``), heading along the motion (long edge across it, as every policy); with
-   ``policy.sponge_turn_at_centres`` the tool turns in place at each centre to the press's
-   planned yaw (the equivalent of yaw or yaw + pi nearest to its heading: the rectangle is
-   symmetric) before turning to the next move; in-place turns go by at most
-   ``policy.turn_step_deg`` (default ``env.max_turn_deg``) a step.
+   With ``policy.sponge_yaw_tolerance`` > 0 each point is also tried at the *held* yaw (the
+   tool's yaw gamma of the last kept press, :func:`heading_for_yaw`), and among the presses
+   within that fraction of the largest new area the one nearest the held gamma (modulo pi) is
+   kept (:func:`choose_press`): the tool turns for a press only where turning covers more.
+3. The press centres S(u, v) are ordered by an open TSP path with a free start
+   (:func:`cpp_rl.policies.sponge.tsp.solve_tsp`, LKH-3 by default; SPONGE: 2-opt) on the 3D
+   Euclidean distances plus, with ``policy.sponge_heading=hold``, ``policy.sponge_turn_cost``
+   metres per radian of the turn between the two presses' yaws (:func:`turn_matrix`).
+4. Poses: moves between consecutive centres (round the holes) resampled at ``policy.step``
+   (default ``env.speed``).
+
+   - ``policy.sponge_heading=hold`` (default, :func:`hold_tour_poses`): the tool keeps its yaw
+     gamma (the angle S_|dgamma| sums, :func:`world_yaw`) along each move, turning on the way
+     from the last press's gamma to the next press's nearest equivalent (the rectangle is
+     symmetric), so that the tour turns the tool by the sum of what the presses need; the
+     heading is not the motion's (every backend takes the pose's heading as given).
+   - ``policy.sponge_heading=motion`` (:func:`tour_poses`): heading along each move (long edge
+     across it, as the lane planners), with ``policy.sponge_turn_at_centres`` an in-place
+     turn at each centre to the press's yaw (its equivalent nearest the heading).
+
+   In-place turns go by at most ``policy.turn_step_deg`` (default ``env.max_turn_deg``) a step.
+
+SPONGE is described only as picking uncovered points and touring the patch centres; ours are the
+random draw with a best-of-a-few choice of point and yaw, the held yaw and its tolerance, the
+turn cost of the tour and the held-yaw moves.
 
 The evaluation loop (:mod:`cpp_rl.evaluate`) presses the sponge at every pose and measures the
 real coverage with its backend; the plan's predicted coverage is in :attr:`SpongePolicy.info`.
@@ -37,14 +52,65 @@ from pathlib import Path
 import numpy as np
 
 from cpp_rl.errors import ConfigError, CppRLError
+from cpp_rl.geometry.frames import tool_frames
 from cpp_rl.geometry.raster import pixel_centers
 from cpp_rl.policies.base import PolicyContext
 from cpp_rl.policies.sponge.tsp import distance_matrix, solve_tsp, tour_length
 from cpp_rl.policies.zigzag import PlannedPolicy, wrap_angles, resample
 
 
+def world_yaw(uvmap, uv: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    """The tool's yaw gamma at UV poses: the third intrinsic XYZ Euler angle of the tool frame
+    on the point normal (:func:`cpp_rl.metrics.yaw`'s angle, not unwrapped), radians (N,)."""
+    uv = np.asarray(uv, np.float64).reshape(-1, 2)
+    T = tool_frames(uvmap, uv, np.broadcast_to(np.asarray(heading, np.float64), len(uv)))
+    return np.arctan2(-T[:, 0, 1], T[:, 0, 0])
+
+
+def half_turn(a: np.ndarray | float) -> np.ndarray:
+    """Angles wrapped to [-pi/2, pi/2): the turn between two yaws of the symmetric rectangle
+    (yaw and yaw + pi press the same patch)."""
+    return np.mod(np.asarray(a, np.float64) + np.pi / 2, np.pi) - np.pi / 2
+
+
+def heading_for_yaw(uvmap, uv: np.ndarray, gamma: np.ndarray, iterations: int = 12
+                    ) -> np.ndarray:
+    """UV headings (N,) at which the tool's yaw (:func:`world_yaw`) is ``gamma`` at ``uv``.
+
+    At a fixed point gamma is the tool's tangent angle (the image of the heading through the
+    map's Jacobian) plus a constant, up to the sign of the frame's orientation: a monotonic
+    function of the heading, solved by Newton's method from the conformal guess."""
+    uv = np.asarray(uv, np.float64).reshape(-1, 2)
+    gamma = np.broadcast_to(np.asarray(gamma, np.float64), len(uv))
+    zero = np.zeros(len(uv))
+    g0 = world_yaw(uvmap, uv, zero)
+    sign = np.where(wrap_angles(world_yaw(uvmap, uv, zero + 1e-3) - g0) >= 0, 1.0, -1.0)
+    h = sign * wrap_angles(gamma - g0)
+    for _ in range(iterations):
+        g = world_yaw(uvmap, uv, h)
+        r = wrap_angles(gamma - g)
+        if np.abs(r).max() < 1e-10:
+            break
+        slope = wrap_angles(world_yaw(uvmap, uv, h + 1e-6) - g) / 1e-6
+        slope = sign * np.maximum(sign * slope, 0.05)  # the sign is known; keep away from 0
+        h = h + r / slope
+    return wrap_angles(h)
+
+
+def choose_press(gain: np.ndarray, gamma: np.ndarray, held: float, tolerance: float) -> int:
+    """The press to keep: among those whose ``gain`` (N,) is at least ``1 - tolerance`` times
+    the largest, the one whose tool yaw ``gamma`` (N,) is nearest ``held`` modulo pi (the
+    larger gain, then the first, on a tie)."""
+    gain = np.asarray(gain, np.float64)
+    ok = np.flatnonzero(gain >= (1.0 - tolerance) * gain.max())
+    turn = np.abs(half_turn(np.asarray(gamma, np.float64)[ok] - held))
+    near = ok[turn <= turn.min() + 1e-9]
+    return int(near[np.argmax(gain[near])])
+
+
 def plan_presses(cloud, predictor, uv: np.ndarray, n_yaws: int = 6, n_candidates: int = 4,
-                 min_uncovered: int = 10, max_presses: int = 200, seed: int = 0) -> dict:
+                 min_uncovered: int = 10, max_presses: int = 200, seed: int = 0,
+                 yaw_tolerance: float = 0.0, uvmap=None) -> dict:
     """SPONGE's greedy patch selection on a point cloud.
 
     Parameters
@@ -55,45 +121,68 @@ def plan_presses(cloud, predictor, uv: np.ndarray, n_yaws: int = 6, n_candidates
     uv : (P, 2) float
         UV of each point (the press pose of a point).
     n_yaws, n_candidates, min_uncovered, max_presses, seed : see the module docstring.
+    yaw_tolerance : float in [0, 1)
+        0: the press of the largest new area. Else, each candidate point is also tried at the
+        *held* yaw (the tool's yaw gamma of the last kept press, :func:`heading_for_yaw`), and
+        among the presses covering at least ``1 - yaw_tolerance`` times the largest new area
+        the one whose gamma is nearest the last press's (modulo pi) is kept (needs ``uvmap``).
+    uvmap : UVMap, optional
+        The object's map (the tool's yaw gamma of a pose).
 
     Returns
     -------
     dict
-        ``uv`` (K, 2) and ``yaw`` (K,) of the presses in the order chosen, ``covered`` (P,) bool
-        predicted coverage, ``gain`` (K,) newly covered area (m^2) of each press,
-        ``uncovered`` (K + 1,) uncovered points before each press and at the end,
-        ``unreachable`` (int) points given up on.
+        ``uv`` (K, 2) and ``yaw`` (K,) of the presses in the order chosen, ``gamma`` (K,) their
+        tool yaw (NaN without ``uvmap``), ``covered`` (P,) bool predicted coverage, ``gain``
+        (K,) newly covered area (m^2) of each press, ``uncovered`` (K + 1,) uncovered points
+        before each press and at the end, ``unreachable`` (int) points given up on.
     """
+    if not 0.0 <= yaw_tolerance < 1.0:
+        raise ConfigError(f"policy.sponge_yaw_tolerance must lie in [0, 1), got {yaw_tolerance}")
+    if yaw_tolerance > 0 and uvmap is None:
+        raise CppRLError("plan_presses: a yaw tolerance needs the object's uvmap")
     rng = np.random.default_rng(seed)
     P = len(cloud)
     covered = np.zeros(P, bool)
     yaws = -np.pi / 2 + np.pi * np.arange(n_yaws) / n_yaws
-    out_uv, out_yaw, gains, history, unreachable = [], [], [], [int(P)], 0
+    out_uv, out_yaw, out_gamma, gains, history, unreachable = [], [], [], [], [int(P)], 0
+    held = None  # the tool yaw gamma of the last kept press
     while (~covered).sum() >= min_uncovered and len(out_uv) < max_presses:
         free = np.flatnonzero(~covered)
         cand = rng.choice(free, size=min(n_candidates, len(free)), replace=False)
-        poses = np.array([[*uv[c], y] for c in cand for y in yaws])
+        per = n_yaws + (held is not None)
+        poses = np.array([[*uv[c], y] for c in cand for y in yaws]).reshape(len(cand),
+                                                                            n_yaws, 3)
+        if held is not None:
+            hold = heading_for_yaw(uvmap, uv[cand], np.full(len(cand), held))
+            poses = np.concatenate([poses, np.c_[uv[cand], hold][:, None]], axis=1)
+        poses = poses.reshape(-1, 3)
         local = cloud.local(poses, predictor.radius)
         hits = predictor.predict([f for _, f, _ in local], np.stack([c for _, _, c in local]))
-        best, best_gain, best_idx = -1, 0.0, None
-        for i, ((idx, _, _), hit) in enumerate(zip(local, hits)):
-            new = idx[hit & ~covered[idx]]
-            gain = float(cloud.area[new].sum())
-            if gain > best_gain:
-                best, best_gain, best_idx = i, gain, new
-        if best < 0:
+        news = [idx[hit & ~covered[idx]] for (idx, _, _), hit in zip(local, hits)]
+        gain = np.array([float(cloud.area[n].sum()) for n in news])
+        best = int(np.argmax(gain))
+        if gain[best] <= 0.0:
             covered[cand] = True  # no predicted patch covers these points: give up on them
             unreachable += len(cand)
-        else:
-            covered[best_idx] = True
-            covered[cand[best // n_yaws]] = True
-            out_uv.append(poses[best, :2])
-            out_yaw.append(poses[best, 2])
-            gains.append(best_gain)
+            history.append(int((~covered).sum()))
+            continue
+        gamma = (world_yaw(uvmap, poses[:, :2], poses[:, 2]) if uvmap is not None
+                 else np.full(len(poses), np.nan))
+        if yaw_tolerance > 0 and held is not None:
+            best = choose_press(gain, gamma, held, yaw_tolerance)
+        covered[news[best]] = True
+        covered[cand[best // per]] = True
+        out_uv.append(poses[best, :2])
+        out_yaw.append(poses[best, 2])
+        out_gamma.append(gamma[best])
+        gains.append(gain[best])
+        if yaw_tolerance > 0:
+            held = float(gamma[best])
         history.append(int((~covered).sum()))
     return {"uv": np.asarray(out_uv, np.float64).reshape(-1, 2),
-            "yaw": np.asarray(out_yaw, np.float64), "covered": covered,
-            "gain": np.asarray(gains), "uncovered": np.asarray(history),
+            "yaw": np.asarray(out_yaw, np.float64), "gamma": np.asarray(out_gamma, np.float64),
+            "covered": covered, "gain": np.asarray(gains), "uncovered": np.asarray(history),
             "unreachable": unreachable}
 
 
@@ -170,6 +259,103 @@ def tour_poses(centres: np.ndarray, yaws: np.ndarray, step: float, turn_step: fl
     return np.asarray(poses, np.float64)
 
 
+def turn_matrix(gamma: np.ndarray) -> np.ndarray:
+    """(K, K) turns |half_turn(gamma_i - gamma_j)| between presses of tool yaws ``gamma`` (K,):
+    the turning a held-yaw move between them needs (radians, symmetric, a metric)."""
+    g = np.asarray(gamma, np.float64)
+    return np.abs(half_turn(g[:, None] - g[None, :]))
+
+
+def distinct_yaws(gamma: np.ndarray, tol: float = math.radians(1.0)) -> int:
+    """How many different tool yaws (modulo pi, within ``tol``) the presses ``gamma`` use."""
+    seen: list[float] = []
+    for g in np.asarray(gamma, np.float64):
+        if not any(abs(float(half_turn(g - x))) <= tol for x in seen):
+            seen.append(float(g))
+    return len(seen)
+
+
+def limit_turns(poses: np.ndarray, turn_step: float) -> np.ndarray:
+    """``poses`` (T, 3) with in-place turns inserted wherever the heading changes by more than
+    ``turn_step`` (radians) from one pose to the next: the tool turns at the earlier point, the
+    last increment coming with the move."""
+    out = [poses[0]]
+    for p in poses[1:]:
+        prev = out[-1]
+        dh = float(wrap_angles(p[2] - prev[2]))
+        n = math.ceil(abs(dh) / turn_step - 1e-9)
+        for j in range(1, n):
+            out.append(np.array([prev[0], prev[1], float(wrap_angles(prev[2] + dh * j / n))]))
+        out.append(p)
+    return np.asarray(out, np.float64).reshape(-1, 3)
+
+
+def hold_tour_poses(centres: np.ndarray, yaws: np.ndarray, uvmap, step: float,
+                    turn_step: float, step_uvmap=None, holes=None) -> np.ndarray:
+    """The pose sequence through the press centres in order, the tool's yaw held.
+
+    The tool's yaw gamma (:func:`world_yaw`) changes only from one press's to the next: along
+    each move it goes linearly (in 3D arc length) from the last press's gamma to the next
+    press's equivalent nearest to it (gamma or gamma + pi: the rectangle is symmetric), the
+    heading at each pose solved by :func:`heading_for_yaw`; the tool does not face its motion
+    (the pose's heading is free in every backend). A turn larger than the move's steps allow at
+    ``turn_step`` each is begun in place at the move's start; :func:`limit_turns` then caps
+    every heading change at ``turn_step``. The turning of the whole tour is so the sum of
+    ``|half_turn(gamma_{k+1} - gamma_k)|`` (what each press needs) and nothing else.
+
+    Parameters
+    ----------
+    centres : (K, 2) float
+        UV press points, in visiting order.
+    yaws : (K,) float
+        Planned UV yaw of each press (radians).
+    uvmap : UVMap
+        The object's map (the tool's yaw, and 3D arc length along the moves).
+    step : float
+        Pose spacing along the moves (UV units, or metres with ``step_uvmap``).
+    turn_step : float
+        Largest heading change a step (radians).
+    step_uvmap : UVMap or None
+        Measure ``step`` on the surface.
+    holes : cpp_rl.policies.holes.HoleMap or None
+        Route each move around the holes (:meth:`~cpp_rl.policies.holes.HoleMap.route`).
+
+    Returns
+    -------
+    (T, 3) float
+        ``(u, v, heading)``; the first pose is the first centre at its yaw.
+    """
+    centres = np.asarray(centres, np.float64).reshape(-1, 2)
+    if len(centres) == 0:
+        raise CppRLError("the SPONGE plan has no press; check the predictor and the ROI")
+    gamma = world_yaw(uvmap, centres, np.asarray(yaws, np.float64))
+    poses = [np.array([[centres[0, 0], centres[0, 1], float(wrap_angles(yaws[0]))]])]
+    cur = float(gamma[0])
+    for k in range(len(centres) - 1):
+        a, b = centres[k], centres[k + 1]
+        target = cur + float(half_turn(gamma[k + 1] - cur))
+        route = holes.route(a, b) if holes is not None else np.stack([a, b])
+        pts = [a[None]]
+        for p, q in zip(route[:-1], route[1:]):
+            if np.linalg.norm(q - p) > 1e-12:
+                pts.append(resample(np.stack([p, q]), step, step_uvmap)[1:])
+        pts = np.vstack(pts)
+        if len(pts) == 1:
+            pts = np.vstack([a, b])  # coincident centres: the turn in place
+        xyz = uvmap.point(pts)
+        s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(xyz, axis=0), axis=1))]
+        s = s / s[-1] if s[-1] > 0 else np.linspace(0.0, 1.0, len(pts))
+        # what the move's steps cannot turn at turn_step each is turned in place first
+        extra = max(0, math.ceil(abs(target - cur) / turn_step - 1e-9) - (len(pts) - 1))
+        if extra:
+            pts = np.vstack([np.repeat(a[None], extra, axis=0), pts])
+            s = np.arange(len(pts)) / (len(pts) - 1)  # equal increments over all the steps
+        g = cur + (target - cur) * s[1:]
+        poses.append(np.c_[pts[1:], heading_for_yaw(uvmap, pts[1:], g)])
+        cur = target
+    return limit_turns(np.vstack(poses), turn_step)
+
+
 class SpongePolicy(PlannedPolicy):
     """SPONGE: PointNet contact patches, a TSP tour through their centres (module docstring).
 
@@ -177,8 +363,9 @@ class SpongePolicy(PlannedPolicy):
     ----------
     info : dict
         After :meth:`reset`: ``presses``, ``predicted_coverage`` (area fraction of the cloud),
-        ``tour_length_m`` (3D, between centres), ``plan_seconds``, ``tsp_seconds``,
-        ``unreachable_points``.
+        ``tour_length_m`` (3D, between centres), ``tour_turn_rad`` (the presses' yaw changes
+        along the tour: the held-yaw tour's whole turning), ``distinct_yaws``,
+        ``plan_seconds``, ``tsp_seconds``, ``unreachable_points``.
     plan_result : dict
         :func:`plan_presses`'s output, the ``order`` of the tour added.
     """
@@ -195,6 +382,15 @@ class SpongePolicy(PlannedPolicy):
                                   f"{getattr(p, key)}")
         if p.sponge_tsp not in ("lkh", "local"):
             raise ConfigError(f"policy.sponge_tsp must be lkh or local, got {p.sponge_tsp}")
+        if p.sponge_heading not in ("hold", "motion"):
+            raise ConfigError(f"policy.sponge_heading must be hold (keep the tool's yaw between "
+                              f"presses) or motion (face each move), got {p.sponge_heading}")
+        if not 0.0 <= float(p.sponge_yaw_tolerance) < 1.0:
+            raise ConfigError(f"policy.sponge_yaw_tolerance must lie in [0, 1) (0: the largest "
+                              f"gain alone), got {p.sponge_yaw_tolerance}")
+        if not (math.isfinite(float(p.sponge_turn_cost)) and float(p.sponge_turn_cost) >= 0):
+            raise ConfigError(f"policy.sponge_turn_cost must be >= 0 metres per radian (0: the "
+                              f"shortest tour), got {p.sponge_turn_cost}")
         self._predictor = predictor
         self.info: dict = {}
         self.plan_result: dict = {}
@@ -239,16 +435,21 @@ class SpongePolicy(PlannedPolicy):
         t0 = time.perf_counter()
         cloud = self.sample_cloud(ctx.geometry, ctx.seed)
         uv = pixel_centers(ctx.geometry.raster.resolution).reshape(-1, 2)[cloud.pixels]
+        uvmap_g = ctx.geometry.uvmap
         res = plan_presses(cloud, self.predictor, uv, int(p.sponge_yaws),
                            int(p.sponge_candidates), int(p.sponge_min_uncovered),
-                           int(p.sponge_max_presses), ctx.seed)
+                           int(p.sponge_max_presses), ctx.seed,
+                           float(p.sponge_yaw_tolerance), uvmap_g)
         t1 = time.perf_counter()
         if len(res["uv"]) == 0:
             raise CppRLError(f"the SPONGE predictor covers nothing on '{ctx.geometry.name}'; "
                              f"retrain it (python -m cpp_rl.policies.sponge train)")
-        points = ctx.geometry.uvmap.point(res["uv"])
+        points = uvmap_g.point(res["uv"])
         dist = distance_matrix(points)
-        order = solve_tsp(dist, closed=False, method=p.sponge_tsp)
+        cost = dist
+        if p.sponge_heading == "hold" and float(p.sponge_turn_cost) > 0:
+            cost = dist + float(p.sponge_turn_cost) * turn_matrix(res["gamma"])
+        order = solve_tsp(cost, closed=False, method=p.sponge_tsp)
         t2 = time.perf_counter()
         res["order"] = order
         self.plan_result = res
@@ -260,16 +461,24 @@ class SpongePolicy(PlannedPolicy):
 
             r = ctx.geometry.raster
             holes = HoleMap(r.hole, r.valid, 0.0)  # (a press centre is never on a hole pixel)
-        poses = tour_poses(res["uv"][order], res["yaw"][order], step, self.turn_step(),
-                           bool(p.sponge_turn_at_centres), uvmap, holes)
+        if p.sponge_heading == "hold":
+            poses = hold_tour_poses(res["uv"][order], res["yaw"][order], uvmap_g, step,
+                                    self.turn_step(), uvmap, holes)
+        else:
+            poses = tour_poses(res["uv"][order], res["yaw"][order], step, self.turn_step(),
+                               bool(p.sponge_turn_at_centres), uvmap, holes)
         self.info = {
             "presses": len(order),
             "predicted_coverage": float(cloud.area[res["covered"]].sum() / cloud.area.sum()),
             "tour_length_m": tour_length(order, dist),
+            "tour_turn_rad": tour_length(order, turn_matrix(res["gamma"])),
+            "distinct_yaws": distinct_yaws(res["gamma"]),
             "unreachable_points": int(res["unreachable"]),
             "plan_seconds": t1 - t0, "tsp_seconds": t2 - t1,
         }
         return poses
 
 
-__all__: Sequence[str] = ["SpongePolicy", "plan_presses", "tour_poses"]
+__all__: Sequence[str] = ["SpongePolicy", "plan_presses", "tour_poses", "hold_tour_poses",
+                           "world_yaw", "heading_for_yaw", "half_turn", "turn_matrix",
+                           "limit_turns", "distinct_yaws"]
