@@ -83,6 +83,33 @@ class ObjectConfig:
     recenter: bool = True  # bounding box centred in x, y; lowest point at z = 0
     max_edge_length: float = 0.008  # metres; longer edges are split
     roi: ROIConfig = field(default_factory=ROIConfig)
+    # Policy keys tuned on this object, per policy, used where the policy's own key is null
+    # (written by benchmarks/paper/tune_baselines.py): {zigzag: {overlap: 0.3}, ...}
+    baselines: Dict[str, Dict[str, Any]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for policy, keys in self.baselines.items():
+            for key, value in keys.items():
+                check_baseline_key(policy, key, value)
+
+
+# The policy keys an object may tune (``object.baselines.<policy>.<key>``).
+BASELINE_KEYS = ("overlap",)
+
+
+def check_baseline_key(policy: str, key: str, value: Any) -> float:
+    """``object.baselines.<policy>.<key>`` as a number, or a :class:`ConfigError` naming it."""
+    from cpp_rl.errors import ConfigError
+
+    name = f"object.baselines.{policy}.{key}"
+    if key not in BASELINE_KEYS:
+        raise ConfigError(f"{name}: '{key}' is not a key an object tunes; use "
+                          f"{', '.join(BASELINE_KEYS)}")
+    if isinstance(value, bool) or not isinstance(value, (int, float)) \
+            or not 0.0 <= float(value) < 1.0:
+        raise ConfigError(f"{name}={value!r} must be a number in [0, 1) (the fraction of the "
+                          f"swept width two lanes share), e.g. {name}=0.3")
+    return float(value)
 
 
 @dataclass
@@ -475,7 +502,9 @@ class PolicyConfig:
     checkpoint: Optional[str] = None  # sac: the training checkpoint to load
     deterministic: bool = True  # sac: the mean action instead of a sample
     lane_spacing: Optional[float] = None  # zigzag / spiral: metres; None: from the sponge
-    overlap: float = 0.1  # zigzag / spiral: fraction of the swept width shared by two lanes
+    # zigzag / spiral: fraction of the swept width shared by two lanes; None: the object's
+    # tuned value (object.baselines.<policy>.overlap), else 0.1 (cpp_rl.policies.base)
+    overlap: Optional[float] = None
     step: Optional[float] = None  # between poses, in env.speed_unit; None: env.speed
     # zigzag / spiral: metres -> UV through this quantile of the map's local scale (metres per
     # UV unit) across the lanes, over the valid pixels: 0.5 median, 1.0 max (densest lanes)
@@ -506,8 +535,9 @@ class PolicyConfig:
     def __post_init__(self) -> None:
         from cpp_rl.errors import ConfigError
 
-        if not 0.0 <= self.overlap < 1.0:
-            raise ConfigError(f"policy.overlap must lie in [0, 1), got {self.overlap}")
+        if self.overlap is not None and not 0.0 <= self.overlap < 1.0:
+            raise ConfigError(f"policy.overlap must lie in [0, 1) (or null: the object's tuned "
+                              f"value), got {self.overlap}")
         if not 0.0 <= self.scale_quantile <= 1.0:
             raise ConfigError(f"policy.scale_quantile must lie in [0, 1], got "
                               f"{self.scale_quantile}")

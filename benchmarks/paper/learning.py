@@ -71,24 +71,21 @@ def _summary(rows: list[dict]) -> dict:
 
 def tuned_zigzag(cfg, geometry, overlaps, backend) -> dict:
     """Zigzag with the smallest overlap in ``overlaps`` whose plan reaches 95 % coverage (the
-    largest overlap tried if none does), one episode each through the evaluation loop."""
+    largest overlap tried if none does), one episode each through the evaluation loop
+    (:func:`benchmarks.paper.tune_baselines.search_overlap` over ``overlaps``, no bisection)."""
     from dataclasses import replace
 
-    from cpp_rl.evaluate import evaluate
-    from cpp_rl.policies import make_policy
+    from benchmarks.paper.tune_baselines import episode_trial, search_overlap
 
-    tried = []
-    for overlap in overlaps:
-        zcfg = replace(cfg, policy=replace(cfg.policy, name="zigzag", overlap=float(overlap),
-                                           stop_coverage=1.0))
-        ep = evaluate(make_policy(zcfg), geometry, zcfg, backend)
-        row = _episode_row(ep, geometry, zcfg) | {"overlap": float(overlap)}
-        tried.append(row)
-        log.info("zigzag overlap %.2f: coverage %.3f, length %.2f m, to 95 %% %s", overlap,
-                 row["coverage"], row["path_length_m"], row["length_to_95_m"])
-        if row["length_to_95_m"] is not None:
-            break
-    return {"chosen": tried[-1], "tried": tried}
+    zcfg = replace(cfg, policy=replace(cfg.policy, name="zigzag", stop_coverage=1.0))
+
+    def logged(row: dict) -> None:
+        log.info("zigzag overlap %.2f: coverage %.3f, length %.2f m, to 95 %% %s",
+                 row["overlap"], row["coverage"], row["path_length_m"], row["length_to_95_m"])
+
+    found = search_overlap(lambda o: episode_trial(zcfg, geometry, o, backend), 0.95,
+                           sorted(float(o) for o in overlaps), tol=None, on_trial=logged)
+    return {"chosen": found["chosen"] or found["trials"][-1], "tried": found["trials"]}
 
 
 def random_walk(cfg, geometry, seeds, backend) -> dict:

@@ -7,7 +7,9 @@ defaults:
 policy:
   name: spiral
   lane_spacing: null    # metres between turns; null: sponge long edge x (1 - overlap)
-  overlap: 0.1
+  overlap: null         # fraction of the swept width two neighbouring turns share; null: the
+                        #   object's tuned object.baselines.spiral.overlap (conf/object/, from
+                        #   benchmarks/paper/tune_baselines.py), else 0.1
   scale_quantile: 0.5   # metres -> UV through this quantile of the radial stretch |dS/dr|
   turn_step_deg: 15     # in-place turning near the centre, degrees a step (MuJoCo: 45 trips its tracking guard)
   step: null            # pose spacing in env.speed_unit; null: env.speed

@@ -1,7 +1,9 @@
 # Zigzag baseline (cpp_rl/policies/zigzag.py): lanes along u on the UV square (uv=square).
 name: zigzag
 lane_spacing: null    # metres; null: sponge long edge x (1 - overlap)
-overlap: 0.1          # fraction of the swept width two neighbouring lanes share
+overlap: null         # fraction of the swept width two neighbouring lanes share; null: the object's
+                      #   tuned object.baselines.zigzag.overlap (conf/object/, from
+                      #   benchmarks/paper/tune_baselines.py), else 0.1
 scale_quantile: 0.5   # metres -> UV through this quantile of |dS/dv| (0.5 median, 1.0 max)
 end_margin: null      # lane ends' inset from the border (m); null: half the short edge x (1 - overlap)
 turns: sharp          # sharp (turn in place at the corners, paper Fig. 4c) | arc (half circles)

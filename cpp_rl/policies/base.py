@@ -15,6 +15,10 @@ to the next within one control step. Closed-loop policies (``sac``, ``random``) 
 angular velocity and advance with :func:`cpp_rl.envs.kinematics.advance`, the very kinematics of
 the training environment; open-loop ones (``zigzag``, ``spiral``, ``sponge``) plan a whole pose
 sequence in ``reset``.
+
+The baselines' lane overlap (:func:`resolve_overlap`) comes from ``policy.overlap`` when set,
+else from the object's tuned value ``object.baselines.<policy>.overlap`` (``conf/object/``,
+found by ``benchmarks/paper/tune_baselines.py``), else :data:`DEFAULT_OVERLAP`.
 """
 
 from __future__ import annotations
@@ -23,6 +27,37 @@ from dataclasses import dataclass, field
 from typing import Any, Optional, Protocol, runtime_checkable
 
 import numpy as np
+
+# The lane overlap of a baseline where neither the policy nor the object sets one.
+DEFAULT_OVERLAP = 0.1
+
+
+def resolve_overlap(cfg) -> tuple[float, str]:
+    """The lane overlap of policy ``cfg.policy.name`` on ``cfg.object`` and where it comes from.
+
+    Returns
+    -------
+    (overlap, source) : (float, str)
+        ``policy.overlap`` when it is set (an explicit value wins); else the object's tuned
+        ``object.baselines.<policy>.overlap``; else :data:`DEFAULT_OVERLAP` (source
+        ``"default"``).
+
+    Raises
+    ------
+    ConfigError
+        A tuned value that is not a number in [0, 1), naming its key.
+    """
+    from cpp_rl.config import check_baseline_key
+
+    p = cfg.policy
+    if p.overlap is not None:
+        return float(p.overlap), "policy.overlap"
+    obj = getattr(cfg, "object", None)
+    tuned = (getattr(obj, "baselines", None) or {}).get(p.name) or {}
+    if tuned.get("overlap") is not None:
+        return (check_baseline_key(p.name, "overlap", tuned["overlap"]),
+                f"object.baselines.{p.name}.overlap of {obj.name}")
+    return DEFAULT_OVERLAP, "default"
 
 
 @dataclass

@@ -6,7 +6,9 @@ The region of interest is mapped to the unit disk (``uv=disk``; the policy raise
 building a second geometry: ``conf/policy/spiral.yaml`` selects ``uv: disk`` by default). The
 spiral ``r = a theta`` starts at the centre; its spacing ``2 pi a`` between consecutive turns
 equals the lane spacing of the zigzag (the sponge's swept width x ``1 - overlap``, or
-``policy.lane_spacing``), converted to UV through the ``policy.scale_quantile`` quantile of the
+``policy.lane_spacing``; the overlap from :func:`cpp_rl.policies.base.resolve_overlap`:
+``policy.overlap``, else the object's tuned ``object.baselines.spiral.overlap``, else 0.1),
+converted to UV through the ``policy.scale_quantile`` quantile of the
 map's radial stretch ``|dS/dr|``. The spiral stops at ``r_max = 1 - s_uv / 2`` (half a spacing
 inside the border, like the zigzag's outer lanes) and closes with one full circle at
 ``r_max``, so the outermost band is swept at every angle. Poses are sampled at equal arc length
@@ -52,6 +54,7 @@ class SpiralPolicy(PlannedPolicy):
                 "scale_r": scale_r}
 
     def plan(self, ctx: PolicyContext) -> np.ndarray:
+        self.log_overlap(ctx)
         lay = self.layout(ctx)
         a, t_max, r_max = lay["a"], lay["theta_max"], lay["r_max"]
         if r_max <= 0:  # the sponge covers the disk from its centre: one press
@@ -66,7 +69,7 @@ class SpiralPolicy(PlannedPolicy):
         if ctx.geometry.raster.hole.any():  # start and run outside the holes, routed around
             from cpp_rl.policies.holes import HoleMap
 
-            margin = 0.5 * float(self.cfg.sponge.size[1]) * (1.0 - float(self.cfg.policy.overlap))
+            margin = 0.5 * float(self.cfg.sponge.size[1]) * (1.0 - self.overlap)
             pieces = HoleMap.of(ctx.geometry, margin).avoid(np.vstack([spiral, circle[1:]]))
             if not pieces:
                 raise ConfigError(f"the spiral on '{ctx.geometry.name}' lies inside its holes; "

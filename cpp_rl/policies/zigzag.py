@@ -8,7 +8,9 @@ at S(u, v) on the surface by the same evaluation loop (and contact backend) as t
 Lane layout (lengths in metres at the config surface, converted to UV through the map):
 
 - lane spacing ``s = policy.lane_spacing``, default the sponge's swept width (its long edge,
-  ``sponge.size[0]``, which lies across the motion) times ``1 - policy.overlap``;
+  ``sponge.size[0]``, which lies across the motion) times ``1 - overlap``, the overlap from
+  :func:`cpp_rl.policies.base.resolve_overlap` (``policy.overlap``, else the object's tuned
+  ``object.baselines.zigzag.overlap``, else 0.1; the plan logs which);
 - metres -> UV: ``s_uv = s / q``, with ``q`` the ``policy.scale_quantile`` quantile (0.5: the
   median, 1.0: the max, i.e. the densest lanes) of the map's local scale across the lanes,
   ``|dS/dv|`` in metres per UV unit, over the ROI's real pixels (a harmonic map is not
@@ -29,6 +31,7 @@ to the next within one control step.
 
 from __future__ import annotations
 
+import logging
 import math
 from abc import ABC, abstractmethod
 from typing import Optional, Sequence
@@ -36,7 +39,9 @@ from typing import Optional, Sequence
 import numpy as np
 
 from cpp_rl.errors import ConfigError
-from cpp_rl.policies.base import PolicyContext, PolicyState
+from cpp_rl.policies.base import PolicyContext, PolicyState, resolve_overlap
+
+log = logging.getLogger(__name__)
 
 
 def wrap_angles(a: np.ndarray | float) -> np.ndarray:
@@ -187,12 +192,25 @@ class PlannedPolicy(ABC):
         self._i = 0
 
     # ---- shared settings
+    @property
+    def overlap(self) -> float:
+        """The lane overlap (:func:`cpp_rl.policies.base.resolve_overlap`)."""
+        return resolve_overlap(self.cfg)[0]
+
+    def log_overlap(self, ctx: PolicyContext) -> None:
+        """Log the overlap the plan uses and where it comes from."""
+        value, source = resolve_overlap(self.cfg)
+        spacing = ("" if self.cfg.policy.lane_spacing is None
+                   else f" (lane spacing {self.cfg.policy.lane_spacing} m set)")
+        log.info("%s on %s: overlap %.3f from %s%s", self.name, ctx.geometry.name, value,
+                 source, spacing)
+
     def spacing_m(self) -> float:
         """Lane spacing, metres."""
         p = self.cfg.policy
         if p.lane_spacing is not None:
             return float(p.lane_spacing)
-        return float(self.cfg.sponge.size[0]) * (1.0 - float(p.overlap))
+        return float(self.cfg.sponge.size[0]) * (1.0 - self.overlap)
 
     def turn_step(self) -> float:
         """Largest heading change a step, radians."""
@@ -244,7 +262,7 @@ class ZigzagPolicy(PlannedPolicy):
         n = max(1, int(math.ceil(2.0 / s_uv - 1e-9)))
         dv = 2.0 / n
         end_m = (p.end_margin if p.end_margin is not None
-                 else 0.5 * float(self.cfg.sponge.size[1]) * (1.0 - float(p.overlap)))
+                 else 0.5 * float(self.cfg.sponge.size[1]) * (1.0 - self.overlap))
         e_uv = end_m / scale_u
         inset = e_uv + (dv / 2 if p.turns == "arc" else 0.0)
         if inset >= 0.95:
@@ -258,9 +276,10 @@ class ZigzagPolicy(PlannedPolicy):
     def hole_margin_m(self) -> float:
         """How far (metres) the tool's centre keeps from a hole: half the sponge's short edge
         x ``1 - overlap``, as the lane ends keep from the border."""
-        return 0.5 * float(self.cfg.sponge.size[1]) * (1.0 - float(self.cfg.policy.overlap))
+        return 0.5 * float(self.cfg.sponge.size[1]) * (1.0 - self.overlap)
 
     def plan(self, ctx: PolicyContext) -> np.ndarray:
+        self.log_overlap(ctx)
         lay = self.layout(ctx)
         if ctx.geometry.raster.hole.any():
             from cpp_rl.policies.holes import HoleMap
