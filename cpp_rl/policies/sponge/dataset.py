@@ -152,11 +152,12 @@ def physics_settings(cfg) -> str:
 
 def press_file(cfg, seed: int, cache_dir: str | Path | None = None) -> Path:
     """Where the presses of ``cfg.object`` with ``seed`` and ``cfg``'s press physics
-    (:func:`physics_settings`) are cached."""
+    (:func:`physics_settings`) are cached (the object's ``baselines`` settings, which only the
+    lane planners read, are not in the key)."""
     from cpp_rl.config import to_container
 
-    key = digest(seed, to_container(cfg.object), to_container(cfg.uv), cfg.seed,
-                 physics_settings(cfg))
+    obj = {k: v for k, v in to_container(cfg.object).items() if k != "baselines"}
+    key = digest(seed, obj, to_container(cfg.uv), cfg.seed, physics_settings(cfg))
     return sponge_cache(cache_dir) / f"presses-{cfg.object.name}-{key}.npz"
 
 
