@@ -172,11 +172,13 @@ def test_sponge_policy_through_the_evaluation_loop(tmp_path, bowl, trained):
     assert ep.n_steps == policy.n_planned
     assert info["presses"] >= 3 and info["predicted_coverage"] > 0.95
     assert ep.coverage_ratio[-1] > 0.85
-    # consecutive poses: at most one step apart, at most one turn step apart
+    # consecutive poses: at most one step apart, the tool's yaw at most one turn step apart
+    from cpp_rl.metrics import yaw
+
     d = np.linalg.norm(np.diff(ep.poses[:, :2], axis=0), axis=1)
     assert d.max() <= cfg.env.speed + 1e-9
-    dh = np.abs(np.angle(np.exp(1j * np.diff(ep.poses[:, 2]))))
-    assert dh.max() <= math.radians(cfg.policy.turn_step_deg) + 1e-9
+    dg = np.abs(np.diff(yaw(geo.uvmap, ep.poses)))
+    assert dg.max() <= math.radians(cfg.policy.turn_step_deg) + 1e-9
     # every press centre is on the path; the tour is the TSP order
     res = policy.plan_result
     for c in res["uv"]:

@@ -20,18 +20,22 @@ from tests.conftest import compose_cfg, geometry
 
 
 class Plate:
-    """The identity UV map of the plane z = 0 (what tool_frames and the planner read)."""
+    """The UV map S(u, v) = (a u, v, 0) of the plane z = 0 (what tool_frames and the planner
+    read); a = 1: the identity."""
+
+    def __init__(self, a: float = 1.0) -> None:
+        self.a = a
 
     def point(self, uv):
         uv = np.asarray(uv, np.float64).reshape(-1, 2)
-        return np.c_[uv, np.zeros(len(uv))]
+        return np.c_[self.a * uv[:, 0], uv[:, 1], np.zeros(len(uv))]
 
     def normal(self, uv):
         return np.tile([0.0, 0.0, 1.0], (len(np.asarray(uv).reshape(-1, 2)), 1))
 
     def jacobian(self, uv):
         n = len(np.asarray(uv).reshape(-1, 2))
-        return np.tile(np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]]), (n, 1, 1))
+        return np.tile(np.array([[self.a, 0.0], [0.0, 1.0], [0.0, 0.0]]), (n, 1, 1))
 
 
 def _s(poses: np.ndarray) -> float:
@@ -61,6 +65,17 @@ def test_world_yaw_on_the_plate_and_the_bowl():
     target = rng.uniform(-math.pi, math.pi, 50)
     back = heading_for_yaw(geo.uvmap, uv, target)
     assert np.allclose(wrap_angles(world_yaw(geo.uvmap, uv, back) - target), 0.0, atol=1e-8)
+
+
+def test_heading_for_yaw_on_a_stretched_plate():
+    """S = (2u, v, 0): the UV heading h moves along (2 cos h, sin h), so the tool yaw
+    -135 degrees (its y along (1, 1) / sqrt 2) needs tan h = 2, and -90 degrees needs h = 0."""
+    from cpp_rl.policies.sponge.planner import heading_for_yaw, world_yaw
+
+    plate = Plate(2.0)
+    h = heading_for_yaw(plate, np.zeros((2, 2)), np.array([-3 * math.pi / 4, -math.pi / 2]))
+    assert np.allclose(h, [math.atan(2.0), 0.0], atol=1e-12)
+    assert np.allclose(world_yaw(plate, np.zeros((2, 2)), h), [-3 * math.pi / 4, -math.pi / 2])
 
 
 def test_choose_press_hand_case():
@@ -112,13 +127,9 @@ def test_hold_tour_moves_sideways_and_turns_in_place_when_the_move_is_short():
     assert _s(r) == pytest.approx(math.pi / 3, abs=1e-9)
 
 
-def test_limit_turns_and_turn_matrix():
-    from cpp_rl.policies.sponge.planner import distinct_yaws, limit_turns, turn_matrix
+def test_turn_matrix_and_distinct_yaws():
+    from cpp_rl.policies.sponge.planner import distinct_yaws, turn_matrix
 
-    p = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, math.radians(40)]])
-    q = limit_turns(p, math.radians(15))
-    assert np.allclose(np.degrees(q[:, 2]), [0, 40 / 3, 80 / 3, 40])
-    assert np.allclose(q[:3, :2], 0) and np.allclose(q[3, :2], [0.1, 0])
     t = turn_matrix(np.array([0.0, 0.5, math.pi - 0.2]))
     assert np.allclose(t, [[0, 0.5, 0.2], [0.5, 0, 0.7], [0.2, 0.7, 0]])
     assert distinct_yaws(np.array([0.0, math.pi, 0.3, 0.3 + 1e-4, -math.pi + 0.3])) == 2

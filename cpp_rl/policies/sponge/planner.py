@@ -73,28 +73,25 @@ def half_turn(a: np.ndarray | float) -> np.ndarray:
     return np.mod(np.asarray(a, np.float64) + np.pi / 2, np.pi) - np.pi / 2
 
 
-def heading_for_yaw(uvmap, uv: np.ndarray, gamma: np.ndarray, iterations: int = 12
-                    ) -> np.ndarray:
+def heading_for_yaw(uvmap, uv: np.ndarray, gamma: np.ndarray) -> np.ndarray:
     """UV headings (N,) at which the tool's yaw (:func:`world_yaw`) is ``gamma`` at ``uv``.
 
-    At a fixed point gamma is the tool's tangent angle (the image of the heading through the
-    map's Jacobian) plus a constant, up to the sign of the frame's orientation: a monotonic
-    function of the heading, solved by Newton's method from the conformal guess."""
+    In closed form: turning the tool frame about its z (the inward point normal) by theta turns
+    gamma by theta (the first row of ``R = Rx Ry Rz`` holds the tool axes' world-x components),
+    so the wanted tool y is a reference tangent frame turned by ``gamma - gamma_ref``; the
+    heading is the UV direction the map's Jacobian (projected on the tangent plane) takes to it.
+    """
     uv = np.asarray(uv, np.float64).reshape(-1, 2)
     gamma = np.broadcast_to(np.asarray(gamma, np.float64), len(uv))
-    zero = np.zeros(len(uv))
-    g0 = world_yaw(uvmap, uv, zero)
-    sign = np.where(wrap_angles(world_yaw(uvmap, uv, zero + 1e-3) - g0) >= 0, 1.0, -1.0)
-    h = sign * wrap_angles(gamma - g0)
-    for _ in range(iterations):
-        g = world_yaw(uvmap, uv, h)
-        r = wrap_angles(gamma - g)
-        if np.abs(r).max() < 1e-10:
-            break
-        slope = wrap_angles(world_yaw(uvmap, uv, h + 1e-6) - g) / 1e-6
-        slope = sign * np.maximum(sign * slope, 0.05)  # the sign is known; keep away from 0
-        h = h + r / slope
-    return wrap_angles(h)
+    T = tool_frames(uvmap, uv, np.zeros(len(uv)))  # the reference frame: heading 0
+    x0, y0, z = T[:, :, 0], T[:, :, 1], T[:, :, 2]
+    theta = gamma - np.arctan2(-y0[:, 0], x0[:, 0])
+    y = -np.sin(theta)[:, None] * x0 + np.cos(theta)[:, None] * y0
+    J = uvmap.jacobian(uv)  # (N, 3, 2)
+    PJ = J - z[:, :, None] * np.einsum("ki,kij->kj", z, J)[:, None, :]  # on the tangent plane
+    A = np.einsum("kia,kib->kab", PJ, PJ)
+    d = np.linalg.solve(A, np.einsum("kia,ki->ka", PJ, y)[..., None])[..., 0]
+    return np.arctan2(d[:, 1], d[:, 0])
 
 
 def choose_press(gain: np.ndarray, gamma: np.ndarray, held: float, tolerance: float) -> int:
@@ -275,21 +272,6 @@ def distinct_yaws(gamma: np.ndarray, tol: float = math.radians(1.0)) -> int:
     return len(seen)
 
 
-def limit_turns(poses: np.ndarray, turn_step: float) -> np.ndarray:
-    """``poses`` (T, 3) with in-place turns inserted wherever the heading changes by more than
-    ``turn_step`` (radians) from one pose to the next: the tool turns at the earlier point, the
-    last increment coming with the move."""
-    out = [poses[0]]
-    for p in poses[1:]:
-        prev = out[-1]
-        dh = float(wrap_angles(p[2] - prev[2]))
-        n = math.ceil(abs(dh) / turn_step - 1e-9)
-        for j in range(1, n):
-            out.append(np.array([prev[0], prev[1], float(wrap_angles(prev[2] + dh * j / n))]))
-        out.append(p)
-    return np.asarray(out, np.float64).reshape(-1, 3)
-
-
 def hold_tour_poses(centres: np.ndarray, yaws: np.ndarray, uvmap, step: float,
                     turn_step: float, step_uvmap=None, holes=None) -> np.ndarray:
     """The pose sequence through the press centres in order, the tool's yaw held.
@@ -299,9 +281,14 @@ def hold_tour_poses(centres: np.ndarray, yaws: np.ndarray, uvmap, step: float,
     press's equivalent nearest to it (gamma or gamma + pi: the rectangle is symmetric), the
     heading at each pose solved by :func:`heading_for_yaw`; the tool does not face its motion
     (the pose's heading is free in every backend). A turn larger than the move's steps allow at
-    ``turn_step`` each is begun in place at the move's start; :func:`limit_turns` then caps
-    every heading change at ``turn_step``. The turning of the whole tour is so the sum of
-    ``|half_turn(gamma_{k+1} - gamma_k)|`` (what each press needs) and nothing else.
+    ``turn_step`` each is begun in place at the move's start. The turning of the whole tour is
+    so the sum of ``|half_turn(gamma_{k+1} - gamma_k)|`` (what each press needs) and nothing
+    else, and gamma changes by at most ``turn_step`` a step.
+
+    The bound is on the tool's yaw, not on the UV heading: the map is linear on each mesh face,
+    so where neighbouring faces stretch differently (near the ROI's border) the same tool yaw
+    needs UV headings tens of degrees apart on either side of an edge; a UV heading turned in
+    place there would swing the tool's yaw away and back.
 
     Parameters
     ----------
@@ -330,6 +317,7 @@ def hold_tour_poses(centres: np.ndarray, yaws: np.ndarray, uvmap, step: float,
         raise CppRLError("the SPONGE plan has no press; check the predictor and the ROI")
     gamma = world_yaw(uvmap, centres, np.asarray(yaws, np.float64))
     poses = [np.array([[centres[0, 0], centres[0, 1], float(wrap_angles(yaws[0]))]])]
+    held = [np.array([gamma[0]])]  # the tool yaw wanted at each pose (continuous)
     cur = float(gamma[0])
     for k in range(len(centres) - 1):
         a, b = centres[k], centres[k + 1]
@@ -352,8 +340,9 @@ def hold_tour_poses(centres: np.ndarray, yaws: np.ndarray, uvmap, step: float,
             s = np.arange(len(pts)) / (len(pts) - 1)  # equal increments over all the steps
         g = cur + (target - cur) * s[1:]
         poses.append(np.c_[pts[1:], heading_for_yaw(uvmap, pts[1:], g)])
+        held.append(g)
         cur = target
-    return limit_turns(np.vstack(poses), turn_step)
+    return np.vstack(poses)
 
 
 class SpongePolicy(PlannedPolicy):
@@ -481,4 +470,4 @@ class SpongePolicy(PlannedPolicy):
 
 __all__: Sequence[str] = ["SpongePolicy", "plan_presses", "tour_poses", "hold_tour_poses",
                            "world_yaw", "heading_for_yaw", "half_turn", "turn_matrix",
-                           "limit_turns", "distinct_yaws"]
+                           "distinct_yaws"]
