@@ -7,6 +7,7 @@ Units: metres and radians inside the code; degrees only where a key says ``_deg`
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
@@ -239,7 +240,11 @@ class ContactConfig:
 
     physics_step: float = 0.002
     control_step: float = 0.02
-    press_depth: float = 0.003  # delta of Eq. 5
+    press: str = "force"  # force (plunger on a force actuator) | position (Eq. 5, press_depth)
+    press_force: float = 12.0  # N along the tool z (press=force)
+    press_stroke: float = 0.03  # m, the plunger's travel either way of the surface point
+    press_damping: float = 100.0  # N s/m, the plunger's viscous damping
+    press_depth: float = 0.003  # delta of Eq. 5 (press=position)
     normal_radius: float = 0.04  # tool z from the mean normal within this radius (0: point)
     max_compression: float = 0.012  # press limit: deepest press of any sponge point (0: off)
     coacd_threshold: float = 0.05
@@ -271,6 +276,13 @@ class ContactConfig:
                               "set contact.flex.basis (e.g. 'shipped') or use contact=flex_solve")
 
         # No upper bound on press_depth: an absurd press is the stability guard's to report.
+        if self.press not in ("force", "position"):
+            raise ConfigError(f"contact.press={self.press!r} is not a press; use force (a "
+                              f"force-controlled plunger) or position (the paper's Eq. 5)")
+        for key in ("press_force", "press_stroke", "press_damping"):
+            value = getattr(self, key)
+            if not (math.isfinite(value) and value > 0):
+                raise ConfigError(f"contact.{key} must be a positive finite number, got {value}")
         if not self.normal_radius >= 0:
             raise ConfigError(f"contact.normal_radius must be >= 0 metres (0 seats the tool on "
                               f"the point normal), got {self.normal_radius}")

@@ -361,3 +361,13 @@ def test_patch_blocks_needs_whole_blocks():
         patch_blocks(z((1, 4, 3)), z((1, 4), bool), z((1, 3)), z((1, 3, 3)), z((1, 3)), 0.1,
                      (z((1, 2, 2, 3)), z((1, 2, 2)), z((1, 2, 2, 5))), z(1, np.int64),
                      z((1, 12, 12, 3)), z((1, 12, 12), bool), 0.001, z(1))
+
+
+def test_flex_backends_refuse_the_force_press():
+    """The flex solve models the position press only: asked for the force press it says so
+    (before building anything) and names the fix."""
+    from cpp_rl.contact.flex.backend import FlexContact
+
+    cfg = compose_cfg("contact=flex_solve", "contact.press=force")
+    with pytest.raises(ConfigError, match="contact.press=force.*contact.press=position"):
+        FlexContact([cfg], [object()], [0])

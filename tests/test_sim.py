@@ -59,7 +59,8 @@ def test_press_limit_backs_off_by_the_sag_under_the_footprint():
     (r^2 = 0.0525^2 + 0.0325^2) stands R - sqrt(R^2 - r^2) = 7.74 mm above S."""
     from cpp_rl.sim.build import make_task
 
-    task = make_task(compose_cfg(*SHALLOW_BOWL, "contact.max_compression=0.005"))
+    task = make_task(compose_cfg(*SHALLOW_BOWL, "contact.press=position",
+                                 "contact.max_compression=0.005"))
     r = task.raster
     task._hull_surface = r.position[r.valid]  # the true surface: no hull protrusion
     centre = task.uvmap.point(np.zeros((1, 2)))[0]
@@ -104,13 +105,73 @@ def test_same_seed_same_coverage():
 
 
 def test_absurd_press_is_a_reported_sim_failure():
-    env = env_for("object=plate", "contact.press_depth=0.06")
+    env = env_for("object=plate", "contact.press=position", "contact.press_depth=0.06")
     env.reset()
     ts = env.step(np.zeros(3, np.float32))
     task = env.task
     assert task.failure in ("penetration", "tracking", "inverted_element", "nan")
     assert ts.last() and ts.discount == 0.0
     assert ts.observation["sim_failure"][0] == 1
+
+
+def _held_press(env, steps: int = 15) -> tuple[np.ndarray, np.ndarray]:
+    """Hold the sponge still at (0, 0, 0): the summed contact force (N) and the plunger's
+    position (m) after each control step."""
+    env.reset()
+    task, force, slide = env.task, [], []
+    for _ in range(steps):
+        env.step(np.zeros(3, np.float32))
+        force.append(task.normal_force)
+        slide.append(float(env.physics.bind(task.sponge.press_joint).qpos[0]))
+    return np.array(force), np.array(slide)
+
+
+@pytest.mark.parametrize("target", [5.0, 15.0])
+def test_force_press_pushes_with_the_set_force(target):
+    """On the plate the plunger comes to rest and the hulls carry the set force plus the
+    sponge's own weight (0.02 kg: 0.2 N; the plunger's weight is compensated, as an arm's)."""
+    env = env_for("object=plate", "contact.press=force", f"contact.press_force={target}")
+    force, slide = _held_press(env)
+    assert env.task.failure is None, env.task.failure_detail
+    assert abs(slide[-1] - slide[-2]) < 1e-4  # at rest
+    assert 0.0 < slide[-1] < env.task.sim.press_stroke  # pushed out, not at the end stop
+    assert np.median(force[5:]) == pytest.approx(target + 0.02 * 9.81, rel=0.1)
+
+
+def test_force_press_presses_deeper_the_harder_it_pushes():
+    _, soft = _held_press(env_for("object=plate", "contact.press_force=5"))
+    _, hard = _held_press(env_for("object=plate", "contact.press_force=15"))
+    assert hard[-1] > soft[-1] + 1e-3
+
+
+@needs_sponge
+@pytest.mark.slow
+def test_force_press_conforms_where_the_position_press_bridges():
+    """Near the rim of bowl1 (u = 0.7) the wall under the sponge's footprint rises: the
+    position press with its back-off touches under half of the footprint, the force press most
+    of it (measured: 28 against 48 cm^2 of the 68 cm^2 sponge)."""
+    def touched(*overrides):
+        env = env_for("object=bowl1", *overrides, start=(0.7, 0.0, 0.0))
+        env.reset()
+        for _ in range(10):
+            env.step(np.array([0.7, 0.0, 0.0], np.float32))
+        assert env.task.failure is None, env.task.failure_detail
+        return env.task.raster.area[env.task.touched].sum()
+
+    assert touched("contact.press=position") < 0.5 * SPONGE_AREA
+    assert touched("contact.press=force") > 0.6 * SPONGE_AREA
+
+
+def test_unknown_press_is_a_config_error():
+    from cpp_rl.config import ContactConfig
+    from cpp_rl.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="contact.press='spring'"):
+        ContactConfig(press="spring")
+    with pytest.raises(ConfigError, match="contact.press_force"):
+        ContactConfig(press_force=-1.0)
+    with pytest.raises(ConfigError, match="contact.press_stroke"):
+        ContactConfig(press_stroke=float("nan"))
 
 
 def test_non_finite_action_is_a_reported_sim_failure():

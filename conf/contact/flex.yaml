@@ -12,6 +12,8 @@ defaults:
   - mujoco
   - _self_
 backend: flex
+press: position        # the flex solve models the position press (Eq. 5); evaluate it with
+                        # contact=mujoco contact.press=position
 flex:
   basis: shipped        # reduced basis of the solve that builds the tables (basis.npz, or a path)
   table_stride: 2       # table points on every 2nd pixel centre in u and v

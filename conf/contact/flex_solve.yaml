@@ -9,6 +9,8 @@ defaults:
   - mujoco
   - _self_
 backend: flex_solve
+press: position        # the flex solve models the position press (Eq. 5); evaluate it with
+                        # contact=mujoco contact.press=position
 flex:
   basis: shipped        # reduced basis of the solve (basis.npz, a path; null: all 72 node
                         # coordinates in torch, slow)

@@ -6,10 +6,19 @@
 backend: mujoco
 physics_step: 0.002       # s; the discrete integrator is stable here with the default sponge
 control_step: 0.02        # s; a whole multiple of physics_step
-press_depth: 0.003        # delta of Eq. 5: the commanded press into the surface (m)
+press: force              # force: the sponge hangs from a plunger pushed along the tool z with
+                          # press_force (a wiping robot's force-controlled press); position: the
+                          # paper's Eq. 5 press, press_depth into the surface (with max_compression)
+press_force: 12.0         # N (press=force), within SPONGE's 1-15 N: the most at which the free ends
+                          # of this sponge still touch a flat surface (on the plate it wipes 9.5 of
+                          # its 10.5 cm at 12 N, 7.7 cm at 15 N); near a bowl's rim it touches 1.7x
+                          # the area of the position press
+press_stroke: 0.03        # the plunger's travel either way of the surface point (m)
+press_damping: 100.0      # the plunger's viscous damping (N s/m)
+press_depth: 0.003        # press=position: delta of Eq. 5, the commanded press into the surface (m)
 normal_radius: 0.04       # tool z = mean surface normal within this radius (m); 0 = point normal
-max_compression: 0.012    # press limit: no point of the sponge's bottom pressed deeper (m; 0 = off,
-                          # the paper's press); backs off where the surface under the footprint rises
+max_compression: 0.012    # press=position: no point of the sponge's bottom pressed deeper (m; 0 =
+                          # off, the paper's press); backs off where the surface under it rises
 coacd_threshold: 0.05     # concavity threshold of the convex decomposition (cached on disk)
 solid_thickness: 0.015    # single-layer surfaces are thickened this much for collision (m)
 approach_height: 0.02     # each episode starts this far above the surface, then presses (m)

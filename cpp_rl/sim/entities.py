@@ -15,23 +15,46 @@ from cpp_rl.config import SpongeConfig
 
 
 class Sponge(composer.Entity):
-    """A ``flexcomp`` grid (dim 3) whose top layer is pinned to the entity's root body.
+    """A ``flexcomp`` grid (dim 3) whose top layer is pinned to the handle.
 
     Attach it with ``arena.add_free_entity``: the attachment frame then is the free handle body,
     which the task welds to a mocap body (a flex cannot be pinned to a mocap body directly).
+
+    With ``press_stroke`` > 0 the sponge hangs from a plunger instead: a body on a slide joint
+    along the tool z (range +-``press_stroke``, viscous ``press_damping`` N s/m, gravity
+    compensated) driven by a force actuator (:attr:`press_actuator`, control in newtons), the
+    force-controlled press of a wiping robot's compliant wrist. Slide position 0 puts the
+    sponge where it hangs without a plunger.
     """
 
-    def _build(self, spec: SpongeConfig) -> None:
+    def _build(self, spec: SpongeConfig, press_stroke: float = 0.0,
+               press_damping: float = 0.0, max_force: float = 100.0) -> None:
         self.spec = spec
         self._mjcf_root = mjcf.RootElement(model="sponge")
         nx, ny, nz = (int(c) for c in spec.count)
         lx, ly, lz = (float(s) for s in spec.size)
-        handle = self._mjcf_root.worldbody.add("body", name="handle_mass")
+        body = self._mjcf_root.worldbody
+        self.press_actuator = self.press_joint = None
+        if press_stroke > 0:
+            # The carriage (the free body the task welds to its mocap) keeps a small mass of
+            # its own; the handle's mass moves with the plunger, whose weight the arm carries.
+            body.add("geom", name="carriage", type="sphere", size=[0.005], mass=0.05,
+                     contype=0, conaffinity=0, group=3)
+            body = body.add("body", name="plunger", gravcomp=1.0)
+            self.press_joint = body.add(
+                "joint", name="press", type="slide", axis=[0, 0, 1],
+                range=[-press_stroke, press_stroke], limited=True, damping=press_damping)
+            self.press_actuator = self._mjcf_root.actuator.add(
+                "motor", name="press", joint=self.press_joint, gear=[1.0],
+                ctrllimited=True, ctrlrange=[0.0, max_force])
+        self.tool_body = body  # the body the sponge's top is pinned to
+        # The plunger carries the handle's mass itself (a jointed body needs a mass of its own).
+        handle = body if press_stroke > 0 else body.add("body", name="handle_mass")
         # The handle's mass and a visual block above the sponge (no collisions).
         handle.add("geom", name="handle", type="box", size=[lx / 4, ly / 4, 0.01],
                    pos=[0, 0, -0.01], mass=spec.handle_mass, contype=0, conaffinity=0,
                    rgba=[0.3, 0.3, 0.35, 1], group=1)
-        fc = self._mjcf_root.worldbody.add(
+        fc = body.add(
             "flexcomp", name="sponge", type="grid", dim=3, count=[nx, ny, nz],
             spacing=[lx / (nx - 1), ly / (ny - 1), lz / (nz - 1)], pos=[0, 0, lz / 2],
             mass=spec.mass, radius=spec.radius, rgba=[0.95, 0.85, 0.3, 1], dof=spec.dof)

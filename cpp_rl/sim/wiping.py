@@ -2,13 +2,22 @@
 
 Each control step takes the next tool pose as an action ``(u, v, heading)`` in UV. The pose
 follows the paper (Sec. III-D, Eq. 5): contact point S(u, v), tool z along the inward surface
-normal, the sponge's long edge perpendicular to the heading, pressed ``press_depth`` (delta)
-into the surface, with two compliant-wrist departures (both can be turned off for the paper's
-pose): the tool z follows the mean normal within ``contact.normal_radius`` of S, and the press
-backs off where the surface under the sponge's footprint rises (``contact.max_compression``,
-the position-controlled stand-in for a force-limited press). The mocap body moves smoothly
-(position lerp, orientation slerp) from the last pose to the new one over the control step; the
-handle follows through a weld.
+normal, the sponge's long edge perpendicular to the heading; the tool z follows the mean normal
+within ``contact.normal_radius`` of S (a compliant wrist seating the sponge on the patch it
+covers; 0 gives the paper's point normal). How the sponge is pressed (``contact.press``):
+
+- ``force`` (the default): as a wiping robot presses. The sponge hangs from a plunger on a
+  slide joint along the tool z, pushed by a force actuator with ``contact.press_force``
+  newtons; the mocap target rests the sponge's bottom on the hulls at S with the plunger at 0,
+  and the plunger travels ``press_stroke`` either way until the surface carries the force. The
+  sponge sinks into concave bottoms and creases as far as the force takes it, and a rising
+  wall pushes it back instead of crushing it.
+- ``position``: the paper's Eq. 5, the bottom ``press_depth`` (delta) into the surface, backing
+  off where the surface under the sponge's footprint rises (``contact.max_compression``, a
+  position-controlled stand-in for a force limit; 0 turns it off).
+
+The mocap body moves smoothly (position lerp, orientation slerp) from the last pose to the new
+one over the control step; the handle follows through a weld.
 
 Every ``contact_every`` physics steps the contacts between the sponge and the target's hulls are
 read; their outline in the sponge's own frame is filled (contact points are sparse, ~50 a press,
@@ -79,8 +88,15 @@ class WipingTask(composer.Task):
         self.target = TargetObject(geometry.mesh.vertices, geometry.mesh.faces, hulls,
                                    friction=self.sponge_spec.friction)
         self._arena.attach(self.target)
-        self.sponge = Sponge(self.sponge_spec)
+        self.force_press = self.sim.press == "force"
+        self.sponge = Sponge(self.sponge_spec,
+                             press_stroke=self.sim.press_stroke if self.force_press else 0.0,
+                             press_damping=self.sim.press_damping,
+                             max_force=max(100.0, self.sim.press_force))
         self._handle = self._arena.add_free_entity(self.sponge)
+        # The body the sponge's top is pinned to: the plunger of the force press, else the
+        # handle itself.
+        self._tool = self.sponge.tool_body if self.force_press else self._handle
         self._mocap = model.worldbody.add("body", name="tool_mocap", mocap=True)
         # A stiff weld (time constant 2 physics steps): the arm holding the sponge is stiff, and
         # a soft weld lets friction twist the pressed sponge away from its heading.
@@ -168,6 +184,9 @@ class WipingTask(composer.Task):
         self._reset_state()
         pos, quat = self.mocap_target(self.start, lift=self.sim.approach_height)
         self._set_handle(physics, pos, quat)
+        if self.force_press:
+            physics.bind(self.sponge.press_joint).qpos = 0.0
+            physics.bind(self.sponge.press_actuator).ctrl = self.sim.press_force
         self._rest_volume = self._tet_volumes(physics)  # signed: MuJoCo may wind tets either way
         self._from, self._to = (pos, quat), self.mocap_target(self.start)
         # Press: move down over settle_time, then hold, without counting coverage.
@@ -237,14 +256,17 @@ class WipingTask(composer.Task):
 
     def mocap_target(self, pose: np.ndarray, lift: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Handle position (3,) and quaternion (4, wxyz) that press the sponge's bottom
-        ``press_depth`` into the collision surface (the hulls) at ``pose``; ``lift`` raises it
-        along the normal."""
+        ``press_depth`` into the collision surface (the hulls) at ``pose`` (the force press: that
+        rest it on the surface with the plunger at 0); ``lift`` raises it along the normal."""
         pose = np.asarray(pose, np.float64)
         rot = self.tool_rotation(pose)
         contact = self.uvmap.point(pose[None, :2])[0]
         i, j = uv_to_pixel(pose[None, :2], self.raster.resolution)[0]
-        depth = self.sim.press_depth - lift - self.hull_lift[i, j]
-        depth -= self.press_retreat(contact, rot, self.hull_lift[i, j])
+        if self.force_press:  # the plunger at 0 rests the sponge on the hulls; the force presses
+            depth = -lift - self.hull_lift[i, j]
+        else:
+            depth = self.sim.press_depth - lift - self.hull_lift[i, j]
+            depth -= self.press_retreat(contact, rot, self.hull_lift[i, j])
         pos = contact + rot[:, 2] * (depth - self.sponge_spec.thickness)
         q = Rotation.from_matrix(rot).as_quat()  # xyzw
         return pos, np.array([q[3], q[0], q[1], q[2]])
@@ -299,8 +321,9 @@ class WipingTask(composer.Task):
         physics.forward()
 
     def tool_pose(self, physics: mjcf.Physics) -> np.ndarray:
-        """The handle's actual pose: position (3) and quaternion (4, wxyz)."""
-        b = physics.bind(self._handle)
+        """The pose of the body holding the sponge (the plunger, or the handle):
+        position (3) and quaternion (4, wxyz)."""
+        b = physics.bind(self._tool)
         return np.concatenate([b.xpos, b.xquat])
 
     # ------------------------------------------------------------------ contacts
@@ -349,7 +372,7 @@ class WipingTask(composer.Task):
         out = np.zeros(self.raster.face.shape, bool)
         if len(pts) == 0:
             return out
-        b = physics.bind(self._handle)
+        b = physics.bind(self._tool)
         rot, origin = np.asarray(b.xmat).reshape(3, 3), np.asarray(b.xpos)
         local = (pts - origin) @ rot  # contact points in the tool frame
         reach = float(np.linalg.norm(self.sponge_spec.size[:2])) + 0.02
@@ -402,7 +425,7 @@ class WipingTask(composer.Task):
         # the convex hulls: inside a hull means behind all of its face planes; MuJoCo's contact
         # distance of flex elements overstates it), or the handle (the top of the sponge) gone
         # through the surface: beneath the ROI point nearest to it, away from the border.
-        handle = np.asarray(physics.bind(self._handle).xpos)[None]
+        handle = np.asarray(physics.bind(self._tool).xpos)[None]
         uv, face, gap = self.uvmap.inverse(handle)
         side = float(np.dot(handle[0] - self.uvmap.point(uv)[0], self.uvmap.normal(uv)[0]))
         inner = not self.uvmap.virtual[face[0]] and self._border_distance(uv)[0] > 0.1

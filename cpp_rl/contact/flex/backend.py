@@ -596,6 +596,11 @@ class FlexContact:
             raise ConfigError(f"contact.flex.iterations={step_iterations}: at least one "
                               f"Newton step a control step")
         spec, contact = cfgs[0].sponge, cfgs[0].contact
+        if contact.press != "position":
+            raise ConfigError(f"contact.press={contact.press}: the flex backends solve the "
+                              f"position press (the paper's Eq. 5) only; set "
+                              f"contact.press=position, or use contact=footprint, whose "
+                              f"parameters are calibrated for the force press")
         if spec.dof not in INTERP_ORDER:
             raise ConfigError(f"sponge.dof={spec.dof!r}: the flex backends solve MuJoCo's "
                               f"interpolated flex; use sponge.dof=quadratic or trilinear")
