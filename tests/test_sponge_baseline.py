@@ -187,8 +187,9 @@ def test_sponge_policy_through_the_evaluation_loop(tmp_path, bowl, trained):
 
 
 def test_held_yaw_turns_only_between_presses(tmp_path, bowl, trained):
-    """The default plan (heading=hold) turns the tool by the tour's press-to-press turns and
-    nothing else; facing each move turns it several times as much on the same presses."""
+    """The held yaw (every move holding it: sponge_steep_deg null) turns the tool by the
+    tour's press-to-press turns and nothing else; facing each move turns it several times as
+    much on the same presses."""
     from cpp_rl.evaluate import evaluate
     from cpp_rl.policies.registry import make_policy
 
@@ -200,7 +201,7 @@ def test_held_yaw_turns_only_between_presses(tmp_path, bowl, trained):
         c = compose_cfg("object=bowl_procedural", "contact=footprint", "policy=sponge",
                         "uv.resolution=64", "contact.max_compression=0",
                         f"policy.sponge_heading={heading}", "policy.sponge_yaw_tolerance=0",
-                        "policy.sponge_turn_cost=0")
+                        "policy.sponge_turn_cost=0", "policy.sponge_steep_deg=null")
         c.policy.model_path = str(tmp_path / "pointnet.pt")
         policy = make_policy(c)
         ep = evaluate(policy, geo, c, seed=3)
@@ -209,6 +210,23 @@ def test_held_yaw_turns_only_between_presses(tmp_path, bowl, trained):
     assert info["presses"] == info_m["presses"]  # the same presses: only the moves differ
     assert s_hold == pytest.approx(info["tour_turn_rad"], rel=1e-3, abs=1e-3)
     assert s_hold < 0.5 * s_motion and cov > 0.85
+
+
+def test_plan_threshold_shrinks_the_planned_patches(bowl, trained):
+    from cpp_rl.geometry.raster import pixel_centers
+    from cpp_rl.policies.sponge.dataset import ObjectCloud
+    from cpp_rl.policies.sponge.planner import plan_presses
+
+    cfg, geo = bowl
+    pred, _ = trained
+    cloud = ObjectCloud(geo)
+    uv = pixel_centers(geo.raster.resolution).reshape(-1, 2)[cloud.pixels]
+    own = plan_presses(cloud, pred, uv, 6, 4, 10, 200, 0)
+    same = plan_presses(cloud, pred, uv, 6, 4, 10, 200, 0, threshold=pred.threshold)
+    small = plan_presses(cloud, pred, uv, 6, 4, 10, 200, 0, threshold=0.95)
+    assert np.array_equal(own["uv"], same["uv"])
+    assert len(small["uv"]) > len(own["uv"])
+    assert small["gain"].mean() < own["gain"].mean()
 
 
 def test_sponge_policy_missing_model(tmp_path, bowl):

@@ -138,12 +138,13 @@ def test_turn_matrix_and_distinct_yaws():
 class _DiskPredictor:
     """A yaw-blind patch: every point within 3 cm of the press point (tests)."""
 
-    radius = 0.08
+    radius, threshold = 0.08, 0.5
 
-    def predict(self, features, cond):
+    def probabilities(self, features, cond):
         from cpp_rl.policies.sponge.dataset import XYZ_SCALE
 
-        return [np.linalg.norm(f[:, :3], axis=1) * XYZ_SCALE <= 0.03 for f in features]
+        return [(np.linalg.norm(f[:, :3], axis=1) * XYZ_SCALE <= 0.03).astype(float)
+                for f in features]
 
 
 def test_plan_presses_holds_one_yaw_when_gains_tie():
@@ -170,8 +171,57 @@ def test_config_checks():
     from cpp_rl.policies.sponge.planner import SpongePolicy
 
     for key, value in (("sponge_heading", "sideways"), ("sponge_yaw_tolerance", 1.0),
-                       ("sponge_turn_cost", -0.1)):
+                       ("sponge_turn_cost", -0.1), ("sponge_steep_deg", 90.0),
+                       ("sponge_plan_threshold", 1.0)):
         cfg = compose_cfg("policy=sponge", "contact=footprint")
         setattr(cfg.policy, key, value)
         with pytest.raises(ConfigError, match=f"policy.{key}"):
             SpongePolicy(cfg)
+
+
+class TiltedPlate:
+    """S(u, v) = (u, v cos 60, v sin 60): a plane tilted 60 degrees from level, +v uphill."""
+
+    c, s = math.cos(math.radians(60)), math.sin(math.radians(60))
+
+    def point(self, uv):
+        uv = np.asarray(uv, np.float64).reshape(-1, 2)
+        return np.c_[uv[:, 0], self.c * uv[:, 1], self.s * uv[:, 1]]
+
+    def normal(self, uv):
+        return np.tile([0.0, -self.s, self.c], (len(np.asarray(uv).reshape(-1, 2)), 1))
+
+    def jacobian(self, uv):
+        n = len(np.asarray(uv).reshape(-1, 2))
+        return np.tile(np.array([[1.0, 0.0], [0.0, self.c], [0.0, self.s]]), (n, 1, 1))
+
+
+def test_a_lengthwise_climb_faces_the_motion():
+    """Uphill by 0.1 on the 60 degree plate: at yaw 0 (tool y along +u) the sponge would slide
+    along its long edge, so with steep_deg 50 the tool turns 90 degrees in place (six 15 degree
+    steps), climbs facing the motion and turns 90 degrees back: S = pi. At yaw 90 degrees (tool y
+    uphill) the held move already faces it: S = 0; with steep_deg 70 the plate is not steep."""
+    from cpp_rl.policies.sponge.planner import _climbs_lengthwise, hold_tour_poses
+
+    plate, step, turn = TiltedPlate(), 0.02, math.radians(15)
+    c = np.array([[0.0, 0.0], [0.0, 0.1]])
+    pts = np.c_[np.zeros(6), np.linspace(0, 0.1, 6)]
+    from cpp_rl.policies.sponge.planner import world_yaw
+
+    g0 = world_yaw(plate, pts, np.zeros(6))
+    assert _climbs_lengthwise(plate, pts, g0, 50.0)
+    assert not _climbs_lengthwise(plate, pts, g0, 70.0)
+    assert not _climbs_lengthwise(plate, pts, world_yaw(plate, pts, np.full(6, math.pi / 2)), 50.0)
+
+    def s_of(poses):
+        return s_dgamma(np.unwrap(metric_yaw(plate, poses)))
+
+    p = hold_tour_poses(c, np.zeros(2), plate, step, turn, steep_deg=50.0)
+    assert len(p) == 1 + 6 + 5 + 6
+    assert np.allclose(p[:7, :2], 0.0) and np.allclose(p[-7:, :2], [0.0, 0.1])
+    assert np.allclose(np.abs(np.cos(p[7:12, 2])), 0.0, atol=1e-12)  # facing +-v on the way
+    assert s_of(p) == pytest.approx(math.pi, abs=1e-9)
+    q = hold_tour_poses(c, np.zeros(2), plate, step, turn, steep_deg=70.0)
+    assert len(q) == 6 and s_of(q) == pytest.approx(0.0, abs=1e-9)
+    r = hold_tour_poses(c, np.full(2, math.pi / 2), plate, step, turn, steep_deg=50.0)
+    assert len(r) == 6 and s_of(r) == pytest.approx(0.0, abs=1e-9)

@@ -15,6 +15,10 @@ sponge_heading: hold      # hold: the tool keeps its yaw between presses, turnin
                           # as the next press needs | motion: faces each move (long edge across it)
 sponge_yaw_tolerance: 0.1 # a press keeps the last press's yaw unless another adds > 10 % area
 sponge_turn_cost: 0.05    # hold: the tour's cost of a turn, metres per radian (0: shortest tour)
+sponge_steep_deg: 50      # hold: a move that would slide the sponge lengthwise where the surface
+                          # tilts more than this faces its motion instead (null: every move holds)
+sponge_plan_threshold: null  # predicted probability a point needs to count as covered in the
+                          # plan; null: the model's threshold (higher: smaller patches, more overlap)
 sponge_turn_at_centres: true  # motion: turn in place to each press's planned yaw
 turn_step_deg: 15         # in-place turning, degrees a step (MuJoCo: 45 trips the tracking guard); null: env.max_turn_deg
 step: null                # pose spacing in env.speed_unit; null: env.speed

@@ -12,7 +12,8 @@ Planning, at :meth:`SpongePolicy.reset` (open loop):
    predicts the patch on the cloud around the point; the press with the largest newly covered
    area is kept and its patch marked covered. A press point whose best prediction covers
    nothing new is marked covered itself (unreachable for the sponge) and no press is added.
-   With ``policy.sponge_yaw_tolerance`` > 0 each point is also tried at the *held* yaw (the
+   A point counts as covered at the model's threshold, or at ``policy.sponge_plan_threshold``
+   (higher: smaller planned patches, more overlap). With ``policy.sponge_yaw_tolerance`` > 0 each point is also tried at the *held* yaw (the
    tool's yaw gamma of the last kept press, :func:`heading_for_yaw`), and among the presses
    within that fraction of the largest new area the one nearest the held gamma (modulo pi) is
    kept (:func:`choose_press`): the tool turns for a press only where turning covers more.
@@ -27,16 +28,20 @@ Planning, at :meth:`SpongePolicy.reset` (open loop):
      gamma (the angle S_|dgamma| sums, :func:`world_yaw`) along each move, turning on the way
      from the last press's gamma to the next press's nearest equivalent (the rectangle is
      symmetric), so that the tour turns the tool by the sum of what the presses need; the
-     heading is not the motion's (every backend takes the pose's heading as given).
+     heading is not the motion's (every backend takes the pose's heading as given). A move
+     that would slide the sponge along its long edge where the surface tilts more than
+     ``policy.sponge_steep_deg`` faces its motion instead (lengthwise up a steep wall the
+     sponge's leading end digs in: MuJoCo's penetration guard on bowl7).
    - ``policy.sponge_heading=motion`` (:func:`tour_poses`): heading along each move (long edge
      across it, as the lane planners), with ``policy.sponge_turn_at_centres`` an in-place
      turn at each centre to the press's yaw (its equivalent nearest the heading).
 
-   In-place turns go by at most ``policy.turn_step_deg`` (default ``env.max_turn_deg``) a step.
+   Turns go by at most ``policy.turn_step_deg`` (default ``env.max_turn_deg``) a step: of the
+   tool's yaw with ``hold``, of the UV heading with ``motion``.
 
 SPONGE is described only as picking uncovered points and touring the patch centres; ours are the
-random draw with a best-of-a-few choice of point and yaw, the held yaw and its tolerance, the
-turn cost of the tour and the held-yaw moves.
+random draw with a best-of-a-few choice of point and yaw, the plan threshold, the held yaw and
+its tolerance, the turn cost of the tour and the held-yaw moves with their steep-wall rule.
 
 The evaluation loop (:mod:`cpp_rl.evaluate`) presses the sponge at every pose and measures the
 real coverage with its backend; the plan's predicted coverage is in :attr:`SpongePolicy.info`.
@@ -107,7 +112,8 @@ def choose_press(gain: np.ndarray, gamma: np.ndarray, held: float, tolerance: fl
 
 def plan_presses(cloud, predictor, uv: np.ndarray, n_yaws: int = 6, n_candidates: int = 4,
                  min_uncovered: int = 10, max_presses: int = 200, seed: int = 0,
-                 yaw_tolerance: float = 0.0, uvmap=None) -> dict:
+                 yaw_tolerance: float = 0.0, uvmap=None, threshold: float | None = None
+                 ) -> dict:
     """SPONGE's greedy patch selection on a point cloud.
 
     Parameters
@@ -125,6 +131,9 @@ def plan_presses(cloud, predictor, uv: np.ndarray, n_yaws: int = 6, n_candidates
         the one whose gamma is nearest the last press's (modulo pi) is kept (needs ``uvmap``).
     uvmap : UVMap, optional
         The object's map (the tool's yaw gamma of a pose).
+    threshold : float, optional
+        The predicted contact probability a point needs to count as covered (None: the
+        predictor's own threshold; higher: smaller planned patches, more overlap).
 
     Returns
     -------
@@ -155,7 +164,9 @@ def plan_presses(cloud, predictor, uv: np.ndarray, n_yaws: int = 6, n_candidates
             poses = np.concatenate([poses, np.c_[uv[cand], hold][:, None]], axis=1)
         poses = poses.reshape(-1, 3)
         local = cloud.local(poses, predictor.radius)
-        hits = predictor.predict([f for _, f, _ in local], np.stack([c for _, _, c in local]))
+        prob = predictor.probabilities([f for _, f, _ in local],
+                                       np.stack([c for _, _, c in local]))
+        hits = [q >= (predictor.threshold if threshold is None else threshold) for q in prob]
         news = [idx[hit & ~covered[idx]] for (idx, _, _), hit in zip(local, hits)]
         gain = np.array([float(cloud.area[n].sum()) for n in news])
         best = int(np.argmax(gain))
@@ -273,7 +284,8 @@ def distinct_yaws(gamma: np.ndarray, tol: float = math.radians(1.0)) -> int:
 
 
 def hold_tour_poses(centres: np.ndarray, yaws: np.ndarray, uvmap, step: float,
-                    turn_step: float, step_uvmap=None, holes=None) -> np.ndarray:
+                    turn_step: float, step_uvmap=None, holes=None,
+                    steep_deg: float | None = None) -> np.ndarray:
     """The pose sequence through the press centres in order, the tool's yaw held.
 
     The tool's yaw gamma (:func:`world_yaw`) changes only from one press's to the next: along
@@ -306,6 +318,12 @@ def hold_tour_poses(centres: np.ndarray, yaws: np.ndarray, uvmap, step: float,
         Measure ``step`` on the surface.
     holes : cpp_rl.policies.holes.HoleMap or None
         Route each move around the holes (:meth:`~cpp_rl.policies.holes.HoleMap.route`).
+    steep_deg : float or None
+        A straight move that would slide the sponge along its long edge (more than 45 degrees
+        off the tool's y) where the surface is tilted more than this from level faces its
+        motion instead (long edge across it; turned in place at both ends, by the nearer of
+        the two equivalent headings): lengthwise up a steep wall the sponge's leading end digs
+        in. None: every move holds the yaw.
 
     Returns
     -------
@@ -317,7 +335,6 @@ def hold_tour_poses(centres: np.ndarray, yaws: np.ndarray, uvmap, step: float,
         raise CppRLError("the SPONGE plan has no press; check the predictor and the ROI")
     gamma = world_yaw(uvmap, centres, np.asarray(yaws, np.float64))
     poses = [np.array([[centres[0, 0], centres[0, 1], float(wrap_angles(yaws[0]))]])]
-    held = [np.array([gamma[0]])]  # the tool yaw wanted at each pose (continuous)
     cur = float(gamma[0])
     for k in range(len(centres) - 1):
         a, b = centres[k], centres[k + 1]
@@ -333,16 +350,62 @@ def hold_tour_poses(centres: np.ndarray, yaws: np.ndarray, uvmap, step: float,
         xyz = uvmap.point(pts)
         s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(xyz, axis=0), axis=1))]
         s = s / s[-1] if s[-1] > 0 else np.linspace(0.0, 1.0, len(pts))
+        g = cur + (target - cur) * s
+        if (steep_deg is not None and len(route) == 2 and s[-1] > 0
+                and _climbs_lengthwise(uvmap, pts, g, steep_deg)):
+            # the long edge would slide up or down a steep wall: face the move instead (the
+            # tool's y along the 3D chord, its yaw chained through the nearer equivalents)
+            face = _facing_yaw(uvmap, pts, xyz[-1] - xyz[0])
+            face = cur + np.cumsum(np.r_[half_turn(face[0] - cur), half_turn(np.diff(face))])
+            _turn_held(poses, uvmap, a, cur, float(face[0]), turn_step)
+            poses.append(np.c_[pts[1:], heading_for_yaw(uvmap, pts[1:], face[1:])])
+            cur = float(face[-1]) + float(half_turn(gamma[k + 1] - face[-1]))
+            _turn_held(poses, uvmap, b, float(face[-1]), cur, turn_step)
+            continue
         # what the move's steps cannot turn at turn_step each is turned in place first
         extra = max(0, math.ceil(abs(target - cur) / turn_step - 1e-9) - (len(pts) - 1))
         if extra:
             pts = np.vstack([np.repeat(a[None], extra, axis=0), pts])
-            s = np.arange(len(pts)) / (len(pts) - 1)  # equal increments over all the steps
-        g = cur + (target - cur) * s[1:]
-        poses.append(np.c_[pts[1:], heading_for_yaw(uvmap, pts[1:], g)])
-        held.append(g)
+            g = cur + (target - cur) * np.arange(len(pts)) / (len(pts) - 1)
+        poses.append(np.c_[pts[1:], heading_for_yaw(uvmap, pts[1:], g[1:])])
         cur = target
     return np.vstack(poses)
+
+
+def _turn_held(poses: list, uvmap, uv: np.ndarray, g0: float, g1: float,
+               turn_step: float) -> None:
+    """Append in-place turns at ``uv`` taking the tool's yaw from ``g0`` to ``g1`` (radians)
+    by at most ``turn_step`` each."""
+    n = math.ceil(abs(g1 - g0) / turn_step - 1e-9)
+    if n:
+        at = np.repeat(uv[None], n, axis=0)
+        g = g0 + (g1 - g0) * np.arange(1, n + 1) / n
+        poses.append(np.c_[at, heading_for_yaw(uvmap, at, g)])
+
+
+def _facing_yaw(uvmap, pts: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """The tool's yaw (M,) at ``pts`` (M, 2) with its y along the 3D ``direction`` (3,)
+    projected on each point's tangent plane (the long edge across it)."""
+    n = uvmap.normal(pts)
+    y = direction[None, :] - np.einsum("ki,i->k", n, direction)[:, None] * n
+    y /= np.maximum(np.linalg.norm(y, axis=1, keepdims=True), 1e-300)
+    x = np.cross(y, -n)
+    return np.arctan2(-y[:, 0], x[:, 0])
+
+
+def _climbs_lengthwise(uvmap, pts: np.ndarray, gamma: np.ndarray, steep_deg: float) -> bool:
+    """Whether a held-yaw move through ``pts`` (M, 2) at tool yaws ``gamma`` (M,) slides the
+    sponge along its long edge (motion more than 45 degrees off the tool's y) anywhere the
+    surface is tilted more than ``steep_deg`` from level (world z up)."""
+    n = uvmap.normal(pts)
+    steep = n[:, 2] < math.cos(math.radians(steep_deg))
+    if not steep[:-1].any():
+        return False
+    T = tool_frames(uvmap, pts, heading_for_yaw(uvmap, pts, gamma))
+    m = np.diff(uvmap.point(pts), axis=0)
+    m /= np.maximum(np.linalg.norm(m, axis=1, keepdims=True), 1e-300)
+    along_y = np.abs(np.einsum("ki,ki->k", m, T[:-1, :, 1]))
+    return bool((steep[:-1] & (along_y < math.cos(math.radians(45.0)))).any())
 
 
 class SpongePolicy(PlannedPolicy):
@@ -377,6 +440,12 @@ class SpongePolicy(PlannedPolicy):
         if not 0.0 <= float(p.sponge_yaw_tolerance) < 1.0:
             raise ConfigError(f"policy.sponge_yaw_tolerance must lie in [0, 1) (0: the largest "
                               f"gain alone), got {p.sponge_yaw_tolerance}")
+        if p.sponge_plan_threshold is not None and not 0.0 < float(p.sponge_plan_threshold) < 1.0:
+            raise ConfigError(f"policy.sponge_plan_threshold must lie in (0, 1) (or null: the "
+                              f"model's threshold), got {p.sponge_plan_threshold}")
+        if p.sponge_steep_deg is not None and not 0.0 < float(p.sponge_steep_deg) < 90.0:
+            raise ConfigError(f"policy.sponge_steep_deg must lie in (0, 90) degrees (or null: "
+                              f"every move holds the yaw), got {p.sponge_steep_deg}")
         if not (math.isfinite(float(p.sponge_turn_cost)) and float(p.sponge_turn_cost) >= 0):
             raise ConfigError(f"policy.sponge_turn_cost must be >= 0 metres per radian (0: the "
                               f"shortest tour), got {p.sponge_turn_cost}")
@@ -428,7 +497,9 @@ class SpongePolicy(PlannedPolicy):
         res = plan_presses(cloud, self.predictor, uv, int(p.sponge_yaws),
                            int(p.sponge_candidates), int(p.sponge_min_uncovered),
                            int(p.sponge_max_presses), ctx.seed,
-                           float(p.sponge_yaw_tolerance), uvmap_g)
+                           float(p.sponge_yaw_tolerance), uvmap_g,
+                           None if p.sponge_plan_threshold is None
+                           else float(p.sponge_plan_threshold))
         t1 = time.perf_counter()
         if len(res["uv"]) == 0:
             raise CppRLError(f"the SPONGE predictor covers nothing on '{ctx.geometry.name}'; "
@@ -451,8 +522,10 @@ class SpongePolicy(PlannedPolicy):
             r = ctx.geometry.raster
             holes = HoleMap(r.hole, r.valid, 0.0)  # (a press centre is never on a hole pixel)
         if p.sponge_heading == "hold":
+            steep = p.sponge_steep_deg
             poses = hold_tour_poses(res["uv"][order], res["yaw"][order], uvmap_g, step,
-                                    self.turn_step(), uvmap, holes)
+                                    self.turn_step(), uvmap, holes,
+                                    None if steep is None else float(steep))
         else:
             poses = tour_poses(res["uv"][order], res["yaw"][order], step, self.turn_step(),
                                bool(p.sponge_turn_at_centres), uvmap, holes)
