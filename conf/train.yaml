@@ -1,6 +1,6 @@
 # Primary config of `python -m cpp_rl.train` (cpp_rl/train.py): conf/config.yaml plus
-#   - the footprint contact backend (the fastest; calibrated against MuJoCo, IoU 0.65);
-#     contact=flex selects the calibrated flex sponge on outline tables (IoU 0.809, about
+#   - the footprint contact backend (the fastest; calibrated against MuJoCo, IoU 0.77);
+#     contact=flex selects the calibrated flex sponge of the position press on outline tables (IoU 0.809, about
 #     the footprint's speed; tables built once per object), contact=flex_solve the same sponge
 #     solved every step (IoU 0.835, 3-4x slower) and contact=mujoco the simulation of record;
 #   - a real run directory: checkpoint.pt, logs/, .hydra/ (composed config), summary.json.

@@ -340,3 +340,18 @@ def test_touched_blocks_rejects_a_bad_skip_mask():
                 torch.zeros(3, nb2)):
         with pytest.raises(CppRLError, match="skip has shape"):
             fc.touched_blocks(k, poses, skip=bad)
+
+
+def test_from_config_follows_the_simulation_press():
+    """The force press takes the parameters fitted for it as they are (its depth and back-off
+    are the force balance's); the position press its own depth and limit on the defaults."""
+    from cpp_rl.contact.footprint import FORCE_PRESS_PARAMS
+    from tests.conftest import compose_cfg, geometry
+
+    g = [geometry("plate", "square", "uv.resolution=64")]
+    force = FootprintContact.from_config(compose_cfg("contact.press=force"), g)
+    assert force.params == FORCE_PRESS_PARAMS
+    position = FootprintContact.from_config(
+        compose_cfg("contact.press=position", "contact.press_depth=0.004",
+                    "contact.max_compression=0.01"), g)
+    assert position.params == replace(FootprintParams(), press_depth=0.004, max_compression=0.01)

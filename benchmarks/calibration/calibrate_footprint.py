@@ -21,7 +21,10 @@
    Then the free-end curl (``free_curl``, ``free_curl_span``: the ends of a press that does
    not back off lift off) is fitted alone on the even poses of ``--check-objects`` (default:
    the flat plate, where no press backs off; the bowls rarely show it) and checked on the odd
-   ones.
+   ones. For the simulation's force press (``contact.press=force``), which never backs off,
+   there is one stage instead, on the even poses of the bowls and the check objects together,
+   with the bottom's depth (``press_depth``: where the force balance leaves it) among the
+   fitted parameters and no press limit; the result goes to ``FORCE_PRESS_PARAMS``.
 3. Reported on the fit half, the held-out half and all: mean / median IoU (area-weighted with
    ``raster.area``; the pixel-count IoU too), area ratio (footprint touched area / MuJoCo
    touched area) mean and std, per-object mean IoU; the simulation's own repeatability
@@ -53,6 +56,7 @@ from tqdm import tqdm  # noqa: E402
 
 from cpp_rl.config import compose, to_container  # noqa: E402
 from cpp_rl.contact.footprint import (  # noqa: E402
+    FORCE_PRESS_PARAMS,
     FootprintContact,
     FootprintParams,
     footprint_mask,
@@ -76,6 +80,8 @@ GRIDS = {
     "free_curl": np.array([0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]),
     "free_curl_span": np.array([0.002, 0.005, 0.01, 0.02]),
 }
+# The force press's bottom depth (m into the surface at S), fitted with the rest.
+DEPTH_GRID = np.round(np.arange(-0.006, 0.0061, 0.001), 4)
 # The free-end curl acts where the press does not back off, which the SPONGE bowls rarely see:
 # it is fitted on the flat check objects (stage 2), the rest on the bowls (stage 1).
 FREE = ("free_curl", "free_curl_span")
@@ -445,27 +451,39 @@ def main(argv: list[str] | None = None) -> int:
     # 2. features of every pose's pixels, fit / held-out split
     cfg = compose_cfg()
     size = tuple(cfg.sponge.size)
+    force = cfg.contact.press == "force"
     limit = cfg.contact.max_compression if args.max_compression is None else args.max_compression
     start = FootprintParams(margin_x=0.0, margin_y=0.0, band_above=0.03, band_below=0.002,
                             min_cos=0.0, press_depth=float(cfg.contact.press_depth), sag=0.0,
                             curl=0.0, max_compression=float(limit), free_curl=0.0)
+    # 3. fit. Position press: stage 1 on the bowls, stage 2 (the free-end curl, which acts where
+    # the press does not back off) on the check objects' even poses. Force press: it never backs
+    # off, so there is one stage, on the even poses of the bowls and the check objects together,
+    # the bottom's depth (where the force balance leaves it) fitted with the rest.
+    t_fit = time.perf_counter()
+    if force:
+        start = dataclasses.replace(start, press_depth=0.0, max_compression=0.0)
     f = features(data, size, start, cfg.contact.normal_radius)
     fc = features(checks, size, start, cfg.contact.normal_radius) if checks else None
+    check_fit = fc["rank"] % 2 == 0 if fc is not None else None
+    if force:
+        fa = features(data + checks, size, start, cfg.contact.normal_radius)
+        a = fa["rank"] % 2 == 0
+        params, _ = fit(fa["q"][a], fa["valid"][a], fa["down_x"][a], fa["ref"][a],
+                        fa["areas"][a], size, start, retreat=fa["retreat"][a],
+                        grids={**FIT_GRIDS, "press_depth": DEPTH_GRID}, ratio_tol=args.ratio_tol)
+    else:
+        e = f["rank"] % 2 == 0
+        params, _ = fit(f["q"][e], f["valid"][e], f["down_x"][e], f["ref"][e], f["areas"][e],
+                        size, start, retreat=f["retreat"][e], ratio_tol=args.ratio_tol)
+        if fc is not None:
+            c = check_fit
+            params, _ = fit(fc["q"][c], fc["valid"][c], fc["down_x"][c], fc["ref"][c],
+                            fc["areas"][c], size, params, retreat=fc["retreat"][c],
+                            grids=FREE_GRIDS, prefer=FREE_PREFER, ratio_tol=args.ratio_tol)
     q, valid, down_x, retreat = f["q"], f["valid"], f["down_x"], f["retreat"]
     ref, areas, obj, rank = f["ref"], f["areas"], f["obj"], f["rank"]
     fit_sel, held_sel = rank % 2 == 0, rank % 2 == 1
-
-    # 3. fit: stage 1 on the bowls, stage 2 (the free-end curl) on the check objects' even poses
-    t_fit = time.perf_counter()
-    params, _ = fit(q[fit_sel], valid[fit_sel], down_x[fit_sel], ref[fit_sel], areas[fit_sel],
-                    size, start, retreat=retreat[fit_sel], ratio_tol=args.ratio_tol)
-    check_fit = None
-    if fc is not None:
-        check_fit = fc["rank"] % 2 == 0
-        c = check_fit
-        params, _ = fit(fc["q"][c], fc["valid"][c], fc["down_x"][c], fc["ref"][c],
-                        fc["areas"][c], size, params, retreat=fc["retreat"][c],
-                        grids=FREE_GRIDS, prefer=FREE_PREFER, ratio_tol=args.ratio_tol)
     fit_s = time.perf_counter() - t_fit
     s = score_params(f, size, params)
     ablation = {}  # held-out mean IoU with one term switched off (others as fitted)
@@ -474,10 +492,10 @@ def main(argv: list[str] | None = None) -> int:
         iou = scores(footprint_mask(q, valid, half_extent(size, off), off, down_x, retreat),
                      ref, areas)["iou"]
         ablation[f"no_{term}"] = float(iou[held_sel].mean())
-    shipped = dataclasses.replace(FootprintParams(), press_depth=start.press_depth,
-                                  max_compression=start.max_compression)
-    default = footprint_mask(q, valid, half_extent(size, shipped), shipped, down_x, retreat)
-    s_def = {k: v.numpy().astype(np.float64) for k, v in scores(default, ref, areas).items()}
+    shipped = (FORCE_PRESS_PARAMS if force else
+               dataclasses.replace(FootprintParams(), press_depth=start.press_depth,
+                                   max_compression=start.max_compression))
+    s_def = score_params(features(data, size, shipped, cfg.contact.normal_radius), size, shipped)
     fit_np, held_np, obj_np = fit_sel.numpy(), held_sel.numpy(), obj.numpy()
     result = {
         **summary(s, np.ones(len(obj_np), bool)),
@@ -491,7 +509,8 @@ def main(argv: list[str] | None = None) -> int:
                               "dropped": len(dropped.get(name, []))}
                        for i, name in enumerate(args.objects)},
         "params": params.as_dict(),
-        "default_params": FootprintParams().as_dict(),
+        "press": cfg.contact.press,
+        "default_params": shipped.as_dict(),
         "default_params_mean_iou": float(s_def["iou"].mean()),
         "held_out_mean_iou_ablation": ablation,
         "default_params_area_ratio_mean": float(s_def["ratio"].mean()),
@@ -537,14 +556,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {label} | {r['n_poses']} | {r['mean_iou']:.3f} | {r['median_iou']:.3f} | "
               f"{r['area_ratio_mean']:.3f} | {r['area_ratio_std']:.3f} |")
     for name, r in result["check"].items():
-        for label, part in (("fit half: free-end curl only", r["fit_half"]),
+        for label, part in (("fit half: " + ("fitted with the bowls" if force else
+                                             "free-end curl only"), r["fit_half"]),
                             ("held-out", r["held_out"])):
             print(f"| {name}, {label} | {part['n_poses']} | {part['mean_iou']:.3f} | "
                   f"{part['median_iou']:.3f} | {part['area_ratio_mean']:.3f} | "
                   f"{part['area_ratio_std']:.3f} |")
     print("held-out mean IoU with a term switched off: "
           + ", ".join(f"{k} {v:.3f}" for k, v in ablation.items()))
-    print(f"current FootprintParams() defaults: mean IoU {result['default_params_mean_iou']:.3f}, "
+    print(f"current defaults ({'FORCE_PRESS_PARAMS' if force else 'FootprintParams()'}): mean IoU {result['default_params_mean_iou']:.3f}, "
           f"area ratio {result['default_params_area_ratio_mean']:.3f}")
     print("contact_steps_per_s (poses/s, bowl_procedural, R=128, 1 thread): "
           + ", ".join(f"N={n}: {v:.0f}" for n, v in result["contact_steps_per_s"].items()))

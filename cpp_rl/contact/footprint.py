@@ -158,6 +158,15 @@ class FootprintParams:
         return {k: float(v) for k, v in asdict(self).items()}
 
 
+# The parameters for the simulation's force press (contact.press=force), fitted by
+# benchmarks/calibration/calibrate_footprint.py against its MuJoCo still presses; press_depth
+# and max_compression stand for where the force balance leaves the sponge's bottom.
+FORCE_PRESS_PARAMS = FootprintParams(margin_x=0.003, margin_y=0.0, band_above=0.03,
+                                     band_below=0.002, min_cos=0.4, press_depth=0.0, sag=0.0075,
+                                     curl=1.5, max_compression=0.0, free_curl=0.0,
+                                     free_curl_span=0.005)
+
+
 def half_extent(sponge_size: Sequence[float], params: FootprintParams) -> tuple[float, float]:
     """Half sides (m) of the touched rectangle along the tool's x (long edge) and y."""
     return (0.5 * float(sponge_size[0]) + params.margin_x,
@@ -457,13 +466,18 @@ class FootprintContact:
     def from_config(cls, cfg, geometries: Sequence, params: FootprintParams | None = None,
                     **kwargs) -> FootprintContact:
         """The model that stands in for the simulation of record ``cfg.contact`` on
-        ``geometries`` (objects with ``raster`` and ``uvmap``): its press depth, press limit
-        (``max_compression``) and seated tool (``normal_radius``) on the calibrated
-        :class:`FootprintParams` (or ``params``'s other fields); ``kwargs`` go to the
-        constructor."""
-        base = params if params is not None else FootprintParams()
-        params = dataclasses.replace(base, press_depth=float(cfg.contact.press_depth),
-                                     max_compression=float(cfg.contact.max_compression))
+        ``geometries`` (objects with ``raster`` and ``uvmap``): for the position press its press
+        depth, press limit (``max_compression``) and seated tool (``normal_radius``) on the
+        calibrated :class:`FootprintParams` (or ``params``'s other fields); for the force press
+        :data:`FORCE_PRESS_PARAMS` (or ``params``) as they are, with the seated tool;
+        ``kwargs`` go to the constructor."""
+        if cfg.contact.press == "force":
+            # The force press's depth and back-off are the force balance's: fitted, not set.
+            params = params if params is not None else FORCE_PRESS_PARAMS
+        else:
+            base = params if params is not None else FootprintParams()
+            params = dataclasses.replace(base, press_depth=float(cfg.contact.press_depth),
+                                         max_compression=float(cfg.contact.max_compression))
         kwargs.setdefault("normal_radius", float(cfg.contact.normal_radius))
         return cls([g.raster for g in geometries], [g.uvmap for g in geometries],
                    tuple(cfg.sponge.size), params, **kwargs)
