@@ -28,7 +28,7 @@ def test_short_mujoco_sweep_reports_every_episode(tmp_path, capsys) -> None:
     assert rc == 0 and result["failed"] == 0 and result["contact"] == "mujoco"
     assert result["random_turn_deg"] == 45.0 and result["seeds"] == [0, 1]
     assert result["contact_config"]["backend"] == "mujoco"
-    assert len(result["code"]["sim_digest"]) == 16
+    assert len(result["code"]["sim_digest"]) == 16 and len(result["commit"]) >= 40
     rows = result["episodes"]
     assert [(r["policy"], r["seed"]) for r in rows] == [("random", 0), ("random", 1),
                                                          ("zigzag", 0)]

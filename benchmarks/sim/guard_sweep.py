@@ -22,7 +22,8 @@ Reported per episode: the moves run (and planned), the coverage, the stop reason
 a hole and the turn into it, the handle's actual pose, the most inverted tetrahedra seen at
 once, the presses with most of the sponge over a hole (``presses_over_holes``) and the path
 points inside a hole (``points_in_holes``). A table at the end (stdout), a tqdm bar (stderr);
-``--json`` writes every episode and the run's settings.
+``--json`` writes every episode and the run's settings (the press and
+sponge configs, the commit and the simulation code's digest).
 
 Exit status: 0 when no episode failed the guard, 1 when one did (or could not run: its error is
 recorded), 2 for a bad input (one line on stderr).
@@ -146,6 +147,22 @@ def run_episodes(obj: str, policy_name: str, seeds: list[int], args, geometries:
     return rows
 
 
+def git_commit() -> Optional[str]:
+    """The checkout's HEAD commit and whether its tracked files differ from it, or None outside
+    a git checkout."""
+    import subprocess
+
+    root = Path(__file__).resolve().parents[2]
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
+                              text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=root, capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return head + ("+modified" if dirty.strip() else "")
+
+
 def _fmt_pose(row: dict) -> str:
     p = row["failure_pose"]
     if not p:
@@ -260,7 +277,7 @@ def main(argv: Optional[list[str]] = None) -> int:
                            f"({r['wall_time_s']:.0f} s)", file=sys.stderr)
         rows += new
     n_failed = sum(failed(r) for r in rows)
-    result = {"contact": args.contact, "code": code_version(),
+    result = {"contact": args.contact, "code": code_version(), "commit": git_commit(),
               "contact_config": to_container(base.contact),
               "sponge_config": to_container(base.sponge),
               "objects": args.objects, "policies": args.policies, "steps": args.steps,
