@@ -542,7 +542,7 @@ class PolicyConfig:
     sponge_heading: str = "hold"  # hold (keep the tool's yaw between presses) | motion (face
     #   each move); checked by SpongePolicy
     sponge_yaw_tolerance: float = 0.1  # keep the last press's yaw unless a turn adds > 10 %
-    sponge_turn_cost: float = 0.05  # heading=hold: the tour's cost of a turn, metres per radian
+    sponge_turn_cost: float = 0.02  # heading=hold: the tour's cost of a turn, metres per radian
     sponge_steep_deg: Optional[float] = 50.0  # hold: a move sliding the sponge lengthwise where
     #   the surface tilts more than this faces its motion instead; None: every move holds
     sponge_plan_threshold: Optional[float] = None  # a point counts as covered in the plan at
