@@ -253,6 +253,7 @@ def test_large_turns_are_split_over_control_steps():
     from cpp_rl.contact.mujoco import MujocoContact
 
     b = MujocoContact.__new__(MujocoContact)  # the interpolation only: no simulation needed
+    b.envs = [_FakeEnv(stretch=1.0)]  # an isotropic map: the tool turns as the UV heading
     b.max_turn, b.last = [np.radians(15.0)], [np.array([0.0, 0.0, 0.0])]
     subs = np.array(b._substeps(0, np.array([0.03, 0.0, np.radians(45.0)])))
     np.testing.assert_allclose(subs, [[0.01, 0, np.radians(15)], [0.02, 0, np.radians(30)],
@@ -264,6 +265,42 @@ def test_large_turns_are_split_over_control_steps():
                                atol=1e-12)
     b.max_turn = [0.0]  # off: one control step whatever the turn
     assert len(b._substeps(0, np.array([0.0, 0.0, 2.0]))) == 1
+
+
+class _FakeEnv:
+    """A flat map stretched ``stretch`` times along v: UV heading h points the tool at yaw
+    atan2(stretch sin h, cos h) in 3D."""
+
+    def __init__(self, stretch: float) -> None:
+        from scipy.spatial.transform import Rotation
+
+        def tool_rotations(pose):
+            pose = np.asarray(pose, np.float64).reshape(-1, 3)
+            yaw = np.arctan2(stretch * np.sin(pose[:, 2]), np.cos(pose[:, 2]))
+            return Rotation.from_euler("z", yaw[:, None]).as_matrix()
+
+        self.task = type("Task", (), {"tool_rotations": staticmethod(tool_rotations)})()
+
+
+def test_turns_are_bounded_in_3d_where_the_map_stretches():
+    """On a map stretched 10x along v, turning the UV heading from -20 to +20 degrees turns the
+    tool from -74.5 to +74.5 degrees (atan(10 tan 20)): split into steps of at most 15 degrees
+    of the tool, not of the heading."""
+    from scipy.spatial.transform import Rotation
+
+    from cpp_rl.contact.mujoco import MujocoContact
+
+    b = MujocoContact.__new__(MujocoContact)
+    b.envs, b.max_turn = [_FakeEnv(stretch=10.0)], [np.radians(15.0)]
+    b.last = [np.array([0.0, 0.0, np.radians(-20.0)])]
+    subs = np.array(b._substeps(0, np.array([0.02, 0.0, np.radians(20.0)])))
+    np.testing.assert_allclose(subs[-1], [0.02, 0.0, np.radians(20.0)])
+    frames = b.envs[0].task.tool_rotations(np.vstack([[0.0, 0.0, np.radians(-20.0)], subs]))
+    steps = Rotation.from_matrix(np.einsum("kji,kjl->kil", frames[:-1], frames[1:])).magnitude()
+    assert np.degrees(steps).max() <= 15.0 + 1e-6
+    assert np.degrees(steps).sum() == pytest.approx(2 * np.degrees(np.arctan(10 * np.tan(
+        np.radians(20.0)))), abs=1e-6)  # the tool turns the short way, once
+    assert len(subs) >= 10  # 149 degrees at most 15 a step
 
 
 @needs_sponge

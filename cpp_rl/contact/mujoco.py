@@ -3,10 +3,11 @@
 One composer environment per environment slot (a MuJoCo state cannot be shared): ``reset``
 presses each slot's sponge at its start pose, ``touched`` steps every slot to its next pose and
 returns the pixels its contact patch covered on the way. A heading change larger than
-``contact.max_turn_per_control_deg`` between two poses (the agent may turn 45 degrees a step) is
-split over several control steps, the pose interpolated: turning a held sponge 45 degrees in one
-20 ms control step is beyond what the weld tracks (the 30-degree tracking guard fires) and beyond
-a real wrist. The path, and every metric of it, is unchanged; only simulated time grows.
+``contact.max_turn_per_control_deg`` of the tool between two poses (the agent may turn 45 degrees
+a step, and near a stretched rim a small turn in UV is a large one in 3D) is split over several
+control steps, the pose interpolated: turning a held sponge 45 degrees in one 20 ms control step
+is beyond what the weld tracks (the 30-degree tracking guard fires) and beyond a real wrist. The
+path, and every metric of it, is unchanged; only simulated time grows.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from typing import Sequence
 
 import numpy as np
 import torch
+from scipy.spatial.transform import Rotation
 
 from cpp_rl.config import Config
 from cpp_rl.errors import ConfigError, CppRLError
@@ -77,23 +79,45 @@ class MujocoContact:
 
     def _substeps(self, i: int, pose: np.ndarray) -> list[np.ndarray]:
         """The control-step targets from slot ``i``'s last pose to ``pose`` (3,): ``pose``
-        itself, or interpolated poses when the heading turns by more than the bound."""
+        itself, or poses interpolated in (u, v, heading) so that the tool turns at most the
+        bound between two of them. The bound is on the tool's 3D frame, not on the UV heading:
+        where the map stretches one way far more than the other (near a bowl's rim |dS/dv| can
+        be 10x |dS/du|), a 15-degree turn of the UV heading turns the tool by up to 150."""
         last, self.last[i] = self.last[i], pose
         if last is None or self.max_turn[i] <= 0:
             return [pose]
+        task = self.envs[i].task
         turn = (pose[2] - last[2] + np.pi) % (2 * np.pi) - np.pi
-        n = int(np.ceil(abs(turn) / self.max_turn[i] - 1e-9))
-        if n <= 1:
+        # a first split by the heading, then halving every step the tool still turns too far in
+        s = np.linspace(0.0, 1.0, max(1, int(np.ceil(abs(turn) / self.max_turn[i] - 1e-9))) + 1)
+        for _ in range(MAX_HALVINGS):
+            frames = task.tool_rotations(_interpolate(last, pose, turn, s))
+            angle = Rotation.from_matrix(np.einsum("kji,kjl->kil", frames[:-1], frames[1:])
+                                         ).magnitude()
+            wide = angle > self.max_turn[i] + 1e-9
+            if not wide.any():
+                break
+            s = np.sort(np.r_[s, (s[:-1][wide] + s[1:][wide]) / 2])
+        if len(s) <= 2:
             return [pose]
-        s = np.arange(1, n + 1)[:, None] / n
-        heading = (last[2] + s * turn + np.pi) % (2 * np.pi) - np.pi
-        subs = np.hstack([last[:2] + s * (pose[:2] - last[:2]), heading])
+        subs = _interpolate(last, pose, turn, s[1:])
         subs[-1] = pose
         return list(subs)
 
     def failures(self, n: int) -> torch.Tensor:
         """(N,) bool: slots whose stability guard fired."""
         return torch.tensor([e.task.failure is not None for e in self.envs[:n]])
+
+
+MAX_HALVINGS = 6  # a move is split into at most 2^6 times its heading split
+
+
+def _interpolate(last: np.ndarray, pose: np.ndarray, turn: float, s: np.ndarray) -> np.ndarray:
+    """Poses (len(s), 3) at fractions ``s`` of the way from ``last`` to ``pose``, the heading
+    turning by ``turn`` (radians, the short way), wrapped to [-pi, pi)."""
+    s = np.asarray(s, np.float64)[:, None]
+    heading = (last[2] + s * turn + np.pi) % (2 * np.pi) - np.pi
+    return np.hstack([last[:2] + s * (pose[:2] - last[:2]), heading])
 
 
 def _finite(poses: torch.Tensor) -> np.ndarray:

@@ -251,8 +251,12 @@ class WipingTask(composer.Task):
         pose): a compliant wrist that seats the sponge on the patch it covers. The same
         function (:func:`cpp_rl.geometry.frames.tool_frames`) gives the exported end-effector poses.
         """
-        pose = np.asarray(pose, np.float64).reshape(-1, 3)
-        return tool_frames(self.uvmap, pose[:, :2], pose[:, 2], self.sim.normal_radius)[0]
+        return self.tool_rotations(pose)[0]
+
+    def tool_rotations(self, poses: np.ndarray) -> np.ndarray:
+        """(N, 3, 3) :meth:`tool_rotation` of each pose of ``poses`` (N, 3)."""
+        poses = np.asarray(poses, np.float64).reshape(-1, 3)
+        return tool_frames(self.uvmap, poses[:, :2], poses[:, 2], self.sim.normal_radius)
 
     def mocap_target(self, pose: np.ndarray, lift: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Handle position (3,) and quaternion (4, wxyz) that press the sponge's bottom
