@@ -543,7 +543,7 @@ class PolicyConfig:
     #   each move); checked by SpongePolicy
     sponge_yaw_tolerance: float = 0.1  # keep the last press's yaw unless a turn adds > 10 %
     sponge_turn_cost: float = 0.02  # heading=hold: the tour's cost of a turn, metres per radian
-    sponge_steep_deg: Optional[float] = 50.0  # hold: a move sliding the sponge lengthwise where
+    sponge_steep_deg: Optional[float] = 20.0  # hold: a move sliding the sponge lengthwise where
     #   the surface tilts more than this faces its motion instead; None: every move holds
     sponge_plan_threshold: Optional[float] = None  # a point counts as covered in the plan at
     #   this predicted probability; None: the model's threshold (higher: smaller patches)

@@ -15,7 +15,7 @@ sponge_heading: hold      # hold: the tool keeps its yaw between presses, turnin
                           # as the next press needs | motion: faces each move (long edge across it)
 sponge_yaw_tolerance: 0.1 # a press keeps the last press's yaw unless another adds > 10 % area
 sponge_turn_cost: 0.02    # hold: the tour's cost of a turn, metres per radian (0: shortest tour)
-sponge_steep_deg: 50      # hold: a move that would slide the sponge lengthwise where the surface
+sponge_steep_deg: 20      # hold: a move that would slide the sponge lengthwise where the surface
                           # tilts more than this faces its motion instead (null: every move holds)
 sponge_plan_threshold: null  # predicted probability a point needs to count as covered in the
                           # plan; null: the model's threshold (higher: smaller patches, more overlap)

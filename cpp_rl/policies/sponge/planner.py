@@ -30,8 +30,9 @@ Planning, at :meth:`SpongePolicy.reset` (open loop):
      symmetric), so that the tour turns the tool by the sum of what the presses need; the
      heading is not the motion's (every backend takes the pose's heading as given). A move
      that would slide the sponge along its long edge where the surface tilts more than
-     ``policy.sponge_steep_deg`` faces its motion instead (lengthwise up a steep wall the
-     sponge's leading end digs in: MuJoCo's penetration guard on bowl7).
+     ``policy.sponge_steep_deg`` (default 20) faces its motion instead (lengthwise up a
+     bowl's wall the sponge's leading end digs in: MuJoCo's penetration guard on bowl7 at
+     27-60 degrees of tilt).
    - ``policy.sponge_heading=motion`` (:func:`tour_poses`): heading along each move (long edge
      across it, as the lane planners), with ``policy.sponge_turn_at_centres`` an in-place
      turn at each centre to the press's yaw (its equivalent nearest the heading).
