@@ -209,7 +209,7 @@ def object_yaml(obj: str) -> Path:
 
 def format_entry(method: str, cell: dict) -> str:
     c = cell["chosen"]
-    return (f"  {method}: {{overlap: {cell['overlap']:g}}}  # {cell['contact']}: "
+    return (f"  {method}: {{overlap: {round(float(cell['overlap']), 6)!r}}}  # {cell['contact']}: "
             f"{100 * c['coverage']:.1f} %, {c['path_length_m']:.2f} m, {c['n_steps']} steps")
 
 
@@ -308,10 +308,25 @@ def trial_line(obj: str, method: str, row: dict) -> str:
 
 
 # ------------------------------------------------------------------------------- main
+def git_commit() -> Optional[str]:
+    """The checkout's commit (``+`` when files differ from it), or None outside git."""
+    import subprocess
+
+    root = CONF_DIR.parent
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, check=True,
+                              capture_output=True, text=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=root, check=True, capture_output=True, text=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return head + ("+" if dirty.strip() else "")
+
+
 def cell_settings(obj: str, method: str, args) -> dict:
     return {"object": obj, "method": method, "contact": args.contact, "overrides": args.set,
             "target": args.target, "grid": args.grid, "tol": args.tol,
-            "sim_digest": args.code["sim_digest"]}
+            "sim_digest": args.code["sim_digest"], "commit": args.code.get("commit")}
 
 
 def tune_cell(obj: str, method: str, args, geometries: dict, cached: dict,
@@ -383,7 +398,7 @@ def main(argv=None) -> int:
         for obj in args.objects:
             if not object_yaml(obj).is_file():
                 raise ConfigError(f"--objects {obj}: no conf/object/{obj}.yaml")
-        args.code = code_version()
+        args.code = code_version() | {"commit": git_commit()}
         path = Path(args.json or RECORDS / f"tune_baselines_{args.contact}.json")
         record = load_record(path)
         args.starts = {}

@@ -3,3 +3,6 @@ name: bowl1
 source: sponge
 description: "Object 1 (YCB bowl), bowl_ycb.obj"
 up_axis: "+y"
+baselines:  # smallest policy.overlap reaching 95 % coverage (benchmarks/paper/tune_baselines.py)
+  zigzag: {overlap: 0.0}  # mujoco: 97.8 %, 0.27 m, 182 steps
+  spiral: {overlap: 0.0}  # mujoco: 100.0 %, 0.30 m, 158 steps
