@@ -113,7 +113,9 @@ def build_geometry(obj: ObjectConfig, uv: UVConfig, data_dir: str | None = None,
     V, F = load_object_mesh(obj, data_dir)
     mask = _face_mask(obj)
     obj_c, uv_c = to_container(obj), to_container(uv)
-    geometry_keys = {k: v for k, v in obj_c.items() if k not in ("name", "description", "path")}
+    # what does not shape the mesh or its map: names, and the baselines' tuned settings
+    geometry_keys = {k: v for k, v in obj_c.items()
+                     if k not in ("name", "description", "path", "baselines")}
     map_key = digest(CACHE_VERSION, V, F, mask if mask is not None else 0, geometry_keys,
                      {k: uv_c[k] for k in ("boundary", "snap_corners", "weights")})
     raster_key = digest(map_key, uv_c["resolution"], uv_c["supersample"])
