@@ -247,16 +247,19 @@ def test_zigzag_sweep_without_sim_failure(name):
 
 
 def test_large_turns_are_split_over_control_steps():
-    """MujocoContact turns the tool at most contact.max_turn_per_control_deg a control step: a
-    45-degree turn between two poses becomes 3 interpolated targets 15 degrees apart, ending
-    exactly at the pose (hand-checked), across the +-pi seam too."""
+    """MujocoContact turns the tool at most contact.max_turn_per_control_deg a control step,
+    halving the move until it does: a 45-degree turn between two poses becomes 4 interpolated
+    targets 11.25 degrees apart (22.5 is still over 15), ending exactly at the pose
+    (hand-checked), across the +-pi seam too."""
     from cpp_rl.contact.mujoco import MujocoContact
 
     b = MujocoContact.__new__(MujocoContact)  # the interpolation only: no simulation needed
     b.envs = [_FakeEnv(stretch=1.0)]  # an isotropic map: the tool turns as the UV heading
     b.max_turn, b.last = [np.radians(15.0)], [np.array([0.0, 0.0, 0.0])]
     subs = np.array(b._substeps(0, np.array([0.03, 0.0, np.radians(45.0)])))
-    np.testing.assert_allclose(subs, [[0.01, 0, np.radians(15)], [0.02, 0, np.radians(30)],
+    np.testing.assert_allclose(subs, [[0.0075, 0, np.radians(11.25)],
+                                      [0.015, 0, np.radians(22.5)],
+                                      [0.0225, 0, np.radians(33.75)],
                                       [0.03, 0, np.radians(45)]], atol=1e-12)
     assert len(b._substeps(0, np.array([0.05, 0.0, np.radians(55.0)]))) == 1  # 10 degrees
     b.last = [np.array([0.0, 0.0, np.radians(170.0)])]

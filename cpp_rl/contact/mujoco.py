@@ -88,8 +88,9 @@ class MujocoContact:
             return [pose]
         task = self.envs[i].task
         turn = (pose[2] - last[2] + np.pi) % (2 * np.pi) - np.pi
-        # a first split by the heading, then halving every step the tool still turns too far in
-        s = np.linspace(0.0, 1.0, max(1, int(np.ceil(abs(turn) / self.max_turn[i] - 1e-9))) + 1)
+        # halve every step the tool turns too far in (an even split of the UV heading would
+        # swing the tool where the map stretches: a large heading turn can be a small 3D one)
+        s = np.array([0.0, 1.0])
         for _ in range(MAX_HALVINGS):
             frames = task.tool_rotations(_interpolate(last, pose, turn, s))
             angle = Rotation.from_matrix(np.einsum("kji,kjl->kil", frames[:-1], frames[1:])
@@ -109,7 +110,7 @@ class MujocoContact:
         return torch.tensor([e.task.failure is not None for e in self.envs[:n]])
 
 
-MAX_HALVINGS = 6  # a move is split into at most 2^6 times its heading split
+MAX_HALVINGS = 8  # a move is split into at most 2^8 control steps
 
 
 def _interpolate(last: np.ndarray, pose: np.ndarray, turn: float, s: np.ndarray) -> np.ndarray:
