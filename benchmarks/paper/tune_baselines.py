@@ -51,6 +51,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from tqdm import tqdm  # noqa: E402
 
+from benchmarks.common import git_commit  # noqa: E402
 from benchmarks.paper.results_table import (OBJECTS, code_version, contact_backends,  # noqa: E402
                                             get_geometry, overrides_for)
 from cpp_rl.config import CONF_DIR, compose  # noqa: E402
@@ -308,21 +309,6 @@ def trial_line(obj: str, method: str, row: dict) -> str:
 
 
 # ------------------------------------------------------------------------------- main
-def git_commit() -> Optional[str]:
-    """The checkout's commit (``+`` when files differ from it), or None outside git."""
-    import subprocess
-
-    root = CONF_DIR.parent
-    try:
-        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, check=True,
-                              capture_output=True, text=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
-                               cwd=root, check=True, capture_output=True, text=True).stdout
-    except (OSError, subprocess.CalledProcessError):
-        return None
-    return head + ("+" if dirty.strip() else "")
-
-
 def cell_settings(obj: str, method: str, args) -> dict:
     return {"object": obj, "method": method, "contact": args.contact, "overrides": args.set,
             "target": args.target, "grid": args.grid, "tol": args.tol,

@@ -51,7 +51,7 @@ from benchmarks.paper.results_table import (  # first: it sets OMP_NUM_THREADS a
 import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from benchmarks.common import markdown  # noqa: E402
+from benchmarks.common import git_commit, markdown  # noqa: E402
 from cpp_rl.cli import fail  # noqa: E402
 from cpp_rl.config import compose, to_container  # noqa: E402
 from cpp_rl.errors import ConfigError, CppRLError  # noqa: E402
@@ -145,22 +145,6 @@ def run_episodes(obj: str, policy_name: str, seeds: list[int], args, geometries:
         episode = evaluate(policy, geometry, cfg, backend=backend, seed=seed, max_steps=limit)
         rows.append(episode_row(obj, policy_name, seed, geometry, cfg, episode, policy, backend))
     return rows
-
-
-def git_commit() -> Optional[str]:
-    """The checkout's HEAD commit and whether its tracked files differ from it, or None outside
-    a git checkout."""
-    import subprocess
-
-    root = Path(__file__).resolve().parents[2]
-    try:
-        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
-                              text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
-                               cwd=root, capture_output=True, text=True, check=True).stdout
-    except (OSError, subprocess.CalledProcessError):
-        return None
-    return head + ("+modified" if dirty.strip() else "")
 
 
 def _fmt_pose(row: dict) -> str:
