@@ -10,9 +10,9 @@ press: force              # force: the sponge hangs from a plunger pushed along 
                           # press_force (a wiping robot's force-controlled press); position: the
                           # paper's Eq. 5 press, press_depth into the surface (with max_compression)
 press_force: 12.0         # N (press=force), within SPONGE's 1-15 N: the most at which the free ends
-                          # of this sponge still touch a flat surface (on the plate it wipes 9.5 of
-                          # its 10.5 cm at 12 N, 7.7 cm at 15 N); near a bowl's rim it touches 1.7x
-                          # the area of the position press
+                          # of this sponge still touch a flat surface under a moving stroke (at
+                          # 15 N they lift); near bowl1's rim it touches 1.8x the position press's
+                          # patch (benchmarks/sim/press.py)
 press_stroke: 0.03        # the plunger's travel either way of the surface point (m)
 press_damping: 100.0      # the plunger's viscous damping (N s/m)
 press_depth: 0.003        # press=position: delta of Eq. 5, the commanded press into the surface (m)
