@@ -1,12 +1,13 @@
-"""Shared pieces of the benchmark scripts: Markdown tables, outputs and the code's commit. (Configs are composed by
-:func:`cpp_rl.config.compose`, as on the command line.)"""
+"""Shared pieces of the benchmark scripts: Markdown tables, outputs and the code's commit
+(:func:`cpp_rl.io.git_commit`). (Configs are composed by :func:`cpp_rl.config.compose`, as on
+the command line.)"""
 
 from __future__ import annotations
 
 import json
-import subprocess
-from pathlib import Path
-from typing import Any, Optional, Sequence
+from typing import Any, Sequence
+
+from cpp_rl.io import git_commit  # noqa: F401  (re-exported for the benchmark scripts)
 
 
 def markdown(rows: list[dict], columns: Sequence[tuple[str, str]]) -> str:
@@ -44,17 +45,3 @@ def write_outputs(rows: Any, table: str, json_path: str | None, md_path: str | N
     if md_path:
         with open(md_path, "w") as fh:
             fh.write(table + "\n")
-
-
-def git_commit() -> Optional[str]:
-    """The checkout's HEAD commit, ``+modified`` appended when tracked files differ from it, or
-    None outside a git checkout (the record of which code measured a figure)."""
-    root = Path(__file__).resolve().parents[1]
-    try:
-        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
-                              text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
-                               cwd=root, capture_output=True, text=True, check=True).stdout
-    except (OSError, subprocess.CalledProcessError):
-        return None
-    return head + ("+modified" if dirty.strip() else "")

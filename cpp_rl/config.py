@@ -490,6 +490,10 @@ class TrainConfig:
     # model; e.g. a fine-tune on another object or contact backend); optimisers, counters,
     # buffer and RNG start afresh. A run dir that holds a checkpoint resumes instead.
     init_from: Optional[str] = None
+    # conf/object presets trained together in one batch (round robin over the envs), e.g. a
+    # generalist: train.objects=[bowl1,bowl2,...]; empty: `object` alone. Evaluations run
+    # train.eval_episodes starts on each of them.
+    objects: List[str] = field(default_factory=list)
     max_minutes: float = 0.0  # stop (with a checkpoint) after this wall time; 0: no limit
     stop_at_frames: int = 0  # stop (with a checkpoint) at this frame count; 0: total_frames
     # torch intra-op threads; 0 (default): measured at the start of each run (an update's
@@ -512,6 +516,9 @@ class PolicyConfig:
 
     name: str = "zigzag"
     checkpoint: Optional[str] = None  # sac: the training checkpoint to load
+    # sac: a shipped agent by name (cpp_rl/agents/manifest.json, `python -m cpp_rl.agents`
+    # lists them: bowl1 ... bowl10, generalist); instead of policy.checkpoint
+    agent: Optional[str] = None
     deterministic: bool = True  # sac: the mean action instead of a sample
     lane_spacing: Optional[float] = None  # zigzag / spiral: metres; None: from the sponge
     # zigzag / spiral: fraction of the swept width shared by two lanes; None: the object's
@@ -607,6 +614,20 @@ def known_objects() -> list[str]:
         return (0, int(m.group(1)), "") if m else (1, 0, name)
 
     return sorted((p.stem for p in (CONF_DIR / "object").glob("*.yaml")), key=key)
+
+
+def object_preset(name: str) -> ObjectConfig:
+    """The object of ``conf/object/<name>.yaml`` (as ``object=<name>`` composes it), or a
+    :class:`ConfigError` listing the known ones."""
+    from omegaconf import OmegaConf
+
+    from cpp_rl.errors import ConfigError
+
+    path = CONF_DIR / "object" / f"{name}.yaml"
+    if not path.is_file():
+        raise ConfigError(f"unknown object '{name}'; known objects: {', '.join(known_objects())}")
+    return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(ObjectConfig),
+                                               OmegaConf.load(path)))
 
 
 def to_container(node: Any) -> Any:

@@ -13,6 +13,7 @@ import json
 import os
 import secrets
 import shutil
+import subprocess
 import tempfile
 from pathlib import Path
 from typing import Any, Iterator
@@ -23,6 +24,21 @@ from cpp_rl.errors import ConfigError
 
 CACHE_ENV = "CPP_RL_CACHE"
 TEMP_PREFIX = ".cpp_rl-tmp-"  # the hidden temporary folder atomic_dir keeps inside its target
+
+
+def git_commit() -> str | None:
+    """The checkout's HEAD commit, ``+modified`` appended when tracked files differ from it, or
+    None outside a git checkout (the record of which code trained an agent or measured a
+    figure)."""
+    root = Path(__file__).resolve().parents[1]
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
+                              text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=root, capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return head + ("+modified" if dirty.strip() else "")
 
 
 def cache_root(cache_dir: str | os.PathLike | None = None) -> Path:

@@ -59,8 +59,9 @@ import torch
 from tensordict import TensorDict
 
 from cpp_rl import kernels
-from cpp_rl.config import Config, to_container
+from cpp_rl.config import Config, object_preset, to_container
 from cpp_rl.errors import ConfigError
+from cpp_rl.io import git_commit
 from cpp_rl.replay import NStepReturns
 
 log = logging.getLogger(__name__)
@@ -74,6 +75,26 @@ def eval_rank(row: dict) -> tuple[float, float, float]:
     shorter mean length to 95 %, then the mean coverage."""
     length = row.get("length_to_95_m")
     return (row["reached_95"], -(length if length is not None else math.inf), row["coverage"])
+
+
+def episode_figures(episodes) -> dict[str, float]:
+    """An evaluation's figures over ``episodes`` (:class:`cpp_rl.evaluate.Episode`): mean and
+    least coverage, mean steps, mean 3D path length (metres, :func:`cpp_rl.export.path_length`
+    of the contact points S(u, v)), and for 90 and 95 % the share of episodes reaching it and
+    their mean length to it (NaN when none does)."""
+    from cpp_rl.export import path_length
+
+    coverage = np.array([ep.coverage_ratio[-1] for ep in episodes])
+    out = {"eval/coverage": float(coverage.mean()),
+           "eval/steps": float(np.mean([ep.n_steps for ep in episodes])),
+           "eval/path_length_m": float(np.mean([path_length(ep.points) for ep in episodes])),
+           "eval/coverage_min": float(coverage.min())}
+    for pct in (90, 95):
+        lengths = [path_length(ep.points[:int(np.argmax(ep.coverage_ratio >= pct / 100)) + 1])
+                   for ep in episodes if ep.coverage_ratio[-1] >= pct / 100]
+        out[f"eval/reached_{pct}"] = len(lengths) / len(episodes)
+        out[f"eval/length_to_{pct}_m"] = float(np.mean(lengths)) if lengths else math.nan
+    return out
 
 
 # ---------------------------------------------------------------------------- small helpers
@@ -160,11 +181,13 @@ def env_restore(env, snap: dict, collector) -> None:
 
 # ---------------------------------------------------------------------------- the pieces
 def make_env(cfg: Config, geometry, device: torch.device):
-    """The batched coverage env of ``cfg`` on ``geometry`` (its contact backend, reward unit
-    and start poses from ``cfg``; :func:`cpp_rl.envs.coverage.make_coverage_env`)."""
+    """The batched coverage env of ``cfg`` on ``geometry`` (one, or a list: round robin over
+    the envs; its contact backend, reward unit and start poses from ``cfg``;
+    :func:`cpp_rl.envs.coverage.make_coverage_env`)."""
     from cpp_rl.envs.coverage import make_coverage_env
 
-    return make_coverage_env(cfg, [geometry], device=device)
+    geometries = list(geometry) if isinstance(geometry, (list, tuple)) else [geometry]
+    return make_coverage_env(cfg, geometries, device=device)
 
 
 def make_sac_loss(cfg: Config, agent, action_spec):
@@ -202,7 +225,8 @@ def make_replay(cfg: Config, geometry, device: torch.device):
     from cpp_rl.replay import CompactReplay
 
     a, m = cfg.algo, cfg.model.maps
-    valid = torch.as_tensor(geometry.raster.valid, dtype=torch.bool)[None]
+    geometries = list(geometry) if isinstance(geometry, (list, tuple)) else [geometry]
+    valid = torch.stack([torch.as_tensor(g.raster.valid, dtype=torch.bool) for g in geometries])
     return CompactReplay(a.buffer_size, a.storage, valid,
                          (m.n_scales, m.factor, m.size, m.base_extent), device, a.batch_size)
 
@@ -335,6 +359,7 @@ class Trainer:
 
         self.cfg, self.run_dir = cfg, Path(run_dir)
         self.announce = announce or log.info
+        self.code_revision = git_commit()  # recorded in the checkpoints and the summary
         self.run_dir.mkdir(parents=True, exist_ok=True)
         a, m = cfg.algo, cfg.model
         if a.frames_per_batch % cfg.env.num_envs:
@@ -347,20 +372,23 @@ class Trainer:
                               f"count, or 0 for all cores")
         kernels.set_threads(cfg.train.kernel_threads)
         seed_everything(cfg.seed)
-        self.geometry = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir,
-                                       cfg.use_cache)
-        self.env = make_env(cfg, self.geometry, self.device)
+        # the objects of train.objects (round robin over the envs), else `object` alone
+        objects = [object_preset(n) for n in cfg.train.objects] or [cfg.object]
+        self.geometries = [build_geometry(o, cfg.uv, cfg.data_dir, cfg.cache_dir,
+                                          cfg.use_cache) for o in objects]
+        self.geometry = self.geometries[0]
+        self.env = make_env(cfg, self.geometries, self.device)
         self.max_turn = math.radians(cfg.env.max_turn_deg)
         self.agent = make_agent(m, self.max_turn, self.device,
                                 critic_layer_norm=a.critic_layer_norm)
-        # one object per run: env i holds object 0 (make_coverage_env's round robin over one)
-        self.object_index = torch.zeros(cfg.env.num_envs, dtype=torch.long)
+        self.object_index = self.env.object_index.cpu()  # which object each env holds
         self.prior, self.prior_summary, self.prior_s = None, None, 0.0  # (SAC's prior data)
         self.build_learner()
         self.counters = Counters()
         self.episodes = EpisodeLog(cfg.env.num_envs)
         self.logger = None
         self.last_eval: dict[str, float] = {}
+        self.last_eval_objects: dict[str, dict[str, float]] = {}
         self.resumed = False
         self._env_snap: dict | None = None
         ckpt = self.run_dir / CHECKPOINT
@@ -390,6 +418,9 @@ class Trainer:
             cfg, self.loss, self.agent)
         self.nstep = NStepReturns(cfg.algo.n_step, cfg.algo.gamma)
         online = cfg
+        if cfg.algo.prior and len(self.geometries) > 1:
+            raise ConfigError(f"algo.prior={list(cfg.algo.prior)} collects prior data on one "
+                              f"object; leave it empty with train.objects")
         if cfg.algo.prior:  # each batch: k rows of prior data, the rest the agent's own
             a = cfg.algo
             if not 0.0 < a.prior_ratio < 1.0:
@@ -398,7 +429,7 @@ class Trainer:
             k = min(a.batch_size - 1, max(1, round(a.prior_ratio * a.batch_size)))
             self.prior, self.prior_summary, self.prior_s = self.collect_prior(k)
             online = replace(cfg, algo=replace(a, batch_size=a.batch_size - k))
-        self.replay = make_replay(online, self.geometry, self.device)
+        self.replay = make_replay(online, self.geometries, self.device)
 
     def collect_prior(self, batch_size: int):
         """The prior buffer of ``algo.prior`` (:func:`cpp_rl.prior.collect_prior`, sampled
@@ -470,6 +501,7 @@ class Trainer:
         state = {
             "version": 1,
             "config": to_container(self.cfg),
+            "code_revision": self.code_revision,
             "modules": self._modules_state(),
             "optim": {k: o.state_dict() for k, o in self.optim.items()},
             "counters": asdict(self.counters),
@@ -494,6 +526,7 @@ class Trainer:
         a checkpoint (``policy.checkpoint=RUN/best.pt``)."""
         path = self.run_dir / BEST
         state = {"version": 1, "config": to_container(self.cfg), "eval": row,
+                 "code_revision": self.code_revision, "counters": asdict(self.counters),
                  "modules": {"trunk": self.agent.trunk.state_dict(),
                              "actor": self.agent.actor.state_dict()}}
         tmp = path.with_suffix(".tmp")
@@ -633,38 +666,32 @@ class Trainer:
     def evaluate(self) -> dict[str, float]:
         """The current actor as the ``sac`` policy (:class:`cpp_rl.policies.sac.SACPolicy`,
         its mean action) through the one evaluation loop
-        (:func:`cpp_rl.evaluate.evaluate_episodes`): ``train.eval_episodes`` episodes from the
-        start poses of seeds ``seed + 10_000 + i`` (the same at every evaluation), each until
-        ``env.target_coverage`` or ``train.eval_max_steps`` steps (0: ``env.max_steps``).
-        Mean and least coverage, mean steps and mean 3D path length (metres,
-        :func:`cpp_rl.export.path_length` of the contact points S(u, v)). Leaves the training
-        RNG untouched."""
+        (:func:`cpp_rl.evaluate.evaluate_episodes`): on each trained object,
+        ``train.eval_episodes`` episodes from the start poses of seeds ``seed + 10_000 + i``
+        (the same at every evaluation), each until ``env.target_coverage`` or
+        ``train.eval_max_steps`` steps (0: ``env.max_steps``); :func:`episode_figures` over
+        all of them. Leaves the training RNG untouched."""
         from cpp_rl.evaluate import evaluate_episodes
-        from cpp_rl.export import path_length
         from cpp_rl.policies.sac import SACPolicy
 
         cfg = self.cfg
         max_steps = cfg.train.eval_max_steps or cfg.env.max_steps
         seeds = [cfg.seed + 10_000 + i for i in range(cfg.train.eval_episodes)]
         t0 = time.perf_counter()
+        by_object: dict[str, list] = {}
         with self.timing("eval"), torch.random.fork_rng(devices=[]):
             policy = SACPolicy(cfg, agent=self.agent, deterministic=True)
-            episodes = evaluate_episodes(policy, self.geometry, cfg, seeds,
-                                         stop_coverage=cfg.env.target_coverage,
-                                         max_steps=max_steps)
+            for g in self.geometries:
+                by_object[g.name] = evaluate_episodes(policy, g, cfg, seeds,
+                                                      stop_coverage=cfg.env.target_coverage,
+                                                      max_steps=max_steps)
         self.counters.eval_s += time.perf_counter() - t0
-        coverage = np.array([ep.coverage_ratio[-1] for ep in episodes])
-        out = {"eval/coverage": float(coverage.mean()),
-               "eval/steps": float(np.mean([ep.n_steps for ep in episodes])),
-               "eval/path_length_m": float(np.mean([path_length(ep.points)
-                                                    for ep in episodes])),
-               "eval/coverage_min": float(coverage.min())}
-        for pct in (90, 95):  # mean over the episodes that reach it (NaN when none does)
-            lengths = [path_length(ep.points[:int(np.argmax(ep.coverage_ratio >= pct / 100)) + 1])
-                       for ep in episodes if ep.coverage_ratio[-1] >= pct / 100]
-            out[f"eval/reached_{pct}"] = len(lengths) / len(episodes)
-            out[f"eval/length_to_{pct}_m"] = float(np.mean(lengths)) if lengths else math.nan
-        return out
+        # with several objects, each one's figures too (kept in the history, not logged)
+        self.last_eval_objects = ({name: {k.removeprefix("eval/"): v for k, v in
+                                          episode_figures(eps).items()}
+                                   for name, eps in by_object.items()}
+                                  if len(by_object) > 1 else {})
+        return episode_figures([ep for eps in by_object.values() for ep in eps])
 
     def _evaluate_and_record(self) -> dict[str, float]:
         """:meth:`evaluate`, logged and appended to :attr:`history` with the frames, updates,
@@ -678,6 +705,10 @@ class Trainer:
                "load_1min": round(os.getloadavg()[0], 2) if hasattr(os, "getloadavg") else None,
                **{k.removeprefix("eval/"): None if isinstance(v, float) and math.isnan(v) else v
                   for k, v in self.last_eval.items()}}
+        if self.last_eval_objects:
+            row["objects"] = {name: {k: None if isinstance(v, float) and math.isnan(v) else v
+                                     for k, v in fig.items()}
+                              for name, fig in self.last_eval_objects.items()}
         if not self.history or eval_rank(row) > max(map(eval_rank, self.history)):
             self.save_best(row)
         self.history.append(row)
@@ -792,7 +823,8 @@ class Trainer:
                    "elapsed_s": round(c.elapsed_s, 2), "eval_s": round(c.eval_s, 2),
                    "frames_per_s": round(c.frames / train_s, 2),
                    "updates_per_s": round(c.updates / train_s, 3),
-                   "torch_threads": self.threads, **self.last_eval,
+                   "torch_threads": self.threads, "code_revision": self.code_revision,
+                   **self.last_eval,
                    "timing_s": {k: round(v, 3) for k, v in self.timing.items()},
                    "history": self.history,
                    **({"prior": self.prior_summary, "prior_s": round(self.prior_s, 2)}

@@ -22,13 +22,13 @@ def test_results_table_and_notebook(tmp_path, monkeypatch):
     res = json.loads((out / "results.json").read_text())
     cells = {c["policy"]: c for c in res["cells"]}
     assert cells["zigzag"]["coverage"] >= 0.99 and cells["random"]["n_steps"] == 60
-    assert "no checkpoint" in cells["sac"]["error"]
+    assert "no shipped agent 'plate'" in cells["sac"]["error"]
     for name in ("table1.md", "table1.csv", "table2.md", "table2.csv", "extra.md",
                  "figures/plate.png", "cells/plate/zigzag/path.csv",
                  "cells/plate/zigzag/coverage.png"):
         assert (out / name).is_file(), name
     table1 = (out / "table1.md").read_text()
-    assert "no checkpoint yet" in table1 and "| plate |" in table1
+    assert "no shipped agent" in table1 and "| plate |" in table1
 
     monkeypatch.setenv("CPP_RL_RESULTS", str(out))
     nb = nbformat.read(REPO / "notebooks" / "analysis.ipynb", as_version=4)

@@ -2,7 +2,7 @@
 numbers.
 
     python -m benchmarks.paper.results_table [--objects bowl1 ...] [--methods zigzag spiral ...]
-        [--contact mujoco|footprint|flex|...] [--checkpoint SAC_CKPT] [--out DIR] [--json FILE]
+        [--contact mujoco|footprint|flex|...] [--checkpoint CKPT] [--out DIR] [--json FILE]
         [--resume] [--set KEY=VALUE ...]
 
 Each (object, method) cell is one episode of :func:`cpp_rl.evaluate.evaluate` (the same loop
@@ -10,8 +10,10 @@ as ``python -m cpp_rl.plan``) in the chosen contact backend (default ``mujoco``,
 of record). Methods and their UV domain (as in the paper, Sec. IV-B): ``zigzag`` on the square,
 ``spiral`` on the disk, ``sponge`` (the SPONGE baseline, when its module and trained model are
 available), ``random`` on the square (``env.max_steps`` steps, omega within
-``--random-turn-deg``), ``sac`` (the learned agent, with ``--checkpoint``; stopped at
-``env.target_coverage`` like in training). A cell whose method is
+``--random-turn-deg``), ``sac`` (the learned agent: each object's shipped agent,
+``policy.agent=<object>``, or the file ``--checkpoint``), ``generalist`` (the shipped
+generalist, one network for every object); both stop at ``env.target_coverage`` (95 %) like
+in training. A cell whose method is
 not available is reported as such, not run; a cell whose simulation fails (the stability guard's
 ``sim_failure``) keeps the figures up to the failure, marked with a dagger.
 
@@ -49,11 +51,12 @@ from cpp_rl.errors import CppRLError  # noqa: E402
 log = logging.getLogger("results_table")
 
 OBJECTS = [f"bowl{i}" for i in range(1, 11)]
-METHODS = ["zigzag", "spiral", "sponge", "random", "sac"]
+METHODS = ["zigzag", "spiral", "sponge", "random", "sac", "generalist"]
 LABELS = {"zigzag": "Zigzag", "spiral": "Spiral", "sponge": "SPONGE", "random": "Random",
-          "sac": "RL (SAC, ours)"}
+          "sac": "RL (ours, per object)", "generalist": "RL (ours, generalist)"}
 BOUNDARY = {"zigzag": "square", "spiral": "disk", "sponge": "square", "random": "square",
-            "sac": "square"}
+            "sac": "square", "generalist": "square"}
+AGENT = {"generalist": "generalist"}  # a method that is a shipped agent (the sac policy)
 
 # The paper's Table I (Zhang, Ma, Wu), transcribed from its LaTeX source in its object order:
 # per object, (length m, coverage %) of Ours (-> sac), SPONGE, Zigzag, Spiral.
@@ -97,13 +100,23 @@ PAPER = paper_numbers()
 
 
 # ------------------------------------------------------------------------------- running
-def availability(method: str, checkpoint: str | None) -> str | None:
-    """None when ``method`` can run, else why not (shown in the tables)."""
+def agent_name(obj: str, method: str, checkpoint: str | None) -> str | None:
+    """The shipped agent (:mod:`cpp_rl.agents`) a cell plans with: ``sac`` the object's own
+    (unless ``--checkpoint`` names a file), ``generalist`` the generalist; None otherwise."""
     if method == "sac":
-        if not checkpoint:
-            return "no checkpoint yet (pass --checkpoint)"
-        if not Path(checkpoint).exists():
-            return f"checkpoint {checkpoint} not found"
+        return None if checkpoint else obj
+    return AGENT.get(method)
+
+
+def availability(method: str, checkpoint: str | None, obj: str | None = None) -> str | None:
+    """None when ``method`` can run on ``obj``, else why not (shown in the tables)."""
+    from cpp_rl.agents import known_agents
+
+    name = agent_name(obj, method, checkpoint) if obj else None
+    if name is not None and name not in known_agents():
+        return f"no shipped agent '{name}' (cpp_rl/agents; or pass --checkpoint)"
+    if method == "sac" and checkpoint and not Path(checkpoint).exists():
+        return f"checkpoint {checkpoint} not found"
     module = {"sponge": "cpp_rl.policies.sponge.planner", "sac": "cpp_rl.policies.sac"}.get(method)
     if module and importlib.util.find_spec(module) is None:
         return f"{module} not implemented yet"
@@ -112,10 +125,13 @@ def availability(method: str, checkpoint: str | None) -> str | None:
 
 def overrides_for(obj: str, method: str, contact: str, checkpoint: str | None,
                   extra: list[str], random_turn_deg: float = 0.0) -> list[str]:
-    ov = [f"object={obj}", f"policy={method}", f"contact={contact}",
+    policy = "sac" if method in AGENT else method
+    ov = [f"object={obj}", f"policy={policy}", f"contact={contact}",
           f"uv={BOUNDARY[method]}"]
-    if method == "sac":
-        ov += [f"policy.checkpoint={checkpoint}", "policy.stop_coverage=${env.target_coverage}"]
+    if policy == "sac":
+        name = agent_name(obj, method, checkpoint)
+        ov += [f"policy.agent={name}" if name else f"policy.checkpoint={checkpoint}",
+               "policy.stop_coverage=${env.target_coverage}"]
     if method == "random" and random_turn_deg:
         ov.append(f"policy.turn_step_deg={random_turn_deg}")
     return ov + list(extra)
@@ -367,7 +383,9 @@ def main(argv=None) -> int:
     p.add_argument("--methods", nargs="+", default=METHODS, choices=METHODS)
     p.add_argument("--contact", default="mujoco", choices=contact_backends(),
                    help="a contact config (conf/contact/); default %(default)s")
-    p.add_argument("--checkpoint", default=None, help="SAC checkpoint for the RL row")
+    p.add_argument("--checkpoint", default=None,
+                   help="a training checkpoint for the sac row on every object (default: each "
+                        "object's shipped agent, policy.agent=<object>)")
     p.add_argument("--out", default=None, help="output folder (benchmarks/paper/results/<contact>)")
     p.add_argument("--json", default=None, help="also write results.json here")
     p.add_argument("--resume", action="store_true", help="reuse finished cells in --out")
@@ -391,7 +409,7 @@ def main(argv=None) -> int:
     bar = tqdm(todo, desc="cells", unit="cell", disable=args.no_progress, file=sys.stderr)
     for obj, method in bar:
         bar.set_postfix_str(f"{obj}/{method}")
-        why = availability(method, args.checkpoint)
+        why = availability(method, args.checkpoint, obj)
         if why is not None:
             cells[(obj, method)] = {"object": obj, "policy": method, "error": why}
             continue

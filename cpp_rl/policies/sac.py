@@ -1,7 +1,10 @@
-"""The learned agent as a planner: a trained SAC checkpoint behind the :class:`Policy` interface.
+"""The learned agent as a planner: a trained agent (SAC or PPO) behind the :class:`Policy`
+interface.
 
-``SACPolicy(cfg)`` loads ``cfg.policy.checkpoint`` (a ``checkpoint.pt`` written by
-:mod:`cpp_rl.train`), rebuilds the agent with the model config stored in it, and each step:
+``SACPolicy(cfg)`` loads the shipped agent ``cfg.policy.agent`` (:mod:`cpp_rl.agents`) or
+``cfg.policy.checkpoint`` (a ``checkpoint.pt`` or ``best.pt`` written by :mod:`cpp_rl.train`,
+any ``algo.method``: both train the same actor), warns when the planned object is not one it
+was trained on, rebuilds the agent with the model config stored in it, and each step:
 
 1. builds the egocentric maps of the state exactly as in training
    (:func:`cpp_rl.transforms.maps.egocentric_maps` with the checkpoint's map layout);
@@ -17,6 +20,7 @@ It stops (returns ``None``) only when the actor's action is not finite.
 
 from __future__ import annotations
 
+import logging
 import math
 from pathlib import Path
 
@@ -26,6 +30,8 @@ import torch
 from cpp_rl.envs.kinematics import advance, inside_valid, pixel_of, wrap_angle
 from cpp_rl.errors import ConfigError
 from cpp_rl.policies.base import PolicyContext, PolicyState
+
+log = logging.getLogger(__name__)
 
 
 def load_agent(checkpoint: str | Path, device: str | torch.device = "cpu"):
@@ -45,16 +51,18 @@ def load_agent(checkpoint: str | Path, device: str | torch.device = "cpu"):
     try:
         state = torch.load(path, map_location=device, weights_only=False)
     except Exception as err:  # pickle, zip and torch raise many types for a foreign file
-        raise ConfigError(f"policy.checkpoint={path} cannot be read as a checkpoint "
-                          f"({type(err).__name__}: {str(err)[:200]}); {fix}") from None
+        why = " ".join(str(err).split())[:200]  # one line
+        raise ConfigError(f"policy.checkpoint={path} is not an agent: it cannot be read as a "
+                          f"checkpoint ({type(err).__name__}: {why}); {fix}") from None
     if not isinstance(state, dict) or "modules" not in state or "config" not in state:
         raise ConfigError(f"policy.checkpoint={path} is not a cpp_rl.train checkpoint (no "
                           f"modules and config); {fix}")
     tcfg = state["config"]
 
     def mismatch(err: Exception) -> ConfigError:
+        why = " ".join(str(err).split())[:200]
         return ConfigError(f"policy.checkpoint={path} does not match this version's model "
-                           f"({type(err).__name__}: {str(err)[:200]}); {fix} of this version")
+                           f"({type(err).__name__}: {why}); {fix} of this version")
 
     try:
         model = dict(tcfg["model"])
@@ -85,13 +93,30 @@ class SACPolicy:
         ``cfg.policy.checkpoint``; ``deterministic``: None follows ``cfg.policy.deterministic``.
         """
         self.cfg = cfg
+        p = cfg.policy
         if agent is not None:
             self.agent, self.train_cfg = agent, None
-        elif not cfg.policy.checkpoint:
-            raise ConfigError("policy=sac needs policy.checkpoint=PATH (the checkpoint.pt of a "
-                              "`python -m cpp_rl.train` run)")
+        elif p.agent and p.checkpoint:
+            raise ConfigError(f"policy.agent={p.agent} and policy.checkpoint={p.checkpoint}: "
+                              f"give one of them")
+        elif p.agent:
+            from cpp_rl.agents import agent_path
+
+            self.agent, self.train_cfg = load_agent(agent_path(p.agent))
+        elif not p.checkpoint:
+            raise ConfigError("policy=sac needs policy.agent=NAME (a shipped agent: python -m "
+                              "cpp_rl.agents lists them) or policy.checkpoint=PATH (the "
+                              "checkpoint.pt of a `python -m cpp_rl.train` run)")
         else:
-            self.agent, self.train_cfg = load_agent(cfg.policy.checkpoint)
+            self.agent, self.train_cfg = load_agent(p.checkpoint)
+        if self.train_cfg is not None:
+            from cpp_rl.agents import trained_objects
+
+            seen = trained_objects(self.train_cfg)
+            if cfg.object.name not in seen:
+                log.warning("the agent %s was trained on %s, not on %s: it plans an object it "
+                            "never saw", p.agent or p.checkpoint, ", ".join(seen),
+                            cfg.object.name)
         self.device = next(self.agent.actor.parameters()).device
         self.max_turn = math.radians(cfg.env.max_turn_deg)
         self.deterministic = bool(cfg.policy.deterministic if deterministic is None

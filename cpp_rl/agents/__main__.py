@@ -1,0 +1,5 @@
+import sys
+
+from cpp_rl.agents import main
+
+sys.exit(main())
