@@ -146,3 +146,36 @@ def test_shipped_agents_are_small_and_intact():
         assert (cfg["train"]["objects"] or [cfg["object"]["name"]]) == e["objects"], name
     assert total < 40_000_000
     assert {f"bowl{i}" for i in range(1, 11)} | {"generalist"} <= set(entries)
+
+
+def test_results_table_rl_rows_from_shipped_agents_and_reuse(two_object_run, tmp_path,
+                                                             monkeypatch):
+    """results_table's sac row plans each object with its own shipped agent, the generalist
+    row with the generalist; --reuse takes an earlier table's cells instead of running them."""
+    from benchmarks.paper import results_table as rt
+    from cpp_rl.agents import ship
+
+    zoo = tmp_path / "zoo"
+    for name in ("plate", "generalist"):
+        ship(two_object_run / "best.pt", name, folder=zoo)
+    monkeypatch.setenv("CPP_RL_AGENTS", str(zoo))
+    assert "policy.agent=plate" in rt.overrides_for("plate", "sac", "footprint", None, [])
+    assert "policy.agent=generalist" in rt.overrides_for("plate", "generalist", "footprint",
+                                                         None, [])
+    assert "no shipped agent 'wavy'" in rt.availability("sac", None, "wavy")
+    out = tmp_path / "a"
+    args = ["--objects", "plate", "--methods", "zigzag", "sac", "generalist", "--contact",
+            "footprint", "--set", "env.max_steps=30", "--no-progress"]
+    assert rt.main([*args, "--out", str(out)]) == 0
+    first = {c["method"]: c for c in json.loads((out / "results.json").read_text())["cells"]}
+    assert set(first) == {"zigzag", "sac", "generalist"}
+    assert all("error" not in c for c in first.values())
+    assert first["generalist"]["policy"] == "sac" and first["sac"]["n_steps"] <= 30
+    assert "RL (ours, generalist)" in (out / "table1.md").read_text()
+    again = tmp_path / "b"
+    assert rt.main([*args, "--out", str(again), "--reuse", str(out / "results.json")]) == 0
+    res = json.loads((again / "results.json").read_text())
+    assert sorted(res["reused"]["cells"]) == ["plate/generalist", "plate/sac", "plate/zigzag"]
+    assert not (again / "cells").exists()  # nothing was run
+    assert {c["method"]: c["path_length_m"] for c in res["cells"]} == \
+        {m: c["path_length_m"] for m, c in first.items()}

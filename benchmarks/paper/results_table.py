@@ -159,7 +159,7 @@ def run_cell(obj: str, method: str, args, geometries: dict) -> dict:
     if args.resume and (cell_dir / "metrics.json").is_file():
         m = json.loads((cell_dir / "metrics.json").read_text())
         m.pop("config", None)
-        return m
+        return {**m, "method": method}
     cfg = compose(overrides_for(obj, method, args.contact, args.checkpoint, args.set,
                                 args.random_turn_deg))
     geometry = get_geometry(cfg, geometries)
@@ -168,7 +168,7 @@ def run_cell(obj: str, method: str, args, geometries: dict) -> dict:
     m = episode.metrics(geometry, cfg)
     with atomic_dir(cell_dir) as tmp:
         write_outputs(tmp, geometry, episode, m, cfg, figures=args.cell_figures)
-    return m
+    return {**m, "method": method}
 
 
 def path_figures(objects: list[str], methods: list[str], cells: dict, args,
@@ -371,6 +371,24 @@ def code_version() -> dict:
     return {"package": str(root), "sim_digest": h.hexdigest()[:16], "files": len(files)}
 
 
+def reuse_cells(path: str | None, objects, methods, contact: str) -> dict:
+    """``{(object, method): metrics}`` of the cells of the results.json at ``path`` among
+    ``objects`` x ``methods`` (none when ``path`` is None); its backend must be ``contact``."""
+    if not path:
+        return {}
+    try:
+        old = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as err:
+        raise SystemExit(f"error: --reuse {path}: cannot read it as a results.json ({err})")
+    if old.get("contact") != contact:
+        raise SystemExit(f"error: --reuse {path} was measured with --contact "
+                         f"{old.get('contact')}, this run is {contact}")
+    cells = {(c["object"], c.get("method", c["policy"])): c for c in old.get("cells", [])
+             if "error" not in c}
+    return {k: {**c, "method": k[1]} for k, c in cells.items()
+            if k[0] in objects and k[1] in methods}
+
+
 def contact_backends() -> list[str]:
     """The contact configs of ``conf/contact/``: what ``--contact`` takes."""
     return sorted(p.stem for p in (CONF_DIR / "contact").glob("*.yaml"))
@@ -389,6 +407,10 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=None, help="output folder (benchmarks/paper/results/<contact>)")
     p.add_argument("--json", default=None, help="also write results.json here")
     p.add_argument("--resume", action="store_true", help="reuse finished cells in --out")
+    p.add_argument("--reuse", default=None, metavar="RESULTS_JSON",
+                   help="take the cells this results.json holds instead of running them (e.g. "
+                        "the baselines of an earlier table beside a new RL row); its code "
+                        "version is kept with them")
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                    help="extra config overrides for every cell (e.g. env.max_steps=300)")
     p.add_argument("--random-turn-deg", type=float, default=15.0,
@@ -404,19 +426,23 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     cells: dict = {}
     geometries: dict = {}
-    todo = [(o, m) for o in args.objects for m in args.methods]
+    reused = reuse_cells(args.reuse, args.objects, args.methods, args.contact)
+    cells.update(reused)
+    todo = [(o, m) for o in args.objects for m in args.methods if (o, m) not in reused]
     t0 = time.time()
     bar = tqdm(todo, desc="cells", unit="cell", disable=args.no_progress, file=sys.stderr)
     for obj, method in bar:
         bar.set_postfix_str(f"{obj}/{method}")
         why = availability(method, args.checkpoint, obj)
         if why is not None:
-            cells[(obj, method)] = {"object": obj, "policy": method, "error": why}
+            cells[(obj, method)] = {"object": obj, "policy": method, "method": method,
+                                    "error": why}
             continue
         try:
             cells[(obj, method)] = run_cell(obj, method, args, geometries)
         except CppRLError as err:  # e.g. a SPONGE model that is not trained yet
-            cells[(obj, method)] = {"object": obj, "policy": method, "error": str(err)}
+            cells[(obj, method)] = {"object": obj, "policy": method, "method": method,
+                                    "error": str(err)}
             log.warning("%s/%s: %s", obj, method, err)
         c = cells[(obj, method)]
         if "error" not in c:
@@ -436,6 +462,9 @@ def main(argv=None) -> int:
     result = {"contact": args.contact, "code": code_version(),
               "objects": args.objects, "methods": args.methods,
               "checkpoint": args.checkpoint, "overrides": args.set,
+              "reused": ({"file": args.reuse, "code": json.loads(Path(args.reuse).read_text())
+                          .get("code"), "cells": sorted(f"{o}/{m}" for o, m in reused)}
+                         if reused else None),
               "random_turn_deg": args.random_turn_deg,
               "run_time_s": time.time() - t0,
               "episodes_time_s": sum(c.get("wall_time_s", 0.0) for c in cells.values()),
