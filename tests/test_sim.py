@@ -278,6 +278,35 @@ def test_large_turns_are_split_over_control_steps():
     assert len(b._substeps(0, np.array([0.0, 0.0, 2.0]))) == 1
 
 
+def test_a_jump_of_the_tool_frame_is_spread_over_turns_in_place():
+    """Where the frame itself jumps (here by 60 degrees at u = 0.5, as between two stretched
+    faces), halving the move cannot shrink the jump: MujocoContact._targets turns the tool in
+    place at the pose beyond it, 15 degrees a control step (hand-checked: 15, 30, 45, then the
+    pose's own 60), and leaves every other step to its pose's own frame."""
+    from scipy.spatial.transform import Rotation
+
+    from cpp_rl.contact.mujoco import MujocoContact
+
+    def tool_rotations(pose):
+        pose = np.asarray(pose, np.float64).reshape(-1, 3)
+        return Rotation.from_euler("z", np.where(pose[:, 0] < 0.5, 0.0, np.radians(60.0))
+                                   [:, None]).as_matrix()
+
+    b = MujocoContact.__new__(MujocoContact)
+    b.envs = [type("Env", (), {"task": type("Task", (), {
+        "tool_rotations": staticmethod(tool_rotations)})()})()]
+    b.max_turn, b.last = [np.radians(15.0)], [np.array([0.0, 0.0, 0.0])]
+    targets = b._targets(0, np.array([1.0, 0.0, 0.0]))
+    overrides = [rot for _, rot in targets if rot is not None]
+    yaws = [np.degrees(Rotation.from_matrix(r).as_euler("xyz")[2]) for r in overrides]
+    np.testing.assert_allclose(yaws, [15.0, 30.0, 45.0], atol=1e-9)
+    assert targets[-1][1] is None and np.allclose(targets[-1][0], [1.0, 0.0, 0.0])
+    first = next(k for k, (_, rot) in enumerate(targets) if rot is not None)
+    assert targets[first][0][0] >= 0.5 > targets[first - 1][0][0]  # at the pose beyond it
+    b.last = [np.array([0.0, 0.0, 0.0])]
+    assert all(rot is None for _, rot in b._targets(0, np.array([0.4, 0.0, 0.0])))
+
+
 class _FakeEnv:
     """A flat map stretched ``stretch`` times along v: UV heading h points the tool at yaw
     atan2(stretch sin h, cos h) in 3D."""

@@ -8,3 +8,6 @@ params:
   height: 0.9
   bulge: 0.04
 max_edge_length: 0.02
+baselines:  # smallest policy.overlap reaching 95 % coverage (benchmarks/paper/tune_baselines.py)
+  zigzag: {overlap: 0.075}  # mujoco: 95.1 %, 7.34 m, 931 steps
+  spiral: {overlap: 0.125}  # mujoco: 95.5 %, 9.87 m, 1091 steps

@@ -16,7 +16,7 @@ from typing import Sequence
 
 import numpy as np
 import torch
-from scipy.spatial.transform import Rotation
+from scipy.spatial.transform import Rotation, Slerp
 
 from cpp_rl.config import Config
 from cpp_rl.errors import ConfigError, CppRLError
@@ -67,7 +67,8 @@ class MujocoContact:
             task = self.envs[i].task
             if task.failure is None:
                 mask = np.zeros((self.resolution, self.resolution), bool)
-                for sub in self._substeps(i, pose.astype(np.float64)):
+                for sub, rot in self._targets(i, pose.astype(np.float64)):
+                    task.rotation_override = rot
                     self.envs[i].step(sub.astype(np.float32))
                     mask |= self._mask(i)
                     if task.failure is not None:
@@ -104,6 +105,31 @@ class MujocoContact:
         subs = _interpolate(last, pose, turn, s[1:])
         subs[-1] = pose
         return list(subs)
+
+    def _targets(self, i: int, pose: np.ndarray) -> list[tuple[np.ndarray, np.ndarray | None]]:
+        """The control steps from slot ``i``'s last pose to ``pose`` (3,): each a UV pose and
+        the tool frame to hold there (None: the pose's own, :meth:`_substeps`'s targets).
+        Halving cannot shrink a jump of the frame itself: the UV map's Jacobian is constant
+        per face, and at a stretched rim the heading's 3D direction can flip between two faces
+        (a 33-81 degree jump on bowl3), which the handle cannot follow within one control
+        step. Such a jump, wider than the bound after the halvings, is spread over extra
+        control steps at the pose beyond it, the tool turning in place at most the bound a
+        step (slerp between the frames on either side), as a robot's wrist would."""
+        last = self.last[i]
+        subs = self._substeps(i, pose)
+        if last is None or self.max_turn[i] <= 0:
+            return [(p, None) for p in subs]
+        frames = self.envs[i].task.tool_rotations(np.vstack([last[None], *subs]))
+        angle = Rotation.from_matrix(np.einsum("kji,kjl->kil", frames[:-1], frames[1:])
+                                     ).magnitude()
+        out: list[tuple[np.ndarray, np.ndarray | None]] = []
+        for k, p in enumerate(subs):
+            n = int(np.ceil(angle[k] / self.max_turn[i] - 1e-9))
+            if n > 1:
+                turn = Slerp([0.0, 1.0], Rotation.from_matrix(frames[k:k + 2]))
+                out += [(p, turn([j / n]).as_matrix()[0]) for j in range(1, n)]
+            out.append((p, None))
+        return out
 
     def failures(self, n: int) -> torch.Tensor:
         """(N,) bool: slots whose stability guard fired."""

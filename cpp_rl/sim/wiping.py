@@ -127,6 +127,9 @@ class WipingTask(composer.Task):
         self._valid_idx = np.flatnonzero(self.raster.valid.ravel())
         self._pixel_tree = cKDTree(self.raster.position.reshape(-1, 3)[self._valid_idx])
         self._pitch = float(np.sqrt(np.median(self.raster.area[self.raster.valid])))
+        # the tool frame the next control step holds instead of its pose's own (set by
+        # cpp_rl.contact.mujoco to turn the tool in place across a jump of the frame)
+        self.rotation_override: np.ndarray | None = None
         self._build_observables()
         self._reset_state()
 
@@ -206,7 +209,8 @@ class WipingTask(composer.Task):
             self._fail("nan", f"non-finite action {action}")
             action = self._last_action
         self._last_action = action
-        self._to = self.mocap_target(action)
+        self._to = self.mocap_target(action, rot=self.rotation_override)
+        self.rotation_override = None
         self._substep = 0
         self.touched = np.zeros_like(self.coverage)
 
@@ -258,12 +262,14 @@ class WipingTask(composer.Task):
         poses = np.asarray(poses, np.float64).reshape(-1, 3)
         return tool_frames(self.uvmap, poses[:, :2], poses[:, 2], self.sim.normal_radius)
 
-    def mocap_target(self, pose: np.ndarray, lift: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    def mocap_target(self, pose: np.ndarray, lift: float = 0.0, rot: np.ndarray | None = None
+                     ) -> tuple[np.ndarray, np.ndarray]:
         """Handle position (3,) and quaternion (4, wxyz) that press the sponge's bottom
         ``press_depth`` into the collision surface (the hulls) at ``pose`` (the force press: that
-        rest it on the surface with the plunger at 0); ``lift`` raises it along the normal."""
+        rest it on the surface with the plunger at 0); ``lift`` raises it along the normal;
+        ``rot`` (3, 3): hold this tool frame instead of the pose's own."""
         pose = np.asarray(pose, np.float64)
-        rot = self.tool_rotation(pose)
+        rot = self.tool_rotation(pose) if rot is None else np.asarray(rot, np.float64)
         contact = self.uvmap.point(pose[None, :2])[0]
         i, j = uv_to_pixel(pose[None, :2], self.raster.resolution)[0]
         if self.force_press:  # the plunger at 0 rests the sponge on the hulls; the force presses
