@@ -94,11 +94,13 @@ class ObjectConfig:
                 check_baseline_key(policy, key, value)
 
 
-# The policy keys an object may tune (``object.baselines.<policy>.<key>``).
-BASELINE_KEYS = ("overlap",)
+# The policy keys an object may tune (``object.baselines.<policy>.<key>``): what each must be.
+BASELINE_KEYS = {"overlap": "a number in [0, 1) (the fraction of the swept width two lanes "
+                            "share), e.g. 0.3",
+                 "sponge_yaws": "a positive integer (the yaws SPONGE tries per press), e.g. 12"}
 
 
-def check_baseline_key(policy: str, key: str, value: Any) -> float:
+def check_baseline_key(policy: str, key: str, value: Any) -> float | int:
     """``object.baselines.<policy>.<key>`` as a number, or a :class:`ConfigError` naming it."""
     from cpp_rl.errors import ConfigError
 
@@ -106,11 +108,12 @@ def check_baseline_key(policy: str, key: str, value: Any) -> float:
     if key not in BASELINE_KEYS:
         raise ConfigError(f"{name}: '{key}' is not a key an object tunes; use "
                           f"{', '.join(BASELINE_KEYS)}")
-    if isinstance(value, bool) or not isinstance(value, (int, float)) \
-            or not 0.0 <= float(value) < 1.0:
-        raise ConfigError(f"{name}={value!r} must be a number in [0, 1) (the fraction of the "
-                          f"swept width two lanes share), e.g. {name}=0.3")
-    return float(value)
+    number = not isinstance(value, bool) and isinstance(value, (int, float))
+    ok = (number and 0.0 <= float(value) < 1.0 if key == "overlap"
+          else number and float(value) == int(value) and int(value) >= 1)
+    if not ok:
+        raise ConfigError(f"{name}={value!r} must be {BASELINE_KEYS[key]}")
+    return float(value) if key == "overlap" else int(value)
 
 
 @dataclass
@@ -541,7 +544,9 @@ class PolicyConfig:
     model_path: Optional[str] = None  # the PointNet file; None: $CPP_RL_CACHE/sponge/pointnet.pt
     sponge_points: int = 2048  # points of the ROI cloud to cover (pixels drawn uniformly)
     sponge_min_uncovered: int = 10  # stop predicting patches when fewer points remain
-    sponge_yaws: int = 6  # yaws tried per press point, evenly over [-90, 90) degrees
+    # yaws tried per press point, evenly over [-90, 90) degrees; None: the object's tuned
+    # value (object.baselines.sponge.sponge_yaws), else 6
+    sponge_yaws: Optional[int] = None
     sponge_candidates: int = 4  # uncovered points tried per press (the largest gain is kept)
     sponge_max_presses: int = 200  # at most this many presses
     sponge_tsp: str = "lkh"  # the tour: lkh (LKH-3 via elkai) | local (2-opt + or-opt)

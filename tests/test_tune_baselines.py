@@ -114,7 +114,23 @@ def test_overlap_resolution_order(caplog):
     assert make_policy(plain).spacing_m() == pytest.approx(0.105 * 0.9)
 
 
+def test_sponge_yaws_resolution_order():
+    """SPONGE's yaws a press: policy.sponge_yaws, else the object's tuned value (bowl1 ships
+    12), else 6."""
+    from cpp_rl.policies.base import resolve_tuned
+
+    bowl1 = compose_cfg("object=bowl1", "policy=sponge")
+    assert resolve_tuned(bowl1, "sponge_yaws", 6) == (12, "object.baselines.sponge.sponge_yaws "
+                                                          "of bowl1")
+    assert resolve_tuned(compose_cfg("object=bowl1", "policy=sponge", "policy.sponge_yaws=4"),
+                         "sponge_yaws", 6) == (4, "policy.sponge_yaws")
+    assert resolve_tuned(compose_cfg("object=bowl2", "policy=sponge"), "sponge_yaws", 6) == \
+        (6, "default")
+
+
 @pytest.mark.parametrize("override, key", [
+    ("+object.baselines.sponge.sponge_yaws=0", "object.baselines.sponge.sponge_yaws"),
+    ("+object.baselines.sponge.sponge_yaws=2.5", "object.baselines.sponge.sponge_yaws"),
     ("+object.baselines.zigzag.overlap=1.5", "object.baselines.zigzag.overlap"),
     ("+object.baselines.zigzag.overlap=-0.1", "object.baselines.zigzag.overlap"),
     ("+object.baselines.spiral.overlap=abc", "object.baselines.spiral.overlap"),
@@ -130,7 +146,8 @@ def test_every_object_file_composes_with_its_baselines():
     for path in sorted((CONF_DIR / "object").glob("*.yaml")):
         cfg = compose_cfg(f"object={path.stem}", "policy=zigzag")
         for method, keys in cfg.object.baselines.items():
-            assert method in tb.METHODS and set(keys) <= {"overlap"}, path
+            tuned = {"sponge_yaws"} if method == "sponge" else {"overlap"}
+            assert method in [*tb.METHODS, "sponge"] and set(keys) <= tuned, path
 
 
 # ------------------------------------------------------------------------------ conf writer

@@ -7,7 +7,8 @@ name: sponge
 model_path: null          # the PointNet file; null: $CPP_RL_CACHE/sponge/pointnet.pt
 sponge_points: 2048       # ROI point cloud to cover (raster pixels drawn uniformly)
 sponge_min_uncovered: 10  # SPONGE: predict patches until fewer than 10 points remain
-sponge_yaws: 6            # yaws tried per press point, evenly over [-90, 90) degrees
+sponge_yaws: null         # yaws tried per press point, evenly over [-90, 90) degrees; null: the
+                          # object's object.baselines.sponge.sponge_yaws, else 6
 sponge_candidates: 4      # uncovered points tried per press (largest predicted gain kept)
 sponge_max_presses: 200   # at most this many presses
 sponge_tsp: lkh           # lkh (LKH-3 via elkai) | local (2-opt + or-opt)

@@ -32,32 +32,38 @@ import numpy as np
 DEFAULT_OVERLAP = 0.1
 
 
-def resolve_overlap(cfg) -> tuple[float, str]:
-    """The lane overlap of policy ``cfg.policy.name`` on ``cfg.object`` and where it comes from.
+def resolve_tuned(cfg, key: str, default):
+    """Policy key ``key`` of ``cfg.policy`` on ``cfg.object`` and where it comes from.
 
     Returns
     -------
-    (overlap, source) : (float, str)
-        ``policy.overlap`` when it is set (an explicit value wins); else the object's tuned
-        ``object.baselines.<policy>.overlap``; else :data:`DEFAULT_OVERLAP` (source
-        ``"default"``).
+    (value, source)
+        ``policy.<key>`` when it is set (an explicit value wins); else the object's tuned
+        ``object.baselines.<policy>.<key>``; else ``default`` (source ``"default"``).
 
     Raises
     ------
     ConfigError
-        A tuned value that is not a number in [0, 1), naming its key.
+        A tuned value out of its range (:func:`cpp_rl.config.check_baseline_key`), naming it.
     """
     from cpp_rl.config import check_baseline_key
 
     p = cfg.policy
-    if p.overlap is not None:
-        return float(p.overlap), "policy.overlap"
+    if getattr(p, key) is not None:
+        return getattr(p, key), f"policy.{key}"
     obj = getattr(cfg, "object", None)
     tuned = (getattr(obj, "baselines", None) or {}).get(p.name) or {}
-    if tuned.get("overlap") is not None:
-        return (check_baseline_key(p.name, "overlap", tuned["overlap"]),
-                f"object.baselines.{p.name}.overlap of {obj.name}")
-    return DEFAULT_OVERLAP, "default"
+    if tuned.get(key) is not None:
+        return (check_baseline_key(p.name, key, tuned[key]),
+                f"object.baselines.{p.name}.{key} of {obj.name}")
+    return default, "default"
+
+
+def resolve_overlap(cfg) -> tuple[float, str]:
+    """The lane overlap of policy ``cfg.policy.name`` on ``cfg.object`` and where it comes from
+    (:func:`resolve_tuned`; :data:`DEFAULT_OVERLAP` by default)."""
+    value, source = resolve_tuned(cfg, "overlap", DEFAULT_OVERLAP)
+    return float(value), source
 
 
 @dataclass

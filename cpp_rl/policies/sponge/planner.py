@@ -50,6 +50,7 @@ real coverage with its backend; the plan's predicted coverage is in :attr:`Spong
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from collections.abc import Sequence
@@ -60,9 +61,13 @@ import numpy as np
 from cpp_rl.errors import ConfigError, CppRLError
 from cpp_rl.geometry.frames import tool_frames
 from cpp_rl.geometry.raster import pixel_centers
-from cpp_rl.policies.base import PolicyContext
+from cpp_rl.policies.base import PolicyContext, resolve_tuned
 from cpp_rl.policies.sponge.tsp import distance_matrix, solve_tsp, tour_length
 from cpp_rl.policies.zigzag import PlannedPolicy, wrap_angles, resample
+
+log = logging.getLogger(__name__)
+
+DEFAULT_YAWS = 6  # yaws tried per press point (policy.sponge_yaws, object.baselines.sponge)
 
 
 def world_yaw(uvmap, uv: np.ndarray, heading: np.ndarray) -> np.ndarray:
@@ -428,11 +433,16 @@ class SpongePolicy(PlannedPolicy):
     def __init__(self, cfg, predictor=None) -> None:
         super().__init__(cfg)
         p = cfg.policy
-        for key in ("sponge_points", "sponge_min_uncovered", "sponge_yaws",
-                    "sponge_candidates", "sponge_max_presses"):
+        self.yaws, source = resolve_tuned(cfg, "sponge_yaws", DEFAULT_YAWS)
+        if source != "default":
+            log.info("sponge on %s: %d yaws a press from %s", cfg.object.name, self.yaws, source)
+        for key in ("sponge_points", "sponge_min_uncovered", "sponge_candidates",
+                    "sponge_max_presses"):
             if int(getattr(p, key)) < 1:
                 raise ConfigError(f"policy.{key} must be a positive integer, got "
                                   f"{getattr(p, key)}")
+        if int(self.yaws) < 1:
+            raise ConfigError(f"policy.sponge_yaws must be a positive integer, got {self.yaws}")
         if p.sponge_tsp not in ("lkh", "local"):
             raise ConfigError(f"policy.sponge_tsp must be lkh or local, got {p.sponge_tsp}")
         if p.sponge_heading not in ("hold", "motion"):
@@ -495,7 +505,7 @@ class SpongePolicy(PlannedPolicy):
         cloud = self.sample_cloud(ctx.geometry, ctx.seed)
         uv = pixel_centers(ctx.geometry.raster.resolution).reshape(-1, 2)[cloud.pixels]
         uvmap_g = ctx.geometry.uvmap
-        res = plan_presses(cloud, self.predictor, uv, int(p.sponge_yaws),
+        res = plan_presses(cloud, self.predictor, uv, int(self.yaws),
                            int(p.sponge_candidates), int(p.sponge_min_uncovered),
                            int(p.sponge_max_presses), ctx.seed,
                            float(p.sponge_yaw_tolerance), uvmap_g,
