@@ -259,6 +259,10 @@ class PPOTrainer(Trainer):
         return {"trunk": self.agent.trunk.state_dict(), "actor": self.agent.actor.state_dict(),
                 "value": self.value.state_dict()}
 
+    def _best_modules(self) -> dict:
+        # with the value head: a PPO fine-tune (train.init_from) can start from best.pt
+        return self._modules_state()
+
     def _load_modules(self, modules: dict) -> None:
         self.agent.trunk.load_state_dict(modules["trunk"])
         self.agent.actor.load_state_dict(modules["actor"])

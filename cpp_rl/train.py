@@ -67,7 +67,7 @@ from cpp_rl.replay import NStepReturns
 log = logging.getLogger(__name__)
 
 CHECKPOINT = "checkpoint.pt"
-BEST = "best.pt"  # the best evaluated agent so far (trunk and actor only)
+BEST = "best.pt"  # the best evaluated agent so far (its networks, no optimiser or buffer)
 
 
 def eval_rank(row: dict) -> tuple[float, float, float]:
@@ -527,12 +527,15 @@ class Trainer:
         path = self.run_dir / BEST
         state = {"version": 1, "config": to_container(self.cfg), "eval": row,
                  "code_revision": self.code_revision, "counters": asdict(self.counters),
-                 "modules": {"trunk": self.agent.trunk.state_dict(),
-                             "actor": self.agent.actor.state_dict()}}
+                 "modules": self._best_modules()}
         tmp = path.with_suffix(".tmp")
         torch.save(state, tmp)
         os.replace(tmp, path)
         return path
+
+    def _best_modules(self) -> dict:
+        """What ``best.pt`` keeps: the trunk and actor (what the ``sac`` policy acts with)."""
+        return {"trunk": self.agent.trunk.state_dict(), "actor": self.agent.actor.state_dict()}
 
     def _load_modules(self, mods: dict) -> None:
         """Put the networks of a checkpoint's ``modules`` (:meth:`_modules_state`) back."""

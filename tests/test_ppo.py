@@ -80,6 +80,15 @@ def test_ppo_runs_end_to_end_and_the_sac_policy_loads_it(tmp_path):
     ck = load(tmp_path)
     assert ck["config"]["algo"]["method"] == "ppo" and ck["config"]["env"]["num_envs"] == 4
     assert set(ck["modules"]) == {"trunk", "actor", "value"} and ck["replay"] is None
+    assert set(load(tmp_path, "best.pt")["modules"]) == {"trunk", "actor", "value"}
+    # a fine-tune starts from best.pt (its value head too)
+    from cpp_rl.train import make_trainer
+
+    tuned = make_trainer(train_cfg(*TINY, f"train.init_from={tmp_path / 'best.pt'}"),
+                         tmp_path / "tune")
+    best = load(tmp_path, "best.pt")["modules"]
+    for k, v in tuned.value.state_dict().items():
+        assert torch.equal(v, best["value"][k])
     for name in ("checkpoint.pt", "best.pt"):
         agent, tcfg = load_agent(tmp_path / name)
         state = load(tmp_path, name)["modules"]
