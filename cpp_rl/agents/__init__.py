@@ -16,6 +16,7 @@ last evaluation in training. :func:`agent_path` checks the checksum before a fil
 from __future__ import annotations
 
 import argparse
+import fcntl
 import hashlib
 import json
 import math
@@ -121,12 +122,14 @@ def ship(source: str | Path, name: str, command: str | None = None,
              "command": command,
              "eval": {k: row.get(k) for k in ("coverage", "reached_95", "length_to_95_m",
                                               "steps")}}
-    entries = manifest(folder)
-    entries[name] = entry
-    text = json.dumps({"agents": dict(sorted(entries.items()))}, indent=2) + "\n"
-    tmp = folder / (MANIFEST + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, folder / MANIFEST)
+    with open(folder / (MANIFEST + ".lock"), "w") as lock:  # two runs may ship at once
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        entries = manifest(folder)
+        entries[name] = entry
+        text = json.dumps({"agents": dict(sorted(entries.items()))}, indent=2) + "\n"
+        tmp = folder / (MANIFEST + ".tmp")
+        tmp.write_text(text)
+        os.replace(tmp, folder / MANIFEST)
     return entry
 
 
