@@ -64,8 +64,11 @@ def generalist(args) -> dict:
         expected = to_container(cfg)
         if cfg.algo.ppo.num_envs:  # PPOTrainer's env count replaces env.num_envs
             expected["env"]["num_envs"] = cfg.algo.ppo.num_envs
-        if ({k: v for k, v in ran["config"].items() if k != "policy"}  # (planning keys)
-                != {k: v for k, v in expected.items() if k != "policy"}):
+        def training_keys(c: dict) -> dict:  # without the planners' keys
+            return {k: ({kk: vv for kk, vv in v.items() if kk != "baselines"}
+                        if k == "object" else v) for k, v in c.items() if k != "policy"}
+
+        if training_keys(ran["config"]) != training_keys(expected):
             raise SystemExit(f"error: {run_dir} was not trained with these settings; train it "
                              f"here (without --ship-only)")
         summary = json.loads((run_dir / "summary.json").read_text())
@@ -73,7 +76,7 @@ def generalist(args) -> dict:
         summary = make_trainer(cfg, run_dir).run()
     command = ("python -m cpp_rl.train " + " ".join(shlex.quote(o) for o in overrides)
                + f" hydra.run.dir={run_dir}")
-    entry = ship(run_dir / "best.pt", "generalist", command=command)
+    entry = ship(run_dir / "best.pt", "generalist", command=command, revision=args.revision)
     RECORDS.mkdir(parents=True, exist_ok=True)
     record = {"agent": "generalist", "run_dir": str(run_dir), "command": command,
               "entry": entry, "history": summary["history"],
@@ -123,6 +126,9 @@ def main(argv=None) -> int:
     g.add_argument("--eval-every", type=float, default=11.0)
     g.add_argument("--ship-only", action="store_true",
                    help="ship the finished run in --run-dir (trained with these settings)")
+    g.add_argument("--revision", default=None,
+                   help="with --ship-only: the code revision it was trained at, if its files "
+                        "record none")
     f = sub.add_parser("finetune", help="fine-tune and ship one agent per object")
     f.add_argument("--objects", nargs="+", default=[f"bowl{i}" for i in range(1, 11)])
     f.add_argument("--minutes", type=float, default=8.0)

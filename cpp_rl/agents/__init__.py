@@ -80,10 +80,11 @@ def trained_objects(train_cfg: dict) -> list[str]:
 
 
 def ship(source: str | Path, name: str, command: str | None = None,
-         folder: str | Path | None = None) -> dict[str, Any]:
+         folder: str | Path | None = None, revision: str | None = None) -> dict[str, Any]:
     """Write the agent of the training file ``source`` (a run's ``best.pt`` or
     ``checkpoint.pt``) as ``<folder>/<name>.pt`` and its manifest entry (both atomically);
-    returns the entry. ``command``: how it was trained (kept in the manifest)."""
+    returns the entry. ``command``: how it was trained (kept in the manifest); ``revision``:
+    the code revision it was trained at, where the file does not record one."""
     import torch
 
     from cpp_rl.policies.sac import load_agent
@@ -95,9 +96,10 @@ def ship(source: str | Path, name: str, command: str | None = None,
     cfg = state["config"]
     counters = state.get("counters") or {}
     row = state.get("eval") or (state.get("history") or [{}])[-1]
+    rev = state.get("code_revision") or revision
     out = {"version": 1, "kind": KIND, "name": name, "config": cfg,
            "modules": {"trunk": state["modules"]["trunk"], "actor": state["modules"]["actor"]},
-           "eval": row, "code_revision": state.get("code_revision"), "counters": counters}
+           "eval": row, "code_revision": rev, "counters": counters}
     folder = agents_dir(folder)
     folder.mkdir(parents=True, exist_ok=True)
     target = folder / f"{name}.pt"
@@ -118,7 +120,7 @@ def ship(source: str | Path, name: str, command: str | None = None,
                         "reward_scale": cfg["reward"].get("scale")},
              "frames": row.get("frames", counters.get("frames")),
              "train_minutes": round(row.get("train_minutes", train_s / 60), 2),
-             "code_revision": state.get("code_revision"),
+             "code_revision": rev,
              "command": command,
              "eval": {k: row.get(k) for k in ("coverage", "reached_95", "length_to_95_m",
                                               "steps")}}
@@ -144,12 +146,14 @@ def main(argv: list[str] | None = None) -> int:
     s.add_argument("source", help="a training run's best.pt or checkpoint.pt")
     s.add_argument("--name", required=True, help="the agent's name (policy.agent=NAME)")
     s.add_argument("--command", default=None, help="the command that trained it")
+    s.add_argument("--revision", default=None,
+                   help="the code revision it was trained at, if the file records none")
     s.add_argument("--folder", default=None,
                    help="the zoo's folder (default: cpp_rl/agents, or $CPP_RL_AGENTS)")
     args = p.parse_args(argv)
     try:
         if args.cmd == "ship":
-            entry = ship(args.source, args.name, args.command, args.folder)
+            entry = ship(args.source, args.name, args.command, args.folder, args.revision)
             print(f"shipped {args.name}: {entry['file']} ({entry['bytes'] / 1e3:.0f} kB), "
                   f"trained on {', '.join(entry['objects'])}")
             return 0
