@@ -163,3 +163,50 @@ def test_the_evaluation_counts_presses_over_holes():
             return super().plan(replace(ctx, geometry=flat))
 
     assert evaluate(Blind(cfg), g, cfg).info["presses_over_holes"] > 10
+
+
+def test_the_agent_keeps_out_of_the_window():
+    """The env and the agent's planner keep the tool's centre out of a hole dilated by half
+    the sponge's short edge: no random start and no move ends there (a move towards the
+    window turns away), and the sac policy tests moves on the same mask; on a hole-free object
+    the mask is the valid domain."""
+    import torch
+
+    from cpp_rl.config import compose
+    from cpp_rl.envs.coverage import make_coverage_env, move_mask
+    from cpp_rl.policies.holes import HoleMap
+
+    cfg, g = _door()
+    cfg = compose(["object=car_door", "contact=footprint", "env.num_envs=64"])
+    mask = move_mask(cfg, g)
+    forbidden = HoleMap.of(g, 0.5 * cfg.sponge.size[1]).forbidden
+    assert np.array_equal(mask, ~forbidden) and (g.raster.hole & mask).sum() == 0
+    assert (g.raster.valid & ~g.raster.hole & ~mask).sum() > 0  # the margin round the window
+    env = make_coverage_env(cfg, [g])
+    td = env.reset()
+    R = g.raster.resolution
+
+    def on_mask(uv):
+        ij = np.floor((uv.numpy()[:, ::-1] + 1) * 0.5 * R).astype(int).clip(0, R - 1)
+        return mask[ij[:, 0], ij[:, 1]]
+
+    assert on_mask(td["uv"]).all()
+    rows, cols = np.nonzero(g.raster.hole)
+    centre = np.array([(cols.mean() + 0.5) / R * 2 - 1, (rows.mean() + 0.5) / R * 2 - 1])
+    for _ in range(60):  # every env steers straight at the window's centre
+        d = torch.as_tensor(centre, dtype=torch.float32) - td["uv"]
+        want = torch.atan2(d[:, 1], d[:, 0])
+        turn = (want - td["heading"][:, 0] + np.pi) % (2 * np.pi) - np.pi
+        td = env.step(td.set("action", turn.clamp(-0.78, 0.78).unsqueeze(-1)))["next"]
+        assert on_mask(td["uv"]).all()
+    from cpp_rl.policies import PolicyContext, make_policy
+
+    agent = compose(["object=car_door", "policy=sac", "policy.agent=generalist"], "plan")
+    policy = make_policy(agent)
+    start = policy.reset(PolicyContext(g, agent, seed=1))
+    assert np.array_equal(policy._valid.numpy(), mask) and on_mask(torch.tensor(start[None, :2]))
+    plate = compose(["object=plate"])
+    from cpp_rl.geometry.objects import build_geometry
+
+    gp = build_geometry(plate.object, plate.uv, plate.data_dir, plate.cache_dir, plate.use_cache)
+    assert np.array_equal(move_mask(plate, gp), gp.raster.valid)

@@ -91,7 +91,8 @@ class CoverageEnv(EnvBase):
     def __init__(self, rasters: Sequence[UVRaster], backend, env: EnvConfig | None = None,
                  reward: RewardConfig | None = None, object_index: Sequence[int] | None = None,
                  jacobians: Sequence | None = None, seed: int = 0, device="cpu",
-                 reward_scale: Sequence[float] | None = None) -> None:
+                 reward_scale: Sequence[float] | None = None,
+                 move_masks: Sequence | None = None) -> None:
         self.cfg, self.rcfg = env or EnvConfig(), reward or RewardConfig()
         n = self.cfg.num_envs
         super().__init__(device=device, batch_size=torch.Size([n]))
@@ -103,6 +104,10 @@ class CoverageEnv(EnvBase):
         as_t = lambda a, dt: torch.as_tensor(a, dtype=dt, device=device)  # noqa: E731
         self.valid_k = torch.stack([as_t(r.valid, torch.bool) for r in rasters])
         self.hole_k = torch.stack([as_t(r.hole, torch.bool) for r in rasters])
+        # where the tool's centre may go: the valid pixels, less each hole with a margin
+        # (``move_masks``, per object; default the valid pixels)
+        self.move_k = (self.valid_k if move_masks is None else
+                       torch.stack([as_t(m, torch.bool) for m in move_masks]) & self.valid_k)
         # Pixel weights: 3D area over the summed area of the valid pixels (the ROI area up to
         # the raster's quadrature error), so full coverage is exactly 1 (cpp_rl.metrics).
         self.area_k = torch.stack([as_t(r.area * r.valid / (r.area * r.valid).sum(),
@@ -197,10 +202,10 @@ class CoverageEnv(EnvBase):
     def _inside(self, obj: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
         """(N,) bool: UV points inside the square and on a valid pixel of their object."""
         if self.kernel and uv.dtype == torch.float32 and kernels.available(uv):
-            return kernels.inside(self.valid_k, obj, uv)  # the same test, one loop
+            return kernels.inside(self.move_k, obj, uv)  # the same test, one loop
         ij = self._pixel(uv)
         in_box = (uv.abs() <= 1.0).all(dim=-1)
-        return in_box & self.valid_k[obj, ij[:, 0], ij[:, 1]]
+        return in_box & self.move_k[obj, ij[:, 0], ij[:, 1]]
 
     def inside(self, obj: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
         """(N,) bool: UV points (N, 2) inside the square and on a valid pixel of their
@@ -369,7 +374,7 @@ class CoverageEnv(EnvBase):
             raise ConfigError(NONFINITE_ACTION)
         obj = self.object_index
         ok, uv, heading, poses = kernels.move(self.uv, self.heading, self.cfg.speed,
-                                              self.valid_k, obj)
+                                              self.move_k, obj)
         new_area, new_count = self._press_state(obj, poses)
         out = kernels.step_terms(new_area, new_count, self._tv_e, self._tv_b, self.tv,
                                  self.ratio, self.steps, ok, self._failures(len(obj)), self.rcfg,
@@ -551,7 +556,19 @@ def make_coverage_env(cfg, geometries=None, device="cpu") -> CoverageEnv:
     backend = make_backend(cfg, geometries, index, device)
     scales = reward_scales(cfg, geometries)
     return CoverageEnv(rasters, backend, cfg.env, cfg.reward, index, jacobians, cfg.seed, device,
-                       reward_scale=scales)
+                       reward_scale=scales, move_masks=[move_mask(cfg, g) for g in geometries])
+
+
+def move_mask(cfg, geometry):
+    """(R, R) bool: where the tool's centre may go on ``geometry``: the valid pixels less each
+    hole dilated by half the sponge's short edge (so that no press lies mostly over a hole;
+    :class:`cpp_rl.policies.holes.HoleMap`, the planners' margin at overlap 0)."""
+    from cpp_rl.policies.holes import HoleMap
+
+    r = geometry.raster
+    if not r.hole.any():
+        return r.valid
+    return ~HoleMap.of(geometry, 0.5 * float(cfg.sponge.size[1])).forbidden
 
 
 def reward_scales(cfg, geometries) -> list[float]:

@@ -134,7 +134,10 @@ class SACPolicy:
         self.rng = np.random.default_rng(ctx.seed)
         self._gen = torch.Generator().manual_seed(int(ctx.seed))
         g = ctx.geometry
-        self._valid = torch.as_tensor(np.asarray(g.raster.valid, bool))
+        # where the tool may go, as in the env: the valid pixels less the holes with a margin
+        from cpp_rl.envs.coverage import move_mask
+
+        self._valid = torch.as_tensor(np.asarray(move_mask(self.cfg, g), bool))
         self._jac = None
         if env.speed_unit == "metres":
             self._jac = torch.as_tensor(g.uvmap.face_jacobians[g.raster.face.clip(0)],
