@@ -225,8 +225,12 @@ def make_replay(cfg: Config, geometry, device: torch.device):
     from cpp_rl.replay import CompactReplay
 
     a, m = cfg.algo, cfg.model.maps
+    from cpp_rl.envs.coverage import move_mask
+
     geometries = list(geometry) if isinstance(geometry, (list, tuple)) else [geometry]
-    valid = torch.stack([torch.as_tensor(g.raster.valid, dtype=torch.bool) for g in geometries])
+    # the maps' valid mask, as the env observes it (holes with their margin left out)
+    valid = torch.stack([torch.as_tensor(move_mask(cfg, g), dtype=torch.bool)
+                         for g in geometries])
     return CompactReplay(a.buffer_size, a.storage, valid,
                          (m.n_scales, m.factor, m.size, m.base_extent), device, a.batch_size)
 

@@ -191,6 +191,7 @@ def test_the_agent_keeps_out_of_the_window():
         return mask[ij[:, 0], ij[:, 1]]
 
     assert on_mask(td["uv"]).all()
+    assert np.array_equal(td["valid"][0].numpy(), mask)  # the maps draw the margin as border
     rows, cols = np.nonzero(g.raster.hole)
     centre = np.array([(cols.mean() + 0.5) / R * 2 - 1, (rows.mean() + 0.5) / R * 2 - 1])
     for _ in range(60):  # every env steers straight at the window's centre

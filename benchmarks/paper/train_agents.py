@@ -3,7 +3,8 @@ objects, then a short fine-tune per object starting from it.
 
     python -m benchmarks.paper.train_agents generalist --minutes 55
     python -m benchmarks.paper.train_agents finetune --objects bowl1 bowl2 ... --minutes 8 \\
-        --from outputs/agents/generalist/best.pt [--minutes-for bowl7=12]
+        --from outputs/agents/generalist/checkpoint.pt [--minutes-for bowl7=12]
+    python -m benchmarks.paper.train_agents select --from outputs/agents/generalist/checkpoint.pt
 
 The recipe of record: PPO (``algo=ppo``) on the SGCNN ``model=cpu16`` with ``reward=paper``
 (``reward.scale=sweep``) in the ``footprint`` training backend, one torch thread and one kernel
@@ -20,6 +21,9 @@ thread (so that two runs share the 2-core machine), seed 0.
   evaluations on ``--episodes`` fixed starts; the JSON and the Fig. 5 plot in
   ``benchmarks/records/agents/``) with ``train.init_from`` = ``--from``; the run's ``best.pt`` is
   shipped under the object's name.
+- ``select``: per object, the fine-tune's best evaluation against its start (the generalist)
+  evaluated on the same starts; where the start ranks higher it is shipped under the object's
+  name instead (a fine-tune can lose its start's deterministic behaviour in a few minutes).
 
 Each shipped agent's manifest entry records the command that trained it and the code
 revision. A run whose directory holds a checkpoint resumes (``train.resume``).
@@ -117,6 +121,49 @@ def finetune(args) -> dict:
     return out
 
 
+def select(args) -> dict:
+    """Per object, the better of its fine-tuned agent and the agent it started from, on the
+    fine-tune's own evaluation (the same ``--episodes`` fixed starts, footprint backend, the
+    deterministic actor stopped at 95 %; :func:`cpp_rl.train.eval_rank`): a fine-tune that did
+    not beat its start is replaced by the start under the object's name. Writes
+    ``benchmarks/records/agents/selection.json``."""
+    from cpp_rl.agents import manifest, ship
+    from cpp_rl.config import compose
+    from cpp_rl.evaluate import evaluate_episodes
+    from cpp_rl.geometry.objects import build_geometry
+    from cpp_rl.policies.sac import SACPolicy, load_agent
+    from cpp_rl.train import episode_figures, eval_rank
+
+    start, _ = load_agent(args.init_from)
+    out = {}
+    for obj in args.objects:
+        rec = json.loads((RECORDS / f"{obj}.json").read_text())
+        best = max(rec["history"], key=eval_rank)
+        cfg = compose([o for o in rec["overrides"] if not o.startswith("train.init_from")],
+                      config_name="train")
+        geometry = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir,
+                                  cfg.use_cache)
+        seeds = [cfg.seed + 10_000 + i for i in range(cfg.train.eval_episodes)]
+        eps = evaluate_episodes(SACPolicy(cfg, agent=start, deterministic=True), geometry, cfg,
+                                seeds, stop_coverage=cfg.env.target_coverage,
+                                max_steps=cfg.train.eval_max_steps or cfg.env.max_steps)
+        init = {k.removeprefix("eval/"): (None if v != v else v)  # NaN: none reached it
+                for k, v in episode_figures(eps).items()}
+        keep = "fine-tune" if eval_rank(best) >= eval_rank(init) else "start"
+        out[obj] = {"fine_tune": {k: best.get(k) for k in init}, "start": init, "kept": keep}
+        if keep == "start":
+            tuned = manifest().get(obj, {})
+            command = (f"the start of its fine-tune ({args.init_from}), which the fine-tune "
+                       f"did not beat on {len(seeds)} starts; fine-tune: "
+                       f"{tuned.get('command')}")
+            ship(args.init_from, obj, command=command, revision=args.revision)
+        print(f"{obj}: fine-tune {best['reached_95']:.2f} at 95 %, {best['length_to_95_m']} m; "
+              f"start {init['reached_95']:.2f}, {init['length_to_95_m']} m: kept the {keep}")
+    (RECORDS / "selection.json").write_text(json.dumps(
+        {"from": args.init_from, "objects": out}, indent=2) + "\n")
+    return out
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -144,8 +191,14 @@ def main(argv=None) -> int:
     for q in (g, f):
         q.add_argument("--run-dir", default=None)
         q.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE")
+    c = sub.add_parser("select", help="keep the better of each fine-tune and its start")
+    c.add_argument("--objects", nargs="+", default=[f"bowl{i}" for i in range(1, 11)])
+    c.add_argument("--from", dest="init_from", required=True,
+                   help="the checkpoint the fine-tunes started from")
+    c.add_argument("--revision", default=None,
+                   help="the code revision the start was trained at, if its file records none")
     args = p.parse_args(argv)
-    (generalist if args.cmd == "generalist" else finetune)(args)
+    {"generalist": generalist, "finetune": finetune, "select": select}[args.cmd](args)
     return 0
 
 

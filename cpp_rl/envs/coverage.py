@@ -213,11 +213,13 @@ class CoverageEnv(EnvBase):
         return self._inside(obj, uv)
 
     def _valid_envs(self) -> torch.Tensor:
-        """(N, R, R) bool valid masks of the envs' objects (cached per ``object_index``)."""
+        """(N, R, R) bool: where the tool may go on each env's object (the observation's
+        ``valid``: the valid pixels less the holes with their margin, so that the maps draw a
+        hole's margin as a border; cached per ``object_index``)."""
         key = (self.object_index, self.object_index._version)
         if self._valid_obj is None or key[0] is not self._valid_obj[0] or key[1] != \
                 self._valid_obj[1]:
-            self._valid_obj, self._valid_n = key, self.valid_k[self.object_index]
+            self._valid_obj, self._valid_n = key, self.move_k[self.object_index]
         return self._valid_n
 
     def _coverage_ratio(self, obj: torch.Tensor, coverage: torch.Tensor) -> torch.Tensor:

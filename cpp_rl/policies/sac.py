@@ -161,7 +161,7 @@ class SACPolicy:
 
         td = TensorDict(
             coverage=torch.as_tensor(np.asarray(state.coverage, bool))[None],
-            valid=torch.as_tensor(np.asarray(state.valid, bool))[None],
+            valid=self._valid[None],  # where it may go, as the env observes it
             uv=torch.as_tensor(np.asarray(state.uv, np.float32)).reshape(1, 2),
             heading=torch.tensor([[float(state.heading)]], dtype=torch.float32),
             batch_size=[1]).to(self.device)
