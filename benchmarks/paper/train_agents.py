@@ -4,7 +4,8 @@ objects, then a short fine-tune per object starting from it.
     python -m benchmarks.paper.train_agents generalist --minutes 55
     python -m benchmarks.paper.train_agents finetune --objects bowl1 bowl2 ... --minutes 8 \\
         --from outputs/agents/generalist/checkpoint.pt [--minutes-for bowl7=12]
-    python -m benchmarks.paper.train_agents select --from outputs/agents/generalist/checkpoint.pt
+    python -m benchmarks.paper.train_agents select --from outputs/agents/generalist/checkpoint.pt \\
+        [--contact mujoco --seeds 1 2]
 
 The recipe of record: PPO (``algo=ppo``) on the SGCNN ``model=cpu16`` with ``reward=paper``
 (``reward.scale=sweep``) in the ``footprint`` training backend, one torch thread and one kernel
@@ -21,9 +22,10 @@ thread (so that two runs share the 2-core machine), seed 0.
   evaluations on ``--episodes`` fixed starts; the JSON and the Fig. 5 plot in
   ``benchmarks/records/agents/``) with ``train.init_from`` = ``--from``; the run's ``best.pt`` is
   shipped under the object's name.
-- ``select``: per object, the fine-tune's best evaluation against its start (the generalist)
-  evaluated on the same starts; where the start ranks higher it is shipped under the object's
-  name instead (a fine-tune can lose its start's deterministic behaviour in a few minutes).
+- ``select``: per object, the fine-tune's best agent against its start (the generalist) on the
+  same starts, in the footprint backend or (``--contact mujoco --seeds 1 2``) validated in the
+  simulation of record on starts other than the tables'; where the start ranks higher it is
+  shipped under the object's name instead.
 
 Each shipped agent's manifest entry records the command that trained it and the code
 revision. A run whose directory holds a checkpoint resumes (``train.resume``).
@@ -122,14 +124,16 @@ def finetune(args) -> dict:
 
 
 def select(args) -> dict:
-    """Per object, the better of its fine-tuned agent and the agent it started from, on the
-    fine-tune's own evaluation (the same ``--episodes`` fixed starts, footprint backend, the
-    deterministic actor stopped at 95 %; :func:`cpp_rl.train.eval_rank`): a fine-tune that did
-    not beat its start is replaced by the start under the object's name. Writes
-    ``benchmarks/records/agents/selection.json``."""
+    """Per object, the better of its fine-tuned agent (the run's ``best.pt``) and the agent it
+    started from, both evaluated on the same starts in ``--contact`` (default the fine-tune's
+    own evaluation: its ``--episodes`` fixed starts in the footprint backend; ``--contact
+    mujoco --seeds 1 2`` validates in the simulation of record on starts other than the
+    tables' seed 0), the deterministic actor stopped at 95 % or the step limit, ranked by
+    :func:`cpp_rl.train.eval_rank`. A fine-tune that does not beat its start is replaced by the
+    start under the object's name. Writes ``benchmarks/records/agents/selection[_CONTACT].json``."""
     from cpp_rl.agents import manifest, ship
     from cpp_rl.config import compose
-    from cpp_rl.evaluate import evaluate_episodes
+    from cpp_rl.evaluate import evaluate_episodes, make_backend
     from cpp_rl.geometry.objects import build_geometry
     from cpp_rl.policies.sac import SACPolicy, load_agent
     from cpp_rl.train import episode_figures, eval_rank
@@ -138,29 +142,38 @@ def select(args) -> dict:
     out = {}
     for obj in args.objects:
         rec = json.loads((RECORDS / f"{obj}.json").read_text())
-        best = max(rec["history"], key=eval_rank)
-        cfg = compose([o for o in rec["overrides"] if not o.startswith("train.init_from")],
+        overrides = [o for o in rec["overrides"] if not o.startswith("train.init_from")]
+        cfg = compose([*overrides, *([f"contact={args.contact}"] if args.contact else [])],
                       config_name="train")
         geometry = build_geometry(cfg.object, cfg.uv, cfg.data_dir, cfg.cache_dir,
                                   cfg.use_cache)
-        seeds = [cfg.seed + 10_000 + i for i in range(cfg.train.eval_episodes)]
-        eps = evaluate_episodes(SACPolicy(cfg, agent=start, deterministic=True), geometry, cfg,
-                                seeds, stop_coverage=cfg.env.target_coverage,
-                                max_steps=cfg.train.eval_max_steps or cfg.env.max_steps)
-        init = {k.removeprefix("eval/"): (None if v != v else v)  # NaN: none reached it
-                for k, v in episode_figures(eps).items()}
-        keep = "fine-tune" if eval_rank(best) >= eval_rank(init) else "start"
-        out[obj] = {"fine_tune": {k: best.get(k) for k in init}, "start": init, "kept": keep}
+        backend = make_backend(cfg, geometry)
+        seeds = args.seeds or [cfg.seed + 10_000 + i for i in range(cfg.train.eval_episodes)]
+        tuned, _ = load_agent(Path(rec["run_dir"]) / "best.pt")
+        figures = {}
+        for name, agent in (("fine-tune", tuned), ("start", start)):
+            eps = evaluate_episodes(SACPolicy(cfg, agent=agent, deterministic=True), geometry,
+                                    cfg, seeds, backend, stop_coverage=cfg.env.target_coverage,
+                                    max_steps=cfg.train.eval_max_steps or cfg.env.max_steps)
+            figures[name] = {k.removeprefix("eval/"): (None if v != v else v)  # NaN: none
+                             for k, v in episode_figures(eps).items()}
+        keep = ("fine-tune" if eval_rank(figures["fine-tune"]) >= eval_rank(figures["start"])
+                else "start")
+        out[obj] = {**figures, "kept": keep, "seeds": seeds, "contact": cfg.contact.backend}
         if keep == "start":
-            tuned = manifest().get(obj, {})
             command = (f"the start of its fine-tune ({args.init_from}), which the fine-tune "
-                       f"did not beat on {len(seeds)} starts; fine-tune: "
-                       f"{tuned.get('command')}")
+                       f"did not beat on {len(seeds)} starts in {cfg.contact.backend}; "
+                       f"fine-tune: {manifest().get(obj, {}).get('command')}")
             ship(args.init_from, obj, command=command, revision=args.revision)
-        print(f"{obj}: fine-tune {best['reached_95']:.2f} at 95 %, {best['length_to_95_m']} m; "
-              f"start {init['reached_95']:.2f}, {init['length_to_95_m']} m: kept the {keep}")
-    (RECORDS / "selection.json").write_text(json.dumps(
-        {"from": args.init_from, "objects": out}, indent=2) + "\n")
+        f, s0 = figures["fine-tune"], figures["start"]
+        print(f"{obj} ({cfg.contact.backend}, {len(seeds)} starts): fine-tune "
+              f"{f['reached_95']:.2f} at 95 %, {f['length_to_95_m']} m, coverage "
+              f"{f['coverage']:.3f}; start {s0['reached_95']:.2f}, {s0['length_to_95_m']} m, "
+              f"{s0['coverage']:.3f}: kept the {keep}")
+    path = RECORDS / ("selection" + (f"_{args.contact}" if args.contact else "") + ".json")
+    kept = json.loads(path.read_text())["objects"] if path.is_file() else {}  # other objects'
+    path.write_text(json.dumps({"from": args.init_from, "objects": {**kept, **out}},
+                               indent=2) + "\n")
     return out
 
 
@@ -197,6 +210,10 @@ def main(argv=None) -> int:
                    help="the checkpoint the fine-tunes started from")
     c.add_argument("--revision", default=None,
                    help="the code revision the start was trained at, if its file records none")
+    c.add_argument("--contact", default=None,
+                   help="evaluate in this backend (default: the fine-tune's, footprint)")
+    c.add_argument("--seeds", type=int, nargs="+", default=None,
+                   help="start seeds (default: the fine-tune's evaluation starts)")
     args = p.parse_args(argv)
     {"generalist": generalist, "finetune": finetune, "select": select}[args.cmd](args)
     return 0
