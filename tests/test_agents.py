@@ -179,3 +179,32 @@ def test_results_table_rl_rows_from_shipped_agents_and_reuse(two_object_run, tmp
     assert not (again / "cells").exists()  # nothing was run
     assert {c["method"]: c["path_length_m"] for c in res["cells"]} == \
         {m: c["path_length_m"] for m, c in first.items()}
+
+
+def test_plan_with_a_shipped_agent_by_name(tmp_path):
+    """`cpp_rl.plan policy=sac policy.agent=NAME` plans with a shipped agent on its object; on
+    an object it was not trained on it says which one it was trained on."""
+    import os
+    import subprocess
+    import sys
+
+    from tests.test_train import REPO
+
+    own = sorted(n for n, e in shipped().items() if e["objects"] == [n])  # one-object agents
+    if not own:
+        pytest.skip("no per-object agent shipped")
+    name = own[0]
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+
+    def plan(*args):
+        return subprocess.run([sys.executable, "-m", "cpp_rl.plan", "policy=sac",
+                               "contact=footprint", "policy.max_steps=20", *args], cwd=REPO,
+                              env=env, capture_output=True, text=True, timeout=300, check=False)
+
+    res = plan(f"object={name}", f"policy.agent={name}", f"out={tmp_path / 'a'}")
+    assert res.returncode == 0, res.stderr[-2000:]
+    m = json.loads((tmp_path / "a" / "metrics.json").read_text())
+    assert m["policy"] == "sac" and 0 < m["n_steps"] <= 20 and m["coverage"] > 0.05
+    assert "never saw" not in res.stderr
+    res = plan("object=plate", f"policy.agent={name}", f"out={tmp_path / 'b'}")
+    assert res.returncode == 0 and f"trained on {name}, not on plate" in res.stderr

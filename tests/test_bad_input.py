@@ -297,7 +297,7 @@ CLI = {
                                                               "file"),
     "plan checkpoint=text": ("cpp_rl.plan", ["policy=sac", "policy.checkpoint={d}/f.txt",
                                              "out={d}/out"],
-                             "policy.checkpoint={d}/f.txt cannot be read as a checkpoint"),
+                             "policy.checkpoint={d}/f.txt is not an agent"),
     "inspect uv.resolution=0": ("cpp_rl.inspect", ["uv.resolution=0", "out={d}/out"],
                                 "uv.resolution=0 is not a raster size"),
 }

@@ -32,14 +32,15 @@ def test_every_registered_policy_runs_through_the_loop(name):
     if (why := _skip_reason(name)) is not None:
         pytest.skip(why)
     boundary = BOUNDARY.get(name, "square")
+    agent = ["policy.agent=generalist"] if name == "sac" else []  # the shipped generalist
     cfg = compose_cfg("object=bowl_procedural", f"policy={name}", f"uv={boundary}",
-                      "contact=footprint")
+                      "contact=footprint", *agent)
     g = geometry("bowl_procedural", boundary)
     try:
         policy = make_policy(cfg)
         ep = evaluate(policy, g, cfg, max_steps=40)
-    except CppRLError as err:  # e.g. sac without a checkpoint, sponge without a trained model
-        if name in ("sac", "sponge"):
+    except CppRLError as err:  # sponge without a trained model
+        if name == "sponge":
             pytest.skip(f"{name} cannot run here: {err}")
         raise
     T = len(ep.poses)
