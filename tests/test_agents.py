@@ -108,7 +108,7 @@ def test_agent_errors_are_one_line(two_object_run, tmp_path, monkeypatch):
 
 
 def test_agents_cli_lists_and_ships(two_object_run, tmp_path, capsys):
-    from cpp_rl.agents import main
+    from cpp_rl.agents.__main__ import main
 
     zoo = tmp_path / "zoo"
     assert main(["ship", str(two_object_run / "best.pt"), "--name", "duo",
