@@ -179,6 +179,16 @@ def test_results_table_rl_rows_from_shipped_agents_and_reuse(two_object_run, tmp
     assert not (again / "cells").exists()  # nothing was run
     assert {c["method"]: c["path_length_m"] for c in res["cells"]} == \
         {m: c["path_length_m"] for m, c in first.items()}
+    # --resume reuses a cell measured with this simulation code, and runs a stale one again
+    cell = out / "cells" / "plate" / "zigzag" / "metrics.json"
+    stale = json.loads(cell.read_text())
+    assert stale["sim_digest"] == rt.code_version()["sim_digest"]
+    cell.write_text(json.dumps({**stale, "sim_digest": "older", "path_length_m": -1.0}))
+    other = out / "cells" / "plate" / "sac" / "metrics.json"
+    before = other.stat().st_mtime_ns
+    assert rt.main([*args, "--out", str(out), "--resume"]) == 0
+    assert json.loads(cell.read_text())["path_length_m"] == first["zigzag"]["path_length_m"]
+    assert other.stat().st_mtime_ns == before
 
 
 def test_plan_with_a_shipped_agent_by_name(tmp_path):

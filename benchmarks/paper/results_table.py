@@ -156,16 +156,20 @@ def run_cell(obj: str, method: str, args, geometries: dict) -> dict:
     from cpp_rl.policies import make_policy
 
     cell_dir = Path(args.out) / "cells" / obj / method
+    digest = code_version()["sim_digest"]
     if args.resume and (cell_dir / "metrics.json").is_file():
         m = json.loads((cell_dir / "metrics.json").read_text())
         m.pop("config", None)
-        return {**m, "method": method}
+        if m.get("sim_digest") == digest:
+            return {**m, "method": method}
+        log.warning("%s/%s: its cell was measured with other simulation code (%s, now %s): "
+                    "run again", obj, method, m.get("sim_digest"), digest)
     cfg = compose(overrides_for(obj, method, args.contact, args.checkpoint, args.set,
                                 args.random_turn_deg))
     geometry = get_geometry(cfg, geometries)
     policy = make_policy(cfg)
     episode = evaluate(policy, geometry, cfg, seed=cfg.seed)
-    m = episode.metrics(geometry, cfg)
+    m = {**episode.metrics(geometry, cfg), "sim_digest": digest}
     with atomic_dir(cell_dir) as tmp:
         write_outputs(tmp, geometry, episode, m, cfg, figures=args.cell_figures)
     return {**m, "method": method}
@@ -406,7 +410,8 @@ def main(argv=None) -> int:
                         "object's shipped agent, policy.agent=<object>)")
     p.add_argument("--out", default=None, help="output folder (benchmarks/paper/results/<contact>)")
     p.add_argument("--json", default=None, help="also write results.json here")
-    p.add_argument("--resume", action="store_true", help="reuse finished cells in --out")
+    p.add_argument("--resume", action="store_true",
+                   help="reuse finished cells in --out measured with this simulation code")
     p.add_argument("--reuse", default=None, metavar="RESULTS_JSON",
                    help="take the cells this results.json holds instead of running them (e.g. "
                         "the baselines of an earlier table beside a new RL row); its code "
