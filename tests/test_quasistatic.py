@@ -94,13 +94,14 @@ def test_bad_inputs_name_the_problem():
 def test_quasi_static_patch_matches_mujoco_on_the_plate(sponge):
     """Meaning test: the quasi-static press's patch (the task's own pixel rule, the constants
     calibrated on the bowls) against the MuJoCo still press at the same pose on the flat plate,
-    which the calibration never saw (0.89 when written)."""
+    which the calibration never saw (0.89 when written). The quasi-static sponge models the
+    position press (Eq. 5), so the reference presses by position too."""
     from scipy.spatial.transform import Rotation
 
     from cpp_rl.contact.flex.backend import task_patch
     from cpp_rl.sim.build import make_environment, object_hulls, still_press
 
-    cfg = compose_cfg("object=plate")
+    cfg = compose_cfg("object=plate", "contact.press=position")
     pose = np.array([0.1, -0.2, 0.7])
     env = make_environment(cfg, start=pose)
     ref, failure = still_press(env, pose)
