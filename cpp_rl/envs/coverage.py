@@ -200,7 +200,8 @@ class CoverageEnv(EnvBase):
         return pixel_of(uv, self.R)
 
     def _inside(self, obj: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
-        """(N,) bool: UV points inside the square and on a valid pixel of their object."""
+        """(N,) bool: UV points inside the square and where the tool may go on their object
+        (a valid pixel, not in a hole's margin)."""
         if self.kernel and uv.dtype == torch.float32 and kernels.available(uv):
             return kernels.inside(self.move_k, obj, uv)  # the same test, one loop
         ij = self._pixel(uv)
@@ -208,7 +209,7 @@ class CoverageEnv(EnvBase):
         return in_box & self.move_k[obj, ij[:, 0], ij[:, 1]]
 
     def inside(self, obj: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
-        """(N,) bool: UV points (N, 2) inside the square and on a valid pixel of their
+        """(N,) bool: UV points (N, 2) inside the square and where the tool may go on their
         objects ``obj`` (N,), the env's own test of a move."""
         return self._inside(obj, uv)
 
