@@ -97,6 +97,18 @@ def episode_figures(episodes) -> dict[str, float]:
     return out
 
 
+def eval_row(figures: dict[str, float]) -> dict[str, Any]:
+    """:func:`episode_figures` as a record row: the ``eval/`` prefix dropped, NaN as None (a
+    length to a coverage that no episode reached), so that it is JSON."""
+    return {k.removeprefix("eval/"): None if isinstance(v, float) and math.isnan(v) else v
+            for k, v in figures.items()}
+
+
+def as_list(geometry) -> list:
+    """One geometry or a list of them, as a list."""
+    return list(geometry) if isinstance(geometry, (list, tuple)) else [geometry]
+
+
 # ---------------------------------------------------------------------------- small helpers
 def resolve_device(name: str) -> torch.device:
     """``auto`` -> CUDA when present, else CPU; otherwise ``torch.device(name)``."""
@@ -186,8 +198,7 @@ def make_env(cfg: Config, geometry, device: torch.device):
     :func:`cpp_rl.envs.coverage.make_coverage_env`)."""
     from cpp_rl.envs.coverage import make_coverage_env
 
-    geometries = list(geometry) if isinstance(geometry, (list, tuple)) else [geometry]
-    return make_coverage_env(cfg, geometries, device=device)
+    return make_coverage_env(cfg, as_list(geometry), device=device)
 
 
 def make_sac_loss(cfg: Config, agent, action_spec):
@@ -222,15 +233,13 @@ def make_sac_optimizers(cfg: Config, loss, agent) -> tuple[dict, list, list]:
 def make_replay(cfg: Config, geometry, device: torch.device):
     """The compact replay buffer (:class:`cpp_rl.replay.CompactReplay`) of ``algo.*`` with the
     model's map layout."""
+    from cpp_rl.envs.coverage import move_mask
     from cpp_rl.replay import CompactReplay
 
     a, m = cfg.algo, cfg.model.maps
-    from cpp_rl.envs.coverage import move_mask
-
-    geometries = list(geometry) if isinstance(geometry, (list, tuple)) else [geometry]
     # the maps' valid mask, as the env observes it (holes with their margin left out)
     valid = torch.stack([torch.as_tensor(move_mask(cfg, g), dtype=torch.bool)
-                         for g in geometries])
+                         for g in as_list(geometry)])
     return CompactReplay(a.buffer_size, a.storage, valid,
                          (m.n_scales, m.factor, m.size, m.base_extent), device, a.batch_size)
 
@@ -694,8 +703,7 @@ class Trainer:
                                                       max_steps=max_steps)
         self.counters.eval_s += time.perf_counter() - t0
         # with several objects, each one's figures too (kept in the history, not logged)
-        self.last_eval_objects = ({name: {k.removeprefix("eval/"): v for k, v in
-                                          episode_figures(eps).items()}
+        self.last_eval_objects = ({name: eval_row(episode_figures(eps))
                                    for name, eps in by_object.items()}
                                   if len(by_object) > 1 else {})
         return episode_figures([ep for eps in by_object.values() for ep in eps])
@@ -710,12 +718,9 @@ class Trainer:
         c.last_eval_frames, c.last_eval_train_s = c.frames, train_s
         row = {"frames": c.frames, "updates": c.updates, "train_minutes": round(train_s / 60, 3),
                "load_1min": round(os.getloadavg()[0], 2) if hasattr(os, "getloadavg") else None,
-               **{k.removeprefix("eval/"): None if isinstance(v, float) and math.isnan(v) else v
-                  for k, v in self.last_eval.items()}}
+               **eval_row(self.last_eval)}
         if self.last_eval_objects:
-            row["objects"] = {name: {k: None if isinstance(v, float) and math.isnan(v) else v
-                                     for k, v in fig.items()}
-                              for name, fig in self.last_eval_objects.items()}
+            row["objects"] = self.last_eval_objects
         if not self.history or eval_rank(row) > max(map(eval_rank, self.history)):
             self.save_best(row)
         self.history.append(row)

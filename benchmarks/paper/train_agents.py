@@ -136,7 +136,7 @@ def select(args) -> dict:
     from cpp_rl.evaluate import evaluate_episodes, make_backend
     from cpp_rl.geometry.objects import build_geometry
     from cpp_rl.policies.sac import SACPolicy, load_agent
-    from cpp_rl.train import episode_figures, eval_rank
+    from cpp_rl.train import episode_figures, eval_rank, eval_row
 
     start, _ = load_agent(args.init_from)
     out = {}
@@ -155,8 +155,7 @@ def select(args) -> dict:
             eps = evaluate_episodes(SACPolicy(cfg, agent=agent, deterministic=True), geometry,
                                     cfg, seeds, backend, stop_coverage=cfg.env.target_coverage,
                                     max_steps=cfg.train.eval_max_steps or cfg.env.max_steps)
-            figures[name] = {k.removeprefix("eval/"): (None if v != v else v)  # NaN: none
-                             for k, v in episode_figures(eps).items()}
+            figures[name] = eval_row(episode_figures(eps))
         keep = ("fine-tune" if eval_rank(figures["fine-tune"]) >= eval_rank(figures["start"])
                 else "start")
         out[obj] = {**figures, "kept": keep, "seeds": seeds, "contact": cfg.contact.backend}

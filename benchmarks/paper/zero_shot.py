@@ -18,11 +18,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 
-from benchmarks.common import git_commit
+from benchmarks.common import git_commit, markdown
 from benchmarks.paper import results_table as rt
 
 OBJECTS = ["car_door", "torso_back", "window", "saddle", "mesh"]
@@ -109,11 +108,9 @@ def main(argv=None) -> dict:
         return (f"{c['path_length_m']:.2f} m / {100 * c['coverage']:.1f} % / "
                 f"{c['s_dgamma_rad']:.1f} rad{dag}")
 
-    head = "| object | " + " | ".join(rt.LABELS[m] for m in args.methods) + " |"
-    lines = [head, "|" + "---|" * (len(args.methods) + 1)]
-    for obj in args.objects:
-        lines.append(f"| {obj} | " + " | ".join(fmt(cells.get((obj, m))) for m in args.methods)
-                     + " |")
+    rows = [{"object": obj, **{rt.LABELS[m]: fmt(cells.get((obj, m))) for m in args.methods}}
+            for obj in args.objects]
+    table = markdown(rows, [("object", "{}"), *[(rt.LABELS[m], "{}") for m in args.methods]])
     ahead = []
     if "generalist" in args.methods and "zigzag" in args.methods:
         for obj in args.objects:
@@ -123,7 +120,6 @@ def main(argv=None) -> dict:
                 reach = g["coverage"] >= min(z["coverage"], 0.95) - 1e-9
                 if reach and g["path_length_m"] < z["path_length_m"]:
                     ahead.append(obj)
-    table = "\n".join(lines)
     text = (f"Zero-shot ({args.contact}): path length / coverage at the stop / S_|dgamma| "
             f"(† the stability guard fired)\n\n{table}\n\nThe generalist is ahead of zigzag "
             f"(as much coverage, or the 95 % target, on a shorter path) on {len(ahead)} of "
@@ -131,10 +127,9 @@ def main(argv=None) -> dict:
     (out / "zero_shot.md").write_text(text)
     result = {"contact": args.contact, "objects": args.objects, "methods": args.methods,
               "commit": git_commit(), "code": rt.code_version(), "ahead_of_zigzag": ahead,
-              "cells": [{**c, "method": m} for (o, m), c in cells.items()]}
+              "cells": list(cells.values())}
     for path in [out / "zero_shot.json"] + ([Path(args.json)] if args.json else []):
-        path.write_text(json.dumps(result, indent=2, default=lambda v: None
-                                   if isinstance(v, float) and math.isnan(v) else str(v)) + "\n")
+        path.write_text(json.dumps(result, indent=2) + "\n")
     print(text)
     return result
 
