@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from cpp_rl.errors import ConfigError
+from cpp_rl.io import atomic_file, write_json
 
 AGENTS_DIR = Path(__file__).resolve().parent
 MANIFEST = "manifest.json"
@@ -98,17 +99,14 @@ def ship(source: str | Path, name: str, command: str | None = None,
            "modules": {"trunk": state["modules"]["trunk"], "actor": state["modules"]["actor"]},
            "eval": row, "code_revision": rev, "counters": counters}
     folder = agents_dir(folder)
-    folder.mkdir(parents=True, exist_ok=True)
     target = folder / f"{name}.pt"
-    tmp = target.with_suffix(".tmp")
-    torch.save(out, tmp)
-    size = tmp.stat().st_size
-    if size > MAX_BYTES:
-        tmp.unlink()
-        raise ConfigError(f"{source}: the actor takes {size / 1e6:.1f} MB, over the "
-                          f"{MAX_BYTES / 1e6:.0f} MB a shipped agent may take; ship a smaller "
-                          f"model (model=cpu16)")
-    os.replace(tmp, target)
+    with atomic_file(target) as tmp:  # (removed, and nothing replaced, when it is too large)
+        torch.save(out, tmp)
+        size = tmp.stat().st_size
+        if size > MAX_BYTES:
+            raise ConfigError(f"{source}: the actor takes {size / 1e6:.1f} MB, over the "
+                              f"{MAX_BYTES / 1e6:.0f} MB a shipped agent may take; ship a "
+                              f"smaller model (model=cpu16)")
     train_s = counters.get("elapsed_s", 0.0) - counters.get("eval_s", 0.0)
     entry = {"file": target.name, "sha256": sha256(target), "bytes": size,
              "objects": trained_objects(cfg),
@@ -125,8 +123,6 @@ def ship(source: str | Path, name: str, command: str | None = None,
         fcntl.flock(lock, fcntl.LOCK_EX)
         entries = manifest(folder)
         entries[name] = entry
-        text = json.dumps({"agents": dict(sorted(entries.items()))}, indent=2) + "\n"
-        tmp = folder / (MANIFEST + ".tmp")
-        tmp.write_text(text)
-        os.replace(tmp, folder / MANIFEST)
+        with atomic_file(folder / MANIFEST) as tmp:
+            write_json(tmp, {"agents": dict(sorted(entries.items()))})
     return entry
