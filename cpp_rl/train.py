@@ -233,7 +233,7 @@ def make_sac_optimizers(cfg: Config, loss, agent) -> tuple[dict, list, list]:
 def make_replay(cfg: Config, geometry, device: torch.device):
     """The compact replay buffer (:class:`cpp_rl.replay.CompactReplay`) of ``algo.*`` with the
     model's map layout."""
-    from cpp_rl.envs.coverage import move_mask
+    from cpp_rl.policies.holes import move_mask
     from cpp_rl.replay import CompactReplay
 
     a, m = cfg.algo, cfg.model.maps

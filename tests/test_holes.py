@@ -173,7 +173,8 @@ def test_the_agent_keeps_out_of_the_window():
     import torch
 
     from cpp_rl.config import compose
-    from cpp_rl.envs.coverage import make_coverage_env, move_mask
+    from cpp_rl.envs.coverage import make_coverage_env
+    from cpp_rl.policies.holes import move_mask
     from cpp_rl.policies.holes import HoleMap
 
     cfg, g = _door()

@@ -558,20 +558,10 @@ def make_coverage_env(cfg, geometries=None, device="cpu") -> CoverageEnv:
     index = [i % len(geometries) for i in range(cfg.env.num_envs)]
     backend = make_backend(cfg, geometries, index, device)
     scales = reward_scales(cfg, geometries)
+    from cpp_rl.policies.holes import move_mask
+
     return CoverageEnv(rasters, backend, cfg.env, cfg.reward, index, jacobians, cfg.seed, device,
                        reward_scale=scales, move_masks=[move_mask(cfg, g) for g in geometries])
-
-
-def move_mask(cfg, geometry):
-    """(R, R) bool: where the tool's centre may go on ``geometry``: the valid pixels less each
-    hole dilated by half the sponge's short edge (so that no press lies mostly over a hole;
-    :class:`cpp_rl.policies.holes.HoleMap`, the planners' margin at overlap 0)."""
-    from cpp_rl.policies.holes import HoleMap
-
-    r = geometry.raster
-    if not r.hole.any():
-        return r.valid
-    return ~HoleMap.of(geometry, 0.5 * float(cfg.sponge.size[1])).forbidden
 
 
 def reward_scales(cfg, geometries) -> list[float]:

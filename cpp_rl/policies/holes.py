@@ -14,6 +14,9 @@ reaches the hole's border and no more) and gives the pieces the planners need:
   cannot skip;
 - :meth:`HoleMap.avoid`: a path with its stretches through the forbidden region replaced by
   routes around it (the spiral, the SPONGE baseline's moves between presses).
+
+:func:`move_mask` is where the learned agent may go (the env's move test and the maps'
+border), the hole dilated by half the sponge's short edge.
 """
 
 from __future__ import annotations
@@ -174,6 +177,16 @@ class HoleMap:
                 out.append(self.route(out[-1][-1], run[0]))
             out.append(run if len(run) > 1 else np.vstack([run, run]))
         return out
+
+
+def move_mask(cfg, geometry):
+    """(R, R) bool: where the tool's centre may go on ``geometry``: the valid pixels less each
+    hole dilated by half the sponge's short edge (so that no press lies mostly over a hole;
+    :class:`HoleMap`, the planners' margin at overlap 0); the env's and the agent's."""
+    r = geometry.raster
+    if not r.hole.any():
+        return r.valid
+    return ~HoleMap.of(geometry, 0.5 * float(cfg.sponge.size[1])).forbidden
 
 
 def hole_fraction(geometry, sponge_size, poses: np.ndarray, n: int = 7) -> np.ndarray:

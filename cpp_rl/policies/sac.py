@@ -135,7 +135,7 @@ class SACPolicy:
         self._gen = torch.Generator().manual_seed(int(ctx.seed))
         g = ctx.geometry
         # where the tool may go, as in the env: the valid pixels less the holes with a margin
-        from cpp_rl.envs.coverage import move_mask
+        from cpp_rl.policies.holes import move_mask
 
         self._valid = torch.as_tensor(np.asarray(move_mask(self.cfg, g), bool))
         self._jac = None
