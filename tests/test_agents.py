@@ -218,3 +218,17 @@ def test_plan_with_a_shipped_agent_by_name(tmp_path):
     assert "never saw" not in res.stderr
     res = plan("object=plate", f"policy.agent={name}", f"out={tmp_path / 'b'}")
     assert res.returncode == 0 and f"trained on {name}, not on plate" in res.stderr
+
+
+def test_equal_coverage_sums_over_the_objects_the_agent_reaches():
+    """Hand-checked: the agent reaches 95 % on a (0.2 m) but not on b; zigzag needs 0.4 m on a
+    and 0.6 m on b: the sum over the agent's objects is 0.40 for zigzag, 0.20 (0.50x) for it."""
+    from benchmarks.paper import results_table as rt
+
+    cells = {("a", "zigzag"): {"length_to_95_m": 0.4}, ("b", "zigzag"): {"length_to_95_m": 0.6},
+             ("a", "sac"): {"length_to_95_m": 0.2}, ("b", "sac"): {"length_to_95_m": None}}
+    text = rt.equal_coverage(["a", "b"], ["zigzag", "sac"], cells)
+    assert "| b | 0.60 | — |" in text
+    assert "| **sum over the 1 objects RL (ours, per object) reaches** | 0.40 (0.50x) | 0.20 |" \
+        in text
+    assert rt.equal_coverage(["a"], ["zigzag"], cells) == ""

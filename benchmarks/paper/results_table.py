@@ -301,6 +301,7 @@ def build_tables(objects, methods, cells, contact, random_turn_deg: float = 0.0
                           _fmt(c["coverage_efficiency"], "{:.2f}"), stop,
                           _fmt(c.get("steps_per_s"), "{:.0f}")])
     t3 = _md(head3, rows3)
+    t4 = equal_coverage(objects, methods, cells)
     failed = any(c.get("sim_failure") for c in cells.values())
     notes.append(f"Measured with the `{contact}` contact backend; in parentheses the paper's "
                  f"published number (its Tables I-II, Objects 1-10 = bowl1-bowl10; its 'Ours' "
@@ -325,7 +326,35 @@ def build_tables(objects, methods, cells, contact, random_turn_deg: float = 0.0
     foot = "\n".join(f"- {n}" for n in notes)
     return {"table1": f"Table I: total path length (m) and coverage (%)\n\n{t1}\n\n{foot}\n",
             "table2": f"Table II: summed yaw change S_|Δγ| (rad)\n\n{t2}\n\n{foot}\n",
-            "extra": f"Further metrics\n\n{t3}\n"}
+            "extra": f"Further metrics\n\n{t3}\n" + (f"\n{t4}\n" if t4 else "")}
+
+
+def equal_coverage(objects, methods, cells) -> str:
+    """Markdown: every method's length to 95 % per object (— not reached), and for each RL
+    method (``sac``, ``generalist``) every method's lengths to 95 % summed over the objects that
+    RL method reaches it on (the comparison at equal coverage); "" without an RL method."""
+    rl = [m for m in ("sac", "generalist") if m in methods]
+    if not rl:
+        return ""
+
+    def l95(o, m):
+        c = cells.get((o, m)) or {}
+        return None if "error" in c or c.get("sim_failure") else c.get("length_to_95_m")
+
+    shown = [m for m in methods if m != "random"]
+    rows = [[o] + [_fmt(l95(o, m), "{:.2f}") for m in shown] for o in objects]
+    for r in rl:
+        reached = [o for o in objects if l95(o, r) is not None]
+        sums = {m: sum(l95(o, m) for o in reached) if all(l95(o, m) is not None
+                                                            for o in reached) else None
+                for m in shown}
+        label = f"**sum over the {len(reached)} objects {LABELS[r]} reaches**"
+        rows.append([label] + [_fmt(sums[m], "{:.2f}") + (
+            "" if m == r or sums[m] is None or not sums[r] else f" ({sums[r] / sums[m]:.2f}x)")
+            for m in shown])
+    head = ["object"] + [f"{LABELS[m]} length to 95 % m" for m in shown]
+    return ("Length to 95 % coverage (— not reached); in the sums, the RL method's length as a "
+            "multiple of each method's\n\n" + _md(head, rows))
 
 
 def _md(head: list[str], rows: list[list[str]]) -> str:
