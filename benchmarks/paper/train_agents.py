@@ -66,6 +66,9 @@ def generalist(args) -> dict:
 
         from cpp_rl.config import to_container
 
+        if not (run_dir / "checkpoint.pt").is_file():
+            raise SystemExit(f"error: --ship-only: {run_dir} holds no checkpoint.pt; give the "
+                             f"finished run's directory with --run-dir")
         ran = torch.load(run_dir / "checkpoint.pt", map_location="cpu", weights_only=False)
         expected = to_container(cfg)
         if cfg.algo.ppo.num_envs:  # PPOTrainer's env count replaces env.num_envs
@@ -141,6 +144,9 @@ def select(args) -> dict:
     start, _ = load_agent(args.init_from)
     out = {}
     for obj in args.objects:
+        if not (RECORDS / f"{obj}.json").is_file():
+            raise SystemExit(f"error: {obj}: no fine-tune record {RECORDS / obj}.json; run "
+                             f"`train_agents finetune --objects {obj}` first")
         rec = json.loads((RECORDS / f"{obj}.json").read_text())
         overrides = [o for o in rec["overrides"] if not o.startswith("train.init_from")]
         cfg = compose([*overrides, *([f"contact={args.contact}"] if args.contact else [])],
@@ -214,7 +220,13 @@ def main(argv=None) -> int:
     c.add_argument("--seeds", type=int, nargs="+", default=None,
                    help="start seeds (default: the fine-tune's evaluation starts)")
     args = p.parse_args(argv)
-    {"generalist": generalist, "finetune": finetune, "select": select}[args.cmd](args)
+    from cpp_rl.errors import CppRLError
+
+    try:
+        {"generalist": generalist, "finetune": finetune, "select": select}[args.cmd](args)
+    except CppRLError as err:  # bad input: one line, as the package's CLIs give it
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     return 0
 
 
