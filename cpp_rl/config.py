@@ -322,12 +322,16 @@ class RewardConfig:
     tv: float = 0.5  # lambda_TV, per unit of total variation
     const: float = -0.1  # r_const, every step
     collision: float = -10.0  # added when a step would leave the domain
+    turn: float = 0.0  # beyond the paper: - turn |omega| (per radian, in the reward's unit)
     area_weighted: bool = False  # N_new in area-weighted pixels (3D-faithful on distorted maps)
     scale: str = "sweep"  # sweep | footprint | none: the unit the reward is divided by
 
     def __post_init__(self) -> None:
         from cpp_rl.errors import ConfigError
 
+        if not (math.isfinite(self.turn) and self.turn >= 0):
+            raise ConfigError(f"reward.turn must be a finite cost >= 0 (per radian of turn), "
+                              f"got {self.turn!r}")
         if self.scale not in ("sweep", "footprint", "none"):
             raise ConfigError(f"reward.scale must be sweep, footprint or none, got "
                               f"{self.scale!r}")

@@ -3,6 +3,7 @@ scale alike, the raw terms stay in the config's weights."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import pytest
@@ -71,3 +72,35 @@ def test_area_weighted_coverage_counts_pixels_by_their_area():
     assert float(a["reward_coverage"].max()) > 10
     torch.testing.assert_close(b["reward_coverage"], a["reward_coverage"], rtol=1e-3, atol=1e-2)
     torch.testing.assert_close(b["reward_tv"], a["reward_tv"])
+
+
+def test_turn_cost_is_the_turn_times_its_weight_on_both_step_paths():
+    """reward.turn = 0.5: a step turning 0.3 rad costs 0.15 and one asking 2 rad (beyond the
+    45-degree bound) costs 0.5 * pi / 4, in the reward's unit; the same on both step paths, and
+    reward.turn = 0 leaves the reward as it was."""
+    g = geometry("plate")
+    omega = torch.tensor([[0.3], [-2.0], [0.0]])
+    outs = {}
+    for turn in (0.0, 0.5):
+        cfg = compose_cfg("object=plate", "contact=footprint", "env.num_envs=3",
+                          f"reward.turn={turn}")
+        for kernel in ([True, False] if kernels.ENABLED else [False]):
+            env = make_coverage_env(cfg, [g])
+            env._kernel_step = env._kernel_step and kernel
+            env.set_seed(0)
+            td = env.reset()
+            td["action"] = omega
+            outs[turn, kernel] = env.step(td)["next"]
+    for kernel in {k for _, k in outs}:
+        off, on = outs[0.0, kernel], outs[0.5, kernel]
+        assert torch.equal(off["reward_turn"], torch.zeros(3, 1))
+        torch.testing.assert_close(on["reward_turn"],
+                                   torch.tensor([[-0.15], [-0.5 * math.pi / 4], [0.0]]))
+        torch.testing.assert_close(on["reward"], off["reward"] + on["reward_turn"])
+    if kernels.ENABLED:
+        assert torch.equal(outs[0.5, True]["reward"], outs[0.5, False]["reward"])
+
+
+def test_negative_turn_cost_is_a_clear_error():
+    with pytest.raises(ConfigError, match="reward.turn must be a finite cost >= 0"):
+        RewardConfig(turn=-1.0)

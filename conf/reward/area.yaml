@@ -7,3 +7,4 @@ tv: 0.5
 const: -0.1
 collision: -10.0
 area_weighted: true
+turn: 0.0           # beyond the paper: cost per radian of heading turn, in the reward's unit

@@ -7,3 +7,4 @@ collision: -10.0    # a step that would leave the UV domain (Jonnarth et al.)
 area_weighted: false
 scale: sweep        # the whole reward over a fresh full-width step's pixels (about +1 for such a
                     # step on any object); none: the paper's raw pixel units
+turn: 0.0           # beyond the paper: cost per radian of heading turn, in the reward's unit

@@ -17,8 +17,10 @@ pressed in place, and the ``collision`` penalty is added to the reward.
 
 Reward (paper Sec. III-E): r = lambda_c N_new - lambda_TV (V_C(t) - V_C(t-1)) + r_const
 (+ collision penalty), with N_new the newly covered pixels (or ROI area fraction, when
-``area_weighted``) and V the isotropic total variation of the coverage map. Every term is in the
-step's output (``reward_coverage``, ``reward_tv``, ``reward_const``, ``reward_collision``).
+``area_weighted``) and V the isotropic total variation of the coverage map; beyond the paper,
+``reward.turn`` > 0 adds - turn |omega| (in the reward's unit, after ``reward.scale``), a cost on
+the heading's turn that favours straight strokes. Every term is in the step's output
+(``reward_coverage``, ``reward_tv``, ``reward_const``, ``reward_collision``, ``reward_turn``).
 
 Termination at ``target_coverage`` (area-weighted, holes excluded); truncation at ``max_steps``.
 
@@ -167,7 +169,7 @@ class CoverageEnv(EnvBase):
             collision=Categorical(2, shape=(n, 1), dtype=torch.bool),
             sim_failure=Categorical(2, shape=(n, 1), dtype=torch.bool),
             **{f"reward_{t}": Unbounded(shape=(n, 1), dtype=torch.float32)
-               for t in ("coverage", "tv", "const", "collision")},
+               for t in ("coverage", "tv", "const", "collision", "turn")},
             shape=(n,))
         self.action_spec = Bounded(-self.max_turn, self.max_turn, shape=(n, 1),
                                    dtype=torch.float32)
@@ -308,7 +310,8 @@ class CoverageEnv(EnvBase):
         return self._observation({
             "collision": torch.zeros(n, 1, dtype=torch.bool, device=self.device),
             "sim_failure": torch.zeros(n, 1, dtype=torch.bool, device=self.device),
-            **{f"reward_{t}": zeros.clone() for t in ("coverage", "tv", "const", "collision")},
+            **{f"reward_{t}": zeros.clone()
+               for t in ("coverage", "tv", "const", "collision", "turn")},
             "done": torch.zeros(n, 1, dtype=torch.bool, device=self.device),
             "terminated": torch.zeros(n, 1, dtype=torch.bool, device=self.device),
             "truncated": torch.zeros(n, 1, dtype=torch.bool, device=self.device),
@@ -359,6 +362,7 @@ class CoverageEnv(EnvBase):
         out = {f"reward_{k}": v.unsqueeze(-1).float() for k, v in terms.items()}
         out["reward"] = reward.float()
         self._rescale(out)
+        self._turn_cost(out, omega)
         return self._observation({
             "collision": (~ok).unsqueeze(-1),
             "sim_failure": sim_failure.unsqueeze(-1),
@@ -383,6 +387,7 @@ class CoverageEnv(EnvBase):
                                  self.ratio, self.steps, ok, self._failures(len(obj)), self.rcfg,
                                  self.cfg.target_coverage, self.cfg.max_steps)
         self._rescale(out)
+        self._turn_cost(out, omega)
         out.update(coverage=self.coverage.clone(), valid=self._valid_envs(), uv=uv,
                    heading=heading)
         # every value is a fresh tensor of the env's batch size on its device (the specs
@@ -403,6 +408,18 @@ class CoverageEnv(EnvBase):
         raw = (out["reward_coverage"] + out["reward_tv"] + out["reward_const"]
                + out["reward_collision"])
         out["reward"] = raw * scale.unsqueeze(-1)
+
+    def _turn_cost(self, out: dict, omega: torch.Tensor) -> None:
+        """``reward_turn`` = - ``reward.turn`` times the step's turn |omega| (radians, clamped
+        to the turn bound), in the reward's unit, added to ``reward`` in place (both step
+        paths; with ``reward.turn`` = 0 the term is zero and the reward untouched)."""
+        w = float(self.rcfg.turn)
+        if not w:
+            out["reward_turn"] = torch.zeros_like(out["reward"])
+            return
+        cost = omega.reshape(-1, 1).to(out["reward"]).clamp(-self.max_turn, self.max_turn)
+        out["reward_turn"] = cost.abs_().mul_(-w)
+        out["reward"] = out["reward"] + out["reward_turn"]
 
     def _press_state(self, obj: torch.Tensor, poses: torch.Tensor
                      ) -> tuple[torch.Tensor, torch.Tensor]:
