@@ -87,8 +87,18 @@ class ObjectConfig:
     # Policy keys tuned on this object, per policy, used where the policy's own key is null
     # (written by benchmarks/paper/tune_baselines.py): {zigzag: {overlap: 0.3}, ...}
     baselines: Dict[str, Dict[str, Any]] = field(default_factory=dict)
+    # Pre-cover the pixels the arm (robot.* defaults) cannot reach from reach_base (auto: the
+    # searched base), so that every planner and the agent plan where it can go (cpp_rl.reach)
+    reach_mask: bool = False
+    reach_base: Any = "auto"
 
     def __post_init__(self) -> None:
+        from cpp_rl.errors import ConfigError
+
+        try:
+            robot_base(self.reach_base)
+        except ConfigError as err:
+            raise ConfigError(str(err).replace("robot.base", "object.reach_base", 1)) from None
         for policy, keys in self.baselines.items():
             for key, value in keys.items():
                 check_baseline_key(policy, key, value)
@@ -584,6 +594,56 @@ class PolicyConfig:
                 raise ConfigError(f"policy.{key} must be positive (or null), got {value}")
 
 
+def robot_base(base: Any) -> list[float] | None:
+    """``robot.base`` as ``[x, y, z, yaw_deg]``, or None for ``auto``; a clear error else."""
+    from cpp_rl.errors import ConfigError
+
+    raw = base
+    if isinstance(base, str):
+        if base.strip().lower() == "auto":
+            return None
+        base = base.strip("[]() ").split(",")
+    try:
+        out = [float(b) for b in base]
+    except (TypeError, ValueError):
+        out = []
+    if len(out) != 4 or not all(math.isfinite(b) for b in out):
+        raise ConfigError(f"robot.base must be auto or x,y,z,yaw_deg (metres, degrees), e.g. "
+                          f"robot.base=[0.5,0,0,180]; got {raw!r}")
+    return out
+
+
+@dataclass
+class RobotConfig:
+    """The arm that executes a plan and how a pose counts as reachable (``robot.*``,
+    :mod:`cpp_rl.reach`): dm_control's Kinova Jaco."""
+
+    base: Any = "auto"  # auto | [x, y, z, yaw_deg]: the arm's base in the object's frame
+    flange_offset: float = 0.10  # m: control point to the wrist flange, along the tool's -z
+    pos_tol: float = 0.005  # m
+    rot_tol_deg: float = 2.0
+    # between consecutive reachable poses: above the 45-degree turn a step of the tool (joint 6
+    # follows it), below an IK branch switch
+    max_joint_step_deg: float = 60.0
+    ik_steps: int = 100  # damped least-squares iterations per try
+    restarts: int = 4  # seeded random starts after the warm start and home
+    search_radii: List[float] = field(default_factory=lambda: [0.3, 0.4, 0.5, 0.6])
+    search_angles: int = 12  # base positions per ring
+    search_poses: int = 64  # path poses each candidate base solves
+
+    def __post_init__(self) -> None:
+        from cpp_rl.errors import ConfigError
+
+        robot_base(self.base)
+        for key in ("flange_offset", "pos_tol", "rot_tol_deg", "max_joint_step_deg"):
+            value = getattr(self, key)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ConfigError(f"robot.{key} must be a positive number, got {value!r}")
+        if not self.search_radii or min(self.search_radii) <= 0:
+            raise ConfigError(f"robot.search_radii must be positive distances in metres, got "
+                              f"{list(self.search_radii)!r}")
+
+
 @dataclass
 class Config:
     object: ObjectConfig = MISSING
@@ -597,6 +657,10 @@ class Config:
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     policy: PolicyConfig = field(default_factory=PolicyConfig)
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    reach: bool = False  # cpp_rl.plan: also solve the path for the arm (cpp_rl.reach)
+    path: Optional[str] = None  # cpp_rl.reach / cpp_rl.render video=: a plan's out= folder
+    video: Optional[str] = None  # cpp_rl.render: play the plan in path= into this MP4 or GIF
     device: str = "auto"  # auto (CUDA when present) | cpu | cuda | cuda:N
     data_dir: Optional[str] = None  # SPONGE meshes; None: $CPP_RL_DATA or ~/.cache/cpp_rl/...
     cache_dir: Optional[str] = None  # None: $CPP_RL_CACHE or ~/.cache/cpp_rl/geometry

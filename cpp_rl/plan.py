@@ -15,7 +15,9 @@ the one evaluation loop (:func:`cpp_rl.evaluate.evaluate`), and writes, all or n
 - ``DIR/path.png``: the path on the 3D object coloured by step (the paper's Fig. 4);
 - ``DIR/coverage.png``: the UV coverage map (covered green, missed red, holes black) and path;
 - ``DIR/episode.npz``: poses, contact points, per-step coverage, the final coverage raster (and
-  with MuJoCo the handle's actual pose after each step, ``tool_pose``).
+  with MuJoCo the handle's actual pose after each step, ``tool_pose``);
+- with ``reach=true``, ``DIR/reach.json`` and ``DIR/joints.csv``: the path solved for the Kinova
+  arm (:mod:`cpp_rl.reach`, ``robot.*``).
 
 A sim failure is not an error: the episode ends there and ``metrics.json`` records it. ``DIR``
 (a folder that exists or can be made, writable; a mount point too) and the cache folder are
@@ -54,7 +56,10 @@ def run_plan(c: Config):
     log.info("running %s on %s with the %s backend", c.policy.name, c.object.name,
              c.contact.backend)
     episode = evaluate(policy, geometry, c, seed=c.seed)
-    return geometry, episode, episode.metrics(geometry, c)
+    metrics = episode.metrics(geometry, c)
+    if "reach_mask" in geometry.info:  # object.reach_mask: how much of the ROI it removed
+        metrics["reach_mask"] = geometry.info["reach_mask"]
+    return geometry, episode, metrics
 
 
 def write_outputs(out_dir, geometry, episode, metrics: dict, c: Config,
@@ -93,6 +98,10 @@ def main(cfg: DictConfig) -> None:
     with atomic_dir(c.out) as tmp:  # checks `out` before the work
         geometry, episode, m = run_plan(c)
         write_outputs(tmp, geometry, episode, m, c)
+        if c.reach:  # the arm's joint trajectory beside the path (cpp_rl.reach)
+            from cpp_rl.reach import reach_path, summary_line
+
+            arm = reach_path(tmp, c.robot, c.contact.control_step)
     reach = lambda v: "not reached" if v is None else f"{v:.3f} m"  # noqa: E731
     log.info("%s on %s (%s): %d steps, %.3f m, coverage %.1f %%, S|dgamma| %.2f rad, 90 %%: "
              "%s, 95 %%: %s, %s%s, %.1f s", c.policy.name, c.object.name, c.contact.backend,
@@ -100,7 +109,10 @@ def main(cfg: DictConfig) -> None:
              reach(m["length_to_90_m"]), reach(m["length_to_95_m"]), m["stop_reason"],
              f" ({m['failure_cause']}: {m['failure_detail']})" if m["sim_failure"] else "",
              m["wall_time_s"])
-    log.info("wrote %s/{metrics.json, path.csv, path.png, coverage.png, episode.npz}", c.out)
+    if c.reach:
+        log.info("reach: %s", summary_line(arm))
+    log.info("wrote %s/{metrics.json, path.csv, path.png, coverage.png, episode.npz%s}", c.out,
+             ", reach.json, joints.csv" if c.reach else "")
 
 
 if __name__ == "__main__":

@@ -115,7 +115,8 @@ def build_geometry(obj: ObjectConfig, uv: UVConfig, data_dir: str | None = None,
     obj_c, uv_c = to_container(obj), to_container(uv)
     # what does not shape the mesh or its map: names, and the baselines' tuned settings
     geometry_keys = {k: v for k, v in obj_c.items()
-                     if k not in ("name", "description", "path", "baselines")}
+                     if k not in ("name", "description", "path", "baselines", "reach_mask",
+                                  "reach_base")}
     map_key = digest(CACHE_VERSION, V, F, mask if mask is not None else 0, geometry_keys,
                      {k: uv_c[k] for k in ("boundary", "snap_corners", "weights")})
     raster_key = digest(map_key, uv_c["resolution"], uv_c["supersample"])
@@ -184,7 +185,13 @@ def build_geometry(obj: ObjectConfig, uv: UVConfig, data_dir: str | None = None,
         **{k: round(v, 4) for k, v in timings.items()},
         "build_seconds": time.perf_counter() - t0,
     }
-    return Geometry(obj.name, mesh, uvmap, mesh_face, raster, info)
+    geometry = Geometry(obj.name, mesh, uvmap, mesh_face, raster, info)
+    if obj.reach_mask:  # beyond the map: the pixels the arm cannot reach, pre-covered
+        from cpp_rl.config import RobotConfig
+        from cpp_rl.reach import apply_reach_mask
+
+        geometry = apply_reach_mask(geometry, RobotConfig(base=obj.reach_base))
+    return geometry
 
 
 def _count_holes(uvmap: UVMap) -> int:

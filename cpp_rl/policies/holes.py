@@ -45,6 +45,7 @@ class HoleMap:
         self.R = hole.shape[0]
         self.pixel = 2.0 / self.R  # UV size of a pixel
         r = margin_uv / self.pixel
+        self.radius_px = max(r, 0.0)  # the margin in pixels
         if r > 0:
             k = int(math.ceil(r))
             y, x = np.mgrid[-k:k + 1, -k:k + 1]
