@@ -622,14 +622,15 @@ class RobotConfig:
     flange_offset: float = 0.10  # m: control point to the wrist flange, along the tool's -z
     pos_tol: float = 0.005  # m
     rot_tol_deg: float = 2.0
-    # between consecutive reachable poses: above the 45-degree turn a step of the tool (joint 6
-    # follows it), below an IK branch switch
-    max_joint_step_deg: float = 60.0
+    # a joint's move between consecutive reachable poses beyond the tool's own turn (the wrist
+    # follows that): more is a switch of IK branch
+    max_joint_step_deg: float = 30.0
     ik_steps: int = 100  # damped least-squares iterations per try
     restarts: int = 4  # seeded random starts after the warm start and home
     search_radii: List[float] = field(default_factory=lambda: [0.3, 0.4, 0.5, 0.6])
     search_angles: int = 12  # base positions per ring
     search_poses: int = 64  # path poses each candidate base solves
+    search_finalists: int = 3  # next-best bases solved on the whole path when the best misses
 
     def __post_init__(self) -> None:
         from cpp_rl.errors import ConfigError

@@ -99,9 +99,15 @@ def main(cfg: DictConfig) -> None:
         geometry, episode, m = run_plan(c)
         write_outputs(tmp, geometry, episode, m, c)
         if c.reach:  # the arm's joint trajectory beside the path (cpp_rl.reach)
+            from dataclasses import replace
+
+            from cpp_rl.config import robot_base
             from cpp_rl.reach import reach_path, summary_line
 
-            arm = reach_path(tmp, c.robot, c.contact.control_step)
+            robot = c.robot
+            if "reach_mask" in m and robot_base(robot.base) is None:  # the mask's base
+                robot = replace(robot, base=m["reach_mask"]["base"])
+            arm = reach_path(tmp, robot, c.contact.control_step)
     reach = lambda v: "not reached" if v is None else f"{v:.3f} m"  # noqa: E731
     log.info("%s on %s (%s): %d steps, %.3f m, coverage %.1f %%, S|dgamma| %.2f rad, 90 %%: "
              "%s, 95 %%: %s, %s%s, %.1f s", c.policy.name, c.object.name, c.contact.backend,

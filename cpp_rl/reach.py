@@ -15,8 +15,9 @@ Per pose (a plan's ``path.csv``), the flange pose is solved by damped least squa
 solution; a pose the warm start misses is retried from the arm's home configuration and a few
 seeded random ones. A pose is **reachable** when the solution is within ``robot.pos_tol`` (m) and
 ``robot.rot_tol_deg`` of the target, inside the joint limits (a limited joint's angle is taken
-modulo 2 pi into its range when it fits there), and no joint moves more than
-``robot.max_joint_step_deg`` from the last reachable pose. Joint velocities are the finite
+modulo 2 pi into its range when it fits there), and no joint moves more than the tool's own
+turn (the wrist follows it) plus ``robot.max_joint_step_deg`` from the last reachable pose:
+more is a jump to another IK branch, which the arm cannot make between two poses. Joint velocities are the finite
 differences at the plan's control step (``contact.control_step``), checked against the arm's
 limits; ``time_scale_for_velocity_limits`` says how many times slower than the control step the
 path must be played for the arm to follow it.
@@ -24,7 +25,9 @@ path must be played for the arm to follow it.
 ``robot.base=auto`` searches base placements on the table plane (z = 0, the objects' lowest
 point) on rings around the path's centre, the base facing it (joint 1 turns without limit, so the
 yaw hardly matters): the most poses reachable out of ``robot.search_poses`` spread along the path,
-ties broken by the median manipulability ``sqrt(det(J J^T))`` of the wrist's 6x6 Jacobian.
+ties broken by the median manipulability ``sqrt(det(J J^T))`` of the wrist's 6x6 Jacobian;
+when that base misses a pose, the next ``robot.search_finalists`` candidates are solved on the
+whole path and the one reaching most is kept.
 
 Outputs in the plan's directory: ``reach.json`` (the figures, the base used, the settings,
 seconds) and ``joints.csv`` (``t, q1..q6, reachable, pos_err_m, rot_err_deg``), written
@@ -167,8 +170,8 @@ def solve_poses(arm: Arm, base: np.ndarray, position: np.ndarray, rotation: np.n
                 restarts: int | None = None) -> dict[str, np.ndarray]:
     """IK of the flange poses (world ``position`` (N, 3), ``rotation`` (N, 3, 3)) pose by pose,
     warm-started. Returns per pose ``q`` (N, 6), ``pos_err`` (m), ``rot_err`` (deg),
-    ``within`` (tolerances and limits), ``step_ok`` (joint step bound, from the last reachable
-    pose), ``reachable``, ``margin`` (rad), ``manip``, ``step`` (rad, max joint move).
+    ``within`` (tolerances and limits), ``step_ok`` (no joint moved more than the tool's own
+    turn plus ``robot.max_joint_step_deg`` from the last reachable pose), ``reachable``, ``margin`` (rad), ``manip``, ``step`` (rad, max joint move).
     ``restarts``: random starts after the warm start and home (default ``robot.restarts``)."""
     restarts = robot.restarts if restarts is None else restarts
     pos_b, rot_b = to_base(base, position, rotation)
@@ -180,9 +183,14 @@ def solve_poses(arm: Arm, base: np.ndarray, position: np.ndarray, rotation: np.n
     lo, hi = np.where(arm.limited, arm.lower, -math.pi), np.where(arm.limited, arm.upper, math.pi)
     starts = [HOME] + [rng.uniform(lo, hi) for _ in range(restarts)]
     last = HOME.copy()  # the last reachable solution (the warm start)
-    max_step = math.radians(robot.max_joint_step_deg)
+    last_rot = None  # its flange frame
+    bound = math.radians(robot.max_joint_step_deg)
     rot_tol = robot.rot_tol_deg
     for i in range(n):
+        # the wrist follows the tool's own turn: a joint may move that much plus the bound
+        turn = 0.0 if last_rot is None else float(Rotation.from_matrix(
+            last_rot.T @ rot_b[i]).magnitude())
+        max_step = bound + turn
         best = None
         for k, q0 in enumerate([last, *starts]):
             q, pe, re = arm.solve(pos_b[i], rot_b[i], q0, robot.ik_steps)
@@ -201,8 +209,8 @@ def solve_poses(arm: Arm, base: np.ndarray, position: np.ndarray, rotation: np.n
         out["margin"][i] = arm.limit_margin(q)
         out["step"][i] = jump if i else 0.0
         if ok:
-            out["step_ok"][i] = not check_steps or i == 0 or jump <= max_step
-            last = q
+            out["step_ok"][i] = not check_steps or last_rot is None or jump <= max_step
+            last, last_rot = q, rot_b[i]
         if manipulability:
             out["manip"][i] = arm.manipulability(q)
     out["reachable"] = out["within"] & out["step_ok"]
@@ -228,7 +236,7 @@ def search_base(arm: Arm, position: np.ndarray, rotation: np.ndarray, robot: Rob
                               restarts=0)
             frac = float(sol["within"].mean())
             manip = float(np.median(sol["manip"][sol["within"]])) if sol["within"].any() else 0.0
-            scores.append({"base": [round(float(b), 4) for b in base], "reachable": frac,
+            scores.append({"base": [float(b) for b in base], "reachable": frac,
                            "manipulability_median": manip})
             if best_key is None or (frac, manip) > best_key:
                 best, best_key = base, (frac, manip)
@@ -259,6 +267,16 @@ def reach_report(position: np.ndarray, rotation: np.ndarray, robot: RobotConfig,
     if base is None:
         base, scores = search_base(arm, flange_p, flange_r, robot)
     sol = solve_poses(arm, base, flange_p, flange_r, robot)
+    if scores is not None and not sol["reachable"].all():
+        # the search saw a sample of the poses: the next candidates, solved whole, may do better
+        ranked = sorted(scores, key=lambda c: (c["reachable"], c["manipulability_median"]),
+                        reverse=True)
+        for cand in ranked[1:1 + robot.search_finalists]:
+            other = solve_poses(arm, np.array(cand["base"]), flange_p, flange_r, robot)
+            if other["reachable"].mean() > sol["reachable"].mean():
+                base, sol = np.array(cand["base"]), other
+            if sol["reachable"].all():
+                break
     reach = sol["reachable"]
     # joint velocities by finite differences at the control step, between consecutive poses
     qdot = np.degrees(np.abs(np.diff(sol["q"], axis=0))) / dt
@@ -459,8 +477,8 @@ def apply_reach_mask(geometry, robot: RobotConfig, margin_m: float | None = None
         raise CppRLError(f"{geometry.name}: the arm reaches none of the region of interest "
                          f"from the base {info['base']}; give object.reach_base nearer the "
                          f"object")
-    log.info("%s: the reach mask removes %.1f %% of the ROI (base %s)", geometry.name,
-             100 * info["removed_fraction"], info["base"])
+    log.info("%s: the reach mask removes %.1f %% of the ROI (base at (%.2f, %.2f, %.2f) m, "
+             "yaw %.0f deg)", geometry.name, 100 * info["removed_fraction"], *info["base"])
     return replace(masked, info={**geometry.info, "reach_mask": info})
 
 
