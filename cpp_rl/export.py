@@ -165,22 +165,14 @@ def end_effector_path(uvmap: UVMap, uv: np.ndarray, heading: np.ndarray | None =
 def write_path_csv(path: str | os.PathLike, ee: EndEffectorPath) -> None:
     """Write ``x,y,z,alpha,beta,gamma,u,v,qw,qx,qy,qz`` (position = control point), one row per
     point, atomically (a temporary file next to ``path``, then ``os.replace``)."""
-    from cpp_rl.io import atomic_file
+    from cpp_rl.io import write_csv
 
-    table = np.hstack([ee.position, ee.euler, ee.uv, ee.quat])
-    with atomic_file(path) as tmp, open(tmp, "w") as f:
-        np.savetxt(f, table, fmt="%.17g", delimiter=",", header=",".join(CSV_COLUMNS),
-                   comments="")
+    write_csv(path, np.hstack([ee.position, ee.euler, ee.uv, ee.quat]), CSV_COLUMNS)
 
 
 def read_path_csv(path: str | os.PathLike) -> dict[str, np.ndarray]:
     """Read a file written by :func:`write_path_csv`: column name -> (N,) float array."""
-    path = Path(path)
-    if not path.is_file():
-        raise CppRLError(f"path CSV '{path}' not found; write it with write_path_csv first")
-    with open(path) as f:
-        header = f.readline().strip().split(",")
-        if tuple(header) != CSV_COLUMNS:
-            raise CppRLError(f"'{path}' has header {header}; expected {','.join(CSV_COLUMNS)}")
-        table = np.loadtxt(f, delimiter=",", ndmin=2).reshape(-1, len(CSV_COLUMNS))
-    return {name: table[:, i] for i, name in enumerate(CSV_COLUMNS)}
+    from cpp_rl.io import read_csv
+
+    return read_csv(path, CSV_COLUMNS, "write it with write_path_csv first (python -m "
+                    "cpp_rl.plan writes it)")

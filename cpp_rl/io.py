@@ -20,7 +20,7 @@ from typing import Any, Iterator
 
 import numpy as np
 
-from cpp_rl.errors import ConfigError
+from cpp_rl.errors import ConfigError, CppRLError
 
 CACHE_ENV = "CPP_RL_CACHE"
 TEMP_PREFIX = ".cpp_rl-tmp-"  # the hidden temporary folder atomic_dir keeps inside its target
@@ -205,3 +205,29 @@ def atomic_dir(out: str | os.PathLike, key: str = "out") -> Iterator[Path]:
 
 def write_json(path: Path, data: Any) -> None:
     path.write_text(json.dumps(data, indent=2, sort_keys=False) + "\n")
+
+
+def write_csv(path: str | os.PathLike, table, columns, fmt: str = "%.17g") -> None:
+    """Write the rows of ``table`` (N, len(columns)) under a header of ``columns``, atomically
+    (:func:`atomic_file`)."""
+    import numpy as np
+
+    with atomic_file(path) as tmp, open(tmp, "w") as f:
+        np.savetxt(f, table, fmt=fmt, delimiter=",", header=",".join(columns), comments="")
+
+
+def read_csv(path: str | os.PathLike, columns, missing: str) -> dict:
+    """Read a file of :func:`write_csv` with the header ``columns``: column name -> (N,) float
+    array. ``missing``: the fix a missing file's error names."""
+    import numpy as np
+
+    path = Path(path)
+    if not path.is_file():
+        raise CppRLError(f"'{path}' not found; {missing}")
+    with open(path) as f:
+        header = f.readline().strip().split(",")
+        if tuple(header) != tuple(columns):
+            raise CppRLError(f"'{path}' has header {header}; expected {','.join(columns)}")
+        table = np.loadtxt(f, delimiter=",", ndmin=2).reshape(-1, len(columns))
+    return {name: table[:, i] for i, name in enumerate(columns)}
+

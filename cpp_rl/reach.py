@@ -321,25 +321,17 @@ def reach_report(position: np.ndarray, rotation: np.ndarray, robot: RobotConfig,
 
 
 def write_joints_csv(path: Path, table: np.ndarray) -> None:
-    from cpp_rl.io import atomic_file
+    from cpp_rl.io import write_csv
 
-    with atomic_file(path) as tmp, open(tmp, "w") as f:
-        np.savetxt(f, table, fmt="%.10g", delimiter=",", header=",".join(JOINTS_COLUMNS),
-                   comments="")
+    write_csv(path, table, JOINTS_COLUMNS, fmt="%.10g")
 
 
 def read_joints_csv(path: Path) -> dict[str, np.ndarray]:
     """``joints.csv`` (:func:`reach_path`): column name -> (N,) array."""
-    path = Path(path)
-    if not path.is_file():
-        raise CppRLError(f"'{path}' not found; run python -m cpp_rl.reach path={path.parent} "
-                         f"first")
-    with open(path) as f:
-        header = f.readline().strip().split(",")
-        if tuple(header) != JOINTS_COLUMNS:
-            raise CppRLError(f"'{path}' has header {header}; expected {','.join(JOINTS_COLUMNS)}")
-        table = np.loadtxt(f, delimiter=",", ndmin=2).reshape(-1, len(JOINTS_COLUMNS))
-    return {name: table[:, i] for i, name in enumerate(JOINTS_COLUMNS)}
+    from cpp_rl.io import read_csv
+
+    return read_csv(path, JOINTS_COLUMNS, f"run python -m cpp_rl.reach "
+                    f"path={Path(path).parent} first")
 
 
 def plan_control_step(path_dir: Path, default: float) -> float:

@@ -97,7 +97,7 @@ def test_bad_robot_settings_and_paths_are_clear_errors(tmp_path):
         RobotConfig(pos_tol=0.0)
     with pytest.raises(CppRLError, match="is not a folder"):
         reach_path(tmp_path / "none", RobotConfig())
-    with pytest.raises(CppRLError, match="path CSV .* not found"):
+    with pytest.raises(CppRLError, match="path.csv. not found; write it"):
         reach_path(tmp_path, RobotConfig())
     assert RobotConfig(base="0.5, 0, 0, 180").base == "0.5, 0, 0, 180"
 
