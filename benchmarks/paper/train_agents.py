@@ -9,7 +9,10 @@ objects, then a short fine-tune per object starting from it.
 
 The recipe of record: PPO (``algo=ppo``) on the SGCNN ``model=cpu16`` with ``reward=paper``
 (``reward.scale=sweep``) in the ``footprint`` training backend, one torch thread and one kernel
-thread (so that two runs share the 2-core machine), seed 0.
+thread (so that two runs share the 2-core machine), seed 0. The generalist of record is trained
+in stages, each a ``generalist`` run with ``--set train.init_from=`` the last stage's
+``checkpoint.pt`` and its reward terms (``reward.turn``, ``reward.collision``) in ``--set``; the
+fine-tunes take the same ``--set`` (benchmarks/RESULTS.md gives the commands).
 
 - ``generalist``: one run of ``python -m cpp_rl.train`` with ``train.objects`` = bowl1-10 and
   the procedural bowl, plate, disk plate and wavy patch (the 64 envs round robin over them) for
