@@ -90,6 +90,9 @@ class Arm:
         self.lower = np.where(limited, rng[:, 0], -np.inf)
         self.upper = np.where(limited, rng[:, 1], np.inf)
         self.site_id = self.physics.model.name2id(SITE, "site")
+        from absl import logging as absl_logging
+
+        absl_logging.set_verbosity(absl_logging.ERROR)  # an IK miss is judged here, not logged
 
     def fk(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The wrist site's position (3,) and rotation (3, 3) at joint angles ``q`` (6,)."""
@@ -129,10 +132,8 @@ class Arm:
         """Damped least squares from ``q0`` to the wrist pose (``pos``, ``rot``) in the base
         frame. Returns the joint angles (limited joints moved into range where they fit) and
         the position (m) and orientation (degrees) errors of that solution."""
-        from absl import logging as absl_logging
         from dm_control.utils.inverse_kinematics import qpos_from_site_pose
 
-        absl_logging.set_verbosity(absl_logging.ERROR)  # a miss is judged below, not logged
         self.physics.data.qpos[self.qpos_index] = q0
         quat = Rotation.from_matrix(rot).as_quat(scalar_first=True)
         res = qpos_from_site_pose(self.physics, SITE, target_pos=pos, target_quat=quat,
@@ -310,7 +311,7 @@ def reach_report(position: np.ndarray, rotation: np.ndarray, robot: RobotConfig,
             "time_scale_for_velocity_limits": max(ratio_max, 1.0) if ratio_max else None},
         "base": {"x": float(base[0]), "y": float(base[1]), "z": float(base[2]),
                  "yaw_deg": float(base[3]), "searched": scores is not None},
-        "robot": {"arm": "dm_control kinova JacoArm (6 joints)", **asdict(replace(robot))},
+        "robot": {"arm": "dm_control kinova JacoArm (6 joints)", **asdict(robot)},
         "seconds": round(time.perf_counter() - t0, 3),
     }
     if scores is not None:
@@ -451,12 +452,13 @@ def apply_reach_mask(geometry, robot: RobotConfig, margin_m: float | None = None
     r = geometry.raster
     roi = r.valid & ~r.hole
     masked = _masked(geometry, unreachable)
-    free = ~HoleMap.of(masked, margin_m).forbidden
+    holes = HoleMap.of(masked, margin_m)
+    free = ~holes.forbidden
     labels, n = ndimage.label(free)
     cut = 0.0
     if n > 1:  # what the tool's centre in the largest free part reaches, the rest masked
         keep = labels == 1 + int(np.argmax(np.bincount(labels.ravel())[1:]))
-        k = int(np.ceil(HoleMap.of(masked, margin_m).radius_px))
+        k = int(np.ceil(holes.radius_px))
         y, x = np.mgrid[-k:k + 1, -k:k + 1]
         zone = ndimage.binary_dilation(keep, structure=(x * x + y * y) <= k * k)
         apart = roi & ~unreachable & ~zone
