@@ -640,6 +640,11 @@ class RobotConfig:
             value = getattr(self, key)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ConfigError(f"robot.{key} must be a positive number, got {value!r}")
+        for key, least in (("ik_steps", 1), ("restarts", 0), ("search_angles", 1),
+                           ("search_poses", 1), ("search_finalists", 0)):
+            value = getattr(self, key)
+            if not (isinstance(value, int) and value >= least):
+                raise ConfigError(f"robot.{key} must be an integer >= {least}, got {value!r}")
         if not self.search_radii or min(self.search_radii) <= 0:
             raise ConfigError(f"robot.search_radii must be positive distances in metres, got "
                               f"{list(self.search_radii)!r}")

@@ -4,8 +4,8 @@
     python -m cpp_rl.plan object=bowl3 policy=zigzag reach=true
 
 The arm is dm_control's Kinova Jaco (``dm_control.entities.manipulators.kinova.JacoArm``: six
-hinge joints, joints 2 and 3 limited, velocity limits 36 deg/s for joints 1-3 and 48 deg/s for
-4-6). The sponge hangs off its wrist flange (the ``wristsite``, whose +z is the approach axis):
+hinge joints, joints 2 and 3 limited, velocity limits, read from its velocity actuators, 36
+deg/s for joints 1-3 and 48 deg/s for 4-6). The sponge hangs off its wrist flange (the ``wristsite``, whose +z is the approach axis):
 the flange sits ``robot.flange_offset`` metres behind the path's control point along the tool's
 z (into the surface), with the flange frame equal to the tool frame of :mod:`cpp_rl.export`
 (tool z into the surface, x along the sponge's long edge).
@@ -60,8 +60,6 @@ log = logging.getLogger("cpp_rl.reach")
 JOINTS_COLUMNS = ("t", "q1", "q2", "q3", "q4", "q5", "q6", "reachable", "pos_err_m",
                   "rot_err_deg")
 SITE = "wristsite"
-# dm_control's JacoArm velocity limits (its actuators' ctrlrange), joints 1-3 then 4-6
-VELOCITY_LIMITS_DEG_S = np.array([36.0, 36.0, 36.0, 48.0, 48.0, 48.0])
 HOME = np.array([0.0, math.pi, math.pi, 0.0, 0.0, 0.0])  # mid-range of joints 2 and 3
 
 
@@ -75,24 +73,26 @@ class Arm:
     """The Jaco arm alone (base at the origin), for kinematics: FK, IK, Jacobian."""
 
     def __init__(self) -> None:
+        from absl import logging as absl_logging
         from dm_control import mjcf
         from dm_control.entities.manipulators.kinova import JacoArm
 
+        absl_logging.set_verbosity(absl_logging.ERROR)  # an IK miss is judged here, not logged
         self.entity = JacoArm()
         self.physics = mjcf.Physics.from_mjcf_model(self.entity.mjcf_model)
         joints = self.physics.bind(self.entity.joints)
         self.joint_names = [j.full_identifier for j in self.entity.joints]
-        self.qpos_index = np.array([self.physics.model.jnt_qposadr[i]
-                                    for i in joints.element_id])
+        self.qpos_index = np.asarray(self.physics.model.jnt_qposadr[joints.element_id])
+        self.dof_index = np.asarray(self.physics.model.jnt_dofadr[joints.element_id])
+        # the arm's velocity limits: its velocity actuators' control range (deg/s)
+        self.velocity_limits = np.degrees(np.abs(np.asarray(
+            self.physics.bind(self.entity.actuators).ctrlrange)[:, 1]))
         limited = np.asarray(self.physics.model.jnt_limited[joints.element_id], bool)
         rng = np.asarray(joints.range, np.float64).reshape(-1, 2)
         self.limited = limited
         self.lower = np.where(limited, rng[:, 0], -np.inf)
         self.upper = np.where(limited, rng[:, 1], np.inf)
         self.site_id = self.physics.model.name2id(SITE, "site")
-        from absl import logging as absl_logging
-
-        absl_logging.set_verbosity(absl_logging.ERROR)  # an IK miss is judged here, not logged
 
     def fk(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The wrist site's position (3,) and rotation (3, 3) at joint angles ``q`` (6,)."""
@@ -109,7 +109,7 @@ class Arm:
         m, d = self.physics.model.ptr, self.physics.data.ptr
         jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
         mujoco.mj_jacSite(m, d, jacp, jacr, self.site_id)
-        jac = np.vstack([jacp, jacr])[:, self.qpos_index]
+        jac = np.vstack([jacp, jacr])[:, self.dof_index]
         return float(math.sqrt(max(np.linalg.det(jac @ jac.T), 0.0)))
 
     def into_limits(self, q: np.ndarray) -> np.ndarray:
@@ -282,7 +282,7 @@ def reach_report(position: np.ndarray, rotation: np.ndarray, robot: RobotConfig,
     # joint velocities by finite differences at the control step, between consecutive poses
     qdot = np.degrees(np.abs(np.diff(sol["q"], axis=0))) / dt
     both = reach[1:] & reach[:-1]
-    ratio = qdot / VELOCITY_LIMITS_DEG_S
+    ratio = qdot / arm.velocity_limits
     ratio_max = float(ratio[both].max()) if both.any() else None
     margin = np.degrees(sol["margin"][reach]) if reach.any() else np.zeros(0)
     manip = sol["manip"][reach] if reach.any() else np.zeros(0)
@@ -304,7 +304,7 @@ def reach_report(position: np.ndarray, rotation: np.ndarray, robot: RobotConfig,
             "control_step_s": dt,
             "max_deg_s": [round(float(v), 3) for v in
                           (qdot[both].max(axis=0) if both.any() else np.zeros(6))],
-            "limit_deg_s": VELOCITY_LIMITS_DEG_S.tolist(),
+            "limit_deg_s": arm.velocity_limits.round(6).tolist(),
             "max_ratio_to_limit": ratio_max,
             "steps_over_limit_fraction": float((ratio[both].max(axis=1) > 1).mean())
             if both.any() else None,

@@ -107,6 +107,39 @@ def _paint(scene, raster, covered: np.ndarray, stride: int = 2) -> None:
         scene.ngeom += 1
 
 
+def plan_config(cfg: Config, planned: dict) -> Config:
+    """``cfg`` with the groups that shape a plan's simulation (object, uv, sponge, contact)
+    as the plan in ``planned`` (its metrics.json ``config``) ran them, so that a replay is
+    the plan's own simulation; the rest (robot, data and cache folders) stays ``cfg``'s."""
+    from dataclasses import replace
+
+    from cpp_rl.config import ContactConfig, ObjectConfig, SpongeConfig, UVConfig
+
+    groups = {"object": ObjectConfig, "uv": UVConfig, "sponge": SpongeConfig,
+              "contact": ContactConfig}
+    return replace(cfg, **{g: OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(kind),
+                                                                  planned[g]))
+                           for g, kind in groups.items()})
+
+
+def _play(backend, poses: np.ndarray, every: int, frame) -> None:
+    """Step the one-slot MuJoCo ``backend`` through ``poses`` as the evaluation loop does,
+    calling ``frame(k)`` at the start, every ``every``-th step and the last."""
+    import torch
+
+    zero = torch.zeros(1, dtype=torch.long)
+    backend.reset(zero, zero, torch.as_tensor(poses[:1], dtype=torch.float32))
+    frame(0)
+    task = backend.envs[0].task
+    for k in range(1, len(poses)):
+        backend.touched(zero, torch.as_tensor(poses[k:k + 1], dtype=torch.float32))
+        if k % every == 0 or k == len(poses) - 1:
+            frame(k)
+        if task.failure is not None:
+            log.warning("the replay's stability guard fired at step %d (%s)", k, task.failure)
+            return
+
+
 def render_video(cfg: Config, path_dir, video, width: int = 480, height: int = 360,
                  seconds: float = 8.0, fps: int = 15) -> dict:
     """Play the plan in ``path_dir`` with the arm (see the module docstring) into ``video``
@@ -116,7 +149,6 @@ def render_video(cfg: Config, path_dir, video, width: int = 480, height: int = 3
     from pathlib import Path
 
     import mujoco
-    import torch
 
     from cpp_rl.contact.mujoco import MujocoContact
     from cpp_rl.errors import ConfigError, CppRLError
@@ -138,7 +170,8 @@ def render_video(cfg: Config, path_dir, video, width: int = 480, height: int = 3
         if str(planned[group][name]) != value:
             raise ConfigError(f"path={path_dir} was planned with {key}={planned[group][name]}; "
                               f"render it with {key}={planned[group][name]}")
-    if not (path_dir / "joints.csv").is_file():
+    cfg = plan_config(cfg, planned)
+    if not ((path_dir / "joints.csv").is_file() and (path_dir / "reach.json").is_file()):
         log.info("no joints.csv in %s: solving the arm's joints first", path_dir)
         reach_path(path_dir, cfg.robot, cfg.contact.control_step)
     report = json.loads((path_dir / "reach.json").read_text())
@@ -195,19 +228,12 @@ def render_video(cfg: Config, path_dir, video, width: int = 480, height: int = 3
         out[(depth >= far) & (arm_depth >= far)] = (235, 235, 240)
         frames.append(out)
 
-    zero = torch.zeros(1, dtype=torch.long)
-    backend.reset(zero, zero, torch.as_tensor(poses[:1], dtype=torch.float32))
-    frame(0)
-    for k in range(1, len(poses)):
-        backend.touched(zero, torch.as_tensor(poses[k:k + 1], dtype=torch.float32))
-        if k % every == 0 or k == len(poses) - 1:
-            frame(k)
-        if env.task.failure is not None:
-            log.warning("the replay's stability guard fired at step %d (%s)", k,
-                        env.task.failure)
-            break
-    sim_view.close()
-    arm_view.close()
+    try:
+        _play(backend, poses, every, frame)
+    finally:
+        sim_view.close()
+        arm_view.close()
+
     with atomic_file(video) as tmp:
         if video.suffix.lower() == ".gif":
             from PIL import Image

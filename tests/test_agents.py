@@ -225,10 +225,15 @@ def test_equal_coverage_sums_over_the_objects_the_agent_reaches():
     and 0.6 m on b: the sum over the agent's objects is 0.40 for zigzag, 0.20 (0.50x) for it."""
     from benchmarks.paper import results_table as rt
 
-    cells = {("a", "zigzag"): {"length_to_95_m": 0.4}, ("b", "zigzag"): {"length_to_95_m": 0.6},
-             ("a", "sac"): {"length_to_95_m": 0.2}, ("b", "sac"): {"length_to_95_m": None}}
+    cells = {("a", "zigzag"): {"length_to_95_m": 0.4, "s_dgamma_rad": 8.0},
+             ("b", "zigzag"): {"length_to_95_m": 0.6, "s_dgamma_rad": 9.0},
+             ("a", "sac"): {"length_to_95_m": 0.2, "s_dgamma_rad": 6.0},
+             ("b", "sac"): {"length_to_95_m": None, "s_dgamma_rad": 30.0}}
     text = rt.equal_coverage(["a", "b"], ["zigzag", "sac"], cells)
     assert "| b | 0.60 | — |" in text
     assert "| **sum over the 1 objects RL (ours, per object) reaches** | 0.40 (0.50x) | 0.20 |" \
+        in text
+    # the yaw change on the same object a: 6 against zigzag's 8 (0.75x)
+    assert "| **sum over the 1 objects RL (ours, per object) reaches** | 8.0 (0.75x) | 6.0 |" \
         in text
     assert rt.equal_coverage(["a"], ["zigzag"], cells) == ""

@@ -77,6 +77,7 @@ def test_joints_csv_agrees_with_reach_json(tmp_path):
     assert v["max_ratio_to_limit"] == pytest.approx(
         np.max(np.degrees(np.abs(np.diff(q[:35], axis=0))) / 0.02 / v["limit_deg_s"]))
     assert report["base"] == {"x": 0.0, "y": 0.0, "z": 0.0, "yaw_deg": 0.0, "searched": False}
+    assert v["limit_deg_s"] == pytest.approx([36, 36, 36, 48, 48, 48])  # the arm's actuators
 
 
 def test_auto_base_reaches_a_small_path(tmp_path):
@@ -95,6 +96,8 @@ def test_bad_robot_settings_and_paths_are_clear_errors(tmp_path):
         RobotConfig(base=[0.5, 0.0])
     with pytest.raises(ConfigError, match="robot.pos_tol must be a positive number"):
         RobotConfig(pos_tol=0.0)
+    with pytest.raises(ConfigError, match="robot.search_angles must be an integer >= 1"):
+        RobotConfig(search_angles=0)
     with pytest.raises(CppRLError, match="is not a folder"):
         reach_path(tmp_path / "none", RobotConfig())
     with pytest.raises(CppRLError, match="path.csv. not found; write it"):

@@ -353,8 +353,26 @@ def equal_coverage(objects, methods, cells) -> str:
             "" if m == r or sums[m] is None or not sums[r] else f" ({sums[r] / sums[m]:.2f}x)")
             for m in shown])
     head = ["object"] + [f"{LABELS[m]} length to 95 % m" for m in shown]
+
+    def turn(o, m):
+        c = cells.get((o, m)) or {}
+        return None if "error" in c or c.get("sim_failure") else c.get("s_dgamma_rad")
+
+    yaw_rows = []
+    for r in rl:  # the yaw change of each method's whole episode on the same objects
+        reached = [o for o in objects if l95(o, r) is not None]
+        sums = {m: sum(turn(o, m) for o in reached) if all(turn(o, m) is not None
+                                                             for o in reached) else None
+                for m in shown}
+        yaw_rows.append([f"**sum over the {len(reached)} objects {LABELS[r]} reaches**"] + [
+            _fmt(sums[m], "{:.1f}") + ("" if m == r or not sums[m] or sums[r] is None
+                                       else f" ({sums[r] / sums[m]:.2f}x)") for m in shown])
+    yaw_head = ["objects"] + [f"{LABELS[m]} S_abs_dgamma rad" for m in shown]
     return ("Length to 95 % coverage (— not reached); in the sums, the RL method's length as a "
-            "multiple of each method's\n\n" + _md(head, rows))
+            "multiple of each method's\n\n" + _md(head, rows)
+            + "\n\nS_|Δγ| of each method's episode (the agents stop at 95 %, the baselines run "
+            "their whole plans) summed over the same objects; the RL method's as a multiple of "
+            "each method's\n\n" + _md(yaw_head, yaw_rows))
 
 
 def _md(head: list[str], rows: list[list[str]]) -> str:
